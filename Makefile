@@ -1,0 +1,42 @@
+# auvplan: `make serve` sets up and starts the service, `make test` sets up and runs the checks.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+AUVPLAN_HOST ?= 127.0.0.1
+AUVPLAN_PORT ?= 8000
+# One BLAS/OpenMP thread per process: solves run in worker processes, one per core.
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
+export MKL_NUM_THREADS := 1
+
+.PHONY: venv serve test lint typecheck pytest docker-lint examples clean
+
+$(BIN)/.installed: pyproject.toml constraints.txt
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade "pip==26.3"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[dev]"
+	touch $@
+
+venv: $(BIN)/.installed
+
+serve: venv
+	$(BIN)/uvicorn service.main:app --host $(AUVPLAN_HOST) --port $(AUVPLAN_PORT)
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: venv
+	$(BIN)/mypy
+
+docker-lint: venv
+	$(BIN)/hadolint Dockerfile
+
+pytest: venv
+	$(BIN)/pytest
+
+test: lint typecheck docker-lint pytest
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

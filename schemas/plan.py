@@ -1,0 +1,193 @@
+"""Request and response models of POST /plan (the HTTP contract, shared/design/API.md).
+
+Every model forbids unknown fields and non-finite numbers, so a typo or a NaN/Infinity token is
+a 422 that names the field. Motion laws are compiled here (the allow-list parser of
+:mod:`solvers.motion`) so a malformed expression is reported at its field with its column.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from solvers.motion import compile_law
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+MAX_OBSTACLES = 16
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class State(_Strict):
+    """A full state: earth-frame pose (m, m, rad) and body-frame velocity (m/s, m/s, rad/s)."""
+
+    x: Finite
+    y: Finite
+    psi: Finite = 0.0
+    u: Finite = 0.0
+    v: Finite = 0.0
+    r: Finite = 0.0
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return (self.x, self.y, self.psi, self.u, self.v, self.r)
+
+
+class ObstacleIn(_Strict):
+    """A moving circular obstacle: centre (x(t), y(t)) as motion laws, keep-out radius."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
+        default=None, description="defaults to ob1, ob2, ... in list order"
+    )
+    x: str | Finite = Field(description="motion law in t, e.g. '2.1*t', or a number")
+    y: str | Finite = Field(description="motion law in t, e.g. '11 - 2.1*t', or a number")
+    clearance: Positive = Field(description="minimum allowed centre distance a (m)")
+
+    @field_validator("x", "y")
+    @classmethod
+    def _law_compiles(cls, value: str | float) -> str | float:
+        compile_law(value)  # raises MotionLawError (a ValueError) naming what and where
+        return value
+
+
+class Limits(_Strict):
+    """Symmetric actuator bounds |X| <= X (N), |Y| <= Y (N), |Z| <= Z (N m); null = none."""
+
+    X: Positive | None = None
+    Y: Positive | None = None
+    Z: Positive | None = None
+
+
+Triple = tuple[Finite, Finite, Finite]
+PositiveTriple = tuple[Positive, Positive, Positive]
+NonNegativeTriple = tuple[NonNegative, NonNegative, NonNegative]
+
+
+class VehicleIn(_Strict):
+    """The general 3-DOF model: M = diag(mass), C(nu) from coriolis, D(nu) linear + quadratic."""
+
+    mass: PositiveTriple
+    coriolis: Triple = (0.0, 0.0, 0.0)
+    linear_damping: NonNegativeTriple = (0.0, 0.0, 0.0)
+    quadratic_damping: NonNegativeTriple = (0.0, 0.0, 0.0)
+
+
+class Options(_Strict):
+    """Solver settings."""
+
+    nodes: Annotated[int, Field(ge=4, le=2000)] = Field(
+        default=100, description="mesh intervals of the initial uniform mesh"
+    )
+    samples: Annotated[int, Field(ge=2, le=20001)] = Field(
+        default=201, description="uniform output samples over [0, T], both ends included"
+    )
+    max_wall_time: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = Field(
+        default=30.0, description="seconds for the whole solve"
+    )
+    scheme: Literal["hermite-simpson", "radau"] = Field(
+        default="hermite-simpson",
+        description="collocation scheme: Hermite-Simpson or Legendre-Gauss-Radau of degree 3",
+    )
+    max_starts: Annotated[int, Field(ge=1, le=64)] = Field(
+        default=8, description="cap on initial guesses (straight line, detours either side)"
+    )
+    max_refinements: Annotated[int, Field(ge=0, le=10)] = Field(
+        default=4, description="cap on verify -> refine mesh -> re-solve rounds"
+    )
+    dynamics_tolerance: Positive = Field(
+        default=0.01, description="largest re-simulated position gap (m) of an optimal plan"
+    )
+
+
+class TrackingIn(_Strict):
+    """Slotine-Li tracking of the plan (available with the tracking feature)."""
+
+    bandwidth: Positive | list[Positive] = 8.5
+    kd: list[Positive] = Field(default_factory=lambda: [1.0, 1.0, 1.0])
+    dt: Positive = 0.014
+
+
+Method = Literal["collocation", "indirect", "both", "ics"]
+AVAILABLE_METHODS: tuple[str, ...] = ("collocation",)
+
+
+class PlanRequest(_Strict):
+    """A planning problem. Only start, goal and horizon are required."""
+
+    start: State
+    goal: State
+    horizon: Positive = Field(description="T (s)")
+    obstacles: Annotated[list[ObstacleIn], Field(max_length=MAX_OBSTACLES)] = Field(
+        default_factory=list
+    )
+    limits: Limits = Field(default_factory=Limits)
+    vehicle: Literal["nerov"] | VehicleIn = "nerov"
+    method: Method = "collocation"
+    options: Options = Field(default_factory=Options)
+    tracking: TrackingIn | None = None
+
+    @model_validator(mode="after")
+    def _names(self) -> PlanRequest:
+        for i, ob in enumerate(self.obstacles):
+            if ob.name is None:
+                ob.name = f"ob{i + 1}"
+        return self
+
+
+class Trajectory(BaseModel):
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    psi: list[float]
+    u: list[float]
+    v: list[float]
+    r: list[float]
+
+
+class Controls(BaseModel):
+    t: list[float]
+    X: list[float]
+    Y: list[float]
+    Z: list[float]
+
+
+class EnergyOut(BaseModel):
+    objective: float = Field(description="integral (X^2 + Y^2 + Z^2) dt")
+    paper_work: float = Field(description="the paper's eq. (31): integral X dx + Y dy + Z dpsi")
+    mechanical_work: float = Field(description="integral (X u + Y v + Z r) dt")
+    positive_work: float = Field(description="integral max(0, X u + Y v + Z r) dt")
+
+
+class ClearanceOut(BaseModel):
+    name: str
+    required: float
+    min_distance: float = Field(description="minimum over continuous time on [0, T]")
+    at_time: float
+    satisfied: bool
+    lower_bound: float = Field(description="certified lower bound of the distance on [0, T]")
+
+
+class CrossCheck(BaseModel):
+    collocation_objective: float
+    indirect_objective: float
+    relative_gap: float
+    max_position_gap: float
+
+
+class PlanResponse(BaseModel):
+    status: Literal["optimal", "infeasible", "not_converged", "time_limit", "approximate"]
+    message: str
+    method: Method
+    trajectory: Trajectory
+    controls: Controls
+    energy: EnergyOut
+    clearance: list[ClearanceOut]
+    cross_check: CrossCheck | None = None
+    solver: dict[str, Any]
+    tracking: dict[str, Any] | None = None
+    warnings: list[str]

@@ -1,0 +1,111 @@
+"""The ASGI app ``service.main:app``: routes, error handlers, the worker pool's lifetime."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+
+from service import errors
+from service.config import Settings, get_settings
+from service.routes import plan
+from service.workers import WorkerPool
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+VERSION = "0.1.0"
+
+
+class BodyLimit:
+    """Refuse request bodies larger than ``limit`` bytes with 413 problem+json, whether the
+    size is announced (Content-Length) or only found while reading (chunked)."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope.get("headers", []):
+            if name == b"content-length" and value.isdigit() and int(value) > self.limit:
+                await self._reject(scope, receive, send)
+                return
+        seen = 0
+        too_large = False
+
+        async def limited_receive() -> Message:
+            nonlocal seen, too_large
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.limit:
+                    too_large = True
+                    raise _TooLarge
+            return message
+
+        try:
+            await self.app(scope, limited_receive, send)
+        except _TooLarge:
+            await self._reject(scope, receive, send)
+
+    async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
+        response = errors.problem_response(
+            413, f"request body larger than {self.limit} bytes", type_="/problems/too-large"
+        )
+        await response(scope, receive, send)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    cfg = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        pool = WorkerPool(cfg.workers, cfg.queue_size, cfg.retry_after)
+        app.state.pool = pool
+        if cfg.warm_up:
+            await pool.warm_up()
+        app.state.ready = True
+        try:
+            yield
+        finally:
+            pool.shutdown()
+
+    app = FastAPI(
+        title="auvplan",
+        version=VERSION,
+        summary="Energy-optimal, verified paths for an underwater vehicle among moving obstacles",
+        lifespan=lifespan,
+    )
+    app.state.ready = False
+    errors.install(app)
+    app.include_router(plan.router)
+
+    @app.get("/health", tags=["service"])
+    async def health() -> dict[str, Any]:
+        """200 with status ok once the service can plan."""
+        pool: WorkerPool | None = getattr(app.state, "pool", None)
+        return {
+            "status": "ok" if app.state.ready else "starting",
+            "version": VERSION,
+            "workers": pool.workers if pool else 0,
+            "in_flight": pool.in_flight if pool else 0,
+            "methods": ["collocation"],
+        }
+
+    app.add_middleware(BodyLimit, limit=cfg.max_body_bytes)
+    return app
+
+
+app = create_app()

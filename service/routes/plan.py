@@ -1,0 +1,31 @@
+"""POST /plan: schema -> worker (problem, collocation, verification) -> schema."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Request
+
+from schemas.plan import PlanRequest, PlanResponse
+from service.planning import build_problem, run_plan
+from service.workers import WorkerPool
+
+router = APIRouter(tags=["plan"])
+
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    422: {"description": "input that cannot be planned (application/problem+json)"},
+    413: {"description": "request body too large"},
+    503: {"description": "all workers busy; see Retry-After"},
+}
+
+
+def get_pool(request: Request) -> WorkerPool:
+    pool: WorkerPool = request.app.state.pool
+    return pool
+
+
+@router.post("/plan", response_model=PlanResponse, responses=_ERRORS)
+async def plan(req: PlanRequest, pool: Annotated[WorkerPool, Depends(get_pool)]) -> Any:
+    """Plan an energy-optimal path, verify it in continuous time, and return it."""
+    build_problem(req)  # reject what cannot be planned before taking a worker
+    return await pool.run(run_plan, req.model_dump(mode="json"))

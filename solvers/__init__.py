@@ -1,0 +1,1 @@
+"""Numerical core: problem definition, motion laws, transcription and solver back end."""

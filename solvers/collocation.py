@@ -1,0 +1,283 @@
+"""Direct collocation of the planning problem: Hermite-Simpson and Legendre-Gauss-Radau.
+
+The NLP is built once per *structure* (vehicle, number of obstacles, number of mesh intervals,
+scheme) and cached; everything else is data passed at solve time:
+
+* the mesh interval lengths h_k (so the horizon and a refined, non-uniform mesh need no
+  rebuild) and the obstacle centres at every constraint point are NLP parameters;
+* the boundary states and the actuator limits are variable bounds (lbx/ubx);
+* the clearances a^2 are constraint bounds (lbg).
+
+Hermite-Simpson (separated form; Betts, "Practical Methods for Optimal Control", sec. 4.6.6):
+states X_k at the nodes and X_m at the midpoints, controls at both; defects
+
+    X_m = (X_k + X_k+1) / 2 + h/8 (f_k - f_k+1),   X_k+1 - X_k = h/6 (f_k + 4 f_m + f_k+1),
+
+cost by Simpson's rule; the interpolant is the cubic Hermite state and the quadratic control.
+
+Legendre-Gauss-Radau of degree d (3 by default): per interval, the state is the degree-d
+polynomial through the interval start and the d Radau points (the last one is the interval
+end); its derivative equals h f at the Radau points; the cost uses the Radau quadrature
+(exact to degree 2d - 2); controls live at the Radau points, interpolated by degree d - 1.
+
+Obstacle constraints (x - x_obs)^2 + (y - y_obs)^2 >= a^2 hold at every node and collocation
+point; between them the verifier checks them in continuous time (:mod:`solvers.verify`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.interpolant import PiecewisePolynomial, lagrange_to_monomial
+from solvers.problem import Problem
+from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
+
+FloatArray = NDArray[np.float64]
+Scheme = Literal["hermite-simpson", "radau"]
+SCHEMES: tuple[Scheme, ...] = ("hermite-simpson", "radau")
+RADAU_DEGREE = 3
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """What fixes the shape of the NLP; everything else is a parameter or a bound."""
+
+    vehicle: VehicleParams
+    n_obstacles: int
+    intervals: int
+    scheme: Scheme
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A transcribed solution read back through the scheme's own interpolant.
+
+    Attributes
+    ----------
+    states : PiecewisePolynomial of dim 6 over the mesh.
+    controls : PiecewisePolynomial of dim 3 over the mesh.
+    objective : the scheme's own quadrature of integral (X^2 + Y^2 + Z^2) dt.
+    """
+
+    states: PiecewisePolynomial
+    controls: PiecewisePolynomial
+    objective: float
+
+
+class Transcription:
+    """The NLP of one structure, with the maps between problem data and NLP vectors.
+
+    Built by :func:`transcription`, which caches it per :class:`StructureKey`.
+    """
+
+    def __init__(self, key: StructureKey) -> None:
+        self.key = key
+        n = key.intervals
+        if n < 2:
+            raise ValueError(f"intervals: expected >= 2, got {n}")
+        self.f = dynamics(key.vehicle)
+        if key.scheme == "hermite-simpson":
+            self._build_hermite_simpson(n)
+        elif key.scheme == "radau":
+            self._build_radau(n, RADAU_DEGREE)
+        else:
+            raise ValueError(f"scheme: expected one of {SCHEMES}, got {key.scheme!r}")
+        self.n_w = int(self.w.shape[0])
+        self.n_g = int(self.g.shape[0])
+        self.n_p = int(self.p.shape[0])
+        self.nlp = {"x": self.w, "p": self.p, "f": self.J, "g": self.g}
+
+    # ------------------------------------------------------------------ building
+    def _obstacle_constraints(self, pos: ca.SX, n_pts: int) -> tuple[ca.SX, ca.SX]:
+        m = self.key.n_obstacles
+        centres = ca.SX.sym("O", 2 * m, n_pts)
+        rows = [ca.sum1((pos - centres[2 * j : 2 * j + 2, :]) ** 2) for j in range(m)]
+        g = ca.vec(ca.vertcat(*rows).T) if m else ca.SX(0, 1)
+        return centres, g
+
+    def _build_hermite_simpson(self, n: int) -> None:
+        X = ca.SX.sym("X", N_STATES, n + 1)
+        U = ca.SX.sym("U", N_INPUTS, n + 1)
+        Xm = ca.SX.sym("Xm", N_STATES, n)
+        Um = ca.SX.sym("Um", N_INPUTS, n)
+        h = ca.SX.sym("h", 1, n)
+        F = self.f.map(n + 1)(X, U)
+        Fm = self.f.map(n)(Xm, Um)
+        H = ca.repmat(h, N_STATES, 1)
+        g_mid = Xm - 0.5 * (X[:, :n] + X[:, 1:]) - H / 8 * (F[:, :n] - F[:, 1:])
+        g_def = X[:, 1:] - X[:, :n] - H / 6 * (F[:, :n] + 4 * Fm + F[:, 1:])
+        L = ca.sum1(U**2)
+        Lm = ca.sum1(Um**2)
+        self.J = ca.sum2(h / 6 * (L[:, :n] + 4 * Lm + L[:, 1:]))
+        self.n_points = 2 * n + 1
+        pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
+        centres, g_obs = self._obstacle_constraints(pos, self.n_points)
+        self.n_dyn = int(g_mid.numel() + g_def.numel())
+        self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs)
+        self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
+        self._sizes = {
+            "X": (N_STATES, n + 1),
+            "U": (N_INPUTS, n + 1),
+            "Xm": (N_STATES, n),
+            "Um": (N_INPUTS, n),
+        }
+
+    def _build_radau(self, n: int, d: int) -> None:
+        tau = np.array([0.0, *ca.collocation_points(d, "radau")])
+        self.tau = tau
+        A = lagrange_to_monomial(tau)  # values (.., d+1) @ A -> monomial coeffs
+        # derivative matrix: D[i, j] = l_i'(tau_j) for j = 1..d
+        deriv = np.zeros((d + 1, d))
+        for i in range(d + 1):
+            poly = np.polynomial.Polynomial(A[i])
+            deriv[i] = poly.deriv()(tau[1:])
+        B = lagrange_to_monomial(tau[1:])
+        weights = np.array([np.polynomial.Polynomial(B[j]).integ()(1.0) for j in range(d)])
+        self.quad_weights = weights
+        Z = ca.SX.sym("Z", N_STATES, d * n + 1)
+        U = ca.SX.sym("U", N_INPUTS, d * n)
+        h = ca.SX.sym("h", 1, n)
+        F = self.f.map(d * n)(Z[:, 1:], U)
+        Dm = ca.DM(deriv)
+        defects = []
+        for k in range(n):
+            zk = Z[:, d * k : d * k + d + 1]
+            defects.append(zk @ Dm - h[k] * F[:, d * k : d * k + d])
+        g_def = ca.horzcat(*defects)
+        L = ca.reshape(ca.sum1(U**2), d, n)  # column k: the d points of interval k
+        self.J = ca.sum2(h * (ca.DM(weights).T @ L))
+        self.n_points = d * n + 1
+        centres, g_obs = self._obstacle_constraints(Z[0:2, :], self.n_points)
+        self.n_dyn = int(g_def.numel())
+        self.g = ca.vertcat(ca.vec(g_def), g_obs)
+        self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
+        self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
+
+    # ------------------------------------------------------------------ data maps
+    def _split(self, w: FloatArray) -> dict[str, FloatArray]:
+        out: dict[str, FloatArray] = {}
+        i = 0
+        for name, (r, c) in self._sizes.items():
+            out[name] = np.asarray(w[i : i + r * c]).reshape((c, r)).T
+            i += r * c
+        return out
+
+    def _join(self, parts: dict[str, FloatArray]) -> FloatArray:
+        return np.concatenate([parts[name].T.ravel() for name in self._sizes])
+
+    def point_times(self, breaks: FloatArray) -> FloatArray:
+        """Times of the state points in the order the obstacle constraints use, (n_points,)."""
+        h = np.diff(breaks)
+        if self.key.scheme == "hermite-simpson":
+            return np.concatenate([breaks, breaks[:-1] + h / 2])
+        d = RADAU_DEGREE
+        inner = (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
+        return np.concatenate([[breaks[0]], inner]) if d else breaks
+
+    def control_times(self, breaks: FloatArray) -> FloatArray:
+        """Times of the control variables, in their storage order."""
+        h = np.diff(breaks)
+        if self.key.scheme == "hermite-simpson":
+            return np.concatenate([breaks, breaks[:-1] + h / 2])
+        return (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
+
+    def parameters(self, problem: Problem, breaks: FloatArray) -> FloatArray:
+        """NLP parameter vector: interval lengths, then obstacle centres at every point."""
+        times = self.point_times(breaks)
+        centres = [ob.position(times) for ob in problem.obstacles]
+        block = np.vstack(centres) if centres else np.zeros((0, times.size))
+        return np.concatenate([np.diff(breaks), block.T.ravel()])
+
+    def bounds(self, problem: Problem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """lbx, ubx, lbg, ubg: boundary states and actuator limits, defects, clearances."""
+        lo_u, hi_u = problem.input_bounds()
+        inf = np.inf
+        lo: dict[str, FloatArray] = {}
+        hi: dict[str, FloatArray] = {}
+        for name, (r, c) in self._sizes.items():
+            if name.startswith("U"):
+                lo[name] = np.repeat(lo_u[:, None], c, axis=1)
+                hi[name] = np.repeat(hi_u[:, None], c, axis=1)
+            else:
+                lo[name] = np.full((r, c), -inf)
+                hi[name] = np.full((r, c), inf)
+        first = "X" if "X" in self._sizes else "Z"
+        for arr in (lo, hi):
+            arr[first][:, 0] = problem.start
+            arr[first][:, -1] = problem.goal
+        m = self.key.n_obstacles
+        clear = np.array([ob.clearance**2 for ob in problem.obstacles])
+        lbg = np.concatenate([np.zeros(self.n_dyn), np.repeat(clear, self.n_points)])
+        ubg = np.concatenate([np.zeros(self.n_dyn), np.full(m * self.n_points, inf)])
+        return self._join(lo), self._join(hi), lbg, ubg
+
+    def initial_guess(
+        self,
+        breaks: FloatArray,
+        states: Callable[[FloatArray], FloatArray],
+        controls: Callable[[FloatArray], FloatArray],
+    ) -> FloatArray:
+        """NLP start vector from callables t (n,) -> states (6, n) and controls (3, n)."""
+        pts = self.point_times(breaks)
+        ctl = self.control_times(breaks)
+        xs = states(pts)
+        us = controls(ctl)
+        if self.key.scheme == "hermite-simpson":
+            n1 = breaks.size
+            parts = {"X": xs[:, :n1], "U": us[:, :n1], "Xm": xs[:, n1:], "Um": us[:, n1:]}
+        else:
+            parts = {"Z": xs, "U": us}
+        return self._join(parts)
+
+    def trajectory(self, w: FloatArray, breaks: FloatArray) -> Trajectory:
+        """Read an NLP solution back as the scheme's interpolant."""
+        parts = self._split(w)
+        h = np.diff(breaks)
+        n = h.size
+        if self.key.scheme == "hermite-simpson":
+            X, U, Xm, Um = parts["X"], parts["U"], parts["Xm"], parts["Um"]
+            F = np.asarray(self.f.map(n + 1)(X, U))
+            Fm = np.asarray(self.f.map(n)(Xm, Um))
+            fk, fk1, x0 = F[:, :n], F[:, 1:], X[:, :n]
+            sc = np.zeros((n, N_STATES, 4))
+            sc[:, :, 0] = x0.T
+            sc[:, :, 1] = (h * fk).T
+            sc[:, :, 2] = (h / 2 * (-3 * fk + 4 * Fm - fk1)).T
+            sc[:, :, 3] = (h / 3 * (2 * fk - 4 * Fm + 2 * fk1)).T
+            uk, uk1 = U[:, :n], U[:, 1:]
+            cc = np.zeros((n, N_INPUTS, 3))
+            cc[:, :, 0] = uk.T
+            cc[:, :, 1] = (-3 * uk + 4 * Um - uk1).T
+            cc[:, :, 2] = (2 * uk - 4 * Um + 2 * uk1).T
+            L = np.sum(U**2, axis=0)
+            Lm = np.sum(Um**2, axis=0)
+            objective = float(np.sum(h / 6 * (L[:n] + 4 * Lm + L[1:])))
+        else:
+            d = RADAU_DEGREE
+            Z, U = parts["Z"], parts["U"]
+            A = lagrange_to_monomial(self.tau)
+            Ac = lagrange_to_monomial(self.tau[1:])
+            sc = np.stack([Z[:, d * k : d * k + d + 1] @ A for k in range(n)])
+            cc = np.stack([U[:, d * k : d * k + d] @ Ac for k in range(n)])
+            L = np.sum(U**2, axis=0).reshape(n, d)
+            objective = float(np.sum(h * (L @ self.quad_weights)))
+        return Trajectory(
+            PiecewisePolynomial(breaks.copy(), sc),
+            PiecewisePolynomial(breaks.copy(), cc),
+            objective,
+        )
+
+
+@lru_cache(maxsize=32)
+def transcription(key: StructureKey) -> Transcription:
+    """The NLP for one structure, built once per process and reused (bounded LRU)."""
+    return Transcription(key)

@@ -1,0 +1,441 @@
+"""Planning by direct collocation: multi-start, verification, refinement, the result.
+
+The problem is nonconvex (the vehicle may pass either side of each obstacle), so IPOPT is
+started from several initial guesses: the straight line, a detour to either side of each
+obstacle, and combinations, up to ``max_starts``. The best converged candidate is verified
+(:mod:`solvers.verify`); where the continuous-time clearance fails, the mesh is refined around
+the violation and the constraint backed off by the shortfall, and the NLP solved again, up to
+``max_refinements`` times. Only a verified plan is ``optimal``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, solve_nlp
+from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
+from solvers.energy import Energy, energy
+from solvers.problem import Problem
+from solvers.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Settings of one collocation plan.
+
+    Attributes
+    ----------
+    nodes : mesh intervals N of the initial, uniform mesh.
+    scheme : "hermite-simpson" or "radau" (Legendre-Gauss-Radau, degree 3).
+    samples : uniformly spaced output samples over [0, T], both ends included.
+    max_wall_time : seconds for the whole plan (each IPOPT run gets what is left).
+    max_starts : cap on the initial guesses tried.
+    max_refinements : cap on verify -> refine -> re-solve rounds.
+    dynamics_tolerance : largest re-simulated position gap (m) a plan may have to be optimal.
+    """
+
+    nodes: int = 100
+    scheme: Scheme = "hermite-simpson"
+    samples: int = 201
+    max_wall_time: float = 30.0
+    max_starts: int = 8
+    max_refinements: int = 4
+    dynamics_tolerance: float = 1e-2
+
+
+@dataclass
+class PlanResult:
+    """Outcome of :func:`plan_collocation`; the schemas turn it into the HTTP response."""
+
+    status: str
+    message: str
+    trajectory: Trajectory
+    energy: Energy
+    clearance: list[ClearanceReport]
+    resimulation: ResimulationReport
+    solver: dict[str, Any]
+    warnings: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------- initial guesses
+def _smoothstep(s: FloatArray) -> FloatArray:
+    return s * s * (3 - 2 * s)
+
+
+def _bump(t: FloatArray, t_peak: float, horizon: float) -> FloatArray:
+    """Smooth bump on [0, T], 0 at both ends (with zero slope), 1 at t_peak."""
+    t_peak = min(max(t_peak, 0.05 * horizon), 0.95 * horizon)
+    left = np.sin(0.5 * np.pi * np.clip(t / t_peak, 0, 1)) ** 2
+    right = np.sin(0.5 * np.pi * np.clip((horizon - t) / (horizon - t_peak), 0, 1)) ** 2
+    return np.where(t <= t_peak, left, right)
+
+
+@dataclass(frozen=True)
+class Guess:
+    """An initial path: the earth-frame position p(t) = line(t) + sum of offset_j bump_j(t)."""
+
+    label: str
+    offsets: tuple[tuple[float, float, float], ...] = ()  # (t_peak, dx, dy)
+
+    def path(self, problem: Problem, t: FloatArray) -> FloatArray:
+        T = problem.horizon
+        s = _smoothstep(np.clip(t / T, 0, 1))
+        p = problem.start_array[:3, None] + (problem.goal_array - problem.start_array)[:3, None] * s
+        for t_peak, dx, dy in self.offsets:
+            b = _bump(t, t_peak, T)
+            p[0] += dx * b
+            p[1] += dy * b
+        return p
+
+    def states(self, problem: Problem, t: FloatArray) -> FloatArray:
+        """States (6, n): the path, and body-frame velocities by differencing it."""
+        eps = 1e-4 * problem.horizon
+        p = self.path(problem, t)
+        dp = (self.path(problem, t + eps) - self.path(problem, t - eps)) / (2 * eps)
+        c, sn = np.cos(p[2]), np.sin(p[2])
+        u = c * dp[0] + sn * dp[1]
+        v = -sn * dp[0] + c * dp[1]
+        return np.vstack([p, u, v, dp[2]])
+
+
+def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
+    """The straight line, then a detour either side of each obstacle, then combinations."""
+    straight = Guess("straight")
+    guesses = [straight]
+    T = problem.horizon
+    t = np.linspace(0.0, T, 401)
+    line = straight.path(problem, t)[:2]
+    line_v = np.gradient(line, t, axis=1)
+    sides: list[list[tuple[float, float, float]]] = []
+    for ob in problem.obstacles:
+        o = ob.position(t)
+        k = int(np.argmin(np.hypot(*(line - o))))
+        rel = line_v[:, k] - ob.position(t[k : k + 1], 1)[:, 0]
+        if np.hypot(*rel) < 1e-9:
+            rel = line[:, -1] - line[:, 0]
+        if np.hypot(*rel) < 1e-9:
+            rel = np.array([1.0, 0.0])
+        normal = np.array([-rel[1], rel[0]]) / np.hypot(*rel)
+        reach = 1.5 * ob.clearance + 0.5
+        opts = []
+        for side in (1.0, -1.0):
+            target = o[:, k] + side * reach * normal
+            dx, dy = target - line[:, k]
+            opts.append((float(t[k]), float(dx), float(dy)))
+        sides.append(opts)
+    for j, ob in enumerate(problem.obstacles):
+        for side_name, offset in zip(("left", "right"), sides[j], strict=True):
+            guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
+    if len(problem.obstacles) > 1:
+        for combo in itertools.product(*[range(2) for _ in problem.obstacles]):
+            label = ",".join(
+                f"{ob.name}:{'left' if c == 0 else 'right'}"
+                for ob, c in zip(problem.obstacles, combo, strict=True)
+            )
+            offsets = tuple(sides[j][c] for j, c in enumerate(combo))
+            guesses.append(Guess(label, offsets))
+    return guesses[: max(1, max_starts)]
+
+
+# ---------------------------------------------------------------------------- solving
+@dataclass
+class _Candidate:
+    guess: str
+    outcome: NlpOutcome
+    key: StructureKey
+    breaks: FloatArray
+    trajectory: Trajectory
+    margins: FloatArray
+
+
+def _solve_on_mesh(
+    problem: Problem,
+    scheme: Scheme,
+    breaks: FloatArray,
+    states_fn: Any,
+    controls_fn: Any,
+    margins: FloatArray,
+    settings: IpoptSettings,
+) -> tuple[StructureKey, NlpOutcome, Trajectory]:
+    key = StructureKey(problem.vehicle, len(problem.obstacles), breaks.size - 1, scheme)
+    tr = transcription(key)
+    lbx, ubx, lbg, ubg = tr.bounds(problem)
+    if margins.size:
+        extra = np.repeat(
+            (np.array([ob.clearance for ob in problem.obstacles]) + margins) ** 2, tr.n_points
+        )
+        lbg = np.concatenate([lbg[: tr.n_dyn], extra])
+    w0 = tr.initial_guess(breaks, states_fn, controls_fn)
+    outcome = solve_nlp(key, settings, w0, tr.parameters(problem, breaks), (lbx, ubx, lbg, ubg))
+    return key, outcome, tr.trajectory(outcome.w, breaks)
+
+
+def _refine(breaks: FloatArray, times: list[float], window: float, split: int) -> FloatArray:
+    """Split every interval that intersects [t - window, t + window] for any t in times."""
+    h = np.diff(breaks)
+    hit = np.zeros(h.size, dtype=bool)
+    for t in times:
+        hit |= (breaks[1:] >= t - window) & (breaks[:-1] <= t + window)
+    pieces = [breaks[:1]]
+    for k in range(h.size):
+        m = split if hit[k] else 1
+        pieces.append(breaks[k] + h[k] * np.arange(1, m + 1) / m)
+    return np.concatenate(pieces)
+
+
+def _status_of_failures(outcomes: list[NlpOutcome]) -> str:
+    statuses = {o.return_status for o in outcomes}
+    if statuses and statuses <= INFEASIBLE:
+        return "infeasible"
+    if statuses & TIME_LIMIT:
+        return "time_limit"
+    return "not_converged"
+
+
+def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
+    """Plan by collocation with multi-start; verify; refine where verification fails."""
+    t_start = time.perf_counter()
+    T = problem.horizon
+
+    def remaining() -> float:
+        return options.max_wall_time - (time.perf_counter() - t_start)
+
+    def settings() -> IpoptSettings:
+        # IPOPT solvers are cached per option set: round the budget so they are reused.
+        budget = max(1.0, math.ceil(remaining()))
+        return IpoptSettings(max_wall_time=float(budget))
+
+    breaks = np.linspace(0.0, T, options.nodes + 1)
+    no_margin = np.zeros(len(problem.obstacles))
+    starts = initial_guesses(problem, options.max_starts)
+
+    def zero_controls(t: FloatArray) -> FloatArray:
+        return np.zeros((3, np.size(t)))
+
+    candidates: list[_Candidate] = []
+    failures: list[NlpOutcome] = []
+    attempts: list[dict[str, Any]] = []
+    timed_out = False
+    for guess in starts:
+        if remaining() <= 0:
+            timed_out = True
+            break
+
+        def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
+            return g.states(problem, t)
+
+        key, outcome, traj = _solve_on_mesh(
+            problem, options.scheme, breaks, guess_states, zero_controls, no_margin, settings()
+        )
+        attempts.append(
+            {
+                "guess": guess.label,
+                "status": outcome.return_status,
+                "objective": outcome.objective,
+                "iterations": outcome.iterations,
+                "wall_time": outcome.wall_time,
+            }
+        )
+        if outcome.converged:
+            candidates.append(_Candidate(guess.label, outcome, key, breaks, traj, no_margin))
+        else:
+            failures.append(outcome)
+
+    candidates.sort(key=lambda c: c.outcome.objective)
+    distinct = _distinct_objectives([c.outcome.objective for c in candidates])
+    solver: dict[str, Any] = {
+        "backend": "ipopt",
+        "linear_solver": "mumps",
+        "scheme": options.scheme,
+        "starts_tried": len(attempts),
+        "starts_converged": len(candidates),
+        "distinct_local_optima": distinct,
+        "starts": attempts,
+    }
+    warnings: list[str] = []
+
+    if not candidates:
+        status = "time_limit" if timed_out and not failures else _status_of_failures(failures)
+        # report the least-infeasible iterate, clearly not optimal
+        best = min(failures, key=lambda o: o.constraint_violation) if failures else None
+        if best is None:
+            raise RuntimeError("no initial guess could be tried within max_wall_time")
+        key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+        traj = transcription(key).trajectory(best.w, breaks)
+        return _finish(
+            problem,
+            options,
+            status,
+            f"no start converged (IPOPT: {best.return_status}); the iterate shown violates "
+            f"constraints by up to {best.constraint_violation:.3g}",
+            traj,
+            breaks,
+            solver,
+            warnings,
+            t_start,
+            best,
+        )
+
+    # verify the best candidate; refine and re-solve where the check fails
+    current = candidates[0]
+    refinements = 0
+    history: list[dict[str, Any]] = []
+    while True:
+        reports = [check_clearance(current.trajectory.states, ob) for ob in problem.obstacles]
+        violated = [r for r in reports if not r.satisfied]
+        history.append(
+            {
+                "intervals": int(current.breaks.size - 1),
+                "objective": current.outcome.objective,
+                "worst_shortfall": max(
+                    (r.required - r.min_distance for r in violated), default=0.0
+                ),
+            }
+        )
+        if not violated or refinements >= options.max_refinements or remaining() <= 0:
+            break
+        refinements += 1
+        # First refine the mesh only (the dip between constraint points shrinks with the
+        # spacing squared); from the second round on also back the constraint off by the
+        # shortfall that is left.
+        margins = current.margins.copy()
+        if refinements > 1:
+            for i, r in enumerate(reports):
+                if not r.satisfied:
+                    margins[i] += 1.2 * max(r.required - r.min_distance, 1e-7 * r.required)
+        spacing = float(np.max(np.diff(current.breaks)))
+        new_breaks = _refine(current.breaks, [r.at_time for r in violated], 2 * spacing, 4)
+        prev = current.trajectory
+        key, outcome, traj = _solve_on_mesh(
+            problem, options.scheme, new_breaks, prev.states, prev.controls, margins, settings()
+        )
+        if not outcome.converged:
+            warnings.append(
+                f"re-solve after mesh refinement {refinements} did not converge "
+                f"(IPOPT: {outcome.return_status})"
+            )
+            break
+        current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins)
+
+    solver["mesh_refinements"] = refinements
+    solver["refinement_history"] = history
+    solver["clearance_margins"] = {
+        ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
+    }
+    solver["chosen_start"] = current.guess
+    return _finish(
+        problem,
+        options,
+        "optimal",
+        "",
+        current.trajectory,
+        current.breaks,
+        solver,
+        warnings,
+        t_start,
+        current.outcome,
+    )
+
+
+def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:
+    distinct: list[float] = []
+    for v in sorted(values):
+        if not distinct or abs(v - distinct[-1]) > rtol * max(1.0, abs(v)):
+            distinct.append(v)
+    return len(distinct)
+
+
+def _finish(
+    problem: Problem,
+    options: PlanOptions,
+    status: str,
+    message: str,
+    traj: Trajectory,
+    breaks: FloatArray,
+    solver: dict[str, Any],
+    warnings: list[str],
+    t_start: float,
+    outcome: NlpOutcome,
+) -> PlanResult:
+    t_verify = time.perf_counter()
+    reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
+    samples = np.linspace(0.0, problem.horizon, options.samples)
+    check_times = np.unique(np.concatenate([samples, breaks]))
+    resim = resimulate(problem, traj.states, traj.controls, check_times)
+    figures = energy(traj.states, traj.controls)
+    verify_time = time.perf_counter() - t_verify
+    start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
+    goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
+    limit_excess = _limit_excess(problem, traj, breaks)
+    problems: list[str] = []
+    if status == "optimal":
+        for r in reports:
+            if not r.satisfied:
+                problems.append(
+                    f"obstacle {r.name!r}: distance {r.min_distance:.6g} m "
+                    f"at t = {r.at_time:.4g} s "
+                    f"is short of the clearance {r.required:g} m by "
+                    f"{r.required - r.min_distance:.3g} m"
+                )
+        if not (resim.max_position_gap <= options.dynamics_tolerance):
+            problems.append(
+                f"re-simulated controls drift {resim.max_position_gap:.3g} m from the plan "
+                f"(tolerance {options.dynamics_tolerance:g} m)"
+            )
+        if max(start_err, goal_err) > 1e-6:
+            problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
+        if problems:
+            status = "not_converged"
+            message = "the plan failed verification: " + "; ".join(problems)
+        else:
+            message = (
+                f"locally optimal plan verified: clearance holds in continuous time, "
+                f"re-simulated controls stay within {resim.max_position_gap:.2g} m"
+            )
+    if limit_excess > 0.0:
+        warnings.append(
+            f"the control interpolant exceeds a limit by up to {100 * limit_excess:.3g} % between "
+            "collocation points (the limits hold at every collocation point)"
+        )
+    solver.update(
+        {
+            "status_ipopt": outcome.return_status,
+            "iterations": outcome.iterations,
+            "nlp_objective": outcome.objective,
+            "constraint_violation": outcome.constraint_violation,
+            "intervals": int(breaks.size - 1),
+            "mesh": breaks.tolist() if breaks.size <= 2001 else None,
+            "boundary_error": max(start_err, goal_err),
+            "dynamics_max_position_gap": resim.max_position_gap,
+            "dynamics_max_heading_gap": resim.max_heading_gap,
+            "dynamics_max_velocity_gap": resim.max_velocity_gap,
+            "dynamics_final_state_error": resim.final_state_error,
+            "integrator": resim.integrator,
+            "control_limit_excess": limit_excess,
+            "verify_time": verify_time,
+            "solve_time": t_verify - t_start,
+            "total_time": time.perf_counter() - t_start,
+        }
+    )
+    return PlanResult(status, message, traj, figures, reports, resim, solver, warnings)
+
+
+def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> float:
+    """Largest relative excess of the control interpolant over a limit, 0 when within."""
+    _, hi = problem.input_bounds()
+    bounded = np.isfinite(hi)
+    if not np.any(bounded):
+        return 0.0
+    dense = traj.controls(np.linspace(breaks[0], breaks[-1], 20 * (breaks.size - 1) + 1))
+    rel = np.abs(dense[bounded]) / hi[bounded, None] - 1.0
+    worst = float(np.max(rel))
+    return worst if worst > 1e-6 else 0.0

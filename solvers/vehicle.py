@@ -1,0 +1,120 @@
+"""The vehicle model: a planar 3-DOF holonomic underwater vehicle in Fossen's notation.
+
+This module is the one source of truth for the dynamics. Collocation, the indirect BVP, the
+tracking simulator and the verification all call :func:`dynamics` (or the parts it is built
+from); nothing else writes the equations again.
+
+State ``x = [x, y, psi, u, v, r]`` (earth-frame pose eta, body-frame velocity nu) and input
+``tau = [X, Y, Z]`` (surge force N, sway force N, yaw moment N m). The model is the paper's
+eq. (1),
+
+    M nu_dot + C(nu) nu + D(nu) nu = tau                                      (1)
+    eta_dot = J(psi) nu                                                       (9)
+
+with, in the general form of the HTTP contract,
+
+    M     = diag(m11, m22, m33)                                               (5)
+    C(nu) = [[0, -ca r, -cb v], [ca r, 0, cc u], [cb v, -cc u, 0]]            (6)
+    D(nu) = diag(d1 + q1|u|, d2 + q2|v|, d3 + q3|r|)                          (7)
+    J(psi) = [[cos psi, -sin psi, 0], [sin psi, cos psi, 0], [0, 0, 1]]
+
+NEROV (Fossen & Balchen) is m = (205, 265, 80), c = (185, 80, 30), d = (70, 100, 50),
+q = (100, 200, 100). Written out this gives
+
+    205 u_dot - 265 v r + (70 + 100|u|) u = X
+    265 v_dot + 215 u r + (100 + 200|v|) v = Y
+     80 r_dot +  50 u v + (50 + 100|r|) r = Z
+
+Errata resolved (BRIEF.md section 7): the sway Coriolis coefficient is 215 (= 185 + 30, from
+eq. 6), not the 210 printed in eq. (8); the signs of eq. (9)'s sway and yaw damping and of its
+50 u v term follow eqs. (1), (6), (7) as above; J(psi) is the standard rotation of eq. (9),
+not the transpose printed in eq. (2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+
+STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
+INPUT_NAMES: tuple[str, ...] = ("X", "Y", "Z")
+N_STATES = 6
+N_INPUTS = 3
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Coefficients of the 3-DOF model, eqs. (5)-(7).
+
+    Attributes
+    ----------
+    mass : (m11, m22, m33), rigid body plus added mass, kg and kg m^2; all > 0.
+    coriolis : (ca, cb, cc), the entries of C(nu) in eq. (6).
+    linear_damping : (d1, d2, d3), the constant part of D(nu).
+    quadratic_damping : (q1, q2, q3), the |velocity| part of D(nu).
+    """
+
+    mass: tuple[float, float, float]
+    coriolis: tuple[float, float, float]
+    linear_damping: tuple[float, float, float]
+    quadratic_damping: tuple[float, float, float]
+
+
+NEROV = VehicleParams(
+    mass=(205.0, 265.0, 80.0),
+    coriolis=(185.0, 80.0, 30.0),
+    linear_damping=(70.0, 100.0, 50.0),
+    quadratic_damping=(100.0, 200.0, 100.0),
+)
+
+
+def mass_matrix(p: VehicleParams) -> ca.DM:
+    """M of eq. (5), shape (3, 3)."""
+    return ca.diag(ca.DM(list(p.mass)))
+
+
+def coriolis_matrix(p: VehicleParams, nu: ca.SX) -> ca.SX:
+    """C(nu) of eq. (6), shape (3, 3); skew-symmetric."""
+    u, v, r = nu[0], nu[1], nu[2]
+    c_a, c_b, c_c = p.coriolis
+    return ca.vertcat(
+        ca.horzcat(0, -c_a * r, -c_b * v),
+        ca.horzcat(c_a * r, 0, c_c * u),
+        ca.horzcat(c_b * v, -c_c * u, 0),
+    )
+
+
+def damping_matrix(p: VehicleParams, nu: ca.SX) -> ca.SX:
+    """D(nu) of eq. (7), shape (3, 3); diagonal."""
+    d, q = p.linear_damping, p.quadratic_damping
+    return ca.diag(ca.vertcat(*[d[i] + q[i] * ca.fabs(nu[i]) for i in range(3)]))
+
+
+def rotation(psi: ca.SX) -> ca.SX:
+    """J(psi) of eq. (9), shape (3, 3): eta_dot = J(psi) nu."""
+    c, s = ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+@lru_cache(maxsize=32)
+def dynamics(p: VehicleParams = NEROV) -> ca.Function:
+    """The state equation x_dot = f(x, tau) as a CasADi Function, built once per vehicle.
+
+    Parameters
+    ----------
+    p : the vehicle's coefficients (hashable, so the Function is cached per vehicle).
+
+    Returns
+    -------
+    Function ``f(x[6], tau[3]) -> x_dot[6]``, SX inside, so it expands in NLPs and can be
+    differentiated symbolically (the costate equations of the indirect method) and mapped.
+    """
+    x = ca.SX.sym("x", N_STATES)
+    tau = ca.SX.sym("tau", N_INPUTS)
+    eta, nu = x[0:3], x[3:6]
+    m = ca.DM(list(p.mass))
+    nu_dot = (tau - coriolis_matrix(p, nu) @ nu - damping_matrix(p, nu) @ nu) / m
+    eta_dot = rotation(eta[2]) @ nu
+    return ca.Function("f", [x, tau], [ca.vertcat(eta_dot, nu_dot)], ["x", "tau"], ["x_dot"])

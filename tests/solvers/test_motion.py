@@ -1,0 +1,655 @@
+"""Tests for :mod:`solvers.motion`: compiling motion laws safely, evaluating them, checking them.
+
+The property tests build random expression trees as data (nested tuples), render each tree to a
+law string and compare the compiled law with a reference computed by walking the same tree with
+the ``math`` module; the string itself is never run as Python.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import time
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from solvers.motion import (
+    MAX_CONSTANT,
+    MAX_DEPTH,
+    MAX_EXPONENT,
+    MAX_NODES,
+    MAX_SOURCE_LENGTH,
+    MotionLaw,
+    MotionLawError,
+    check_finite,
+    compile_law,
+    t_symbol,
+)
+
+Tree = tuple[Any, ...]
+
+# ----------------------------------------------------------------------------- tree strategies
+
+_BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
+_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "atan2", "min", "max")
+
+
+def _num(c: float) -> Tree:
+    return ("num", c)
+
+
+def _constants(bound: float) -> st.SearchStrategy[Tree]:
+    return st.one_of(
+        st.integers(-int(bound), int(bound)).map(float),
+        st.floats(-bound, bound, allow_nan=False).map(lambda c: round(c, 3)),
+    ).map(_num)
+
+
+def _leaves(bound: float) -> st.SearchStrategy[Tree]:
+    t = st.just(("t",))
+    return st.one_of(t, t, _constants(bound), st.just(("pi",)))
+
+
+def _call(name: str) -> Callable[[Any], Tree]:
+    def build(args: Any) -> Tree:
+        return (name, *args) if isinstance(args, list) else (name, args)
+
+    return build
+
+
+def _safe_extend(smooth: bool) -> Callable[[st.SearchStrategy[Tree]], st.SearchStrategy[Tree]]:
+    """Operations restricted to domains where the result is finite for every t."""
+
+    def extend(sub: st.SearchStrategy[Tree]) -> st.SearchStrategy[Tree]:
+        # positive: bounded away from zero, so log, sqrt, division and negative powers are safe
+        positive = st.one_of(
+            sub.map(lambda x: ("add", _num(1.0), ("pow", x, 2))),
+            sub.map(lambda x: ("exp", ("sin", x))),
+            st.floats(0.5, 3.0).map(lambda c: _num(round(c, 3))),
+        )
+        # bounded: in [-pi/2, pi/2], so exp stays small and tan finite (|sin|, |cos| <= 1)
+        unit = st.one_of(sub.map(_call("sin")), sub.map(_call("cos")))
+        bounded = st.one_of(unit, st.tuples(sub, positive).map(lambda p: ("atan2", *p)))
+        options = [
+            sub.map(lambda x: ("neg", x)),
+            st.tuples(st.sampled_from(["add", "sub", "mul"]), sub, sub),
+            st.tuples(st.just("div"), sub, positive),
+            st.tuples(st.just("pow"), sub, st.integers(0, 3)),
+            st.tuples(st.just("pow"), positive, st.sampled_from([-2, -1, 0.5, 1.5])),
+            sub.map(_call("sin")),
+            sub.map(_call("cos")),
+            unit.map(_call("tan")),
+            bounded.map(_call("exp")),
+            positive.map(_call("log")),
+            positive.map(_call("sqrt")),
+        ]
+        if not smooth:
+            options += [
+                sub.map(_call("abs")),
+                st.lists(sub, min_size=2, max_size=3).map(_call("min")),
+                st.lists(sub, min_size=2, max_size=3).map(_call("max")),
+            ]
+        return st.one_of(options)
+
+    return extend
+
+
+def _wild_extend(sub: st.SearchStrategy[Tree]) -> st.SearchStrategy[Tree]:
+    """Every operation on any argument: NaN and inf happen (log of negatives, 1/0, ...)."""
+    return st.one_of(
+        sub.map(lambda x: ("neg", x)),
+        st.tuples(st.sampled_from(sorted(_BINARY)), sub, sub),
+        st.tuples(st.just("pow"), sub, st.sampled_from([-2, -1, 0, 1, 2, 3, 0.5, 1.5])),
+        st.tuples(st.sampled_from(_FUNCTIONS[:7]), sub),
+        st.tuples(st.just("atan2"), sub, sub),
+        st.tuples(st.sampled_from(["min", "max"]), sub, sub),
+        st.tuples(st.sampled_from(["min", "max"]), sub, sub, sub),
+    )
+
+
+SAFE_TREES = st.recursive(_leaves(3.0), _safe_extend(smooth=False), max_leaves=12)
+SMOOTH_TREES = st.recursive(_leaves(3.0), _safe_extend(smooth=True), max_leaves=8)
+WILD_TREES = st.recursive(_leaves(10.0), _wild_extend, max_leaves=12)
+TIMES = st.lists(st.floats(0.0, 3.0, allow_nan=False), min_size=1, max_size=8)
+
+
+def render(tree: Tree) -> str:
+    """The law text for a tree, fully parenthesised."""
+    op = tree[0]
+    if op == "t":
+        return "t"
+    if op == "pi":
+        return "pi"
+    if op == "num":
+        c = tree[1]
+        return f"({c!r})" if math.copysign(1.0, c) < 0 else repr(c)
+    if op == "neg":
+        return f"(-{render(tree[1])})"
+    if op in _BINARY:
+        return f"({render(tree[1])} {_BINARY[op]} {render(tree[2])})"
+    if op == "pow":
+        return f"({render(tree[1])})**({tree[2]!r})"
+    return f"{op}({', '.join(render(arg) for arg in tree[1:])})"
+
+
+def reference(tree: Tree, t: float) -> tuple[float, float]:
+    """Value of the tree at t with ``math``, and the largest magnitude met on the way.
+
+    Raises ValueError/OverflowError/ZeroDivisionError where ``math`` does (wild trees).
+    """
+    op = tree[0]
+    if op == "t":
+        return t, abs(t)
+    if op == "pi":
+        return math.pi, math.pi
+    if op == "num":
+        return float(tree[1]), abs(tree[1])
+    if op == "pow":
+        base, scale = reference(tree[1], t)
+        value = math.pow(base, tree[2])
+        return value, max(scale, abs(value))
+    results = [reference(arg, t) for arg in tree[1:]]
+    args = [r[0] for r in results]
+    scale = max(r[1] for r in results)
+    functions: dict[str, Callable[..., float]] = {
+        "neg": lambda x: -x,
+        "add": lambda x, y: x + y,
+        "sub": lambda x, y: x - y,
+        "mul": lambda x, y: x * y,
+        "div": lambda x, y: x / y,
+        "sin": math.sin,
+        "cos": math.cos,
+        "tan": math.tan,
+        "exp": math.exp,
+        "log": math.log,
+        "sqrt": math.sqrt,
+        "abs": math.fabs,
+        "atan2": math.atan2,
+        "min": min,
+        "max": max,
+    }
+    value = float(functions[op](*args))
+    return value, max(scale, abs(value))
+
+
+def compile_tree(tree: Tree) -> MotionLaw:
+    """Compile a generated tree; trees beyond the size bounds are discarded, not failures."""
+    source = render(tree)
+    assume(len(source) <= MAX_SOURCE_LENGTH)
+    try:
+        return compile_law(source)
+    except MotionLawError as exc:
+        assume("too complex" not in exc.message and "nested too deeply" not in exc.message)
+        raise
+
+
+def finite_reference(tree: Tree, t: float) -> tuple[float, float] | None:
+    try:
+        value, scale = reference(tree, t)
+    except (OverflowError, ValueError, ZeroDivisionError):
+        return None
+    if not math.isfinite(value) or scale > 1e8:
+        return None
+    return value, scale
+
+
+# ----------------------------------------------------------------------------- property tests
+
+PROPERTY = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@PROPERTY
+@given(tree=SAFE_TREES, times=TIMES)
+def test_random_trees_match_math_reference(tree: Tree, times: list[float]) -> None:
+    refs = [finite_reference(tree, t) for t in times]
+    assume(all(r is not None for r in refs))
+    law = compile_tree(tree)
+    got = law.evaluate(np.array(times))
+    assert got.shape == (len(times),)
+    for t, g, r in zip(times, got, refs, strict=True):
+        assert r is not None
+        value, scale = r
+        assert abs(g - value) <= 1e-9 * (1.0 + scale), (render(tree), t, g, value)
+
+
+def _central(f: Callable[[float], float], t: float, h: float) -> float:
+    return (f(t + h) - f(t - h)) / (2.0 * h)
+
+
+@PROPERTY
+@given(tree=SMOOTH_TREES, times=TIMES)
+def test_random_trees_derivatives_match_finite_differences(tree: Tree, times: list[float]) -> None:
+    def value(t: float) -> float:
+        return reference(tree, t)[0]
+
+    refs = [finite_reference(tree, t) for t in times]
+    assume(all(r is not None and r[1] < 1e4 for r in refs))
+    law = compile_tree(tree)
+    first = law.evaluate(np.array(times), 1)
+    second = law.evaluate(np.array(times), 2)
+
+    def slope(t: float) -> float:
+        return float(law.evaluate(np.array([t]), 1)[0])
+
+    compared = 0
+    for t, d1, d2 in zip(times, first, second, strict=True):
+        try:
+            fd, fd_half = _central(value, t, 1e-5), _central(value, t, 5e-6)
+        except (OverflowError, ValueError, ZeroDivisionError):
+            continue
+        # Well conditioned here when two step sizes agree; then the estimate is reliable.
+        if abs(fd - fd_half) > 1e-7 * (1.0 + abs(fd)):
+            continue
+        compared += 1
+        assert abs(d1 - fd_half) <= 1e-5 * (1.0 + abs(fd_half)), (render(tree), t, d1, fd_half)
+        fd2, fd2_half = _central(slope, t, 1e-5), _central(slope, t, 5e-6)
+        if abs(fd2 - fd2_half) <= 1e-6 * (1.0 + abs(fd2)):
+            assert abs(d2 - fd2_half) <= 1e-4 * (1.0 + abs(fd2_half)), (render(tree), t)
+    assume(compared > 0)
+
+
+@PROPERTY
+@given(tree=WILD_TREES, times=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40))
+def test_numpy_evaluation_matches_casadi(tree: Tree, times: list[float]) -> None:
+    """The vectorised numpy path gives CasADi's numbers, NaN and inf included."""
+    source = render(tree)
+    assume(len(source) <= MAX_SOURCE_LENGTH)
+    try:
+        law = compile_law(source)
+    except MotionLawError:
+        assume(False)  # too large, or a constant that is not finite: covered elsewhere
+        raise
+    x = np.repeat(np.array(times), 1 + 50 // len(times))  # > the small-input threshold
+    for order in (0, 1, 2):
+        fast = law.evaluate(x, order)
+        reference_values = law._evaluate_casadi(x, order)
+        assert (np.isnan(fast) == np.isnan(reference_values)).all(), source
+        assert (np.isposinf(fast) == np.isposinf(reference_values)).all(), source
+        finite = np.isfinite(reference_values)
+        if finite.any():
+            scale = 1.0 + float(np.max(np.abs(reference_values[finite])))
+            err = np.abs(fast[finite] - reference_values[finite])
+            assert float(np.max(err)) <= 1e-9 * scale, source
+
+
+# ----------------------------------------------------------------------------- known values
+
+
+@pytest.mark.parametrize(
+    ("source", "t", "expected"),
+    [
+        ("2.1*t", 2.5, 5.25),
+        ("11 - 2.1*t", 2.0, 6.8),
+        ("7 - 2*t**2", 1.5, 2.5),
+        ("8 + 2*cos(60*t)", 0.3, 8 + 2 * math.cos(18.0)),
+        ("6*sin(100*t)", 0.01, 6 * math.sin(1.0)),
+        ("atan2(1, t)", 2.0, math.atan2(1.0, 2.0)),
+        ("max(t, 2, 1)", 0.5, 2.0),
+        ("max(t, 2, 1)", 3.0, 3.0),
+        ("min(t, 3)", 2.0, 2.0),
+        ("min(t, 3)", 4.0, 3.0),
+        ("-t**2", 3.0, -9.0),
+        ("2**-1", 7.0, 0.5),
+        ("pi", 1.0, math.pi),
+        ("abs(t - 2)", 0.5, 1.5),
+        ("exp(-t) * log(1 + t) / sqrt(t + 1)", 1.0, math.exp(-1) * math.log(2) / math.sqrt(2)),
+        ("tan(t/4)", 1.0, math.tan(0.25)),
+        ("+t - -t", 1.5, 3.0),
+        ("t**0.5", 4.0, 2.0),
+        ("2**2**3", 0.0, 256.0),
+        ("(t + 1)**-2", 1.0, 0.25),
+        ("t ** (1/2)", 9.0, 3.0),
+        ("  (t\n + 1)", 1.0, 2.0),
+    ],
+)
+def test_known_values(source: str, t: float, expected: float) -> None:
+    value = compile_law(source).evaluate(np.array([t]))
+    assert value.shape == (1,)
+    assert value[0] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+def test_unary_minus_binds_looser_than_power() -> None:
+    times = np.linspace(-2, 2, 9)
+    np.testing.assert_allclose(compile_law("-t**2").evaluate(times), -(times**2))
+
+
+def test_numbers_give_constant_laws() -> None:
+    law = compile_law(6)
+    assert law.is_constant
+    assert law.source == "6"
+    np.testing.assert_array_equal(law.evaluate(np.array([0.0, 1.0, 5.0])), [6.0, 6.0, 6.0])
+    np.testing.assert_array_equal(law.evaluate(np.array([0.0, 1.0]), 1), [0.0, 0.0])
+    assert compile_law(2.5).source == "2.5"
+    assert compile_law(np.float64(2.5)).source == "2.5"
+    assert compile_law(-1e6).is_constant
+    assert compile_law("pi").is_constant
+    assert compile_law("3 + 0*t").is_constant
+    assert not compile_law("t").is_constant
+
+
+@pytest.mark.parametrize("bad", [True, False, math.nan, math.inf, -math.inf, 1e7, -1000001])
+def test_bad_numbers_are_rejected(bad: float) -> None:
+    with pytest.raises(MotionLawError):
+        compile_law(bad)
+
+
+@pytest.mark.parametrize("bad", [None, [1, 2], b"t", {"t": 1}, 1j])
+def test_non_law_types_are_rejected(bad: Any) -> None:
+    with pytest.raises(MotionLawError, match="string or a number"):
+        compile_law(bad)
+
+
+def test_derivatives_of_a_parabola() -> None:
+    law = compile_law("0.5*t**2")
+    p, p_dot, p_ddot = law.derivatives()
+    f = ca.Function("check", [t_symbol()], [p, p_dot, p_ddot])
+    for t in (-1.0, 0.0, 2.5):
+        values = [float(v) for v in f(t)]
+        assert values == pytest.approx([0.5 * t**2, t, 1.0])
+    times = np.array([-1.0, 0.0, 2.5])
+    np.testing.assert_allclose(law.evaluate(times, 1), times)
+    np.testing.assert_allclose(law.evaluate(times, 2), [1.0, 1.0, 1.0])
+
+
+def test_function_outputs_and_caching() -> None:
+    law = compile_law("8 + 2*cos(60*t)")
+    f = law.function()
+    assert f is law.function()
+    assert f.name_in() == ["t"]
+    assert f.name_out() == ["p", "p_dot", "p_ddot"]
+    p, v, a = (float(x) for x in f(0.1))
+    assert p == pytest.approx(8 + 2 * math.cos(6.0))
+    assert v == pytest.approx(-120 * math.sin(6.0))
+    assert a == pytest.approx(-7200 * math.cos(6.0))
+
+
+def test_structural_zero_derivatives_are_written() -> None:
+    # d2/dt2 of a linear law is a structural zero in CasADi; it must still come out as 0.0.
+    law = compile_law("2.1*t")
+    for n in (1, 5, 17, 3000):
+        np.testing.assert_array_equal(law.evaluate(np.linspace(0, 1, n), 2), np.zeros(n))
+        np.testing.assert_array_equal(law._evaluate_casadi(np.linspace(0, 1, n), 2), np.zeros(n))
+
+
+def test_laws_share_one_symbol_and_combine() -> None:
+    x = compile_law("11 - 2.1*t")
+    y = compile_law("6*sin(100*t)")
+    assert ca.depends_on(x.expr, t_symbol())
+    assert ca.depends_on(y.expr, t_symbol())
+    combined = ca.Function("r2", [t_symbol()], [x.expr**2 + y.expr**2])
+    t = 0.2
+    assert float(combined(t)) == pytest.approx((11 - 0.42) ** 2 + (6 * math.sin(20.0)) ** 2)
+
+
+@pytest.mark.parametrize("n", [0, 1, 16, 17, 1023, 1024, 1025, 8192, 8193, 20000])
+def test_evaluate_lengths_and_paths_agree(n: int) -> None:
+    law = compile_law("0.3*sin(3*t) + exp(-t)*atan2(t, 2) + abs(t - 1) + max(t, 0.5)**1.5")
+    times = np.linspace(-1.0, 4.0, n)
+    f = law.function()
+    for order in (0, 1, 2):
+        got = law.evaluate(times, order)
+        assert got.shape == (n,)
+        assert got.dtype == np.float64
+        expected = np.array([float(f(t)[order]) for t in times[:: max(1, n // 50)]])
+        np.testing.assert_allclose(got[:: max(1, n // 50)], expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(law._evaluate_casadi(times, order), got, rtol=1e-12, atol=1e-12)
+
+
+def test_evaluate_keeps_shape_and_accepts_lists() -> None:
+    law = compile_law("2*t")
+    grid = np.arange(12.0).reshape(3, 4)
+    np.testing.assert_array_equal(law.evaluate(grid), 2 * grid)
+    np.testing.assert_array_equal(law.evaluate(grid[:, ::2]), 2 * grid[:, ::2])
+    np.testing.assert_array_equal(law.evaluate([1.0, 2.0]), [2.0, 4.0])
+    assert law.evaluate(np.array(1.5)).shape == ()
+    assert compile_law(3).evaluate(grid).shape == (3, 4)
+
+
+@pytest.mark.parametrize("order", [-1, 3, 1.5, True])
+def test_evaluate_rejects_bad_order(order: Any) -> None:
+    with pytest.raises(ValueError, match="order"):
+        compile_law("t").evaluate(np.array([0.0]), order)
+
+
+def test_large_evaluation_is_vectorised() -> None:
+    law = compile_law("8 + 2*cos(60*t)")
+    times = np.linspace(0.0, 10.0, 100_000)
+    values = law.evaluate(times)
+    np.testing.assert_allclose(values, 8 + 2 * np.cos(60 * times), rtol=1e-13, atol=1e-13)
+
+
+def test_equality_hash_and_pickle() -> None:
+    law = compile_law("8 + 2*cos(60*t)")
+    assert law == compile_law("8 + 2*cos(60*t)")
+    assert law != compile_law("8 + 2*cos(61*t)")
+    assert len({law, compile_law("8 + 2*cos(60*t)")}) == 1
+    assert compile_law(6) == compile_law("6")
+    for clone in (pickle.loads(pickle.dumps(law)), copy.deepcopy(law)):
+        assert clone == law
+        assert ca.depends_on(clone.expr, t_symbol())
+        times = np.linspace(0, 1, 50)
+        for order in (0, 1, 2):
+            np.testing.assert_array_equal(clone.evaluate(times, order), law.evaluate(times, order))
+    assert pickle.loads(pickle.dumps(compile_law(6))).is_constant
+
+
+def test_direct_construction_is_validated() -> None:
+    other = ca.SX.sym("s")
+    with pytest.raises(MotionLawError, match="shared symbol"):
+        MotionLaw("s", other, False)
+    with pytest.raises(MotionLawError, match="is_constant"):
+        MotionLaw("t", t_symbol(), True)
+    with pytest.raises(MotionLawError, match="scalar"):
+        MotionLaw("t", ca.vertcat(t_symbol(), t_symbol()), False)
+    assert MotionLaw("2*t", 2 * t_symbol(), False).evaluate(np.array([3.0]))[0] == 6.0
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+HOSTILE = [
+    "__import__('os').system('ls')",
+    "t.__class__",
+    "().__class__.__bases__",
+    "open('x')",
+    "exec('1')",
+    "lambda: 1",
+    "[1,2][0]",
+    "t if t else 1",
+    "t < 1",
+    "t and 1",
+    "x",
+    "sin(t, t)",
+    "sin(t=1)",
+    "sin",
+    "9**9**9",
+    "t**t",
+    "2**1000",
+    "1e308*10",
+    "1e7",
+    "'abc'",
+    "True",
+    "1j",
+    "(" * 300 + "t" + ")" * 300,
+    "-" * 400 + "t",
+    "+".join(["t"] * 300),
+    "t" * 10_000,
+    "a" * 1_000_000,
+    "",
+    "   ",
+    "t\x00",
+    "f'{t}'",
+    "sin(*[t])",
+    "(lambda: t)()",
+    "abs(t)(t)",
+    "t[0]",
+    "t.real",
+    # more of the same kind
+    "(" * 199 + "-" * 40 + "t" + ")" * 199,
+    "+".join(["t"] * 240),
+    "sin(" * 40 + "t" + ")" * 40,
+    "t**(10**10)",
+    "t**(1/0)",
+    "t**((-8)**(1/3))",
+    "t**sin(1)",
+    "t % 2",
+    "t // 2",
+    "t @ t",
+    "t ^ 1",
+    "not t",
+    "~t",
+    "(t := 1)",
+    "[t for t in 'x']",
+    "{t}",
+    "(t, t)",
+    "t; t",
+    "t # comment",
+    "\uff54",  # fullwidth t, which Python would normalise to t
+    "sin(t) \u2212 1",
+    "log(0)",
+    "1/0",
+    "sqrt(-1)",
+    "1e999 - 1e999",
+    "min(t)",
+    "atan2(t)",
+    "pi(2)",
+    "t(1)",
+    "yield t",
+    "await t",
+    "sin(**{})",
+    "1_000_0000",
+    "0x1000000",
+    "t +",
+    "t \\\n + 1",
+]
+
+
+@pytest.mark.parametrize("source", HOSTILE, ids=lambda s: repr(s[:40]))
+def test_hostile_input_is_rejected_quickly(source: str) -> None:
+    start = time.perf_counter()
+    with pytest.raises(MotionLawError) as info:
+        compile_law(source)
+    elapsed = time.perf_counter() - start
+    assert elapsed < 0.1, f"{elapsed:.3f} s"
+    error = info.value
+    assert isinstance(error, ValueError)
+    assert error.message
+    assert str(error) == error.message
+    assert error.column is None or 1 <= error.column <= len(source) + 1
+
+
+@pytest.mark.parametrize(
+    ("source", "column", "fragment"),
+    [
+        ("t + x", 5, "name 'x' is not allowed at column 5"),
+        ("sin(t) + open(1)", 10, "'open'"),
+        ("sin(t=1)", 5, "keyword"),
+        ("t % 2", 3, "'%'"),
+        ("(t) // 2", 5, "'//'"),
+        ("t + * 2", 5, "syntax error"),
+        ("2*t**t", 6, "exponent"),
+        ("t**1000", 4, "exponent"),
+        ("9**9**9", 4, "9**9"),
+        ("t + 1e7", 5, "too large"),
+        ("  t.real", 3, "attribute"),
+        ("t\x00", 2, "null byte"),
+        ("t + \u00e9", 5, "ASCII"),
+        ("sin(t, t)", 1, "exactly 1 argument"),
+        ("-" * 40 + "t", MAX_DEPTH + 1, "nested too deeply"),
+    ],
+)
+def test_error_messages_say_what_and_where(source: str, column: int, fragment: str) -> None:
+    with pytest.raises(MotionLawError) as info:
+        compile_law(source)
+    assert info.value.column == column
+    assert fragment in info.value.message
+
+
+def test_allowed_names_are_listed_in_the_message() -> None:
+    with pytest.raises(MotionLawError) as info:
+        compile_law("x")
+    assert "use t, pi, numbers and sin cos tan exp log sqrt abs atan2 min max" in str(info.value)
+
+
+def test_bounds_are_inclusive() -> None:
+    assert compile_law(repr(MAX_CONSTANT)).evaluate(np.array([0.0]))[0] == MAX_CONSTANT
+    compile_law(f"t**{MAX_EXPONENT:g}")
+    compile_law(f"t**-{MAX_EXPONENT:g}")
+    with pytest.raises(MotionLawError):
+        compile_law(f"t**{MAX_EXPONENT + 0.5:g}")
+    compile_law("-" * (MAX_DEPTH - 1) + "t")
+    with pytest.raises(MotionLawError, match="nested too deeply"):
+        compile_law("-" * MAX_DEPTH + "t")
+    half = (MAX_NODES + 1) // 2
+    compile_law("+".join(["t"] * half))  # half names and half - 1 additions
+    with pytest.raises(MotionLawError, match="too complex"):
+        compile_law("+".join(["t"] * (half + 1)))
+    compile_law("t" + " " * (MAX_SOURCE_LENGTH - 1))
+    with pytest.raises(MotionLawError, match="characters long"):
+        compile_law("t" + " " * MAX_SOURCE_LENGTH)
+
+
+def test_long_chains_count_as_one_level() -> None:
+    fourier = " + ".join(f"sin({k}*t)" for k in range(1, 34))
+    assert len(fourier) <= MAX_SOURCE_LENGTH
+    law = compile_law(fourier)
+    expected = sum(math.sin(k * 0.7) for k in range(1, 34))
+    assert law.evaluate(np.array([0.7]))[0] == pytest.approx(expected, rel=1e-12)
+    compile_law("*".join(["t"] * 50) + "/" + "/".join(["2"] * 40))
+    nested = "t+(" * MAX_DEPTH + "t" + ")" * MAX_DEPTH
+    with pytest.raises(MotionLawError, match="nested too deeply"):
+        compile_law(nested)
+
+
+def test_long_law_compiles_quickly() -> None:
+    terms = [f"{0.1 + i / 100:.4f}*sin({1 + i / 10:.3f}*t + {i / 7:.4f})" for i in range(16)]
+    source = " + ".join(terms)
+    assert 450 < len(source) <= MAX_SOURCE_LENGTH
+    law = compile_law(source)
+    assert law.evaluate(np.array([0.0]))[0] == pytest.approx(
+        sum((0.1 + i / 100) * math.sin(i / 7) for i in range(16)), rel=1e-3
+    )
+
+
+# ----------------------------------------------------------------------------- check_finite
+
+
+def test_check_finite_log_of_negative_names_the_time() -> None:
+    with pytest.raises(MotionLawError, match=r"not finite at t = 0 s \(log of a negative"):
+        check_finite(compile_law("log(t - 5)"), 10.0)
+
+
+def test_check_finite_sqrt_has_infinite_velocity_at_zero() -> None:
+    with pytest.raises(MotionLawError, match=r"first derivative .* at t = 0 s") as info:
+        check_finite(compile_law("sqrt(t)"), 10.0)
+    assert "sqrt" in info.value.message
+    check_finite(compile_law("sqrt(t + 1)"), 10.0)
+
+
+def test_check_finite_accepts_exp_and_rejects_overflow() -> None:
+    check_finite(compile_law("exp(t)"), 10.0)
+    with pytest.raises(MotionLawError, match="overflow") as info:
+        check_finite(compile_law("exp(100*t)"), 10.0)
+    assert "t = 7.1 s" in info.value.message
+
+
+def test_check_finite_other_cases() -> None:
+    with pytest.raises(MotionLawError, match="division by zero"):
+        check_finite(compile_law("1/(t - 2)"), 10.0)
+    with pytest.raises(MotionLawError, match="second derivative"):
+        check_finite(compile_law("t**1.5"), 1.0)
+    for law in ("2.1*t", "8 + 2*cos(60*t)", "7 - 2*t**2", "6", "abs(t - 1)", "min(t, 3)"):
+        check_finite(compile_law(law), 10.0)
+    check_finite(compile_law(6), 0.0)
+
+
+@pytest.mark.parametrize(("horizon", "samples"), [(-1.0, 10), (math.inf, 10), (1.0, 1)])
+def test_check_finite_rejects_bad_arguments(horizon: float, samples: int) -> None:
+    with pytest.raises(ValueError):
+        check_finite(compile_law("t"), horizon, samples)
