@@ -29,6 +29,14 @@ deep tree cannot exhaust the Python stack). Errors of Python's own parser on hos
 :class:`MotionLawError` as well. Only printable ASCII (plus tab and line breaks, which count as
 spaces) is accepted: that keeps columns in messages exact and rules out look-alike Unicode
 identifiers that Python would silently normalise to ``t`` or ``sin``.
+
+Evaluation
+----------
+Derivatives are CasADi's (``ca.jacobian``), so they are exact, and :meth:`MotionLaw.function`
+can be embedded in an NLP. :meth:`MotionLaw.evaluate` runs the CasADi instruction list of the
+law (or of a derivative) with numpy ufuncs over blocks of samples: the same IEEE operations,
+vectorised; anything it does not translate is evaluated by a mapped CasADi function instead.
+A law pickles as serialized SX and is re-bound to the receiving process's shared symbol.
 """
 
 from __future__ import annotations
@@ -137,7 +145,8 @@ class MotionLawError(ValueError):
     message : str
         What is wrong and where, in words.
     column : int or None
-        1-based column in the law text of the offending construct, when known.
+        1-based column (character index + 1) in the law text of the offending construct, when
+        known; a line break counts as one character.
     """
 
     def __init__(self, message: str, column: int | None = None) -> None:

@@ -192,6 +192,17 @@ def _refine(breaks: FloatArray, times: list[float], window: float, split: int) -
     return np.concatenate(pieces)
 
 
+def _refine_where(old: FloatArray, breaks: FloatArray, local_errors: FloatArray) -> FloatArray:
+    """Halve the intervals of ``old`` whose local error is within 10x of the largest; merge
+    the new points into ``breaks`` (which may already be refined elsewhere)."""
+    worst = float(np.max(local_errors))
+    hit = local_errors >= 0.1 * worst
+    mids = 0.5 * (old[:-1] + old[1:])[hit]
+    merged = np.unique(np.concatenate([breaks, mids]))
+    keep = np.concatenate([[True], np.diff(merged) > 1e-9 * (merged[-1] - merged[0])])
+    return merged[keep]
+
+
 def _status_of_failures(outcomes: list[NlpOutcome]) -> str:
     statuses = {o.return_status for o in outcomes}
     if statuses and statuses <= INFEASIBLE:
@@ -285,13 +296,18 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             best,
         )
 
-    # verify the best candidate; refine and re-solve where the check fails
+    # verify the best candidate; refine and re-solve where a check fails
     current = candidates[0]
     refinements = 0
     history: list[dict[str, Any]] = []
+    check_times = np.linspace(0.0, T, options.samples)
     while True:
         reports = [check_clearance(current.trajectory.states, ob) for ob in problem.obstacles]
         violated = [r for r in reports if not r.satisfied]
+        resim = resimulate(
+            problem, current.trajectory.states, current.trajectory.controls, check_times
+        )
+        drift = not (resim.max_position_gap <= options.dynamics_tolerance)
         history.append(
             {
                 "intervals": int(current.breaks.size - 1),
@@ -299,21 +315,27 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
                 "worst_shortfall": max(
                     (r.required - r.min_distance for r in violated), default=0.0
                 ),
+                "dynamics_max_position_gap": resim.max_position_gap,
             }
         )
-        if not violated or refinements >= options.max_refinements or remaining() <= 0:
+        if not (violated or drift) or refinements >= options.max_refinements or remaining() <= 0:
             break
         refinements += 1
-        # First refine the mesh only (the dip between constraint points shrinks with the
-        # spacing squared); from the second round on also back the constraint off by the
-        # shortfall that is left.
+        # Clearance: refine the mesh around the violation (the dip between constraint points
+        # shrinks with the spacing squared); from the second round on also back the constraint
+        # off by the shortfall that is left. Dynamics: split the intervals whose local
+        # integration error is largest.
         margins = current.margins.copy()
         if refinements > 1:
             for i, r in enumerate(reports):
                 if not r.satisfied:
                     margins[i] += 1.2 * max(r.required - r.min_distance, 1e-7 * r.required)
-        spacing = float(np.max(np.diff(current.breaks)))
-        new_breaks = _refine(current.breaks, [r.at_time for r in violated], 2 * spacing, 4)
+        new_breaks = current.breaks
+        if violated:
+            spacing = float(np.max(np.diff(new_breaks)))
+            new_breaks = _refine(new_breaks, [r.at_time for r in violated], 2 * spacing, 4)
+        if drift:
+            new_breaks = _refine_where(current.breaks, new_breaks, resim.local_position_errors)
         prev = current.trajectory
         key, outcome, traj = _solve_on_mesh(
             problem, options.scheme, new_breaks, prev.states, prev.controls, margins, settings()

@@ -156,6 +156,8 @@ class ResimulationReport:
     max_velocity_gap : max |nu_sim - nu_plan| (m/s or rad/s, largest component).
     final_state_error : |x_sim(T) - goal| (largest component).
     integrator : which integrator and tolerances.
+    local_position_errors : shape (N,), per mesh interval, |(x, y)| gap at the interval's end
+        when integrating from the plan's own state at its start (where to refine the mesh).
     """
 
     max_position_gap: float
@@ -163,6 +165,7 @@ class ResimulationReport:
     max_velocity_gap: float
     final_state_error: float
     integrator: str
+    local_position_errors: FloatArray
 
 
 def resimulate(
@@ -193,6 +196,8 @@ def resimulate(
     x = problem.start_array.copy()
     sim_t: list[FloatArray] = []
     sim_x: list[FloatArray] = []
+    local = np.zeros(breaks.size - 1)
+    plan_at_breaks = states(breaks)
     for k in range(breaks.size - 1):
         t0, t1 = float(breaks[k]), float(breaks[k + 1])
         h = t1 - t0
@@ -215,9 +220,13 @@ def resimulate(
         sol = solve_ivp(
             rhs, (t0, t1), x, method="DOP853", t_eval=t_eval_all[lo:hi], rtol=rtol, atol=atol
         )
-        if not sol.success:
+        own = solve_ivp(rhs, (t0, t1), plan_at_breaks[:, k], method="DOP853", rtol=rtol, atol=atol)
+        if not (sol.success and own.success):
             nan = math.nan
-            return ResimulationReport(nan, nan, nan, nan, f"DOP853 failed: {sol.message}")
+            return ResimulationReport(
+                nan, nan, nan, nan, f"DOP853 failed: {sol.message}", np.full(local.size, nan)
+            )
+        local[k] = float(np.hypot(*(own.y[:2, -1] - plan_at_breaks[:2, k + 1])))
         sim_t.append(sol.t)
         sim_x.append(sol.y)
         x = sol.y[:, -1].copy()  # t_eval holds every mesh time, so this is x(t1)
@@ -231,4 +240,5 @@ def resimulate(
         max_velocity_gap=float(np.max(np.abs(gap[3:6]))),
         final_state_error=float(np.max(np.abs(x - problem.goal_array))),
         integrator=f"scipy DOP853 rtol={rtol:g} atol={atol:g}, per mesh interval",
+        local_position_errors=local,
     )

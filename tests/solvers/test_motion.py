@@ -20,6 +20,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from solvers import motion
 from solvers.motion import (
     MAX_CONSTANT,
     MAX_DEPTH,
@@ -38,7 +39,6 @@ Tree = tuple[Any, ...]
 # ----------------------------------------------------------------------------- tree strategies
 
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
-_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "atan2", "min", "max")
 
 
 def _num(c: float) -> Tree:
@@ -52,71 +52,65 @@ def _constants(bound: float) -> st.SearchStrategy[Tree]:
     ).map(_num)
 
 
-def _leaves(bound: float) -> st.SearchStrategy[Tree]:
-    t = st.just(("t",))
-    return st.one_of(t, t, _constants(bound), st.just(("pi",)))
+_SAFE_UNARY = ("neg", "sin", "cos", "tan", "exp", "log", "sqrt", "abs")
+_SAFE_OPS = (*_SAFE_UNARY, "add", "sub", "mul", "div", "pow", "atan2", "min", "max")
+_KINKS = ("abs", "min", "max")
 
 
-def _call(name: str) -> Callable[[Any], Tree]:
-    def build(args: Any) -> Tree:
-        return (name, *args) if isinstance(args, list) else (name, args)
+@st.composite
+def trees(draw: st.DrawFn, kind: str, depth: int = 5) -> Tree:
+    """A random expression tree.
 
-    return build
+    kind "safe": finite for every t (log, sqrt, division and negative powers only of arguments
+    >= 0.5, tan and exp only of sin/cos); "smooth": "safe" without abs/min/max kinks; "wild":
+    any operation on any argument, so NaN and inf occur.
+    """
+    bound = 10.0 if kind == "wild" else 3.0
 
+    def sub() -> Tree:
+        return draw(trees(kind, depth - 1))
 
-def _safe_extend(smooth: bool) -> Callable[[st.SearchStrategy[Tree]], st.SearchStrategy[Tree]]:
-    """Operations restricted to domains where the result is finite for every t."""
+    def positive() -> Tree:
+        if draw(st.booleans()):
+            return ("add", _num(1.0), ("pow", sub(), 2))
+        return _num(round(draw(st.floats(0.5, 3.0)), 3))
 
-    def extend(sub: st.SearchStrategy[Tree]) -> st.SearchStrategy[Tree]:
-        # positive: bounded away from zero, so log, sqrt, division and negative powers are safe
-        positive = st.one_of(
-            sub.map(lambda x: ("add", _num(1.0), ("pow", x, 2))),
-            sub.map(lambda x: ("exp", ("sin", x))),
-            st.floats(0.5, 3.0).map(lambda c: _num(round(c, 3))),
-        )
-        # bounded: in [-pi/2, pi/2], so exp stays small and tan finite (|sin|, |cos| <= 1)
-        unit = st.one_of(sub.map(_call("sin")), sub.map(_call("cos")))
-        bounded = st.one_of(unit, st.tuples(sub, positive).map(lambda p: ("atan2", *p)))
-        options = [
-            sub.map(lambda x: ("neg", x)),
-            st.tuples(st.sampled_from(["add", "sub", "mul"]), sub, sub),
-            st.tuples(st.just("div"), sub, positive),
-            st.tuples(st.just("pow"), sub, st.integers(0, 3)),
-            st.tuples(st.just("pow"), positive, st.sampled_from([-2, -1, 0.5, 1.5])),
-            sub.map(_call("sin")),
-            sub.map(_call("cos")),
-            unit.map(_call("tan")),
-            bounded.map(_call("exp")),
-            positive.map(_call("log")),
-            positive.map(_call("sqrt")),
-        ]
-        if not smooth:
-            options += [
-                sub.map(_call("abs")),
-                st.lists(sub, min_size=2, max_size=3).map(_call("min")),
-                st.lists(sub, min_size=2, max_size=3).map(_call("max")),
-            ]
-        return st.one_of(options)
+    def unit() -> Tree:
+        return (draw(st.sampled_from(["sin", "cos"])), sub())
 
-    return extend
-
-
-def _wild_extend(sub: st.SearchStrategy[Tree]) -> st.SearchStrategy[Tree]:
-    """Every operation on any argument: NaN and inf happen (log of negatives, 1/0, ...)."""
-    return st.one_of(
-        sub.map(lambda x: ("neg", x)),
-        st.tuples(st.sampled_from(sorted(_BINARY)), sub, sub),
-        st.tuples(st.just("pow"), sub, st.sampled_from([-2, -1, 0, 1, 2, 3, 0.5, 1.5])),
-        st.tuples(st.sampled_from(_FUNCTIONS[:7]), sub),
-        st.tuples(st.just("atan2"), sub, sub),
-        st.tuples(st.sampled_from(["min", "max"]), sub, sub),
-        st.tuples(st.sampled_from(["min", "max"]), sub, sub, sub),
-    )
+    if depth <= 0 or draw(st.integers(0, 3)) == 0:
+        leaf = draw(st.sampled_from(["t", "t", "num", "pi"]))
+        return draw(_constants(bound)) if leaf == "num" else (leaf,)
+    ops = [op for op in _SAFE_OPS if kind != "smooth" or op not in _KINKS]
+    op = draw(st.sampled_from(ops))
+    if kind == "wild":
+        if op == "pow":
+            return ("pow", sub(), draw(st.sampled_from([-2, -1, 0, 1, 2, 3, 0.5, 1.5])))
+        if op in _SAFE_UNARY:
+            return (op, sub())
+        if op in ("min", "max"):
+            return (op, *(sub() for _ in range(draw(st.integers(2, 3)))))
+        return (op, sub(), sub())
+    if op in ("tan", "exp"):
+        return (op, unit())
+    if op in ("log", "sqrt"):
+        return (op, positive())
+    if op in ("neg", "sin", "cos", "abs"):
+        return (op, sub())
+    if op in ("div", "atan2"):
+        return (op, sub(), positive())
+    if op == "pow":
+        if draw(st.booleans()):
+            return ("pow", sub(), draw(st.integers(0, 3)))
+        return ("pow", positive(), draw(st.sampled_from([-2, -1, 0.5, 1.5])))
+    if op in ("min", "max"):
+        return (op, *(sub() for _ in range(draw(st.integers(2, 3)))))
+    return (op, sub(), sub())
 
 
-SAFE_TREES = st.recursive(_leaves(3.0), _safe_extend(smooth=False), max_leaves=12)
-SMOOTH_TREES = st.recursive(_leaves(3.0), _safe_extend(smooth=True), max_leaves=8)
-WILD_TREES = st.recursive(_leaves(10.0), _wild_extend, max_leaves=12)
+SAFE_TREES = trees("safe")
+SMOOTH_TREES = trees("smooth", depth=4)
+WILD_TREES = trees("wild")
 TIMES = st.lists(st.floats(0.0, 3.0, allow_nan=False), min_size=1, max_size=8)
 
 
@@ -653,3 +647,12 @@ def test_check_finite_other_cases() -> None:
 def test_check_finite_rejects_bad_arguments(horizon: float, samples: int) -> None:
     with pytest.raises(ValueError):
         check_finite(compile_law("t"), horizon, samples)
+
+
+def test_unsupported_opcode_falls_back_to_casadi(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delitem(motion._NP_UNARY, ca.OP_SIN)
+    law = compile_law("3*sin(2*t) + t")
+    assert law._program(0) is None
+    times = np.linspace(0.0, 2.0, 3001)
+    np.testing.assert_allclose(law.evaluate(times), 3 * np.sin(2 * times) + times, rtol=1e-13)
+    np.testing.assert_allclose(law.evaluate(times, 1), 6 * np.cos(2 * times) + 1, rtol=1e-13)

@@ -1,0 +1,25 @@
+# auvplan service image: slim Python, locked dependencies, non-root, health-checked.
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    OMP_NUM_THREADS=1 \
+    OPENBLAS_NUM_THREADS=1 \
+    MKL_NUM_THREADS=1 \
+    AUVPLAN_HOST=0.0.0.0 \
+    AUVPLAN_PORT=8000
+
+WORKDIR /app
+COPY constraints.txt pyproject.toml README.md ./
+COPY service ./service
+COPY solvers ./solvers
+COPY schemas ./schemas
+RUN pip install --no-cache-dir -c constraints.txt . \
+    && useradd --create-home --uid 10001 auvplan
+
+USER 10001
+EXPOSE 8000
+HEALTHCHECK --interval=15s --timeout=5s --start-period=30s --retries=3 \
+    CMD ["python", "-c", "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4).status == 200 else 1)"]
+CMD ["uvicorn", "service.main:app", "--host", "0.0.0.0", "--port", "8000"]

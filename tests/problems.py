@@ -1,0 +1,53 @@
+"""Shared scenario factories for the tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from solvers.motion import compile_law
+from solvers.problem import Obstacle, Problem
+from solvers.vehicle import VehicleParams
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def example(name: str) -> dict[str, Any]:
+    """A request body from examples/ (the paper's cases)."""
+    data: dict[str, Any] = json.loads((EXAMPLES / f"{name}.json").read_text())
+    return data
+
+
+def double_integrator(mass: float = 100.0) -> VehicleParams:
+    """Equal surge and sway mass, no Coriolis, no damping: m x'' = X, m y'' = Y."""
+    return VehicleParams(
+        mass=(mass, mass, 10.0),
+        coriolis=(0.0, 0.0, 0.0),
+        linear_damping=(0.0, 0.0, 0.0),
+        quadratic_damping=(0.0, 0.0, 0.0),
+    )
+
+
+def obstacle(name: str, x: str | float, y: str | float, clearance: float) -> Obstacle:
+    return Obstacle(name, compile_law(x), compile_law(y), clearance)
+
+
+def case1(clearance: float = 4.0) -> Problem:
+    """The paper's case 1 (clearance not stated in the paper; 4 m here)."""
+    return Problem(
+        start=(0, 0, 0, 0, 0, 0),
+        goal=(10, 10, 0, 0, 0, 0),
+        horizon=10.0,
+        obstacles=(obstacle("ob1", "2.1*t", "11 - 2.1*t", clearance),),
+        limits=(700.0, None, None),
+    )
+
+
+def rest_to_rest(lx: float, ly: float, horizon: float, mass: float = 100.0) -> Problem:
+    return Problem(
+        start=(0, 0, 0, 0, 0, 0),
+        goal=(lx, ly, 0, 0, 0, 0),
+        horizon=horizon,
+        vehicle=double_integrator(mass),
+    )

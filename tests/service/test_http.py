@@ -1,0 +1,148 @@
+"""Real HTTP against a running server (started by the suite, or AUVPLAN_BASE_URL)."""
+
+from __future__ import annotations
+
+import asyncio
+import copy
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.problems import example
+
+PROBLEM_JSON = "application/problem+json"
+
+
+def _post(base_url: str, body: Any, **kw: Any) -> httpx.Response:
+    return httpx.post(base_url + "/plan", json=body, timeout=120, **kw)
+
+
+def _assert_problem(resp: httpx.Response, status: int) -> dict[str, Any]:
+    assert resp.status_code == status, resp.text
+    assert resp.headers["content-type"].startswith(PROBLEM_JSON)
+    body: dict[str, Any] = resp.json()
+    assert body["status"] == status
+    assert {"type", "title", "status", "detail"} <= body.keys()
+    return body
+
+
+def test_health_and_docs(base_url: str) -> None:
+    health = httpx.get(base_url + "/health", timeout=10)
+    assert health.status_code == 200 and health.json()["status"] == "ok"
+    docs = httpx.get(base_url + "/docs", timeout=10)
+    assert docs.status_code == 200 and "swagger" in docs.text.lower()
+    schema = httpx.get(base_url + "/openapi.json", timeout=10).json()
+    assert "/plan" in schema["paths"]
+
+
+def test_case1_over_http(base_url: str) -> None:
+    body = example("case1")
+    resp = _post(base_url, body)
+    assert resp.status_code == 200, resp.text
+    plan = resp.json()
+    assert plan["status"] == "optimal", plan["message"]
+    assert plan["method"] == "collocation"
+    n = body["options"]["samples"]
+    for key in ("t", "x", "y", "psi", "u", "v", "r"):
+        assert len(plan["trajectory"][key]) == n
+    for key in ("t", "X", "Y", "Z"):
+        assert len(plan["controls"][key]) == n
+    assert plan["trajectory"]["t"][0] == 0 and plan["trajectory"]["t"][-1] == body["horizon"]
+    assert plan["trajectory"]["x"][-1] == pytest.approx(10, abs=1e-6)
+    assert set(plan["energy"]) == {"objective", "paper_work", "mechanical_work", "positive_work"}
+    (clear,) = plan["clearance"]
+    assert clear["name"] == "ob1" and clear["satisfied"] and clear["min_distance"] >= 4 * (1 - 1e-6)
+    solver = plan["solver"]
+    assert solver["dynamics_max_position_gap"] < 0.01
+    assert solver["starts_tried"] >= 1 and solver["starts_converged"] >= 1
+    assert max(abs(x) for x in plan["controls"]["X"]) <= 700 * (1 + 1e-6)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "where"),
+    [
+        (lambda b: b["obstacles"][0].__setitem__("x", "2.1*t + x"), "obstacles[0].x"),
+        (lambda b: b["obstacles"][0].__setitem__("x", "__import__('os')"), "obstacles[0].x"),
+        (lambda b: b["obstacles"][0].__setitem__("y", "9**9**9"), "obstacles[0].y"),
+        (lambda b: b.__setitem__("horizon", 0), "horizon"),
+        (lambda b: b.__setitem__("surprise", 1), "surprise"),
+        (lambda b: b["obstacles"][0].__setitem__("clearance", -1), "obstacles[0].clearance"),
+        (lambda b: b.__setitem__("method", "magic"), "method"),
+        (lambda b: b["options"].__setitem__("nodes", 1), "options.nodes"),
+    ],
+)
+def test_invalid_input_is_422_naming_the_field(base_url: str, mutate: Any, where: str) -> None:
+    body = copy.deepcopy(example("case1"))
+    mutate(body)
+    problem = _assert_problem(_post(base_url, body), 422)
+    assert where in problem["detail"]
+
+
+def test_nan_token_is_422(base_url: str) -> None:
+    raw = '{"start": {"x": 0, "y": 0}, "goal": {"x": NaN, "y": 1}, "horizon": Infinity}'
+    resp = httpx.post(
+        base_url + "/plan", content=raw, headers={"content-type": "application/json"}, timeout=30
+    )
+    problem = _assert_problem(resp, 422)
+    assert "goal.x" in problem["detail"] and "horizon" in problem["detail"]
+
+
+def test_malformed_json_is_422(base_url: str) -> None:
+    resp = httpx.post(
+        base_url + "/plan", content="{", headers={"content-type": "application/json"}, timeout=30
+    )
+    _assert_problem(resp, 422)
+
+
+def test_start_inside_keep_out(base_url: str) -> None:
+    body = example("case1")
+    body["start"] = {"x": 1, "y": 10}
+    problem = _assert_problem(_post(base_url, body), 422)
+    assert "ob1" in problem["detail"] and "t = 0" in problem["detail"]
+    assert "distance" in problem["detail"]
+
+
+def test_case3_as_stated_is_unplannable(base_url: str) -> None:
+    """The paper's case 3 ends 2.24 m from obstacle 3, whose clearance is 3 m."""
+    problem = _assert_problem(_post(base_url, example("case3")), 422)
+    assert "ob3" in problem["detail"] and "t = 10" in problem["detail"]
+
+
+def test_method_not_available_yet(base_url: str) -> None:
+    body = example("case1")
+    body["method"] = "indirect"
+    problem = _assert_problem(_post(base_url, body), 422)
+    assert "not available" in problem["detail"]
+
+
+def test_oversized_body_is_413(base_url: str) -> None:
+    body = example("case1")
+    body["padding"] = "x" * 2_000_000
+    _assert_problem(_post(base_url, body), 413)
+
+
+def test_unknown_path_is_problem_json(base_url: str) -> None:
+    _assert_problem(httpx.get(base_url + "/nowhere", timeout=10), 404)
+
+
+def test_busy_is_503_with_retry_after(base_url: str, local_server: bool) -> None:
+    if not local_server:
+        pytest.skip("depends on the worker and queue sizes of the suite's own server")
+    body = example("case1")
+    body["options"]["nodes"] = 300
+
+    async def burst() -> list[httpx.Response]:
+        async with httpx.AsyncClient(timeout=120) as client:
+            return list(
+                await asyncio.gather(
+                    *(client.post(base_url + "/plan", json=body) for _ in range(4))
+                )
+            )
+
+    responses = asyncio.run(burst())
+    codes = sorted(r.status_code for r in responses)
+    assert 200 in codes and 503 in codes, codes
+    busy = next(r for r in responses if r.status_code == 503)
+    assert busy.headers["content-type"].startswith(PROBLEM_JSON)
+    assert int(busy.headers["retry-after"]) >= 1
