@@ -11,7 +11,6 @@ the violation and the constraint backed off by the shortfall, and the NLP solved
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +63,9 @@ class PlanResult:
     resimulation: ResimulationReport
     solver: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+
+
+_BUDGET_LADDER = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0, 120.0, 300.0, 600.0)
 
 
 # ---------------------------------------------------------------------------- initial guesses
@@ -221,9 +223,11 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
         return options.max_wall_time - (time.perf_counter() - t_start)
 
     def settings() -> IpoptSettings:
-        # IPOPT solvers are cached per option set: round the budget so they are reused.
-        budget = max(1.0, math.ceil(remaining()))
-        return IpoptSettings(max_wall_time=float(budget))
+        # IPOPT solvers are cached per option set, so the budget of a run is the largest step
+        # of a fixed ladder that fits in what is left (the first step if nothing fits).
+        left = remaining()
+        budget = max((b for b in _BUDGET_LADDER if b <= left), default=_BUDGET_LADDER[0])
+        return IpoptSettings(max_wall_time=budget)
 
     breaks = np.linspace(0.0, T, options.nodes + 1)
     no_margin = np.zeros(len(problem.obstacles))
@@ -237,7 +241,7 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
     attempts: list[dict[str, Any]] = []
     timed_out = False
     for guess in starts:
-        if remaining() <= 0:
+        if attempts and remaining() <= 0:
             timed_out = True
             break
 
@@ -275,11 +279,9 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
     warnings: list[str] = []
 
     if not candidates:
-        status = "time_limit" if timed_out and not failures else _status_of_failures(failures)
+        status = "time_limit" if timed_out else _status_of_failures(failures)
         # report the least-infeasible iterate, clearly not optimal
-        best = min(failures, key=lambda o: o.constraint_violation) if failures else None
-        if best is None:
-            raise RuntimeError("no initial guess could be tried within max_wall_time")
+        best = min(failures, key=lambda o: o.constraint_violation)
         key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
         traj = transcription(key).trajectory(best.w, breaks)
         return _finish(
@@ -416,7 +418,11 @@ def _finish(
         if max(start_err, goal_err) > 1e-6:
             problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
         if problems:
-            status = "not_converged"
+            status = (
+                "time_limit"
+                if time.perf_counter() - t_start > options.max_wall_time
+                else ("not_converged")
+            )
             message = "the plan failed verification: " + "; ".join(problems)
         else:
             message = (

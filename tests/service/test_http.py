@@ -146,3 +146,14 @@ def test_busy_is_503_with_retry_after(base_url: str, local_server: bool) -> None
     busy = next(r for r in responses if r.status_code == 503)
     assert busy.headers["content-type"].startswith(PROBLEM_JSON)
     assert int(busy.headers["retry-after"]) >= 1
+
+
+def test_time_limit_is_reported_not_hidden(base_url: str) -> None:
+    body = example("case2")
+    body["options"]["max_wall_time"] = 0.1
+    resp = _post(base_url, body)
+    assert resp.status_code == 200, resp.text
+    plan = resp.json()
+    assert plan["status"] == "time_limit"
+    assert "Maximum_WallTime_Exceeded" in plan["message"] or "verification" in plan["message"]
+    assert len(plan["trajectory"]["t"]) == body["options"]["samples"]
