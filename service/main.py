@@ -7,6 +7,10 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+from swagger_ui_bundle import swagger_ui_path
 
 from service import errors
 from service.config import Settings, get_settings
@@ -87,7 +91,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=VERSION,
         summary="Energy-optimal, verified paths for an underwater vehicle among moving obstacles",
         lifespan=lifespan,
+        docs_url=None,  # served below from vendored assets: the page works without a CDN
+        redoc_url=None,
     )
+    app.mount("/static/swagger", StaticFiles(directory=str(swagger_ui_path)), name="swagger")
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json",
+            title="auvplan - API",
+            swagger_js_url="/static/swagger/swagger-ui-bundle.js",
+            swagger_css_url="/static/swagger/swagger-ui.css",
+            swagger_favicon_url="/static/swagger/favicon-32x32.png",
+        )
     app.state.ready = False
     errors.install(app)
     app.include_router(plan.router)

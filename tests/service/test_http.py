@@ -32,6 +32,10 @@ def test_health_and_docs(base_url: str) -> None:
     assert health.status_code == 200 and health.json()["status"] == "ok"
     docs = httpx.get(base_url + "/docs", timeout=10)
     assert docs.status_code == 200 and "swagger" in docs.text.lower()
+    # the page's assets are served by the service itself (no CDN)
+    assert "cdn." not in docs.text
+    asset = httpx.get(base_url + "/static/swagger/swagger-ui-bundle.js", timeout=10)
+    assert asset.status_code == 200 and len(asset.content) > 100_000
     schema = httpx.get(base_url + "/openapi.json", timeout=10).json()
     assert "/plan" in schema["paths"]
 
