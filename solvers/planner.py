@@ -63,6 +63,8 @@ class PlanResult:
     resimulation: ResimulationReport
     solver: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+    nlp: NlpOutcome | None = None
+    structure: StructureKey | None = None
 
 
 _BUDGET_LADDER = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0, 120.0, 300.0, 600.0)
@@ -296,19 +298,20 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             warnings,
             t_start,
             best,
+            None,
+            key,
         )
 
     # verify the best candidate; refine and re-solve where a check fails
     current = candidates[0]
     refinements = 0
     history: list[dict[str, Any]] = []
-    check_times = np.linspace(0.0, T, options.samples)
+    verify_time = 0.0
     while True:
-        reports = [check_clearance(current.trajectory.states, ob) for ob in problem.obstacles]
+        t_verify = time.perf_counter()
+        reports, resim = _verify(problem, current.trajectory, current.breaks, options.samples)
+        verify_time += time.perf_counter() - t_verify
         violated = [r for r in reports if not r.satisfied]
-        resim = resimulate(
-            problem, current.trajectory.states, current.trajectory.controls, check_times
-        )
         drift = not (resim.max_position_gap <= options.dynamics_tolerance)
         history.append(
             {
@@ -337,7 +340,14 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             spacing = float(np.max(np.diff(new_breaks)))
             new_breaks = _refine(new_breaks, [r.at_time for r in violated], 2 * spacing, 4)
         if drift:
-            new_breaks = _refine_where(current.breaks, new_breaks, resim.local_position_errors)
+            local = resimulate(
+                problem,
+                current.trajectory.states,
+                current.trajectory.controls,
+                current.breaks,
+                local_errors=True,
+            ).local_position_errors
+            new_breaks = _refine_where(current.breaks, new_breaks, local)
         prev = current.trajectory
         key, outcome, traj = _solve_on_mesh(
             problem, options.scheme, new_breaks, prev.states, prev.controls, margins, settings()
@@ -350,6 +360,7 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             break
         current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins)
 
+    solver["verify_time"] = verify_time
     solver["mesh_refinements"] = refinements
     solver["refinement_history"] = history
     solver["clearance_margins"] = {
@@ -367,6 +378,8 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
         warnings,
         t_start,
         current.outcome,
+        (reports, resim),
+        current.key,
     )
 
 
@@ -389,14 +402,13 @@ def _finish(
     warnings: list[str],
     t_start: float,
     outcome: NlpOutcome,
+    verified: tuple[list[ClearanceReport], ResimulationReport] | None,
+    key: StructureKey,
 ) -> PlanResult:
     t_verify = time.perf_counter()
-    reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
-    samples = np.linspace(0.0, problem.horizon, options.samples)
-    check_times = np.unique(np.concatenate([samples, breaks]))
-    resim = resimulate(problem, traj.states, traj.controls, check_times)
+    reports, resim = verified or _verify(problem, traj, breaks, options.samples)
+    verify_time = solver.get("verify_time", 0.0) + time.perf_counter() - t_verify
     figures = energy(traj.states, traj.controls)
-    verify_time = time.perf_counter() - t_verify
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
     goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
     limit_excess = _limit_excess(problem, traj, breaks)
@@ -450,11 +462,22 @@ def _finish(
             "integrator": resim.integrator,
             "control_limit_excess": limit_excess,
             "verify_time": verify_time,
-            "solve_time": t_verify - t_start,
+            "solve_time": time.perf_counter() - t_start - verify_time,
             "total_time": time.perf_counter() - t_start,
         }
     )
-    return PlanResult(status, message, traj, figures, reports, resim, solver, warnings)
+    return PlanResult(
+        status, message, traj, figures, reports, resim, solver, warnings, outcome, key
+    )
+
+
+def _verify(
+    problem: Problem, traj: Trajectory, breaks: FloatArray, samples: int
+) -> tuple[list[ClearanceReport], ResimulationReport]:
+    """Continuous-time clearance of every obstacle and the re-simulation of the controls."""
+    reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
+    times = np.unique(np.concatenate([np.linspace(0.0, problem.horizon, samples), breaks]))
+    return reports, resimulate(problem, traj.states, traj.controls, times)
 
 
 def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> float:

@@ -156,8 +156,9 @@ class ResimulationReport:
     max_velocity_gap : max |nu_sim - nu_plan| (m/s or rad/s, largest component).
     final_state_error : |x_sim(T) - goal| (largest component).
     integrator : which integrator and tolerances.
-    local_position_errors : shape (N,), per mesh interval, |(x, y)| gap at the interval's end
-        when integrating from the plan's own state at its start (where to refine the mesh).
+    local_position_errors : shape (N,), per mesh interval (NaN unless asked for), the |(x, y)|
+        gap at its end when integrating from the plan's own state at its start (where to
+        refine the mesh).
     """
 
     max_position_gap: float
@@ -175,6 +176,7 @@ def resimulate(
     times: FloatArray,
     rtol: float = 1e-10,
     atol: float = 1e-10,
+    local_errors: bool = False,
 ) -> ResimulationReport:
     """Integrate x_dot = f(x, tau(t)) with the plan's interpolated controls from the start.
 
@@ -184,6 +186,8 @@ def resimulate(
     Parameters
     ----------
     times : shape (n,), increasing, in [0, T], where the states are compared.
+    local_errors : also integrate each interval from the plan's own state at its start, to
+        tell where the mesh is too coarse (costs a second integration; NaN when off).
     """
     f = dynamics(problem.vehicle)
     buf, run = f.buffer()
@@ -196,7 +200,7 @@ def resimulate(
     x = problem.start_array.copy()
     sim_t: list[FloatArray] = []
     sim_x: list[FloatArray] = []
-    local = np.zeros(breaks.size - 1)
+    local = np.full(breaks.size - 1, np.nan)
     plan_at_breaks = states(breaks)
     for k in range(breaks.size - 1):
         t0, t1 = float(breaks[k]), float(breaks[k + 1])
@@ -220,13 +224,14 @@ def resimulate(
         sol = solve_ivp(
             rhs, (t0, t1), x, method="DOP853", t_eval=t_eval_all[lo:hi], rtol=rtol, atol=atol
         )
-        own = solve_ivp(rhs, (t0, t1), plan_at_breaks[:, k], method="DOP853", rtol=rtol, atol=atol)
-        if not (sol.success and own.success):
+        if not sol.success:
             nan = math.nan
-            return ResimulationReport(
-                nan, nan, nan, nan, f"DOP853 failed: {sol.message}", np.full(local.size, nan)
+            return ResimulationReport(nan, nan, nan, nan, f"DOP853 failed: {sol.message}", local)
+        if local_errors:
+            own = solve_ivp(
+                rhs, (t0, t1), plan_at_breaks[:, k], method="DOP853", rtol=rtol, atol=atol
             )
-        local[k] = float(np.hypot(*(own.y[:2, -1] - plan_at_breaks[:2, k + 1])))
+            local[k] = float(np.hypot(*(own.y[:2, -1] - plan_at_breaks[:2, k + 1])))
         sim_t.append(sol.t)
         sim_x.append(sol.y)
         x = sol.y[:, -1].copy()  # t_eval holds every mesh time, so this is x(t1)
