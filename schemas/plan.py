@@ -18,6 +18,7 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 MAX_OBSTACLES = 16
+MAX_TRACKING_STEPS = 200_000
 
 
 class _Strict(BaseModel):
@@ -104,12 +105,52 @@ class Options(_Strict):
     )
 
 
-class TrackingIn(_Strict):
-    """Slotine-Li tracking of the plan (available with the tracking feature)."""
+class Offset(_Strict):
+    """An initial pose error of the tracked vehicle (m, m, rad)."""
 
-    bandwidth: Positive | list[Positive] = 8.5
-    kd: list[Positive] = Field(default_factory=lambda: [1.0, 1.0, 1.0])
-    dt: Positive = 0.014
+    x: Finite = 0.0
+    y: Finite = 0.0
+    psi: Finite = 0.0
+
+
+class Current(_Strict):
+    """Earth-frame water current velocity (m/s): numbers or motion laws in t."""
+
+    x: str | Finite = 0.0
+    y: str | Finite = 0.0
+
+    @field_validator("x", "y")
+    @classmethod
+    def _law_compiles(cls, value: str | float) -> str | float:
+        compile_law(value)
+        return value
+
+
+class TrackingIn(_Strict):
+    """Slotine-Li tracking (paper section 4) simulated on the plan."""
+
+    bandwidth: Positive | tuple[Positive, Positive, Positive] = Field(
+        default=8.5, description="Lambda, one number or per axis (the paper's 8.5)"
+    )
+    kd: Positive | tuple[Positive, Positive, Positive] = Field(
+        default=(1.0, 1.0, 1.0), description="diagonal of K_d (the paper's identity)"
+    )
+    dt: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = Field(
+        default=0.014, description="RK4 and zero-order-hold step (s)"
+    )
+    reference: Literal["smooth", "ramps"] = Field(
+        default="smooth",
+        description="the plan's interpolant with exact derivatives, or the paper's ramps",
+    )
+    segments: Annotated[int, Field(ge=1, le=1000)] = Field(
+        default=14, description="number of ramps of the 'ramps' reference (the paper's 14)"
+    )
+    plant: Literal["nerov"] | VehicleIn | None = Field(
+        default=None, description="the simulated vehicle (model mismatch); null = the model"
+    )
+    initial_offset: Offset = Field(default_factory=Offset)
+    current: Current | None = None
+    saturate: bool = Field(default=True, description="saturate the inputs at the request's limits")
 
 
 Method = Literal["collocation", "indirect", "both", "ics"]
@@ -136,6 +177,15 @@ class PlanRequest(_Strict):
         for i, ob in enumerate(self.obstacles):
             if ob.name is None:
                 ob.name = f"ob{i + 1}"
+        return self
+
+    @model_validator(mode="after")
+    def _tracking_steps(self) -> PlanRequest:
+        if self.tracking is not None and self.horizon / self.tracking.dt > MAX_TRACKING_STEPS:
+            raise ValueError(
+                f"tracking.dt: {self.tracking.dt} s gives more than {MAX_TRACKING_STEPS} steps "
+                f"over the horizon of {self.horizon} s"
+            )
         return self
 
 
@@ -179,6 +229,31 @@ class CrossCheck(BaseModel):
     max_position_gap: float
 
 
+class TrackingOut(BaseModel):
+    """The closed loop: trajectory and applied inputs at every controller step, and figures."""
+
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    psi: list[float]
+    u: list[float]
+    v: list[float]
+    r: list[float]
+    X: list[float]
+    Y: list[float]
+    Z: list[float]
+    rms_position_error: float = Field(description="m, against the plan")
+    max_position_error: float = Field(description="m")
+    final_position_error: float = Field(description="m, at t = T")
+    rms_heading_error: float = Field(description="rad")
+    max_heading_error: float = Field(description="rad")
+    energy_spent: float = Field(description="integral tau'tau dt of the applied inputs")
+    planned_energy: float = Field(description="the plan's integral tau'tau dt")
+    saturation_fraction: float = Field(description="fraction of steps with an input saturated")
+    max_input_jump: float = Field(description="largest step-to-step input change (N or N m)")
+    reference: Literal["smooth", "ramps"]
+
+
 class PlanResponse(BaseModel):
     status: Literal["optimal", "infeasible", "not_converged", "time_limit", "approximate"]
     message: str
@@ -189,5 +264,5 @@ class PlanResponse(BaseModel):
     clearance: list[ClearanceOut]
     cross_check: CrossCheck | None = None
     solver: dict[str, Any]
-    tracking: dict[str, Any] | None = None
+    tracking: TrackingOut | None = None
     warnings: list[str]

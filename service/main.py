@@ -105,6 +105,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             swagger_css_url="/static/swagger/swagger-ui.css",
             swagger_favicon_url="/static/swagger/favicon-32x32.png",
         )
+
     app.state.ready = False
     errors.install(app)
     app.include_router(plan.router)

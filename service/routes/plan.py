@@ -6,8 +6,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
 
-from schemas.plan import PlanRequest, PlanResponse
-from service.planning import build_problem, run_plan
+from schemas.plan import PlanRequest, PlanResponse, TrackingOut
+from schemas.track import TrackRequest
+from service.planning import build_problem, run_plan, run_track
 from service.workers import WorkerPool
 
 router = APIRouter(tags=["plan"])
@@ -29,3 +30,9 @@ async def plan(req: PlanRequest, pool: Annotated[WorkerPool, Depends(get_pool)])
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
     build_problem(req)  # reject what cannot be planned before taking a worker
     return await pool.run(run_plan, req.model_dump(mode="json"))
+
+
+@router.post("/track", response_model=TrackingOut, responses=_ERRORS, tags=["track"])
+async def track(req: TrackRequest, pool: Annotated[WorkerPool, Depends(get_pool)]) -> Any:
+    """Track a reference trajectory planned elsewhere with the Slotine-Li controller."""
+    return await pool.run(run_track, req.model_dump(mode="json"))

@@ -161,3 +161,43 @@ def test_time_limit_is_reported_not_hidden(base_url: str) -> None:
     assert plan["status"] == "time_limit"
     assert "Maximum_WallTime_Exceeded" in plan["message"] or "verification" in plan["message"]
     assert len(plan["trajectory"]["t"]) == body["options"]["samples"]
+
+
+def test_plan_with_tracking(base_url: str) -> None:
+    body = example("case1")
+    body["tracking"] = {"bandwidth": 8.5, "kd": [1, 1, 1], "dt": 0.014}
+    plan = _post(base_url, body).json()
+    assert plan["status"] == "optimal"
+    tr = plan["tracking"]
+    assert tr["reference"] == "smooth"
+    assert len(tr["t"]) == len(tr["x"]) == len(tr["X"]) > 700
+    assert tr["rms_position_error"] < 0.01
+    assert tr["energy_spent"] == pytest.approx(plan["energy"]["objective"], rel=0.02)
+    assert max(abs(x) for x in tr["X"]) <= 700 * (1 + 1e-9)
+
+
+def test_track_a_posted_reference(base_url: str) -> None:
+    plan = _post(base_url, example("case1")).json()
+    ref = {k: plan["trajectory"][k] for k in ("t", "x", "y", "psi")}
+    resp = httpx.post(
+        base_url + "/track",
+        json={"reference": ref, "limits": {"X": 700}, "tracking": {"dt": 0.014}},
+        timeout=60,
+    )
+    assert resp.status_code == 200, resp.text
+    tr = resp.json()
+    assert tr["rms_position_error"] < 0.01
+    assert tr["planned_energy"] == pytest.approx(plan["energy"]["objective"], rel=0.02)
+
+
+def test_track_rejects_a_bad_reference(base_url: str) -> None:
+    ref = {"t": [0, 1, 1, 2], "x": [0, 1, 2, 3], "y": [0, 0, 0, 0]}
+    problem = _assert_problem(httpx.post(base_url + "/track", json={"reference": ref}), 422)
+    assert "reference.t" in problem["detail"] and "increasing" in problem["detail"]
+
+
+def test_tracking_step_count_is_bounded(base_url: str) -> None:
+    body = example("case1")
+    body["tracking"] = {"dt": 1e-6}
+    problem = _assert_problem(_post(base_url, body), 422)
+    assert "tracking.dt" in problem["detail"]
