@@ -103,6 +103,21 @@ class Options(_Strict):
     dynamics_tolerance: Positive = Field(
         default=0.01, description="largest re-simulated position gap (m) of an optimal plan"
     )
+    segments: Annotated[int, Field(ge=2, le=1000)] = Field(
+        default=80, description="indirect method: multiple-shooting segments"
+    )
+    substeps: Annotated[int, Field(ge=1, le=200)] = Field(
+        default=12, description="indirect method: RK4 steps per shooting segment"
+    )
+    barrier_final: Annotated[float, Field(gt=0, le=1e-2, allow_inf_nan=False)] = Field(
+        default=1e-5,
+        description="indirect method: final relative weight of the obstacle barrier",
+    )
+    warm_start: Literal["collocation", "none"] = Field(
+        default="collocation",
+        description="indirect method: initial costates from the collocation multipliers, or "
+        "a cold start from the straight line and zero costates",
+    )
 
 
 class Offset(_Strict):
@@ -154,7 +169,7 @@ class TrackingIn(_Strict):
 
 
 Method = Literal["collocation", "indirect", "both", "ics"]
-AVAILABLE_METHODS: tuple[str, ...] = ("collocation",)
+AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both")
 
 
 class PlanRequest(_Strict):
@@ -168,7 +183,7 @@ class PlanRequest(_Strict):
     )
     limits: Limits = Field(default_factory=Limits)
     vehicle: Literal["nerov"] | VehicleIn = "nerov"
-    method: Method = "collocation"
+    method: Method = "both"
     options: Options = Field(default_factory=Options)
     tracking: TrackingIn | None = None
 
@@ -223,10 +238,12 @@ class ClearanceOut(BaseModel):
 
 
 class CrossCheck(BaseModel):
-    collocation_objective: float
-    indirect_objective: float
-    relative_gap: float
-    max_position_gap: float
+    """Collocation against the indirect method (null where the indirect solve failed)."""
+
+    collocation_objective: float | None
+    indirect_objective: float | None
+    relative_gap: float | None = Field(description="|J_indirect - J_collocation| / J_collocation")
+    max_position_gap: float | None = Field(description="max over t of the distance of the paths")
 
 
 class TrackingOut(BaseModel):
@@ -254,6 +271,18 @@ class TrackingOut(BaseModel):
     reference: Literal["smooth", "ramps"]
 
 
+class Costates(BaseModel):
+    """lambda(t) of the indirect solution, one series per state, at the trajectory's times."""
+
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    psi: list[float]
+    u: list[float]
+    v: list[float]
+    r: list[float]
+
+
 class PlanResponse(BaseModel):
     status: Literal["optimal", "infeasible", "not_converged", "time_limit", "approximate"]
     message: str
@@ -263,6 +292,7 @@ class PlanResponse(BaseModel):
     energy: EnergyOut
     clearance: list[ClearanceOut]
     cross_check: CrossCheck | None = None
+    costates: Costates | None = None
     solver: dict[str, Any]
     tracking: TrackingOut | None = None
     warnings: list[str]

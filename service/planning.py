@@ -13,6 +13,8 @@ from scipy.interpolate import CubicSpline
 
 from schemas.plan import (
     AVAILABLE_METHODS,
+    Costates,
+    CrossCheck,
     PlanRequest,
     PlanResponse,
     TrackingIn,
@@ -20,6 +22,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from schemas.track import TrackRequest
+from solvers.indirect import IndirectOptions, indirect_plan
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law
 from solvers.planner import PlanOptions, PlanResult, plan_collocation
@@ -180,12 +183,76 @@ def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
     )
 
 
+def indirect_options(req: PlanRequest, spent: float = 0.0) -> IndirectOptions:
+    """The indirect method's settings; ``spent`` seconds of max_wall_time are already used."""
+    o = req.options
+    return IndirectOptions(
+        segments=o.segments,
+        substeps=o.substeps,
+        eps_final=o.barrier_final,
+        eps_start=max(o.barrier_final, IndirectOptions.eps_start),
+        samples=o.samples,
+        max_wall_time=max(0.1 * o.max_wall_time, o.max_wall_time - spent),
+    )
+
+
+def cross_check(
+    req: PlanRequest, collocation: PlanResult, indirect: PlanResult
+) -> dict[str, float]:
+    """The two methods against each other: objectives, relative gap, largest position gap."""
+    t = np.linspace(0.0, req.horizon, max(req.options.samples, 1001))
+    a = collocation.trajectory.states(t)[:2]
+    b = indirect.trajectory.states(t)[:2]
+    jc, ji = collocation.energy.objective, indirect.energy.objective
+    return {
+        "collocation_objective": jc,
+        "indirect_objective": ji,
+        "relative_gap": abs(ji - jc) / max(abs(jc), 1e-300),
+        "max_position_gap": float(np.max(np.hypot(*(a - b)))),
+    }
+
+
 def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
     """Validate, plan and answer; runs in a worker process. Raises ProblemError for bad input."""
     req = PlanRequest.model_validate(payload)
     problem = build_problem(req)
-    result = plan_collocation(problem, plan_options(req))
-    response = to_response(req, result)
+    options = plan_options(req)
+    result = plan_collocation(problem, options)
+    if req.method == "collocation" or (req.method == "both" and result.status != "optimal"):
+        response = to_response(req, result)
+        if req.method == "both":
+            response.warnings.append(
+                f"no indirect cross-check: the collocation plan is {result.status}"
+            )
+    else:
+        # a collocation plan that failed is no warm start: start the indirect method cold
+        use_warm = req.options.warm_start == "collocation" and result.status == "optimal"
+        warm = result if use_warm else None
+        spent = float(result.solver.get("total_time", 0.0))
+        indirect, solution = indirect_plan(problem, warm, options, indirect_options(req, spent))
+        # sampled at the same options.samples uniform times as the trajectory
+        costates: dict[str, Any] = {"t": solution.times.tolist()}
+        costates.update({name: solution.costates[i].tolist() for i, name in enumerate(STATE_NAMES)})
+        if req.method == "indirect":
+            indirect.solver["collocation_warm_start"] = {
+                "status": result.status,
+                "objective": result.energy.objective,
+                "used": warm is not None,
+            }
+            response = to_response(req, indirect)
+        else:
+            response = to_response(req, result)
+            response.solver["indirect"] = {
+                "status": indirect.status,
+                "message": indirect.message,
+                **indirect.solver,
+            }
+            response.cross_check = CrossCheck.model_validate(cross_check(req, result, indirect))
+            if indirect.status != "optimal":
+                response.warnings.append(
+                    f"the indirect cross-check is {indirect.status}: {indirect.message}"
+                )
+        response.costates = Costates.model_validate(costates)
     if req.tracking is not None:
         response.tracking = run_tracking(
             req.tracking,
@@ -195,7 +262,7 @@ def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
             problem.limits,
             result.energy.objective,
         )
-    return response.model_dump(mode="json")
+    return json_safe(response.model_dump(mode="json"))
 
 
 def spline_reference(req: TrackRequest) -> PiecewisePolynomial:
@@ -231,4 +298,16 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
         )
     limits = (req.limits.X, req.limits.Y, req.limits.Z)
     block = run_tracking(req.tracking, reference, start, vehicle_params(req.vehicle), limits, None)
-    return block.model_dump(mode="json")
+    return json_safe(block.model_dump(mode="json"))
+
+
+def json_safe(value: Any) -> Any:
+    """The same data with every NaN or infinity replaced by null (JSON has no such numbers;
+    they appear only in the figures of a solve that failed, which the status says)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value

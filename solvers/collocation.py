@@ -276,6 +276,35 @@ class Transcription:
             objective,
         )
 
+    def defect_costates(
+        self, lam_g: FloatArray, breaks: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Costate estimates from IPOPT's multipliers of the defect constraints.
+
+        With IPOPT's Lagrangian J + lam_g' g, stationarity in a control at a collocation point
+        compared with Pontryagin's tau = -(1/2) (df/dtau)' lam gives
+
+        * Hermite-Simpson (the midpoint control enters J with weight 4 h / 6 and the defect
+          X_k+1 - X_k - h/6 (f_k + 4 f_m + f_k+1) with -4 h / 6): lam(t_k + h/2) = -lam_def_k;
+        * Radau (J with weight h w_j, the defect sum_i Z_i D_ij - h f_j with -h):
+          lam(t_k + h tau_j) = -lam_kj / w_j.
+
+        Returns
+        -------
+        times : shape (n,), increasing; costates : shape (6, n).
+        """
+        n = breaks.size - 1
+        h = np.diff(breaks)
+        if self.key.scheme == "hermite-simpson":
+            n6 = N_STATES * n
+            lam_def = np.asarray(lam_g[n6 : 2 * n6]).reshape(n, N_STATES).T
+            return breaks[:-1] + h / 2, -lam_def
+        d = RADAU_DEGREE
+        lam = np.asarray(lam_g[: N_STATES * d * n]).reshape(d * n, N_STATES).T  # (6, d n)
+        weights = np.tile(self.quad_weights, n)
+        times = (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
+        return times, -lam / weights[None, :]
+
 
 @lru_cache(maxsize=32)
 def transcription(key: StructureKey) -> Transcription:

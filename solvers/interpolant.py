@@ -89,8 +89,9 @@ class PiecewisePolynomial:
             out = np.zeros((tt.size, self.dim))
         else:
             out = c[:, :, -1].copy()
-            for j in range(c.shape[2] - 2, -1, -1):
-                out = out * s[:, None] + c[:, :, j]
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverged iterate: inf/NaN
+                for j in range(c.shape[2] - 2, -1, -1):
+                    out = out * s[:, None] + c[:, :, j]
         res = out.T
         return res[:, 0] if scalar else res
 

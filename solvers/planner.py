@@ -286,7 +286,7 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
         best = min(failures, key=lambda o: o.constraint_violation)
         key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
         traj = transcription(key).trajectory(best.w, breaks)
-        return _finish(
+        return assess(
             problem,
             options,
             status,
@@ -367,7 +367,7 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
         ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
     }
     solver["chosen_start"] = current.guess
-    return _finish(
+    return assess(
         problem,
         options,
         "optimal",
@@ -391,7 +391,7 @@ def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:
     return len(distinct)
 
 
-def _finish(
+def assess(
     problem: Problem,
     options: PlanOptions,
     status: str,
@@ -401,10 +401,18 @@ def _finish(
     solver: dict[str, Any],
     warnings: list[str],
     t_start: float,
-    outcome: NlpOutcome,
-    verified: tuple[list[ClearanceReport], ResimulationReport] | None,
-    key: StructureKey,
+    outcome: NlpOutcome | None = None,
+    verified: tuple[list[ClearanceReport], ResimulationReport] | None = None,
+    key: StructureKey | None = None,
 ) -> PlanResult:
+    """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
+    diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
+    only if the clearance, re-simulation and boundary checks pass.
+
+    ``breaks`` are the times where the interpolant's pieces join (the mesh, or the shooting
+    grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
+    there is one.
+    """
     t_verify = time.perf_counter()
     reports, resim = verified or _verify(problem, traj, breaks, options.samples)
     verify_time = solver.get("verify_time", 0.0) + time.perf_counter() - t_verify
@@ -443,17 +451,22 @@ def _finish(
             )
     if limit_excess > 0.0:
         warnings.append(
-            f"the control interpolant exceeds a limit by up to {100 * limit_excess:.3g} % between "
-            "collocation points (the limits hold at every collocation point)"
+            f"the control interpolant exceeds a limit by up to {100 * limit_excess:.3g} % "
+            "between grid points (the limits hold at every collocation or grid point)"
+        )
+    if outcome is not None:
+        solver.update(
+            {
+                "status_ipopt": outcome.return_status,
+                "iterations": outcome.iterations,
+                "nlp_objective": outcome.objective,
+                "constraint_violation": outcome.constraint_violation,
+                "intervals": int(breaks.size - 1),
+                "mesh": breaks.tolist() if breaks.size <= 2001 else None,
+            }
         )
     solver.update(
         {
-            "status_ipopt": outcome.return_status,
-            "iterations": outcome.iterations,
-            "nlp_objective": outcome.objective,
-            "constraint_violation": outcome.constraint_violation,
-            "intervals": int(breaks.size - 1),
-            "mesh": breaks.tolist() if breaks.size <= 2001 else None,
             "boundary_error": max(start_err, goal_err),
             "dynamics_max_position_gap": resim.max_position_gap,
             "dynamics_max_heading_gap": resim.max_heading_gap,

@@ -81,6 +81,9 @@ def check_clearance(states: PiecewisePolynomial, ob: Obstacle) -> ClearanceRepor
     dtc = tc[1] - tc[0]
     lipschitz = float(np.max(np.hypot(*rel_v)) + np.max(np.hypot(*rel_a)) * dtc) + 1e-12
     a = ob.clearance
+    if not math.isfinite(lipschitz):
+        nan = math.nan
+        return ClearanceReport(ob.name, a, nan, nan, nan, False, n_coarse)
     n = int(min(_MAX_GRID, max(n_coarse, math.ceil((tf - t0) * lipschitz / (0.01 * a)) + 1)))
     t = np.linspace(t0, tf, n)
     d = _distance(path, ob, t)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse
 
 from schemas.plan import PlanRequest, PlanResponse, TrackingOut
 from schemas.track import TrackRequest
@@ -29,10 +30,11 @@ def get_pool(request: Request) -> WorkerPool:
 async def plan(req: PlanRequest, pool: Annotated[WorkerPool, Depends(get_pool)]) -> Any:
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
     build_problem(req)  # reject what cannot be planned before taking a worker
-    return await pool.run(run_plan, req.model_dump(mode="json"))
+    # the worker built the body from PlanResponse and made it JSON-safe: send it as it is
+    return JSONResponse(await pool.run(run_plan, req.model_dump(mode="json")))
 
 
 @router.post("/track", response_model=TrackingOut, responses=_ERRORS, tags=["track"])
 async def track(req: TrackRequest, pool: Annotated[WorkerPool, Depends(get_pool)]) -> Any:
     """Track a reference trajectory planned elsewhere with the Slotine-Li controller."""
-    return await pool.run(run_track, req.model_dump(mode="json"))
+    return JSONResponse(await pool.run(run_track, req.model_dump(mode="json")))

@@ -46,7 +46,16 @@ def test_case1_over_http(base_url: str) -> None:
     assert resp.status_code == 200, resp.text
     plan = resp.json()
     assert plan["status"] == "optimal", plan["message"]
-    assert plan["method"] == "collocation"
+    assert plan["method"] == "both"
+    cross = plan["cross_check"]
+    assert cross["relative_gap"] <= 5e-3
+    assert cross["relative_gap"] == pytest.approx(
+        abs(cross["indirect_objective"] - cross["collocation_objective"])
+        / cross["collocation_objective"]
+    )
+    assert cross["collocation_objective"] == pytest.approx(plan["energy"]["objective"])
+    assert plan["solver"]["indirect"]["status"] == "optimal"
+    assert len(plan["costates"]["t"]) == len(plan["costates"]["u"]) == body["options"]["samples"]
     n = body["options"]["samples"]
     for key in ("t", "x", "y", "psi", "u", "v", "r"):
         assert len(plan["trajectory"][key]) == n
@@ -115,7 +124,7 @@ def test_case3_as_stated_is_unplannable(base_url: str) -> None:
 
 def test_method_not_available_yet(base_url: str) -> None:
     body = example("case1")
-    body["method"] = "indirect"
+    body["method"] = "ics"
     problem = _assert_problem(_post(base_url, body), 422)
     assert "not available" in problem["detail"]
 

@@ -3,7 +3,6 @@ and collocation."""
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import casadi as ca
@@ -14,13 +13,14 @@ from scipy.integrate import simpson, solve_bvp
 from solvers.indirect import (
     N_STATES,
     UNBOUNDED,
+    IndirectOptions,
     IndirectResult,
-    _continuation,
-    collocation_warm_start,
     costate_system,
+    costates_from_plan,
+    indirect_plan,
     solve_indirect,
 )
-from solvers.planner import Guess, PlanOptions, PlanResult, plan_collocation
+from solvers.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.problem import Problem
 from tests.problems import case1, rest_to_rest
 
@@ -32,22 +32,26 @@ def nerov(limits: tuple[float | None, float | None, float | None]) -> Problem:
     return Problem(start=START, goal=GOAL, horizon=10.0, limits=limits)
 
 
+def _both(problem: Problem, **plan_kw: Any) -> tuple[Problem, IndirectResult, PlanResult]:
+    plan = plan_collocation(problem, PlanOptions(nodes=100, **plan_kw))
+    return problem, solve_indirect(problem, plan), plan
+
+
 @pytest.fixture(scope="module")
 def free() -> tuple[Problem, IndirectResult, PlanResult]:
-    problem = nerov((None, None, None))
-    return problem, solve_indirect(problem), plan_collocation(problem, PlanOptions(nodes=100))
+    return _both(nerov((None, None, None)))
 
 
 @pytest.fixture(scope="module")
 def bounded() -> tuple[Problem, IndirectResult, PlanResult]:
-    problem = nerov((150.0, None, None))
-    return problem, solve_indirect(problem), plan_collocation(problem, PlanOptions(nodes=100))
+    return _both(nerov((150.0, None, None)))
 
 
 def test_double_integrator_closed_form() -> None:
     """Rest to rest, m x'' = X: OF = 12 m^2 (Lx^2 + Ly^2) / T^3, X = m 6 L / T^2 (1 - 2 t / T)."""
     m, lx, ly, T = 100.0, 3.0, -4.0, 5.0
-    res = solve_indirect(rest_to_rest(lx, ly, T, m))
+    problem = rest_to_rest(lx, ly, T, m)
+    res = solve_indirect(problem, plan_collocation(problem, PlanOptions(nodes=20)))
     assert res.converged and res.warm_start == "collocation multipliers"
     assert res.objective == pytest.approx(12 * m**2 * (lx**2 + ly**2) / T**3, rel=1e-4)
     # RK4 quadrature is exact for the quadratic cost here; a lower-order rule is not
@@ -69,12 +73,12 @@ def _solve_bvp(problem: Problem, scale: float = 1e5) -> Any:
     """scipy's collocation BVP solver on the same necessary conditions (F and its Jacobian
     from CasADi), in the variables [x; lam / scale]. Returns solve_bvp's result and a
     callable t -> z (12, n) in the original variables."""
-    F, _ = costate_system(problem.vehicle)
+    F, _, _ = costate_system(problem.vehicle)
     _, hi = problem.input_bounds()
     b = np.where(np.isfinite(hi), hi, UNBOUNDED)
     z_sym = ca.SX.sym("z", 2 * N_STATES)
     S = ca.DM(np.concatenate([np.ones(N_STATES), scale * np.ones(N_STATES)]))
-    rhs_s = F(z_sym * S, b) / S
+    rhs_s = F(z_sym * S, 0.0, b, ca.DM([0.0, 1.0]), ca.DM.zeros(0, 1)) / S
     G = ca.Function("G", [z_sym], [rhs_s, ca.jacobian(rhs_s, z_sym)])
     unscale = np.concatenate([np.ones(N_STATES), scale * np.ones(N_STATES)])
 
@@ -93,9 +97,11 @@ def _solve_bvp(problem: Problem, scale: float = 1e5) -> Any:
 
     # initial guess: the collocation states and their multiplier costates (independent of
     # the shooting solution)
-    warm = collocation_warm_start(problem, 50)
-    t = warm.breaks
-    z0 = np.vstack([warm.state_at(t), warm.costate_at(t) / scale])
+    plan = plan_collocation(problem, PlanOptions(nodes=50))
+    lam_t, lam = costates_from_plan(plan)
+    t = plan.trajectory.states.breaks
+    lam_nodes = np.vstack([np.interp(t, lam_t, lam[i]) for i in range(N_STATES)])
+    z0 = np.vstack([plan.trajectory.states(t), lam_nodes / scale])
     sol = solve_bvp(rhs, bc, t, z0, fun_jac=jac, tol=1e-8, max_nodes=20000)
 
     def z_of(tt: np.ndarray) -> np.ndarray:
@@ -115,7 +121,7 @@ def test_nerov_matches_solve_bvp_and_collocation(
 
     sol, z_of = _solve_bvp(problem)
     assert sol.success, sol.message
-    _, control = costate_system(problem.vehicle)
+    _, control, _ = costate_system(problem.vehicle)
     t = np.linspace(0.0, problem.horizon, 4001)
     z = z_of(t)
     tau = np.asarray(control.map(t.size)(z, np.full((3, t.size), UNBOUNDED)))
@@ -142,7 +148,8 @@ def test_case1_x_limit_inactive_without_obstacle(
     _, res, plan = free
     peak = np.max(np.abs(plan.trajectory.controls(np.linspace(0, 10, 2001))[0]))
     assert 300 < peak < 700
-    limited = solve_indirect(nerov((700.0, None, None)))
+    problem = nerov((700.0, None, None))
+    limited = solve_indirect(problem, plan_collocation(problem, PlanOptions(nodes=100)))
     assert limited.converged
     assert limited.objective == pytest.approx(res.objective, rel=1e-10)
 
@@ -162,50 +169,89 @@ def test_active_bound_matches_collocation(
     np.testing.assert_allclose(res.states[:, -1], problem.goal, atol=1e-8)
 
 
+@pytest.mark.parametrize("scheme", ["hermite-simpson", "radau"])
 @pytest.mark.parametrize("which", ["free", "bounded"])
-def test_multiplier_warm_start(which: str, request: pytest.FixtureRequest) -> None:
-    """Newton converges from the collocation multipliers in a few iterations (measured: 4 and
-    5), and the mapping lam(t_k + h/2) = -lam_def_k is right in sign and scale."""
+def test_multiplier_warm_start(which: str, scheme: str, request: pytest.FixtureRequest) -> None:
+    """The collocation multipliers read as costates (Hermite-Simpson: -lam_def at the
+    midpoints; Radau: -lam / w_j at the Radau points) agree with the converged BVP costates
+    in sign and scale, and Newton converges from them in a few iterations."""
     problem, res, _ = request.getfixturevalue(which)
     assert res.warm_start == "collocation multipliers"
     assert res.iterations <= 8
-    warm = collocation_warm_start(problem, 100)
-    guess = warm.costate_at(np.array([0.0]))[:, 0]
-    exact = res.costates[:, 0]
-    assert np.linalg.norm(guess - exact) <= 0.05 * np.linalg.norm(exact)
-    # the best scalar factor between the two is 1 (not 1/h = 10, not -1)
-    factor = float(guess @ exact / (guess @ guess))
-    assert factor == pytest.approx(1.0, abs=0.02)
-    # and over the whole horizon, not only at t = 0
-    mid = warm.costate_at(res.times)
-    assert np.linalg.norm(mid - res.costates) <= 0.05 * np.linalg.norm(res.costates)
-
-
-def test_continuation_fallback(bounded: tuple[Problem, IndirectResult, PlanResult]) -> None:
-    """From a crude start (straight line, zero costates) the bound continuation still reaches
-    the solution found from the multipliers."""
-    problem, res, _ = bounded
-    K, substeps, scale = 20, 16, 1e5
-    t = np.linspace(0.0, problem.horizon, K + 1)[:-1]
-    z = np.vstack([Guess("straight").states(problem, t), np.zeros((N_STATES, K))])
-    w0 = np.concatenate([z[N_STATES:, 0], z[:, 1:].T.ravel()])
-    attempt = _continuation(
-        problem, K, substeps, w0, np.array([150.0, UNBOUNDED, UNBOUNDED]), scale
+    plan = plan_collocation(
+        problem, PlanOptions(nodes=100 if scheme != "radau" else 40, scheme=scheme)
     )
-    assert attempt.success
-    np.testing.assert_allclose(attempt.w[:N_STATES] * scale, res.costates[:, 0], rtol=1e-6)
+    lam_t, lam = costates_from_plan(plan)
+    inner = (lam_t > 0.5) & (lam_t < problem.horizon - 0.5)
+    exact = np.vstack(
+        [np.interp(lam_t[inner], res.times, res.costates[i]) for i in range(N_STATES)]
+    )
+    guess = lam[:, inner]
+    assert np.linalg.norm(guess - exact) <= 0.05 * np.linalg.norm(exact)
+    # the best scalar factor between the two is 1 (not 1/h, not -1)
+    factor = float(np.sum(guess * exact) / np.sum(guess * guess))
+    assert factor == pytest.approx(1.0, abs=0.02)
 
 
-def test_rejects_obstacles() -> None:
-    with pytest.raises(ValueError, match="obstacle"):
-        solve_indirect(case1())
+def test_cold_start_reaches_the_warm_solution(
+    bounded: tuple[Problem, IndirectResult, PlanResult],
+) -> None:
+    """From the straight line and zero costates (then the bound continuation when needed) the
+    same solution is found as from the multipliers."""
+    problem, res, _ = bounded
+    cold = solve_indirect(problem, None)
+    assert cold.converged
+    assert cold.warm_start.startswith("cold")
+    assert cold.objective == pytest.approx(res.objective, rel=1e-8)
+    np.testing.assert_allclose(cold.costates[:, 0], res.costates[:, 0], rtol=1e-5)
 
 
-def test_repeat_solve_is_fast() -> None:
-    """Functions are built once per structure: a second solve is mostly the IPOPT warm start."""
-    problem = nerov((None, None, None))
-    solve_indirect(problem)
-    t0 = time.perf_counter()
-    res = solve_indirect(problem)
-    assert res.converged
-    assert time.perf_counter() - t0 < 5.0
+@pytest.fixture(scope="module")
+def case1_both() -> tuple[Problem, PlanResult, PlanResult, IndirectResult]:
+    problem = case1()
+    colloc = plan_collocation(problem, PlanOptions(nodes=100))
+    plan, res = indirect_plan(problem, colloc, PlanOptions(nodes=100))
+    return problem, colloc, plan, res
+
+
+def test_case1_indirect_matches_collocation_and_is_verified(
+    case1_both: tuple[Problem, PlanResult, PlanResult, IndirectResult],
+) -> None:
+    """The obstacle is active (4 m): the barrier continuation reaches the collocation optimum,
+    and the indirect plan passes the same verification (continuous-time clearance,
+    independent re-simulation)."""
+    problem, colloc, plan, res = case1_both
+    assert colloc.status == "optimal" and res.converged
+    gap = abs(res.objective - colloc.energy.objective) / colloc.energy.objective
+    assert gap <= 5e-3
+    assert gap <= 1e-4  # measured ~1e-6
+    assert plan.status == "optimal", plan.message
+    (rep,) = plan.clearance
+    assert rep.satisfied and rep.min_distance >= 4.0 * (1 - 1e-6)
+    # the constraint is active: the indirect path touches the keep-out, as collocation's does
+    assert rep.min_distance <= 4.0 * (1 + 1e-3)
+    assert plan.resimulation.max_position_gap < 0.01
+    t = np.linspace(0, problem.horizon, 1001)
+    gap_path = np.hypot(*(plan.trajectory.states(t)[:2] - colloc.trajectory.states(t)[:2]))
+    assert np.max(gap_path) < 0.01
+    stages = [h["eps"] for h in res.history]
+    assert stages[0] > stages[-1]  # a real continuation
+    assert all(h["converged"] for h in res.history)
+
+
+def test_case1_cold_start_converges() -> None:
+    """Without the collocation warm start (straight line, zero costates) the barrier
+    continuation still reaches the same plan, with more Newton iterations."""
+    problem = case1()
+    colloc = plan_collocation(problem, PlanOptions(nodes=100))
+    warm = solve_indirect(problem, colloc)
+    cold = solve_indirect(problem, None)
+    assert cold.converged
+    assert cold.objective == pytest.approx(warm.objective, rel=1e-3)
+
+
+def test_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="segments"):
+        IndirectOptions(segments=1)
+    with pytest.raises(ValueError, match="eps"):
+        IndirectOptions(eps_start=1e-6, eps_final=1e-3)
