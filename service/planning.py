@@ -247,12 +247,14 @@ def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
                 "message": indirect.message,
                 **indirect.solver,
             }
-            response.cross_check = CrossCheck.model_validate(cross_check(req, result, indirect))
+            if indirect.status == "optimal":
+                response.cross_check = CrossCheck.model_validate(cross_check(req, result, indirect))
             if indirect.status != "optimal":
                 response.warnings.append(
                     f"the indirect cross-check is {indirect.status}: {indirect.message}"
                 )
-        response.costates = Costates.model_validate(costates)
+        if np.all(np.isfinite(solution.costates)):
+            response.costates = Costates.model_validate(costates)
     if req.tracking is not None:
         response.tracking = run_tracking(
             req.tracking,
@@ -262,6 +264,7 @@ def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
             problem.limits,
             result.energy.objective,
         )
+    response.solver = json_safe(response.solver)  # before pydantic turns NaN into null
     return json_safe(response.model_dump(mode="json"))
 
 
@@ -302,12 +305,18 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
 
 
 def json_safe(value: Any) -> Any:
-    """The same data with every NaN or infinity replaced by null (JSON has no such numbers;
-    they appear only in the figures of a solve that failed, which the status says)."""
+    """The same data without NaN or infinity (JSON has no such numbers). They can only arise
+    in the diagnostics of a solve that failed, which its status and message say: such a
+    diagnostic is left out; anywhere else it would become null (the planners never return
+    non-finite trajectories, controls or figures)."""
     if isinstance(value, float):
         return value if np.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
+        return {
+            k: json_safe(v)
+            for k, v in value.items()
+            if not (isinstance(v, float) and not np.isfinite(v))
+        }
     if isinstance(value, list | tuple):
         return [json_safe(v) for v in value]
     return value

@@ -527,7 +527,10 @@ def solve_indirect(
             label += ", then bound continuation"
             attempt = _bound_continuation(sh, w, scale)
             iterations += attempt.iterations
-        w = attempt.w
+        if attempt.success:
+            w = attempt.w
+    # From here w is the last converged solution, or the initial guess when none converged:
+    # a failed solve reports finite numbers, never a diverged iterate.
 
     weight = _barrier_weight(eps, j_ref, T)
     margins = np.zeros(len(problem.obstacles))
@@ -672,8 +675,23 @@ def indirect_plan(
         },
         "indirect_solve_time": res.solve_time,
     }
+    trajectory = res.trajectory
     if res.converged:
         status, message = "optimal", ""
+    elif not _finite(trajectory):
+        # Newton diverged and even its start cannot be integrated: show the plan it started
+        # from (never a non-finite number), clearly labelled
+        status = "not_converged"
+        if collocation is not None:
+            trajectory = collocation.trajectory
+            shown = "the collocation plan it started from"
+        else:
+            trajectory = _straight_line(problem)
+            shown = "the straight-line initial guess (not a solution)"
+        message = (
+            f"Newton diverged after {res.iterations} iterations: the state-costate system "
+            f"cannot be integrated from any iterate; shown is {shown}"
+        )
     else:
         status = (
             "time_limit"
@@ -689,10 +707,32 @@ def indirect_plan(
         plan_options,
         status,
         message,
-        res.trajectory,
-        res.trajectory.states.breaks,
+        trajectory,
+        trajectory.states.breaks,
         solver,
         [],
         t_start,
     )
     return plan, res
+
+
+def _finite(traj: Trajectory) -> bool:
+    return bool(
+        np.all(np.isfinite(traj.states.coeffs)) and np.all(np.isfinite(traj.controls.coeffs))
+    )
+
+
+def _straight_line(problem: Problem) -> Trajectory:
+    """The straight-line guess as a (cubic Hermite) trajectory with zero controls."""
+    grid = np.linspace(0.0, problem.horizon, 101)
+    guess = Guess("straight")
+    x = guess.states(problem, grid)
+    eps = 1e-4 * problem.horizon
+    dx = (guess.states(problem, grid + eps) - guess.states(problem, grid - eps)) / (2 * eps)
+    h = np.diff(grid)
+    zero = np.zeros((N_INPUTS, grid.size))
+    return Trajectory(
+        PiecewisePolynomial(grid, _hermite(x, dx, h)),
+        PiecewisePolynomial(grid, _hermite(zero, zero, h)),
+        0.0,
+    )

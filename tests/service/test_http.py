@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import copy
+import json
 from typing import Any
 
 import httpx
@@ -210,3 +211,27 @@ def test_tracking_step_count_is_bounded(base_url: str) -> None:
     body["tracking"] = {"dt": 1e-6}
     problem = _assert_problem(_post(base_url, body), 422)
     assert "tracking.dt" in problem["detail"]
+
+
+def _nulls(value: Any, path: str = "") -> list[str]:
+    if value is None:
+        return [path]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _nulls(v, f"{path}.{k}")]
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in _nulls(v, f"{path}[{i}]")]
+    return []
+
+
+def test_a_failed_indirect_solve_reports_only_finite_numbers(base_url: str) -> None:
+    """Case 2 is extreme (a goal only clear between sweeps of a 60 rad/s obstacle): whatever
+    the indirect method makes of it, the body is strict JSON with no null or NaN numbers."""
+    body = example("case2")
+    body["method"] = "indirect"
+    resp = _post(base_url, body)
+    assert resp.status_code == 200
+    plan = json.loads(resp.text)  # strict: NaN or Infinity tokens would fail here
+    for block in ("trajectory", "controls", "energy", "clearance", "solver"):
+        assert _nulls(plan[block]) == [], block
+    if plan["status"] != "optimal":
+        assert plan["message"]
