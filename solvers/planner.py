@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -302,10 +303,78 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             key,
         )
 
-    # verify the best candidate; refine and re-solve where a check fails
-    current = candidates[0]
+    # Verify the candidates from the best objective down; refine and re-solve where a check
+    # fails. The first one that ends verified is the plan; if none does, the best is shown
+    # (and assess() reports why it is not optimal).
+    verify_time = 0.0
+    outcome_of: list[_Verified] = []
+    for candidate in candidates[:MAX_VERIFIED_CANDIDATES]:
+        if outcome_of and remaining() <= 0:
+            break
+        checked = _verify_and_refine(problem, options, candidate, remaining, settings)
+        verify_time += checked.verify_time
+        outcome_of.append(checked)
+        if checked.verified:
+            break
+    chosen = next((c for c in outcome_of if c.verified), outcome_of[0])
+    current = chosen.candidate
+    warnings.extend(chosen.warnings)
+    if chosen is not outcome_of[0]:
+        warnings.append(
+            f"the best start ({outcome_of[0].candidate.guess}) failed verification; the plan "
+            f"is the next best that passed ({current.guess})"
+        )
+    solver["verify_time"] = verify_time
+    solver["candidates_verified"] = len(outcome_of)
+    solver["mesh_refinements"] = chosen.refinements
+    solver["refinement_history"] = chosen.history
+    solver["clearance_margins"] = {
+        ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
+    }
+    solver["chosen_start"] = current.guess
+    return assess(
+        problem,
+        options,
+        "optimal",
+        "",
+        current.trajectory,
+        current.breaks,
+        solver,
+        warnings,
+        t_start,
+        current.outcome,
+        (chosen.reports, chosen.resim),
+        current.key,
+    )
+
+
+#: How many converged candidates (best objective first) may go through verification.
+MAX_VERIFIED_CANDIDATES = 3
+
+
+@dataclass
+class _Verified:
+    candidate: _Candidate
+    reports: list[ClearanceReport]
+    resim: ResimulationReport
+    verified: bool
+    refinements: int
+    history: list[dict[str, Any]]
+    warnings: list[str]
+    verify_time: float
+
+
+def _verify_and_refine(
+    problem: Problem,
+    options: PlanOptions,
+    current: _Candidate,
+    remaining: Callable[[], float],
+    settings: Callable[[], IpoptSettings],
+) -> _Verified:
+    """Verify a candidate; where a check fails refine the mesh and re-solve, up to the cap."""
     refinements = 0
     history: list[dict[str, Any]] = []
+    warnings: list[str] = []
     verify_time = 0.0
     while True:
         t_verify = time.perf_counter()
@@ -323,7 +392,8 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
                 "dynamics_max_position_gap": resim.max_position_gap,
             }
         )
-        if not (violated or drift) or refinements >= options.max_refinements or remaining() <= 0:
+        verified = not (violated or drift)
+        if verified or refinements >= options.max_refinements or remaining() <= 0:
             break
         refinements += 1
         # Clearance: refine the mesh around the violation (the dip between constraint points
@@ -359,28 +429,7 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             )
             break
         current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins)
-
-    solver["verify_time"] = verify_time
-    solver["mesh_refinements"] = refinements
-    solver["refinement_history"] = history
-    solver["clearance_margins"] = {
-        ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
-    }
-    solver["chosen_start"] = current.guess
-    return assess(
-        problem,
-        options,
-        "optimal",
-        "",
-        current.trajectory,
-        current.breaks,
-        solver,
-        warnings,
-        t_start,
-        current.outcome,
-        (reports, resim),
-        current.key,
-    )
+    return _Verified(current, reports, resim, verified, refinements, history, warnings, verify_time)
 
 
 def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:
