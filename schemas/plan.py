@@ -104,7 +104,7 @@ class Options(_Strict):
         default=0.01, description="largest re-simulated position gap (m) of an optimal plan"
     )
     segments: Annotated[int, Field(ge=2, le=1000)] = Field(
-        default=80, description="indirect method: multiple-shooting segments"
+        default=40, description="indirect method: multiple-shooting segments"
     )
     substeps: Annotated[int, Field(ge=1, le=200)] = Field(
         default=12, description="indirect method: RK4 steps per shooting segment"

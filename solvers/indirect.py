@@ -99,9 +99,9 @@ class IndirectOptions:
     max_wall_time : seconds; no new Newton stage starts after that.
     """
 
-    segments: int = 80
+    segments: int = 40
     substeps: int = 12
-    eps_start: float = 1e-2
+    eps_start: float = 1e-3
     eps_final: float = 1e-5
     eps_factor: float = 0.1
     samples: int = 201
