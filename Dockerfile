@@ -15,6 +15,7 @@ COPY constraints.txt pyproject.toml README.md ./
 COPY service ./service
 COPY solvers ./solvers
 COPY schemas ./schemas
+COPY examples ./examples
 RUN pip install --no-cache-dir -c constraints.txt . \
     && useradd --create-home --uid 10001 auvplan
 

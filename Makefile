@@ -9,7 +9,7 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint examples clean
+.PHONY: venv serve test lint typecheck pytest docker-lint reproduce clean
 
 $(BIN)/.installed: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -37,6 +37,10 @@ pytest: venv
 	$(BIN)/pytest
 
 test: lint typecheck docker-lint pytest
+
+# Plans the paper's cases and rewrites docs/paper-reproduction.md and docs/img/*.png
+reproduce: venv
+	$(BIN)/python scripts/reproduce_paper.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -28,6 +28,21 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1_048_576, ge=1024, description="larger bodies get 413")
     retry_after: int = Field(default=2, ge=1, description="Retry-After seconds of a 503")
     warm_up: bool = Field(default=True, description="solve a small problem in each worker at start")
+    data_dir: str = Field(
+        default="./var", description="where the job store lives (relative to the working dir)"
+    )
+    job_time_limit: float = Field(
+        default=600, gt=0, description="hard wall-time limit of one job (s); then it fails"
+    )
+    max_queued_jobs: int = Field(
+        default=100, ge=1, description="queued jobs beyond which POST /jobs gets 503"
+    )
+    job_shutdown_grace: float = Field(
+        default=20, ge=0, description="seconds running jobs may finish at shutdown (then requeued)"
+    )
+    dask_scheduler: str | None = Field(
+        default=None, description="address of a Dask scheduler: jobs run there, not locally"
+    )
 
 
 @lru_cache

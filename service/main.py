@@ -14,7 +14,8 @@ from swagger_ui_bundle import swagger_ui_path
 
 from service import errors
 from service.config import Settings, get_settings
-from service.routes import plan
+from service.jobs import JobService
+from service.routes import jobs, pages, plan, plot
 from service.workers import WorkerPool
 
 Scope = MutableMapping[str, Any]
@@ -80,10 +81,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.pool = pool
         if cfg.warm_up:
             await pool.warm_up()
+        app.state.jobs = await JobService.start(cfg, pool)
         app.state.ready = True
         try:
             yield
         finally:
+            await app.state.jobs.stop()  # running jobs finish or are requeued
             pool.shutdown()
 
     app = FastAPI(
@@ -109,6 +112,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ready = False
     errors.install(app)
     app.include_router(plan.router)
+    app.include_router(plot.router)
+    app.include_router(pages.router)
+    app.mount("/static", pages.static_files(), name="static")
+    app.include_router(jobs.router)
 
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:

@@ -4,13 +4,23 @@ Each worker is a spawned process with one BLAS/OpenMP thread; the NLPs and IPOPT
 builds stay in its own caches, so a worker gets faster as it sees the same structures again.
 Admission is bounded: at most ``workers + queue_size`` requests are in flight; the next one is
 refused with 503 and Retry-After rather than queued without end.
+
+:meth:`WorkerPool.run_limited` is the same with a hard time limit and cancellation, for the
+job runner: a process pool cannot stop one task, so a task that overruns (or is cancelled
+while it runs) costs the pool its processes: they are killed and a fresh set replaces them.
+Whatever else was running in them fails with :class:`WorkerLost` (``deliberate`` set), so
+that its caller can retry it, or with ServiceBusy in :meth:`WorkerPool.run` (as for a crash).
 """
 
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import multiprocessing as mp
 import os
+import signal
+import sys
+import weakref
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -21,11 +31,30 @@ from service.errors import ServiceBusy
 T = TypeVar("T")
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+_PR_SET_PDEATHSIG = 1
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int | None = None) -> None:
     for var in _THREAD_VARS:
         os.environ[var] = "1"
+    if parent is not None:
+        _die_with(parent)
+
+
+def _die_with(parent: int) -> None:
+    """Have the kernel kill this worker when the service process dies (Linux), so that a
+    crashed (kill -9) service leaves no solver running without an owner. (Strictly: when the
+    thread that started it ends; the executor starts its processes in the thread that
+    submits, the event loop's, which lives as long as the service.)"""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the request: nothing will signal us
+        os._exit(1)
 
 
 def _warm_up() -> str:
@@ -44,6 +73,24 @@ def _warm_up() -> str:
     return "ok"
 
 
+class WorkerTimeout(Exception):
+    """A task ran past its time limit; its worker processes were replaced."""
+
+    def __init__(self, limit: float) -> None:
+        super().__init__(f"the task ran longer than its time limit of {limit:g} s")
+        self.limit = limit
+
+
+class WorkerLost(Exception):
+    """The worker process running a task died. ``deliberate``: it was killed by the pool
+    itself (another task's timeout or cancellation, or shutdown), not by the task."""
+
+    def __init__(self, deliberate: bool) -> None:
+        why = "was replaced by the pool" if deliberate else "died (crash or out of memory)"
+        super().__init__(f"the worker process running the task {why}")
+        self.deliberate = deliberate
+
+
 class WorkerPool:
     """A bounded process pool for solves."""
 
@@ -53,12 +100,17 @@ class WorkerPool:
         self.retry_after = retry_after
         self.in_flight = 0
         self._executor = self._new_executor()
+        # executors this pool killed on purpose (their tasks' failures are not the tasks' own)
+        self._killed: weakref.WeakSet[ProcessPoolExecutor] = weakref.WeakSet()
 
     def _new_executor(self) -> ProcessPoolExecutor:
         for var in _THREAD_VARS:  # inherited by spawned children before their imports
             os.environ.setdefault(var, "1")
         return ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
+            max_workers=self.workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(os.getpid(),),
         )
 
     async def warm_up(self) -> None:
@@ -69,16 +121,69 @@ class WorkerPool:
         if self.in_flight >= self.capacity:
             raise ServiceBusy(self.retry_after)
         self.in_flight += 1
+        executor = self._executor
         try:
             loop = asyncio.get_running_loop()
-            return await loop.run_in_executor(self._executor, fn, *args)
+            return await loop.run_in_executor(executor, fn, *args)
         except BrokenProcessPool as exc:
             # a worker died (killed, out of memory): start a fresh pool, ask the client to retry
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = self._new_executor()
+            self._replace(executor)
             raise ServiceBusy(self.retry_after) from exc
         finally:
             self.in_flight -= 1
 
+    async def run_limited(self, limit: float, fn: Callable[..., T], *args: Any) -> T:
+        """Run fn(*args) in a worker for at most ``limit`` seconds.
+
+        ServiceBusy when the pool and its queue are full (nothing was started); WorkerTimeout
+        past the limit and WorkerLost when the worker died, both after the workers were
+        replaced. Cancelling the caller stops the task: it is withdrawn if it has not
+        started, else its workers are replaced."""
+        if self.in_flight >= self.capacity:
+            raise ServiceBusy(self.retry_after)
+        self.in_flight += 1
+        executor = self._executor
+        try:
+            try:
+                future = executor.submit(fn, *args)
+            except BrokenProcessPool as exc:
+                deliberate = executor in self._killed
+                self._replace(executor)
+                raise WorkerLost(deliberate) from exc
+            try:
+                return await asyncio.wait_for(asyncio.wrap_future(future), limit)
+            except TimeoutError:
+                if not future.cancel():
+                    self._replace(executor)
+                raise WorkerTimeout(limit) from None
+            except asyncio.CancelledError:
+                if not future.cancel():
+                    self._replace(executor)
+                raise
+            except BrokenProcessPool as exc:
+                deliberate = executor in self._killed
+                self._replace(executor)
+                raise WorkerLost(deliberate) from exc
+        finally:
+            self.in_flight -= 1
+
+    def _replace(self, executor: ProcessPoolExecutor) -> None:
+        """Kill ``executor``'s processes and, if it is the current one, start a fresh set.
+        Idempotent: replacing an executor already replaced only makes sure it is dead."""
+        if executor is self._executor:
+            self._executor = self._new_executor()
+        self._killed.add(executor)
+        _kill(executor)
+
     def shutdown(self) -> None:
         self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _kill(executor: ProcessPoolExecutor) -> None:
+    """Stop an executor now, its running tasks too; its manager thread reaps the processes
+    (``_processes`` is private but stable: the executor offers no way to stop a task)."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    executor.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,278 @@
+"""Pictures of a plan: the paths among the obstacles, the inputs and the tracking error.
+
+:func:`render_plan` draws a ``/plan`` request and its response with matplotlib's object API
+(``matplotlib.figure.Figure`` on the Agg canvas): no pyplot, so no global figure state, and safe
+to call in a worker process. Obstacle paths are evaluated from the request's motion laws with
+:func:`solvers.motion.compile_law` (the allow-list parser; nothing is executed).
+
+As in the paper's figures, the positions at four marked times (T/4, T/2, 3T/4, T: 2.5, 5, 7.5
+and 10 s for its 10 s horizon) are drawn with one marker per time, for the vehicle and for each
+obstacle, whose keep-out circle (radius = clearance) is drawn around it at those times.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+
+from solvers.motion import compile_law
+
+FloatArray = NDArray[np.float64]
+Format = Literal["png", "svg"]
+FORMATS: tuple[Format, ...] = ("png", "svg")
+MEDIA_TYPES: dict[str, str] = {"png": "image/png", "svg": "image/svg+xml"}
+
+#: Fractions of the horizon at which positions are marked (the paper's 2.5, 5, 7.5, 10 s).
+MARK_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+MARKERS = ("o", "s", "^", "D")
+#: Samples of each obstacle path: fine enough for a 100 rad/s circle over 10 s to look round.
+OBSTACLE_SAMPLES = 8001
+_VEHICLE_COLOR = "#1f3b73"
+_OBSTACLE_COLORS = (
+    "#d62728",
+    "#2ca02c",
+    "#ff7f0e",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+)
+
+
+def mark_times(horizon: float) -> list[float]:
+    """The marked times T/4, T/2, 3T/4, T."""
+    return [f * horizon for f in MARK_FRACTIONS]
+
+
+def interpolate(t: Sequence[float], values: Sequence[float], at: FloatArray) -> FloatArray:
+    """A sampled series at other times: a cubic spline through the samples (exact at them)."""
+    ts = np.asarray(t, dtype=float)
+    vs = np.asarray(values, dtype=float)
+    if ts.size >= 4:
+        return np.asarray(CubicSpline(ts, vs)(at), dtype=float)
+    return np.asarray(np.interp(at, ts, vs), dtype=float)
+
+
+def obstacle_positions(
+    obstacles: Sequence[Mapping[str, Any]], times: FloatArray
+) -> list[tuple[FloatArray, FloatArray]]:
+    """Each obstacle's centre (x, y) at ``times``, from its motion laws."""
+    out = []
+    for ob in obstacles:
+        out.append((compile_law(ob["x"]).evaluate(times), compile_law(ob["y"]).evaluate(times)))
+    return out
+
+
+def _view(
+    px: FloatArray, py: FloatArray, pad: float, others: list[tuple[FloatArray, FloatArray]]
+) -> tuple[float, float, float, float]:
+    """Axis limits: the vehicle path padded by ``pad``, grown to take in obstacle path points
+    up to half its size further out (an obstacle that flies off, as case 2's first one does,
+    would otherwise shrink the vehicle's path to a dot)."""
+    x0, x1 = float(np.min(px)) - pad, float(np.max(px)) + pad
+    y0, y1 = float(np.min(py)) - pad, float(np.max(py)) + pad
+    wx, wy = x1 - x0, y1 - y0
+    ox0, ox1, oy0, oy1 = x0 - 0.5 * wx, x1 + 0.5 * wx, y0 - 0.5 * wy, y1 + 0.5 * wy
+    for qx, qy in others:
+        inside = (qx >= ox0) & (qx <= ox1) & (qy >= oy0) & (qy <= oy1) & np.isfinite(qx + qy)
+        if np.any(inside):
+            x0, x1 = min(x0, float(np.min(qx[inside]))), max(x1, float(np.max(qx[inside])))
+            y0, y1 = min(y0, float(np.min(qy[inside]))), max(y1, float(np.max(qy[inside])))
+    return x0, x1, y0, y1
+
+
+def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
+    traj = plan["trajectory"]
+    horizon = float(request["horizon"])
+    marks = np.asarray(mark_times(horizon))
+    obstacles: list[Mapping[str, Any]] = list(request.get("obstacles") or [])
+    names = [str(ob.get("name") or f"ob{i + 1}") for i, ob in enumerate(obstacles)]
+    dense = np.linspace(0.0, horizon, OBSTACLE_SAMPLES)
+    paths = obstacle_positions(obstacles, dense)
+    at_marks = obstacle_positions(obstacles, marks)
+    px, py = np.asarray(traj["x"], dtype=float), np.asarray(traj["y"], dtype=float)
+    vx, vy = interpolate(traj["t"], traj["x"], marks), interpolate(traj["t"], traj["y"], marks)
+    clearances = [float(ob["clearance"]) for ob in obstacles]
+    pad = max([1.0, *clearances])
+
+    for i, ((ox, oy), (mx, my), name) in enumerate(zip(paths, at_marks, names, strict=True)):
+        color = _OBSTACLE_COLORS[i % len(_OBSTACLE_COLORS)]
+        label = f"{name} path (a = {clearances[i]:g} m)"
+        static = bool(np.ptp(mx) == 0.0 and np.ptp(my) == 0.0)
+        ax.plot(ox, oy, color=color, lw=0.8, alpha=0.6, label=label)
+        for k in range(1 if static else marks.size):
+            ax.add_patch(
+                Circle(
+                    (float(mx[k]), float(my[k])),
+                    clearances[i],
+                    fill=True,
+                    facecolor=color,
+                    alpha=0.07,
+                    edgecolor="none",
+                )
+            )
+            ax.add_patch(
+                Circle(
+                    (float(mx[k]), float(my[k])),
+                    clearances[i],
+                    fill=False,
+                    edgecolor=color,
+                    ls="--",
+                    lw=0.9,
+                )
+            )
+            ax.plot(
+                mx[k],
+                my[k],
+                "X" if static else MARKERS[k],
+                mfc="white",
+                mec=color,
+                mew=1.4,
+                ms=7,
+                color=color,
+            )
+            ax.annotate(
+                "static" if static else f"{marks[k]:g} s",
+                (float(mx[k]), float(my[k])),
+                textcoords="offset points",
+                xytext=(5, -11),
+                fontsize=7,
+                color=color,
+                clip_on=True,
+            )
+
+    ax.plot(px, py, color=_VEHICLE_COLOR, lw=2.0, label="vehicle path", zorder=5)
+    for k in range(marks.size):
+        ax.plot(
+            vx[k],
+            vy[k],
+            MARKERS[k],
+            color=_VEHICLE_COLOR,
+            ms=7,
+            zorder=6,
+            label=f"t = {marks[k]:g} s",
+        )
+        ax.annotate(
+            f"{marks[k]:g} s",
+            (float(vx[k]), float(vy[k])),
+            textcoords="offset points",
+            xytext=(6, 5),
+            fontsize=8,
+            color=_VEHICLE_COLOR,
+            zorder=7,
+        )
+    start, goal = request["start"], request["goal"]
+    ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
+    ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
+
+    x0, x1, y0, y1 = _view(px, py, pad, paths)
+    # grow the shorter side so that equal scales fill the panel's box
+    box = ax.get_position()
+    if box.height > 0:
+        width, height = fig.get_size_inches()
+        want = (box.width * width) / (box.height * height)  # x span / y span
+        if (x1 - x0) / (y1 - y0) < want:
+            grow = 0.5 * ((y1 - y0) * want - (x1 - x0))
+            x0, x1 = x0 - grow, x1 + grow
+        else:
+            grow = 0.5 * ((x1 - x0) / want - (y1 - y0))
+            y0, y1 = y0 - grow, y1 + grow
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
+
+def _controls_panel(ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
+    controls = plan["controls"]
+    t = controls["t"]
+    limits = request.get("limits") or {}
+    for key, unit, color in (("X", "N", "#1f77b4"), ("Y", "N", "#ff7f0e"), ("Z", "N m", "#2ca02c")):
+        ax.plot(t, controls[key], color=color, lw=1.3, label=f"{key} ({unit})")
+        bound = limits.get(key)
+        if bound is not None:
+            ax.axhline(float(bound), color=color, ls=":", lw=0.9, label=f"|{key}| bound")
+            ax.axhline(-float(bound), color=color, ls=":", lw=0.9)
+    for m in mark_times(float(request["horizon"])):
+        ax.axvline(m, color="grey", lw=0.5, alpha=0.5)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("input")
+    ax.set_title("control inputs", fontsize=10)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
+
+def tracking_error(plan: Mapping[str, Any]) -> tuple[FloatArray, FloatArray]:
+    """The tracking block's times and its position error against the plan (m)."""
+    tr, traj = plan["tracking"], plan["trajectory"]
+    t = np.asarray(tr["t"], dtype=float)
+    ex = np.asarray(tr["x"], dtype=float) - interpolate(traj["t"], traj["x"], t)
+    ey = np.asarray(tr["y"], dtype=float) - interpolate(traj["t"], traj["y"], t)
+    return t, np.hypot(ex, ey)
+
+
+def _tracking_panel(ax: Axes, plan: Mapping[str, Any]) -> None:
+    tr = plan["tracking"]
+    t, err = tracking_error(plan)
+    rms, peak = tr.get("rms_position_error"), tr.get("max_position_error")
+    label = "position error"
+    if rms is not None and peak is not None:
+        label += f" (rms {rms:.3g} m, max {peak:.3g} m)"
+    ax.plot(t, err, color="#9467bd", lw=1.2, label=label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("error (m)")
+    ref = tr.get("reference", "smooth")
+    ax.set_title(f"Slotine-Li tracking of the plan ({ref} reference)", fontsize=10)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def title(plan: Mapping[str, Any]) -> str:
+    energy = plan.get("energy") or {}
+    parts = [f"{plan.get('status', '?')} ({plan.get('method', '?')})"]
+    if energy.get("objective") is not None:
+        parts.append(f"objective {energy['objective']:.4g} N²s")
+    if energy.get("paper_work") is not None:
+        parts.append(f"paper_work (eq. 31) {energy['paper_work']:.4g} J")
+    return ",  ".join(parts)
+
+
+def render_plan(request: Mapping[str, Any], plan: Mapping[str, Any], fmt: Format = "png") -> bytes:
+    """The plan drawn as PNG or SVG bytes.
+
+    ``request`` is the ``/plan`` request body (as sent or as validated: obstacle laws as text or
+    numbers), ``plan`` the ``/plan`` response body. Panels: the paths with keep-out circles at
+    the marked times; X, Y, Z against time; the tracking position error when ``plan`` has a
+    ``tracking`` block.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    has_tracking = plan.get("tracking") is not None
+    ratios = [3.0, 1.2] + ([1.0] if has_tracking else [])
+    fig = Figure(figsize=(10.0, 7.5 + (2.2 if has_tracking else 0.0)), dpi=100)
+    axes = fig.subplots(len(ratios), 1, gridspec_kw={"height_ratios": ratios})
+    fig.subplots_adjust(left=0.08, right=0.72, top=0.94, bottom=0.06, hspace=0.35)
+    _path_panel(fig, axes[0], request, plan)
+    _controls_panel(axes[1], request, plan)
+    if has_tracking:
+        _tracking_panel(axes[2], plan)
+    fig.suptitle(title(plan), fontsize=11)
+    buf = io.BytesIO()
+    metadata = {"Software": None} if fmt == "png" else {"Date": None}
+    fig.savefig(buf, format=fmt, metadata=metadata)
+    return buf.getvalue()
+
+
+__all__ = ["FORMATS", "MEDIA_TYPES", "mark_times", "obstacle_positions", "render_plan"]

@@ -1,0 +1,207 @@
+"""Asynchronous jobs: POST /jobs, GET /jobs, GET /jobs/{id}, DELETE /jobs/{id}.
+
+See ``service.jobs`` for the store, the runner and what survives a restart.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Header, Query, Request
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+
+from schemas.plan import PlanRequest
+from service.errors import ServiceBusy, problem_response
+from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
+from service.planning import build_problem
+
+router = APIRouter(tags=["jobs"])
+
+JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]
+IDEMPOTENCY_HEADER = "Idempotency-Key"
+
+
+class JobCreated(BaseModel):
+    id: str = Field(description="the job's id (32 hex digits)")
+    status: JobStatus
+
+
+class JobSummary(BaseModel):
+    id: str
+    status: JobStatus
+    created_at: str = Field(description="ISO 8601, UTC")
+    started_at: str | None = Field(description="when the current or last run started")
+    finished_at: str | None
+    error: dict[str, Any] | None = Field(description="problem details, when failed")
+    progress: dict[str, Any] | None = Field(
+        description="phase (queued, solving, done...), queue position or elapsed seconds"
+    )
+    attempts: int = Field(description="how many times the job was started")
+
+
+class JobOut(JobSummary):
+    result: dict[str, Any] | None = Field(description="the /plan response body, once done")
+
+
+class JobPage(BaseModel):
+    items: list[JobSummary] = Field(description="newest first, without results")
+    total: int
+    limit: int
+    offset: int
+
+
+_PROBLEMS: dict[int | str, dict[str, Any]] = {
+    404: {"description": "no such job (application/problem+json)"},
+}
+_SUBMIT_PROBLEMS: dict[int | str, dict[str, Any]] = {
+    200: {"model": JobCreated, "description": "a replay: this Idempotency-Key's job"},
+    413: {"description": "request body too large"},
+    422: {
+        "description": "input that cannot be planned, or an Idempotency-Key used before "
+        "with a different body (application/problem+json)"
+    },
+    503: {"description": "too many jobs queued (or shutting down); see Retry-After"},
+}
+
+
+def get_jobs(request: Request) -> JobService:
+    jobs: JobService = request.app.state.jobs
+    return jobs
+
+
+Jobs = Annotated[JobService, Depends(get_jobs)]
+
+
+def _progress(jobs: JobService, job: Job) -> dict[str, Any] | None:
+    progress = dict(job.progress or {})
+    if job.status == "queued":
+        progress["position"] = jobs.store.queue_position(job)
+    elif job.status == "running" and job.started_at:
+        started = datetime.fromisoformat(job.started_at)
+        progress["elapsed"] = round((datetime.now(UTC) - started).total_seconds(), 3)
+    return progress or None
+
+
+def _summary(jobs: JobService, job: Job) -> dict[str, Any]:
+    return {
+        "id": job.id,
+        "status": job.status,
+        "created_at": job.created_at,
+        "started_at": job.started_at,
+        "finished_at": job.finished_at,
+        "error": job.error,
+        "progress": _progress(jobs, job),
+        "attempts": job.attempts,
+    }
+
+
+def _full(jobs: JobService, job: Job) -> dict[str, Any]:
+    return {**_summary(jobs, job), "result": job.result}
+
+
+def _not_found(job_id: str) -> JSONResponse:
+    return problem_response(404, f"no job with id {job_id!r}", type_="/problems/no-such-job")
+
+
+@router.post(
+    "/jobs",
+    status_code=202,
+    response_model=JobCreated,
+    responses=_SUBMIT_PROBLEMS,
+)
+async def submit_job(
+    req: PlanRequest,
+    jobs: Jobs,
+    idempotency_key: Annotated[
+        str | None,
+        Header(
+            alias=IDEMPOTENCY_HEADER,
+            min_length=1,
+            max_length=255,
+            description="the same key with the same body gives the same job",
+        ),
+    ] = None,
+) -> Any:
+    """Queue a /plan request as a job; 202 with its id and ``Location: /jobs/{id}``.
+
+    The job is committed before the answer. With an ``Idempotency-Key`` already used: the
+    same body answers 200 with that job, a different body 422."""
+    build_problem(req)  # reject what cannot be planned now, not in the job
+    if not jobs.runner.accepting:
+        raise ServiceBusy(jobs.runner.retry_after)
+    try:
+        job, created = await asyncio.to_thread(
+            jobs.store.submit, req.model_dump(mode="json"), idempotency_key, jobs.max_queued
+        )
+    except QueueFull as exc:
+        raise ServiceBusy(jobs.runner.retry_after) from exc
+    except IdempotencyConflict as exc:
+        return problem_response(
+            422,
+            f"{IDEMPOTENCY_HEADER}: {exc}; use a new key for a new request",
+            type_="/problems/idempotency-conflict",
+            extra={
+                "errors": [
+                    {
+                        "loc": f"header.{IDEMPOTENCY_HEADER}",
+                        "msg": "already used with a different request body",
+                        "type": "idempotency_conflict",
+                    }
+                ]
+            },
+        )
+    if created:
+        jobs.runner.notify()
+    headers = {"Location": f"/jobs/{job.id}"}
+    if not created:
+        headers["Idempotent-Replayed"] = "true"
+    return JSONResponse(
+        {"id": job.id, "status": job.status}, status_code=202 if created else 200, headers=headers
+    )
+
+
+@router.get("/jobs", response_model=JobPage)
+async def list_jobs(
+    jobs: Jobs,
+    limit: Annotated[int, Query(ge=1, le=100)] = 20,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> Any:
+    """The jobs, newest first, a page at a time (without their results)."""
+    page, total = await asyncio.to_thread(jobs.store.page, limit, offset)
+    items = [_summary(jobs, job) for job in page]
+    return {"items": items, "total": total, "limit": limit, "offset": offset}
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut, responses=_PROBLEMS)
+async def get_job(job_id: str, jobs: Jobs) -> Any:
+    """A job: its status, its result once done, its error (problem details) if failed."""
+    job = await asyncio.to_thread(jobs.store.get, job_id)
+    if job is None:
+        return _not_found(job_id)
+    return _full(jobs, job)
+
+
+@router.delete(
+    "/jobs/{job_id}",
+    response_model=JobOut,
+    responses={**_PROBLEMS, 409: {"description": "the job has ended (done or failed)"}},
+)
+async def cancel_job(job_id: str, jobs: Jobs) -> Any:
+    """Cancel a queued or running job (a running one's worker is stopped); 200 with the job.
+    Cancelling a cancelled job again is a no-op; a job that has ended answers 409."""
+    job, before = await asyncio.to_thread(jobs.store.cancel, job_id)
+    if job is None:
+        return _not_found(job_id)
+    if before is None and job.status != "cancelled":
+        return problem_response(
+            409,
+            f"job {job_id} has ended ({job.status}); there is nothing to cancel",
+            type_="/problems/job-ended",
+            extra={"title": "Conflict"},
+        )
+    if before == "running":
+        await jobs.runner.abort(job_id)
+    return _full(jobs, job)

@@ -1,0 +1,157 @@
+"""Pictures and page helpers: POST /plot, POST /obstacles, GET /examples, GET /examples/{name}."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi.responses import JSONResponse, Response
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from schemas.plan import MAX_OBSTACLES, PlanRequest
+from service.planning import build_problem
+from service.plot_worker import run_plot
+from service.plotting import MEDIA_TYPES
+from service.routes.plan import get_pool
+from service.workers import WorkerPool
+from solvers.motion import compile_law
+from solvers.problem import ProblemError
+
+router = APIRouter(tags=["pictures"])
+
+#: The paper's cases as /plan request bodies.
+EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "examples"
+_EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+#: Most sample times of one POST /obstacles (the most output samples of a plan).
+MAX_TIMES = 20001
+
+_PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {"image/png": {}, "image/svg+xml": {}},
+        "description": "the plan drawn: paths, keep-out circles at T/4, T/2, 3T/4, T; inputs",
+    },
+    422: {"description": "input that cannot be planned, or a bad format (problem+json)"},
+    413: {"description": "request body too large"},
+    503: {"description": "all workers busy; see Retry-After"},
+}
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class LawObstacle(_Strict):
+    """An obstacle's motion laws (as in a /plan request; the clearance is optional here)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+    x: str | Finite = Field(description="motion law in t, or a number")
+    y: str | Finite = Field(description="motion law in t, or a number")
+    clearance: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+
+    @field_validator("x", "y")
+    @classmethod
+    def _law_compiles(cls, value: str | float) -> str | float:
+        compile_law(value)  # a MotionLawError (ValueError) names what and where
+        return value
+
+
+class ObstaclesRequest(_Strict):
+    """Obstacles and the times at which to place them."""
+
+    obstacles: Annotated[list[LawObstacle], Field(max_length=MAX_OBSTACLES)]
+    times: Annotated[list[Finite], Field(min_length=1, max_length=MAX_TIMES)] = Field(
+        description="times (s) at which to evaluate every obstacle's centre"
+    )
+
+
+class ObstaclePath(BaseModel):
+    name: str
+    clearance: float | None
+    x: list[float]
+    y: list[float]
+
+
+class ObstaclesResponse(BaseModel):
+    t: list[float]
+    obstacles: list[ObstaclePath]
+
+
+@router.post("/plot", responses=_PLOT_RESPONSES, response_class=Response)
+async def plot(
+    req: PlanRequest,
+    pool: Annotated[WorkerPool, Depends(get_pool)],
+    format: Annotated[
+        Literal["png", "svg"], Query(description="image format: png (default) or svg")
+    ] = "png",
+) -> Response:
+    """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker)."""
+    build_problem(req)  # reject what cannot be planned before taking a worker
+    image = await pool.run(run_plot, req.model_dump(mode="json"), format)
+    return Response(
+        content=image,
+        media_type=MEDIA_TYPES[format],
+        headers={"Content-Disposition": f'inline; filename="plan.{format}"'},
+    )
+
+
+@router.post("/obstacles", response_model=ObstaclesResponse, tags=["page"])
+async def obstacles(req: ObstaclesRequest) -> Any:
+    """Each obstacle's centre at the given times, from its motion laws (for the live page)."""
+    times = np.asarray(req.times, dtype=float)
+    out = []
+    for i, ob in enumerate(req.obstacles):
+        coords: dict[str, list[float]] = {}
+        for axis in ("x", "y"):
+            values = compile_law(getattr(ob, axis)).evaluate(times)
+            bad = ~np.isfinite(values)
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                raise ProblemError(
+                    ("obstacles", i, axis), f"the law is not finite at t = {times[k]:g} s"
+                )
+            coords[axis] = values.tolist()
+        out.append({"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords})
+    return JSONResponse({"t": times.tolist(), "obstacles": out})
+
+
+def example_names() -> list[str]:
+    """The names of the example request bodies (empty when the folder is not deployed)."""
+    if not EXAMPLES_DIR.is_dir():
+        return []
+    return sorted(p.stem for p in EXAMPLES_DIR.glob("*.json") if _EXAMPLE_NAME.match(p.stem))
+
+
+def _summary(name: str, body: dict[str, Any]) -> str:
+    try:
+        s, g = body["start"], body["goal"]
+        n = len(body.get("obstacles") or [])
+        return (
+            f"({s['x']:g}, {s['y']:g}) to ({g['x']:g}, {g['y']:g}) in {body['horizon']:g} s, "
+            f"{n} obstacle{'' if n == 1 else 's'}"
+        )
+    except (KeyError, TypeError, ValueError):
+        return name
+
+
+@router.get("/examples", tags=["page"])
+async def examples() -> dict[str, Any]:
+    """The paper's cases, ready to load: names and a one-line summary."""
+    listing = []
+    for name in example_names():
+        body = json.loads((EXAMPLES_DIR / f"{name}.json").read_text())
+        listing.append({"name": name, "summary": _summary(name, body)})
+    return {"examples": listing}
+
+
+@router.get("/examples/{name}", tags=["page"])
+async def example(name: str) -> Any:
+    """One example as a /plan request body."""
+    if name not in example_names():
+        raise HTTPException(404, f"no example named {name[:64]!r}; see GET /examples")
+    return JSONResponse(json.loads((EXAMPLES_DIR / f"{name}.json").read_text()))
