@@ -256,6 +256,36 @@ class JobStore:
         assert job is not None
         return job, True
 
+    def submit_many(
+        self, requests: list[dict[str, Any]], max_queued: int | None = None
+    ) -> list[Job]:
+        """Queue several jobs in one transaction: all are committed when this returns, or
+        none (QueueFull when they would take the queue past ``max_queued``)."""
+        with self._write() as conn:
+            if max_queued is not None:
+                queued = conn.execute(
+                    "SELECT count(*) FROM jobs WHERE status = 'queued'"
+                ).fetchone()[0]
+                if queued + len(requests) > max_queued:
+                    raise QueueFull(int(queued))
+            ids = []
+            for request in requests:
+                job_id = uuid.uuid4().hex
+                conn.execute(
+                    "INSERT INTO jobs (id, status, request, idempotency_key, request_hash, "
+                    "created_at, progress) VALUES (?, 'queued', ?, NULL, ?, ?, ?)",
+                    (
+                        job_id,
+                        canonical(request),
+                        request_hash(request),
+                        now(),
+                        _dumps({"phase": "queued"}),
+                    ),
+                )
+                ids.append(job_id)
+            jobs = [self._get(conn, job_id) for job_id in ids]
+        return [job for job in jobs if job is not None]
+
     def _by_key(self, conn: sqlite3.Connection, key: str) -> Job | None:
         row = conn.execute(
             f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = ?", (key,)

@@ -10,13 +10,17 @@ from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, Field
 
 from schemas.plan import PlanRequest
 from service.errors import ServiceBusy, problem_response
 from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
 from service.planning import build_problem
+from service.plotting import MEDIA_TYPES, render_plan
+from service.routes.plan import get_pool
+from service.workers import WorkerPool
+from solvers.problem import ProblemError
 
 router = APIRouter(tags=["jobs"])
 
@@ -205,3 +209,76 @@ async def cancel_job(job_id: str, jobs: Jobs) -> Any:
     if before == "running":
         await jobs.runner.abort(job_id)
     return _full(jobs, job)
+
+
+MAX_BATCH = 100
+
+
+class BatchRequest(BaseModel):
+    """Many /plan requests, queued as one job each."""
+
+    model_config = {"extra": "forbid"}
+
+    requests: list[PlanRequest] = Field(min_length=1, max_length=MAX_BATCH)
+
+
+class BatchCreated(BaseModel):
+    jobs: list[JobCreated] = Field(description="one job per request, in request order")
+
+
+@router.post(
+    "/batch",
+    status_code=202,
+    response_model=BatchCreated,
+    responses={
+        422: {"description": "a request that cannot be planned (names requests[i])"},
+        503: {"description": "the batch would overfill the job queue; see Retry-After"},
+    },
+)
+async def submit_batch(batch: BatchRequest, jobs: Jobs) -> Any:
+    """Queue many plan requests at once (all or none); poll each job at /jobs/{id}."""
+    for i, req in enumerate(batch.requests):
+        try:
+            build_problem(req)
+        except ProblemError as exc:
+            raise ProblemError(("requests", i, *exc.loc), exc.message) from exc
+    if not jobs.runner.accepting:
+        raise ServiceBusy(jobs.runner.retry_after)
+    payloads = [req.model_dump(mode="json") for req in batch.requests]
+    try:
+        created = await asyncio.to_thread(jobs.store.submit_many, payloads, jobs.max_queued)
+    except QueueFull as exc:
+        raise ServiceBusy(jobs.runner.retry_after) from exc
+    jobs.runner.notify()
+    return JSONResponse(
+        {"jobs": [{"id": job.id, "status": job.status} for job in created]}, status_code=202
+    )
+
+
+@router.get(
+    "/jobs/{job_id}/plot",
+    responses={
+        200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the plan drawn"},
+        404: {"description": "no such job"},
+        409: {"description": "the job has no plan (yet)"},
+    },
+)
+async def plot_job(
+    job_id: str,
+    jobs: Jobs,
+    pool: Annotated[WorkerPool, Depends(get_pool)],
+    fmt: Annotated[Literal["png", "svg"], Query(alias="format")] = "png",
+) -> Any:
+    """A finished job's plan drawn (as POST /plot draws a plan), rendered in a worker."""
+    job = await asyncio.to_thread(jobs.store.get, job_id)
+    if job is None:
+        return _not_found(job_id)
+    if job.status != "done" or job.result is None:
+        return problem_response(
+            409,
+            f"job {job_id} is {job.status}: there is no plan to draw yet",
+            type_="/problems/job-not-done",
+            extra={"title": "Conflict"},
+        )
+    image = await pool.run(render_plan, job.request, job.result, fmt)
+    return Response(content=image, media_type=MEDIA_TYPES[fmt])

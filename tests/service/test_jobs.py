@@ -499,3 +499,38 @@ def test_store_idempotency_and_lifecycle(tmp_path: Path) -> None:
     page, total = store.page(limit=10)
     assert total == 2 and [j.id for j in page] == [nxt.id, a.id]
     store.close()
+
+
+def test_batch_and_job_plot(base_url: str) -> None:
+    """POST /batch queues one job per request (all or none); a done job can be drawn."""
+    bodies = [quick(), quick(nodes=20)]
+    resp = httpx.post(base_url + "/batch", json={"requests": bodies}, timeout=30)
+    assert resp.status_code == 202, resp.text
+    ids = [j["id"] for j in resp.json()["jobs"]]
+    assert len(ids) == 2 and len(set(ids)) == 2
+    # not done yet, or done: a job without a plan answers 409, with one a PNG
+    done = [wait(base_url, job_id) for job_id in ids]
+    assert [d["status"] for d in done] == ["done", "done"]
+    assert done[1]["result"]["solver"]["intervals"] >= 20
+    png = httpx.get(f"{base_url}/jobs/{ids[0]}/plot", timeout=60)
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    svg = httpx.get(f"{base_url}/jobs/{ids[0]}/plot?format=svg", timeout=60)
+    assert svg.status_code == 200 and b"<svg" in svg.content[:2000]
+    # a batch with one unplannable request is refused whole, naming it
+    bad = quick()
+    bad["start"] = {"x": 1, "y": 10}
+    before = httpx.get(base_url + "/jobs", timeout=30).json()["total"]
+    problem = assert_problem(
+        httpx.post(base_url + "/batch", json={"requests": [quick(), bad]}, timeout=30), 422
+    )
+    assert "requests[1]" in problem["detail"] and "ob1" in problem["detail"]
+    assert httpx.get(base_url + "/jobs", timeout=30).json()["total"] == before
+    assert_problem(httpx.get(f"{base_url}/jobs/{'0' * 32}/plot", timeout=30), 404)
+
+
+def test_plot_of_unfinished_job_is_409(base_url: str) -> None:
+    job_id = accepted(base_url, slow())
+    try:
+        assert_problem(httpx.get(f"{base_url}/jobs/{job_id}/plot", timeout=30), 409)
+    finally:
+        httpx.delete(f"{base_url}/jobs/{job_id}", timeout=30)
