@@ -8,7 +8,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     OPENBLAS_NUM_THREADS=1 \
     MKL_NUM_THREADS=1 \
     AUVPLAN_HOST=0.0.0.0 \
-    AUVPLAN_PORT=8000
+    AUVPLAN_PORT=8000 \
+    AUVPLAN_DATA_DIR=/home/auvplan/var \
+    MPLCONFIGDIR=/tmp/matplotlib
 
 WORKDIR /app
 COPY constraints.txt pyproject.toml README.md ./
@@ -17,7 +19,9 @@ COPY solvers ./solvers
 COPY schemas ./schemas
 COPY examples ./examples
 RUN pip install --no-cache-dir -c constraints.txt . \
-    && useradd --create-home --uid 10001 auvplan
+    && useradd --create-home --uid 10001 auvplan \
+    && mkdir -p /home/auvplan/var \
+    && chown 10001 /home/auvplan/var
 
 USER 10001
 EXPOSE 8000

@@ -9,7 +9,7 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint reproduce clean
+.PHONY: venv serve test lint typecheck pytest docker-lint docker-test reproduce clean
 
 $(BIN)/.installed: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -37,6 +37,12 @@ pytest: venv
 	$(BIN)/pytest
 
 test: lint typecheck docker-lint pytest
+
+# The integration suite against the service in a container (where a Docker engine exists)
+docker-test: venv
+	docker compose up --build --detach --wait auvplan
+	AUVPLAN_BASE_URL=http://127.0.0.1:8000 $(BIN)/pytest tests/service/test_http.py \
+		tests/service/test_plot.py; status=$$?; docker compose down; exit $$status
 
 # Plans the paper's cases and rewrites docs/paper-reproduction.md and docs/img/*.png
 reproduce: venv
