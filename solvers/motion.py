@@ -373,6 +373,19 @@ _NP_UNARY: dict[int, Callable[..., Any]] = {
     ca.OP_SIGN: np.sign,
     ca.OP_NOT: np.logical_not,
 }
+def _fmin(x: Any, y: Any, out: Any) -> Any:
+    """CasADi's fmin, signed zeros included: of +0 and -0 it keeps the first (numpy's fmin
+    may return -0, and atan2 then lands on the other side of its branch cut)."""
+    out[...] = np.where((x == 0) & (y == 0), x, np.fmin(x, y))
+    return out
+
+
+def _fmax(x: Any, y: Any, out: Any) -> Any:
+    """CasADi's fmax, signed zeros as in :func:`_fmin`."""
+    out[...] = np.where((x == 0) & (y == 0), x, np.fmax(x, y))
+    return out
+
+
 _NP_BINARY: dict[int, Callable[..., Any]] = {
     ca.OP_ADD: np.add,
     ca.OP_SUB: np.subtract,
@@ -381,8 +394,8 @@ _NP_BINARY: dict[int, Callable[..., Any]] = {
     ca.OP_POW: np.power,
     ca.OP_CONSTPOW: np.power,
     ca.OP_ATAN2: np.arctan2,
-    ca.OP_FMIN: np.fmin,
-    ca.OP_FMAX: np.fmax,
+    ca.OP_FMIN: _fmin,
+    ca.OP_FMAX: _fmax,
     ca.OP_LT: np.less,
     ca.OP_LE: np.less_equal,
     ca.OP_EQ: np.equal,

@@ -656,3 +656,12 @@ def test_unsupported_opcode_falls_back_to_casadi(monkeypatch: pytest.MonkeyPatch
     times = np.linspace(0.0, 2.0, 3001)
     np.testing.assert_allclose(law.evaluate(times), 3 * np.sin(2 * times) + times, rtol=1e-13)
     np.testing.assert_allclose(law.evaluate(times, 1), 6 * np.cos(2 * times) + 1, rtol=1e-13)
+
+
+@pytest.mark.parametrize("source", ["atan2(t, min(t, -t))", "atan2(t, max(-t, t))"])
+def test_signed_zero_at_a_branch_cut_matches_casadi(source: str) -> None:
+    """At t = 0, min(t, -t) is a zero whose sign decides atan2's side of the branch cut: the
+    vectorised path must choose as CasADi does (found by the property test)."""
+    law = compile_law(source)
+    scalar = float(law.function()(0.0)[0])
+    np.testing.assert_array_equal(law.evaluate(np.zeros(64)), np.full(64, scalar))
