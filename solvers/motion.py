@@ -373,6 +373,8 @@ _NP_UNARY: dict[int, Callable[..., Any]] = {
     ca.OP_SIGN: np.sign,
     ca.OP_NOT: np.logical_not,
 }
+
+
 def _fmin(x: Any, y: Any, out: Any) -> Any:
     """CasADi's fmin, signed zeros included: of +0 and -0 it keeps the first (numpy's fmin
     may return -0, and atan2 then lands on the other side of its branch cut)."""
