@@ -9,7 +9,7 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint docker-test reproduce clean
+.PHONY: venv serve test lint typecheck pytest docker-lint docker-test audit reproduce clean
 
 $(BIN)/.installed: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -43,6 +43,10 @@ docker-test: venv
 	docker compose up --build --detach --wait auvplan
 	AUVPLAN_BASE_URL=http://127.0.0.1:8000 $(BIN)/pytest tests/service/test_http.py \
 		tests/service/test_plot.py; status=$$?; docker compose down; exit $$status
+
+# Known vulnerabilities in the pinned dependencies (needs PyPI's JSON API or OSV reachable)
+audit: venv
+	$(BIN)/pip-audit -r constraints.txt --no-deps --disable-pip --progress-spinner off
 
 # Plans the paper's cases and rewrites docs/paper-reproduction.md and docs/img/*.png
 reproduce: venv

@@ -13,9 +13,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from solvers.motion import compile_law
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+# strict: a JSON true or "2" is not a number here
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 
 MAX_OBSTACLES = 16
 MAX_TRACKING_STEPS = 200_000
@@ -118,6 +119,13 @@ class Options(_Strict):
         description="indirect method: initial costates from the collocation multipliers, or "
         "a cold start from the straight line and zero costates",
     )
+    ics_model: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
+        default=None, description="method ics: the id of a ready model (POST /ics/models)"
+    )
+    polish: bool = Field(
+        default=False,
+        description="method ics: solve the BVP exactly from the prediction (Newton), verified",
+    )
 
 
 class Offset(_Strict):
@@ -169,7 +177,7 @@ class TrackingIn(_Strict):
 
 
 Method = Literal["collocation", "indirect", "both", "ics"]
-AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both")
+AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both", "ics")
 
 
 class PlanRequest(_Strict):

@@ -43,6 +43,53 @@ class Settings(BaseSettings):
     dask_scheduler: str | None = Field(
         default=None, description="address of a Dask scheduler: jobs run there, not locally"
     )
+    # Per-request limits (checked by service.limits before a request takes a worker or a job
+    # slot). Where the request schema has its own bound, a setting may only lower it.
+    max_obstacles: int = Field(
+        default=16,
+        ge=0,
+        le=16,
+        description="most obstacles in one request (the schema's own bound is 16)",
+    )
+    max_nodes: int = Field(
+        default=2000,
+        ge=4,
+        le=2000,
+        description="most mesh intervals (options.nodes) of one solve (the schema's bound: 2000)",
+    )
+    max_samples: int = Field(
+        default=20001,
+        ge=2,
+        le=20001,
+        description="most output samples (options.samples) of one plan, and most times of one "
+        "POST /obstacles (the schema's bound: 20001)",
+    )
+    min_horizon: float = Field(
+        default=1e-3,
+        gt=0,
+        allow_inf_nan=False,
+        description="shortest planning horizon T (s): below it the mesh times are not distinct",
+    )
+    max_horizon: float = Field(
+        default=3600.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="longest planning horizon T (s)",
+    )
+    max_magnitude: float = Field(
+        default=1e6,
+        gt=0,
+        allow_inf_nan=False,
+        description="largest |number| in the start and goal states (m, rad, m/s, rad/s), the "
+        "input limits (N, N m) and the vehicle parameters: far beyond any real mission, far "
+        "below where the solve's (or the plot's) arithmetic overflows",
+    )
+    max_expression_length: int = Field(
+        default=500,
+        ge=1,
+        le=500,
+        description="longest motion-law text in characters (the parser's own bound is 500)",
+    )
 
 
 @lru_cache

@@ -54,6 +54,66 @@ def problem_response(
     )
 
 
+#: The OpenAPI schema of every error body (RFC 9457 members, plus ``errors`` where useful).
+PROBLEM_SCHEMA: dict[str, Any] = {
+    "title": "Problem",
+    "type": "object",
+    "description": "problem details (RFC 9457)",
+    "required": ["type", "title", "status", "detail"],
+    "properties": {
+        "type": {"type": "string", "description": "a URI reference naming the kind of problem"},
+        "title": {"type": "string"},
+        "status": {"type": "integer", "minimum": 400, "maximum": 599},
+        "detail": {"type": "string", "description": "what went wrong, for a person"},
+        "errors": {
+            "type": "array",
+            "description": "one entry per field at fault (422)",
+            "items": {
+                "type": "object",
+                "required": ["loc", "msg", "type"],
+                "properties": {
+                    "loc": {"type": "string", "description": "the field, e.g. obstacles[0].x"},
+                    "msg": {"type": "string"},
+                    "type": {"type": "string"},
+                },
+            },
+        },
+    },
+}
+_STANDARD_ERRORS = {
+    "400": "a body that cannot be read as JSON at all (e.g. a number too long to parse)",
+    "413": "request body too large",
+    "422": "invalid input (application/problem+json naming the fields)",
+}
+
+
+def document_problems(schema: dict[str, Any]) -> dict[str, Any]:
+    """Make an OpenAPI schema say what the service sends on errors: application/problem+json
+    with :data:`PROBLEM_SCHEMA` for every 4xx and 5xx, 400 and 413 for every operation with a
+    body, and Retry-After on 503 (FastAPI documents its own JSON error body otherwise)."""
+    ref = {"$ref": "#/components/schemas/Problem"}
+    for operations in schema.get("paths", {}).values():
+        for operation in operations.values():
+            responses: dict[str, Any] = operation.setdefault("responses", {})
+            if "requestBody" in operation:
+                for code in ("400", "413", "422"):
+                    responses.setdefault(code, {"description": _STANDARD_ERRORS[code]})
+            for code, response in responses.items():
+                if code[0] in "45":
+                    response["content"] = {PROBLEM_JSON: {"schema": ref}}
+                if code == "503":
+                    response.setdefault("headers", {})["Retry-After"] = {
+                        "description": "seconds after which to try again",
+                        "required": True,
+                        "schema": {"type": "integer", "minimum": 1},
+                    }
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    for unused in ("HTTPValidationError", "ValidationError"):
+        components.pop(unused, None)
+    components["Problem"] = PROBLEM_SCHEMA
+    return schema
+
+
 def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
     parts = [str(p) for p in loc if p != "body"]
     out = ""
@@ -89,11 +149,12 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ProblemError)
     async def _problem(_: Request, exc: ProblemError) -> JSONResponse:
         loc = _loc(exc.loc)
+        # a subclass may name its own problem type and add details (e.g. the limit exceeded)
+        type_: str = getattr(exc, "problem_type", "/problems/unplannable")
+        error: dict[str, Any] = {"loc": loc, "msg": exc.message, "type": type_.rsplit("/")[-1]}
+        error.update(getattr(exc, "details", {}))
         return problem_response(
-            422,
-            f"{loc}: {exc.message}",
-            type_="/problems/unplannable",
-            extra={"errors": [{"loc": loc, "msg": exc.message, "type": "unplannable"}]},
+            422, f"{loc}: {exc.message}", type_=type_, extra={"errors": [error]}
         )
 
     @app.exception_handler(ServiceBusy)

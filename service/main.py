@@ -12,10 +12,12 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from swagger_ui_bundle import swagger_ui_path
 
+from schemas.plan import AVAILABLE_METHODS
 from service import errors
 from service.config import Settings, get_settings
+from service.ics import IcsStore
 from service.jobs import JobService
-from service.routes import jobs, pages, plan, plot
+from service.routes import ics, jobs, pages, plan, plot
 from service.workers import WorkerPool
 
 Scope = MutableMapping[str, Any]
@@ -29,7 +31,11 @@ VERSION = "0.1.0"
 
 class BodyLimit:
     """Refuse request bodies larger than ``limit`` bytes with 413 problem+json, whether the
-    size is announced (Content-Length) or only found while reading (chunked)."""
+    size is announced (Content-Length) or only found while reading (chunked).
+
+    The body is read here, before the app sees it (at most ``limit`` bytes are held), and
+    handed on in one piece: the app's own body parsing never meets the limit half-way (it
+    would turn that into a 400)."""
 
     def __init__(self, app: ASGIApp, limit: int) -> None:
         self.app = app
@@ -43,33 +49,34 @@ class BodyLimit:
             if name == b"content-length" and value.isdigit() and int(value) > self.limit:
                 await self._reject(scope, receive, send)
                 return
+        chunks: list[bytes] = []
         seen = 0
-        too_large = False
-
-        async def limited_receive() -> Message:
-            nonlocal seen, too_large
+        while True:
             message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.limit:
-                    too_large = True
-                    raise _TooLarge
-            return message
+            if message["type"] != "http.request":  # the client went away: nobody to answer
+                return
+            body = message.get("body", b"")
+            seen += len(body)
+            if seen > self.limit:
+                await self._reject(scope, receive, send)
+                return
+            chunks.append(body)
+            if not message.get("more_body", False):
+                break
+        pending: list[Message] = [
+            {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+        ]
 
-        try:
-            await self.app(scope, limited_receive, send)
-        except _TooLarge:
-            await self._reject(scope, receive, send)
+        async def replay() -> Message:
+            return pending.pop(0) if pending else await receive()
+
+        await self.app(scope, replay, send)
 
     async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
         response = errors.problem_response(
             413, f"request body larger than {self.limit} bytes", type_="/problems/too-large"
         )
         await response(scope, receive, send)
-
-
-class _TooLarge(Exception):
-    pass
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -82,6 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if cfg.warm_up:
             await pool.warm_up()
         app.state.jobs = await JobService.start(cfg, pool)
+        app.state.ics = IcsStore(cfg.data_dir)  # marks interrupted trainings failed
         app.state.ready = True
         try:
             yield
@@ -110,12 +118,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
 
     app.state.ready = False
+    app.state.settings = cfg  # read by routes (service.limits.app_settings)
     errors.install(app)
     app.include_router(plan.router)
     app.include_router(plot.router)
     app.include_router(pages.router)
     app.mount("/static", pages.static_files(), name="static")
     app.include_router(jobs.router)
+    app.include_router(ics.router)
 
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:
@@ -126,9 +136,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "version": VERSION,
             "workers": pool.workers if pool else 0,
             "in_flight": pool.in_flight if pool else 0,
-            "methods": ["collocation"],
+            "methods": list(AVAILABLE_METHODS),
         }
 
+    def openapi() -> dict[str, Any]:
+        """The schema, with the problem+json error bodies the handlers really send."""
+        if app.openapi_schema is None:
+            app.openapi_schema = errors.document_problems(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     app.add_middleware(BodyLimit, limit=cfg.max_body_bytes)
     return app
 

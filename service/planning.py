@@ -25,7 +25,7 @@ from schemas.track import TrackRequest
 from solvers.indirect import IndirectOptions, indirect_plan
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law
-from solvers.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.planner import PlanOptions, PlanResult, Progress, plan_collocation
 from solvers.problem import Obstacle, Problem, ProblemError, check_problem
 from solvers.tracking import TrackingResult, track
 from solvers.vehicle import INPUT_NAMES, NEROV, STATE_NAMES, VehicleParams
@@ -63,6 +63,10 @@ def build_problem(req: PlanRequest) -> Problem:
         )
         for i, ob in enumerate(req.obstacles)
     )
+    if req.method == "ics":
+        from service.ics import check_ics_request
+
+        check_ics_request(req)
     problem = Problem(
         start=req.start.as_tuple(),
         goal=req.goal.as_tuple(),
@@ -212,12 +216,16 @@ def cross_check(
     }
 
 
-def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
+def run_plan(payload: dict[str, Any], progress: Progress | None = None) -> dict[str, Any]:
     """Validate, plan and answer; runs in a worker process. Raises ProblemError for bad input."""
     req = PlanRequest.model_validate(payload)
     problem = build_problem(req)
     options = plan_options(req)
-    result = plan_collocation(problem, options)
+    if req.method == "ics":
+        from service.ics import run_ics
+
+        return run_ics(req, problem, options)
+    result = plan_collocation(problem, options, progress)
     if req.method == "collocation" or (req.method == "both" and result.status != "optimal"):
         response = to_response(req, result)
         if req.method == "both":
@@ -229,7 +237,9 @@ def run_plan(payload: dict[str, Any]) -> dict[str, Any]:
         use_warm = req.options.warm_start == "collocation" and result.status == "optimal"
         warm = result if use_warm else None
         spent = float(result.solver.get("total_time", 0.0))
-        indirect, solution = indirect_plan(problem, warm, options, indirect_options(req, spent))
+        indirect, solution = indirect_plan(
+            problem, warm, options, indirect_options(req, spent), progress=progress
+        )
         # sampled at the same options.samples uniform times as the trajectory
         costates: dict[str, Any] = {"t": solution.times.tolist()}
         costates.update({name: solution.costates[i].tolist() for i, name in enumerate(STATE_NAMES)})

@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 from solvers.collocation import Trajectory, transcription
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law, t_symbol
-from solvers.planner import Guess, PlanOptions, PlanResult, assess
+from solvers.planner import Guess, PlanOptions, PlanResult, Progress, assess
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
 from solvers.verify import CLEARANCE_RTOL, check_clearance
@@ -97,6 +97,8 @@ class IndirectOptions:
     eps_factor : ratio between stages (< 1).
     samples : output samples over [0, T], both ends included.
     max_wall_time : seconds; no new Newton stage starts after that.
+    backoffs : rounds of clearance back-off after the continuation (0: none, the solution of
+        the barrier problem at the nominal clearances, as a learned costate model needs).
     """
 
     segments: int = 40
@@ -106,8 +108,11 @@ class IndirectOptions:
     eps_factor: float = 0.1
     samples: int = 201
     max_wall_time: float = 30.0
+    backoffs: int = MAX_BACKOFFS
 
     def __post_init__(self) -> None:
+        if self.backoffs < 0:
+            raise ValueError(f"expected backoffs >= 0, got {self.backoffs}")
         if self.segments < 2 or self.substeps < 1 or self.samples < 2:
             raise ValueError(
                 f"expected segments >= 2, substeps >= 1, samples >= 2, got "
@@ -115,6 +120,23 @@ class IndirectOptions:
             )
         if not (0 < self.eps_final <= self.eps_start and 0 < self.eps_factor < 1):
             raise ValueError("expected 0 < eps_final <= eps_start and 0 < eps_factor < 1")
+
+
+@dataclass(frozen=True)
+class InitialGuess:
+    """A given multiple-shooting initial guess (instead of a collocation plan or a cold start).
+
+    Attributes
+    ----------
+    states, costates : shape (6, K), x and lam at the segment starts t_k = k T / K.
+    j_ref : the reference objective that scales the barrier weight (w = eps J_ref / T).
+    label : how the guess was made (reported as the warm start).
+    """
+
+    states: FloatArray
+    costates: FloatArray
+    j_ref: float
+    label: str
 
 
 @dataclass(frozen=True)
@@ -434,7 +456,12 @@ class _Shooting:
 
 
 def solve_indirect(
-    problem: Problem, plan: PlanResult | None, options: IndirectOptions | None = None
+    problem: Problem,
+    plan: PlanResult | None,
+    options: IndirectOptions | None = None,
+    *,
+    guess: InitialGuess | None = None,
+    progress: Progress | None = None,
 ) -> IndirectResult:
     """Solve the Pontryagin BVP by multiple shooting, warm-started from a collocation plan.
 
@@ -446,13 +473,21 @@ def solve_indirect(
         start (the straight line and zero costates, the barrier weight scaled by the double
         integrator's closed-form energy).
     options : discretisation and continuation settings.
+    guess : states and costates at the segment starts and the barrier's reference objective
+        (e.g. from a learned costate model); when given, ``plan`` is not used.
     """
     opts = options or IndirectOptions()
     t_start = time.perf_counter()
     sh = _Shooting(problem, opts)
     T = problem.horizon
     seg = sh.seg_t[:-1]
-    if plan is not None:
+    if guess is not None:
+        if guess.states.shape != (N_STATES, sh.K) or guess.costates.shape != (N_STATES, sh.K):
+            raise ValueError(f"expected a guess of shape (6, {sh.K}) at the segment starts")
+        x_guess, lam_guess = guess.states, guess.costates
+        j_ref = max(guess.j_ref, 1e-12)
+        label = guess.label
+    elif plan is not None:
         lam_t, lam_v = costates_from_plan(plan)
         lam_guess = _interp_rows(seg, lam_t, lam_v)
         x_guess = plan.trajectory.states(seg)
@@ -467,7 +502,8 @@ def solve_indirect(
         label = "cold (straight line, zero costates)"
     # costates are of the order of 2 m |tau| (tau = -(1/2) M^-1 lam_nu)
     typical = 2 * float(np.mean(problem.vehicle.mass)) * math.sqrt(j_ref / T)
-    scale = float(max(1.0, np.max(np.abs(lam_guess)) if plan is not None else typical))
+    given = plan is not None or guess is not None
+    scale = float(max(1.0, np.max(np.abs(lam_guess)) if given else typical))
     w = sh.pack(x_guess, lam_guess, scale)
     history: list[dict[str, Any]] = []
     iterations = 0
@@ -495,6 +531,15 @@ def solve_indirect(
             energy, barrier = sh.costs(sh.starts(attempt.w, scale), b, weight)
             entry.update({"objective": energy, "barrier_cost": barrier})
         history.append(entry)
+        if progress is not None:
+            progress(
+                {
+                    "phase": "indirect: Newton",
+                    "stage": len(history),
+                    "eps": eps,
+                    "newton_iterations": iterations,
+                }
+            )
         return attempt
 
     eps = opts.eps_final
@@ -538,7 +583,7 @@ def solve_indirect(
         # The relaxed barrier lets the path graze a keep-out by a hair (and RK4 on the shooting
         # grid resolves the contact only so far): back the clearance off by what is missing
         # and re-solve, as the collocation does.
-        for _ in range(MAX_BACKOFFS):
+        for _ in range(opts.backoffs):
             traj = _hermite_trajectory(sh, sh.starts(w, scale), weight, 0.0)
             reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
             short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
@@ -655,10 +700,14 @@ def indirect_plan(
     collocation: PlanResult | None,
     plan_options: PlanOptions,
     options: IndirectOptions | None = None,
+    *,
+    guess: InitialGuess | None = None,
+    progress: Progress | None = None,
 ) -> tuple[PlanResult, IndirectResult]:
-    """Solve indirectly and verify the result like any plan (clearance, re-simulation)."""
+    """Solve indirectly and verify the result like any plan (clearance, re-simulation);
+    ``guess``, when given, is the initial guess instead of ``collocation``."""
     t_start = time.perf_counter()
-    res = solve_indirect(problem, collocation, options)
+    res = solve_indirect(problem, collocation, options, guess=guess, progress=progress)
     solver: dict[str, Any] = {
         "backend": "newton (casadi rootfinder, line search)",
         "bvp": "multiple shooting, fixed-step RK4",

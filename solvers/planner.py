@@ -217,8 +217,16 @@ def _status_of_failures(outcomes: list[NlpOutcome]) -> str:
     return "not_converged"
 
 
-def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
-    """Plan by collocation with multi-start; verify; refine where verification fails."""
+Progress = Callable[[dict[str, Any]], None]
+
+
+def plan_collocation(
+    problem: Problem, options: PlanOptions, progress: Progress | None = None
+) -> PlanResult:
+    """Plan by collocation with multi-start; verify; refine where verification fails.
+
+    ``progress``, when given, is called with a small dict (phase, starts done, IPOPT
+    iterations so far) after every IPOPT run."""
     t_start = time.perf_counter()
     T = problem.horizon
 
@@ -267,6 +275,15 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
             candidates.append(_Candidate(guess.label, outcome, key, breaks, traj, no_margin))
         else:
             failures.append(outcome)
+        if progress is not None:
+            progress(
+                {
+                    "phase": "collocation: multi-start",
+                    "starts_done": len(attempts),
+                    "starts": len(starts),
+                    "ipopt_iterations": sum(a["iterations"] for a in attempts),
+                }
+            )
 
     candidates.sort(key=lambda c: c.outcome.objective)
     distinct = _distinct_objectives([c.outcome.objective for c in candidates])
@@ -311,6 +328,8 @@ def plan_collocation(problem: Problem, options: PlanOptions) -> PlanResult:
     for candidate in candidates[:MAX_VERIFIED_CANDIDATES]:
         if outcome_of and remaining() <= 0:
             break
+        if progress is not None:
+            progress({"phase": "collocation: verify and refine", "candidate": candidate.guess})
         checked = _verify_and_refine(problem, options, candidate, remaining, settings)
         verify_time += checked.verify_time
         outcome_of.append(checked)

@@ -31,6 +31,10 @@ class ProblemError(ValueError):
         self.loc = loc
         self.message = message
 
+    def __reduce__(self) -> tuple[type[ProblemError], tuple[tuple[str | int, ...], str]]:
+        # raised in a worker process, it must cross back to the service intact
+        return (type(self), (self.loc, self.message))
+
 
 @dataclass(frozen=True)
 class Obstacle:

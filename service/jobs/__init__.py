@@ -46,7 +46,7 @@ class JobService:
 
             backend = await DaskBackend.connect(cfg.dask_scheduler)
         else:
-            backend = LocalBackend(pool)
+            backend = LocalBackend(pool, str(store.path))
         runner = JobRunner(store, backend, cfg.job_time_limit, retry_after=cfg.retry_after)
         await runner.start()
         return cls(store, runner, cfg.max_queued_jobs, cfg.job_shutdown_grace)

@@ -44,7 +44,8 @@ class DaskBackend:
     def has_room(self) -> bool:
         return True  # the scheduler queues; the runner keeps at most `slots` jobs there
 
-    async def run(self, payload: dict[str, Any], limit: float) -> dict[str, Any]:
+    async def run(self, payload: dict[str, Any], limit: float, job_id: str) -> dict[str, Any]:
+        """As the local backend, without progress (the workers may not see the store)."""
         from distributed import KilledWorker
 
         from service.planning import run_plan

@@ -26,6 +26,7 @@ import logging
 from typing import Any, Protocol
 
 from service.errors import ServiceBusy
+from service.jobs.progress import run_plan_job
 from service.jobs.store import Job, JobStore
 from service.workers import WorkerLost, WorkerPool, WorkerTimeout
 from solvers.problem import ProblemError
@@ -49,9 +50,10 @@ class Backend(Protocol):
         """Whether a job started now would be admitted."""
         ...
 
-    async def run(self, payload: dict[str, Any], limit: float) -> dict[str, Any]:
-        """``run_plan(payload)`` within ``limit`` s. Raises ServiceBusy (not started),
-        WorkerTimeout, WorkerLost, ProblemError or the planner's own exception."""
+    async def run(self, payload: dict[str, Any], limit: float, job_id: str) -> dict[str, Any]:
+        """``run_plan(payload)`` for job ``job_id`` within ``limit`` s. Raises ServiceBusy
+        (not started), WorkerTimeout, WorkerLost, ProblemError or the planner's own
+        exception."""
         ...
 
     async def close(self) -> None: ...
@@ -62,8 +64,9 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, pool: WorkerPool) -> None:
+    def __init__(self, pool: WorkerPool, db_path: str) -> None:
         self.pool = pool
+        self.db_path = db_path
 
     @property
     def slots(self) -> int:
@@ -72,10 +75,9 @@ class LocalBackend:
     def has_room(self) -> bool:
         return self.pool.in_flight < self.pool.capacity
 
-    async def run(self, payload: dict[str, Any], limit: float) -> dict[str, Any]:
-        from service.planning import run_plan
-
-        return await self.pool.run_limited(limit, run_plan, payload)
+    async def run(self, payload: dict[str, Any], limit: float, job_id: str) -> dict[str, Any]:
+        # the worker reports the planner's progress into the job's row itself
+        return await self.pool.run_limited(limit, run_plan_job, payload, self.db_path, job_id)
 
     async def close(self) -> None:
         return None  # the pool belongs to the app
@@ -158,7 +160,7 @@ class JobRunner:
         if job.id in self._cancelled:  # cancelled between its claim and this task's start
             return
         try:
-            result = await self.backend.run(job.request, limit)
+            result = await self.backend.run(job.request, limit, job.id)
         except asyncio.CancelledError:
             if job.id not in self._cancelled:  # shutdown: run it again after the next start
                 await asyncio.to_thread(self.store.requeue, job.id, False)

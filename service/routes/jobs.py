@@ -14,8 +14,10 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, Field
 
 from schemas.plan import PlanRequest
+from service.config import Settings
 from service.errors import ServiceBusy, problem_response
 from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
+from service.limits import app_settings, check_limits
 from service.planning import build_problem
 from service.plotting import MEDIA_TYPES, render_plan
 from service.routes.plan import get_pool
@@ -26,6 +28,8 @@ router = APIRouter(tags=["jobs"])
 
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]
 IDEMPOTENCY_HEADER = "Idempotency-Key"
+#: Largest offset of GET /jobs (SQLite integers are 64-bit; no store holds this many jobs).
+MAX_OFFSET = 10**12
 
 
 class JobCreated(BaseModel):
@@ -119,6 +123,7 @@ def _not_found(job_id: str) -> JSONResponse:
 async def submit_job(
     req: PlanRequest,
     jobs: Jobs,
+    settings: Annotated[Settings, Depends(app_settings)],
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -133,6 +138,7 @@ async def submit_job(
 
     The job is committed before the answer. With an ``Idempotency-Key`` already used: the
     same body answers 200 with that job, a different body 422."""
+    check_limits(req, settings)
     build_problem(req)  # reject what cannot be planned now, not in the job
     if not jobs.runner.accepting:
         raise ServiceBusy(jobs.runner.retry_after)
@@ -171,7 +177,7 @@ async def submit_job(
 async def list_jobs(
     jobs: Jobs,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> Any:
     """The jobs, newest first, a page at a time (without their results)."""
     page, total = await asyncio.to_thread(jobs.store.page, limit, offset)
@@ -235,13 +241,17 @@ class BatchCreated(BaseModel):
         503: {"description": "the batch would overfill the job queue; see Retry-After"},
     },
 )
-async def submit_batch(batch: BatchRequest, jobs: Jobs) -> Any:
+async def submit_batch(
+    batch: BatchRequest, jobs: Jobs, settings: Annotated[Settings, Depends(app_settings)]
+) -> Any:
     """Queue many plan requests at once (all or none); poll each job at /jobs/{id}."""
     for i, req in enumerate(batch.requests):
         try:
+            check_limits(req, settings)
             build_problem(req)
         except ProblemError as exc:
-            raise ProblemError(("requests", i, *exc.loc), exc.message) from exc
+            exc.loc = ("requests", i, *exc.loc)  # the same error (and type), at its request
+            raise
     if not jobs.runner.accepting:
         raise ServiceBusy(jobs.runner.retry_after)
     payloads = [req.model_dump(mode="json") for req in batch.requests]
@@ -261,6 +271,7 @@ async def submit_batch(batch: BatchRequest, jobs: Jobs) -> Any:
         200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the plan drawn"},
         404: {"description": "no such job"},
         409: {"description": "the job has no plan (yet)"},
+        503: {"description": "all workers busy; see Retry-After"},
     },
 )
 async def plot_job(

@@ -9,6 +9,8 @@ from fastapi.responses import JSONResponse
 
 from schemas.plan import PlanRequest, PlanResponse, TrackingOut
 from schemas.track import TrackRequest
+from service.config import Settings
+from service.limits import app_settings, check_limits
 from service.planning import build_problem, run_plan, run_track
 from service.workers import WorkerPool
 
@@ -27,8 +29,13 @@ def get_pool(request: Request) -> WorkerPool:
 
 
 @router.post("/plan", response_model=PlanResponse, responses=_ERRORS)
-async def plan(req: PlanRequest, pool: Annotated[WorkerPool, Depends(get_pool)]) -> Any:
+async def plan(
+    req: PlanRequest,
+    pool: Annotated[WorkerPool, Depends(get_pool)],
+    settings: Annotated[Settings, Depends(app_settings)],
+) -> Any:
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
+    check_limits(req, settings)
     build_problem(req)  # reject what cannot be planned before taking a worker
     # the worker built the body from PlanResponse and made it JSON-safe: send it as it is
     return JSONResponse(await pool.run(run_plan, req.model_dump(mode="json")))

@@ -13,6 +13,8 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from schemas.plan import MAX_OBSTACLES, PlanRequest
+from service.config import Settings
+from service.limits import LimitExceeded, app_settings, check_limits, check_obstacles
 from service.planning import build_problem
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES
@@ -39,7 +41,8 @@ _PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
     503: {"description": "all workers busy; see Retry-After"},
 }
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: Strict: a JSON number only (lax mode would take true as 1.0 and "2" as 2.0).
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
 
 class _Strict(BaseModel):
@@ -52,7 +55,7 @@ class LawObstacle(_Strict):
     name: Annotated[str, Field(min_length=1, max_length=64)] | None = None
     x: str | Finite = Field(description="motion law in t, or a number")
     y: str | Finite = Field(description="motion law in t, or a number")
-    clearance: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    clearance: Annotated[float, Field(gt=0, strict=True, allow_inf_nan=False)] | None = None
 
     @field_validator("x", "y")
     @classmethod
@@ -86,11 +89,13 @@ class ObstaclesResponse(BaseModel):
 async def plot(
     req: PlanRequest,
     pool: Annotated[WorkerPool, Depends(get_pool)],
+    settings: Annotated[Settings, Depends(app_settings)],
     format: Annotated[
         Literal["png", "svg"], Query(description="image format: png (default) or svg")
     ] = "png",
 ) -> Response:
     """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker)."""
+    check_limits(req, settings)
     build_problem(req)  # reject what cannot be planned before taking a worker
     image = await pool.run(run_plot, req.model_dump(mode="json"), format)
     return Response(
@@ -101,8 +106,13 @@ async def plot(
 
 
 @router.post("/obstacles", response_model=ObstaclesResponse, tags=["page"])
-async def obstacles(req: ObstaclesRequest) -> Any:
+async def obstacles(
+    req: ObstaclesRequest, settings: Annotated[Settings, Depends(app_settings)]
+) -> Any:
     """Each obstacle's centre at the given times, from its motion laws (for the live page)."""
+    check_obstacles(req.obstacles, settings)
+    if len(req.times) > settings.max_samples:
+        raise LimitExceeded(("times",), len(req.times), settings.max_samples, "AUVPLAN_MAX_SAMPLES")
     times = np.asarray(req.times, dtype=float)
     out = []
     for i, ob in enumerate(req.obstacles):
@@ -149,7 +159,7 @@ async def examples() -> dict[str, Any]:
     return {"examples": listing}
 
 
-@router.get("/examples/{name}", tags=["page"])
+@router.get("/examples/{name}", tags=["page"], responses={404: {"description": "no such example"}})
 async def example(name: str) -> Any:
     """One example as a /plan request body."""
     if name not in example_names():

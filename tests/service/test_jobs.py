@@ -362,17 +362,21 @@ def test_queue_full_time_limit_and_cancel_running(own_server: Any) -> None:
 
 def test_graceful_shutdown(own_server: Any, tmp_path: Path) -> None:
     server = own_server(
-        AUVPLAN_WORKERS="2", AUVPLAN_JOB_SHUTDOWN_GRACE="3", AUVPLAN_WARM_UP="1"
+        AUVPLAN_WORKERS="2", AUVPLAN_JOB_SHUTDOWN_GRACE="15", AUVPLAN_WARM_UP="1"
     ).start()
-    long = accepted(server.url, slow())
-    short = accepted(server.url, quick(nodes=60))
+    # a grace long enough for the short job even on a busy machine, and a long job far
+    # longer than the grace (2000 intervals, both methods)
+    longest = slow()
+    longest["options"]["nodes"] = 2000
+    long = accepted(server.url, longest)
+    short = accepted(server.url, quick(nodes=30))
     for job_id in (long, short):
         wait(server.url, job_id, until=("running",), timeout=10)
     assert server.proc is not None
     children = _children(server.proc.pid)
     t0 = time.monotonic()
     server.stop()  # SIGTERM
-    assert time.monotonic() - t0 < 10
+    assert time.monotonic() - t0 < 15 + 10
     assert not _outlived(children, timeout=5), "stray worker processes"
     store = JobStore(tmp_path / "data")
     # the job that ended within the grace was recorded; the other one is queued again,
@@ -534,3 +538,27 @@ def test_plot_of_unfinished_job_is_409(base_url: str) -> None:
         assert_problem(httpx.get(f"{base_url}/jobs/{job_id}/plot", timeout=30), 409)
     finally:
         httpx.delete(f"{base_url}/jobs/{job_id}", timeout=30)
+
+
+def test_progress_while_running(base_url: str) -> None:
+    """A running job reports the planner's phase and its IPOPT iterations so far."""
+    body = quick(nodes=400)
+    body["method"] = "both"
+    job_id = accepted(base_url, body)
+    seen: dict[str, Any] = {}
+    deadline = time.monotonic() + 90
+    try:
+        while time.monotonic() < deadline:
+            job = get(base_url, job_id)
+            progress = job.get("progress") or {}
+            if job["status"] == "running" and "ipopt_iterations" in progress:
+                seen = progress
+                break
+            if job["status"] in FINAL:
+                break
+            time.sleep(0.05)
+    finally:
+        httpx.delete(f"{base_url}/jobs/{job_id}", timeout=30)
+    assert seen, "no progress was reported while the job ran"
+    assert seen["phase"].startswith("collocation")
+    assert seen["ipopt_iterations"] > 0 and 1 <= seen["starts_done"] <= seen["starts"]

@@ -1,0 +1,135 @@
+"""Per-request resource limits, from the settings (AUVPLAN_MAX_*).
+
+The request schemas bound every size on their own; these limits let an operator lower the
+bounds (and bound what the schema leaves open, such as the horizon) without a code change.
+A request over a limit is refused with 422 problem+json naming the field, the limit and the
+setting, before it takes a worker or a job slot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from fastapi import Request
+
+from schemas.plan import PlanRequest
+from service.config import Settings, get_settings
+from solvers.problem import ProblemError
+
+#: Smallest accepted positive quantity (input limit, clearance, mass): the schema asks > 0 only.
+MIN_POSITIVE = 1e-6
+
+
+class LimitExceeded(ProblemError):
+    """A request over one of the configured limits."""
+
+    problem_type = "/problems/limit-exceeded"
+
+    def __init__(
+        self,
+        loc: tuple[str | int, ...],
+        value: float,
+        limit: float,
+        setting: str,
+        *,
+        below: bool = False,
+    ) -> None:
+        what = "is below the minimum" if below else "exceeds the limit"
+        super().__init__(loc, f"{_fmt(value)} {what} of {_fmt(limit)} ({setting})")
+        self.value = value
+        self.limit = limit
+        self.setting = setting
+        self.below = below
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable (it may cross a process boundary)
+        return (_rebuild, (self.loc, self.value, self.limit, self.setting, self.below))
+
+    @property
+    def details(self) -> dict[str, Any]:
+        return {"limit": self.limit, "setting": self.setting}
+
+
+def _fmt(number: float) -> str:
+    return str(number) if isinstance(number, int) else f"{number:.10g}"
+
+
+def _rebuild(
+    loc: tuple[str | int, ...], value: float, limit: float, setting: str, below: bool
+) -> LimitExceeded:
+    return LimitExceeded(loc, value, limit, setting, below=below)
+
+
+class _Laws(Protocol):
+    """Anything with motion laws x and y (an obstacle of /plan or of /obstacles)."""
+
+    @property
+    def x(self) -> str | float: ...
+
+    @property
+    def y(self) -> str | float: ...
+
+
+def _env(name: str) -> str:
+    return f"AUVPLAN_{name.upper()}"
+
+
+def _at_most(loc: tuple[str | int, ...], value: float, limit: float, name: str) -> None:
+    if value > limit:
+        raise LimitExceeded(loc, value, limit, _env(name))
+
+
+def _magnitude(
+    loc: tuple[str | int, ...], value: float | None, settings: Settings, positive: bool = False
+) -> None:
+    if value is None:
+        return
+    _at_most(loc, abs(value), settings.max_magnitude, "max_magnitude")
+    if positive and value < MIN_POSITIVE:  # a denormal bound or radius breaks the arithmetic
+        raise ProblemError(loc, f"{_fmt(value)} is below the smallest accepted {MIN_POSITIVE:g}")
+
+
+def _law_length(loc: tuple[str | int, ...], law: str | float, settings: Settings) -> None:
+    if isinstance(law, str):
+        _at_most(loc, len(law), settings.max_expression_length, "max_expression_length")
+
+
+def check_obstacles(
+    obstacles: Sequence[_Laws], settings: Settings, prefix: tuple[str | int, ...] = ()
+) -> None:
+    """The number of obstacles and the length of each motion law."""
+    _at_most((*prefix, "obstacles"), len(obstacles), settings.max_obstacles, "max_obstacles")
+    for i, ob in enumerate(obstacles):
+        for axis in ("x", "y"):
+            _law_length((*prefix, "obstacles", i, axis), getattr(ob, axis), settings)
+
+
+def check_limits(req: PlanRequest, settings: Settings) -> None:
+    """Raise :class:`LimitExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
+    if req.horizon < settings.min_horizon:
+        raise LimitExceeded(
+            ("horizon",), req.horizon, settings.min_horizon, _env("min_horizon"), below=True
+        )
+    _at_most(("horizon",), req.horizon, settings.max_horizon, "max_horizon")
+    for key in ("start", "goal", "limits"):
+        for name, value in getattr(req, key).model_dump().items():
+            _magnitude((key, name), value, settings, positive=key == "limits")
+    if not isinstance(req.vehicle, str):
+        for name, values in req.vehicle.model_dump().items():
+            for i, value in enumerate(values):
+                _magnitude(("vehicle", name, i), value, settings, positive=name == "mass")
+    for i, ob in enumerate(req.obstacles):
+        _magnitude(("obstacles", i, "clearance"), ob.clearance, settings, positive=True)
+    check_obstacles(req.obstacles, settings)
+    _at_most(("options", "nodes"), req.options.nodes, settings.max_nodes, "max_nodes")
+    _at_most(("options", "samples"), req.options.samples, settings.max_samples, "max_samples")
+    current = req.tracking.current if req.tracking is not None else None
+    if current is not None:
+        for axis in ("x", "y"):
+            _law_length(("tracking", "current", axis), getattr(current, axis), settings)
+
+
+def app_settings(request: Request) -> Settings:
+    """The settings the app was created with (a route dependency)."""
+    settings: Settings | None = getattr(request.app.state, "settings", None)
+    return settings if settings is not None else get_settings()

@@ -1,0 +1,121 @@
+"""Learned costate models (ICS): POST /ics/models, GET /ics/models, GET and DELETE
+/ics/models/{id}. Training runs in the worker pool as a background task; the model's status
+(training, ready, failed) is kept on disk (see :mod:`service.ics`)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse, Response
+
+from schemas.ics import IcsModelCreated, IcsModelList, IcsModelOut, IcsModelRequest
+from service.errors import ServiceBusy, problem_response
+from service.ics import IcsStore, scenario_problem, train_job
+from service.routes.plan import get_pool
+from service.workers import WorkerPool
+
+router = APIRouter(tags=["ics"])
+log = logging.getLogger(__name__)
+
+#: How long a training waits for a free worker before it fails (s).
+MAX_WAIT_FOR_WORKER = 600.0
+
+_tasks: set[asyncio.Task[None]] = set()
+
+
+def get_ics(request: Request) -> IcsStore:
+    """The app's model store (made on first use, which marks interrupted trainings failed)."""
+    store: IcsStore | None = getattr(request.app.state, "ics", None)
+    if store is None:
+        from service.config import get_settings
+
+        store = IcsStore(get_settings().data_dir)
+        request.app.state.ics = store
+    return store
+
+
+Store = Annotated[IcsStore, Depends(get_ics)]
+Pool = Annotated[WorkerPool, Depends(get_pool)]
+
+
+def _not_found(model_id: str) -> JSONResponse:
+    return problem_response(
+        404, f"no ICS model with id {model_id!r}", type_="/problems/no-such-model"
+    )
+
+
+async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict[str, Any]) -> None:
+    waited = 0.0
+    error: str | None = None
+    while True:
+        try:
+            await pool.run(train_job, payload, store.data_dir, model_id)
+            break
+        except ServiceBusy as exc:
+            if waited >= MAX_WAIT_FOR_WORKER:
+                error = "no worker became free to train the model"
+                break
+            await asyncio.sleep(exc.retry_after)
+            waited += exc.retry_after
+        except Exception as exc:  # the reason is kept with the model
+            log.exception("ICS training %s failed", model_id)
+            error = f"{type(exc).__name__}: {exc}"
+            break
+    await asyncio.to_thread(store.finish, model_id, error)
+
+
+@router.post(
+    "/ics/models",
+    status_code=202,
+    response_model=IcsModelCreated,
+    responses={422: {"description": "a scenario or region that cannot be planned"}},
+)
+async def create_model(req: IcsModelRequest, store: Store, pool: Pool) -> Any:
+    """Train a model for the scenario and goal region; 202 with its id (poll GET
+    /ics/models/{id} until ``ready`` or ``failed``)."""
+    scenario_problem(req)  # 422 now, not a failed model later
+    payload = req.model_dump(mode="json")
+    status = await asyncio.to_thread(store.create, payload)
+    task = asyncio.create_task(_train(store, pool, status["id"], payload))
+    _tasks.add(task)
+    task.add_done_callback(_tasks.discard)
+    return JSONResponse(
+        {"id": status["id"], "status": "training"},
+        status_code=202,
+        headers={"Location": f"/ics/models/{status['id']}"},
+    )
+
+
+@router.get("/ics/models", response_model=IcsModelList)
+async def list_models(store: Store) -> Any:
+    """All models, newest first (with their reports once ready)."""
+    items = await asyncio.to_thread(store.all)
+    return {"items": [store.describe(s) for s in items]}
+
+
+@router.get(
+    "/ics/models/{model_id}", response_model=IcsModelOut, responses={404: {"description": "none"}}
+)
+async def get_model(model_id: str, store: Store) -> Any:
+    """A model's status and, once ready, its training report."""
+    status = await asyncio.to_thread(store.status, model_id)
+    if status is None:
+        return _not_found(model_id)
+    return store.describe(status)
+
+
+@router.delete(
+    "/ics/models/{model_id}",
+    status_code=204,
+    response_class=Response,
+    response_model=None,
+    responses={404: {"description": "none"}},
+)
+async def delete_model(model_id: str, store: Store) -> Response:
+    """Delete a model (a training one is dropped when its training ends)."""
+    if not await asyncio.to_thread(store.delete, model_id):
+        return _not_found(model_id)
+    return Response(status_code=204)

@@ -1,0 +1,283 @@
+"""Using a learned costate model: predict, integrate once; or polish into an exact plan."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.ics.model import IcsModel
+from solvers.ics.scenario import GoalRegion, scenario_hash
+from solvers.indirect import (
+    IndirectOptions,
+    IndirectResult,
+    InitialGuess,
+    _barrier_weight,
+    _hermite_trajectory,
+    _Shooting,
+    indirect_plan,
+    rk4_stepper,
+)
+from solvers.planner import PlanOptions, PlanResult, assess
+from solvers.problem import Problem
+from solvers.vehicle import N_STATES, VehicleParams
+
+FloatArray = NDArray[np.float64]
+N_Z = 2 * N_STATES
+Laws = tuple[tuple[str, str], ...]
+
+
+@dataclass(frozen=True)
+class Discretisation:
+    """The shooting grid and barrier a model was trained on (its integration repeats them)."""
+
+    segments: int
+    substeps: int
+    knots: int
+    eps_final: float
+    j_ref: float
+
+    def options(self, samples: int = 201, **changes: Any) -> IndirectOptions:
+        base: dict[str, Any] = {
+            "segments": self.segments,
+            "substeps": self.substeps,
+            "eps_final": self.eps_final,
+            "eps_start": self.eps_final,
+            "samples": samples,
+        }
+        base.update(changes)
+        return IndirectOptions(**base)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "segments": self.segments,
+            "substeps": self.substeps,
+            "knots": self.knots,
+            "eps_final": self.eps_final,
+            "j_ref": self.j_ref,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Discretisation:
+        return cls(
+            int(d["segments"]),
+            int(d["substeps"]),
+            int(d["knots"]),
+            float(d["eps_final"]),
+            float(d["j_ref"]),
+        )
+
+
+def n_outputs(knots: int) -> int:
+    """lambda(0) and z at the interior knots."""
+    return N_STATES + N_Z * (knots - 1)
+
+
+def pack_outputs(z_knots: FloatArray) -> FloatArray:
+    """Knot values z (12, M) -> the model's output vector [lambda(0); z_1; ...; z_M-1]."""
+    return np.concatenate([z_knots[N_STATES:, 0], z_knots[:, 1:].T.ravel()])
+
+
+def unpack_outputs(start: FloatArray, y: FloatArray, knots: int) -> FloatArray:
+    """The model's output vector -> z at the knots, shape (12, M)."""
+    first = np.concatenate([start, y[:N_STATES]])
+    rest = y[N_STATES:].reshape(knots - 1, N_Z).T
+    return np.hstack([first[:, None], rest])
+
+
+@lru_cache(maxsize=16)
+def knot_integrator(
+    vehicle: VehicleParams, laws: Laws, segments: int, substeps: int, knots: int
+) -> ca.Function:
+    """Every knot interval integrated from its start in one call.
+
+    Returns
+    -------
+    Function ``(z0[12 x M], t0[1 x K], dt[1 x K], b[3 x K], w[2 x K], a2[m x K]) ->
+    (z_end[12 x K], energy[1 x K], barrier[1 x K])``: z at the end of every shooting segment,
+    each knot interval (K / M segments) accumulated from its own start.
+    """
+    per = segments // knots
+    step = rk4_stepper(vehicle, laws, substeps)
+    return step.mapaccum("ics_interval", per).map(knots)
+
+
+@dataclass
+class IcsForward:
+    """One ICS answer: the predicted knots integrated once.
+
+    Attributes
+    ----------
+    starts : z at the K segment starts, shape (12, K) (the multiple-shooting guess).
+    final_state : x(T), shape (6,).
+    terminal_error : |position of x(T) - goal| (m).
+    knot_gap : largest position jump (m) where an interval's end meets the next predicted knot.
+    objective : integral tau' tau dt along the integration.
+    predict_time, integrate_time : seconds.
+    """
+
+    starts: FloatArray
+    final_state: FloatArray
+    terminal_error: float
+    knot_gap: float
+    objective: float
+    predict_time: float
+    integrate_time: float
+
+
+def model_inputs(model: IcsModel, goal: tuple[float, ...] | FloatArray) -> FloatArray:
+    g = np.asarray(goal, dtype=float)
+    return g[: model.n_inputs]
+
+
+def ics_forward(model: IcsModel, problem: Problem) -> IcsForward:
+    """Predict the knots for the problem's goal and integrate every interval once."""
+    disc = Discretisation.from_dict(model.meta["discretisation"])
+    K, M, T = disc.segments, disc.knots, problem.horizon
+    t0 = time.perf_counter()
+    y = model.predict(model_inputs(model, problem.goal_array))
+    z_knots = unpack_outputs(problem.start_array, y, M)
+    t1 = time.perf_counter()
+    laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    fn = knot_integrator(problem.vehicle, laws, K, disc.substeps, M)
+    b, w, a2 = _fixed_inputs(problem, disc)
+    ends, energy, _ = fn(
+        z_knots,
+        np.arange(K)[None, :] * (T / K),
+        np.full((1, K), T / K),
+        np.repeat(b[:, None], K, axis=1),
+        np.repeat(w[:, None], K, axis=1),
+        np.repeat(a2[:, None], K, axis=1),
+    )
+    ends = np.asarray(ends)
+    t2 = time.perf_counter()
+    per = K // M
+    starts = np.hstack([z_knots[:, :1], ends[:, :-1]])
+    starts[:, ::per] = z_knots
+    gaps = [float(np.hypot(*(ends[:2, i * per - 1] - z_knots[:2, i]))) for i in range(1, M)]
+    final = ends[:N_STATES, -1]
+    error = float(np.hypot(*(final[:2] - problem.goal_array[:2])))
+    return IcsForward(
+        starts=starts,
+        final_state=final,
+        terminal_error=error if np.isfinite(error) else float("inf"),
+        knot_gap=max(gaps, default=0.0),
+        objective=float(np.sum(np.asarray(energy))),
+        predict_time=t1 - t0,
+        integrate_time=t2 - t1,
+    )
+
+
+def _fixed_inputs(problem: Problem, disc: Discretisation) -> tuple[FloatArray, ...]:
+    sh = _Shooting(problem, disc.options())
+    return sh.b, _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon), sh.a2
+
+
+def applicability(model: IcsModel, problem: Problem) -> str | None:
+    """Why the model cannot answer this problem (None when it can)."""
+    if model.meta.get("scenario_hash") != scenario_hash(problem):
+        return (
+            "the scenario (start, horizon, obstacles, limits or vehicle) differs from the one "
+            "the model was trained on"
+        )
+    region = GoalRegion(**{k: tuple(v) for k, v in model.meta["goal_region"].items()})
+    g = problem.goal_array
+    if not region.contains(g):
+        return (
+            f"the goal ({g[0]:g}, {g[1]:g}) is outside the model's domain "
+            f"x in [{region.x[0]:g}, {region.x[1]:g}], y in [{region.y[0]:g}, {region.y[1]:g}]"
+        )
+    if np.any(np.abs(g[2:]) > 1e-12):
+        return "the model was trained for goals at rest with heading 0"
+    return None
+
+
+def forward_trajectory_plan(
+    model: IcsModel,
+    problem: Problem,
+    plan_options: PlanOptions,
+    fwd: IcsForward,
+) -> PlanResult:
+    """The integrated prediction as a plan (status approximate), with the usual checks."""
+    t_start = time.perf_counter()
+    disc = Discretisation.from_dict(model.meta["discretisation"])
+    sh = _Shooting(problem, disc.options(plan_options.samples))
+    weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
+    traj = _hermite_trajectory(sh, fwd.starts, weight, fwd.objective)
+    solver = {
+        "backend": "ics (learned knot costates, one fixed-step RK4 pass)",
+        "terminal_error": fwd.terminal_error,
+        "ics": ics_figures(model, fwd),
+    }
+    message = (
+        f"approximate: integrated once from the learned costates, it ends "
+        f"{fwd.terminal_error:.3g} m from the goal (not verified as optimal)"
+    )
+    return assess(
+        problem,
+        plan_options,
+        "approximate",
+        message,
+        traj,
+        traj.states.breaks,
+        solver,
+        [],
+        t_start,
+    )
+
+
+def ics_figures(model: IcsModel, fwd: IcsForward) -> dict[str, Any]:
+    return {
+        "model": model.meta.get("id"),
+        "prediction_time": fwd.predict_time,
+        "integration_time": fwd.integrate_time,
+        "terminal_error": fwd.terminal_error,
+        "knot_gap": fwd.knot_gap,
+        "knots": int(model.meta["discretisation"]["knots"]),
+    }
+
+
+def polish(
+    model: IcsModel,
+    problem: Problem,
+    plan_options: PlanOptions,
+    fwd: IcsForward,
+    max_wall_time: float = 30.0,
+) -> tuple[PlanResult, IndirectResult]:
+    """Newton from the integrated prediction (the multiple-shooting guess), then verified."""
+    disc = Discretisation.from_dict(model.meta["discretisation"])
+    guess = InitialGuess(fwd.starts[:N_STATES], fwd.starts[N_STATES:], disc.j_ref, "ics prediction")
+    opts = disc.options(plan_options.samples, max_wall_time=max_wall_time)
+    return indirect_plan(problem, None, plan_options, opts, guess=guess)
+
+
+def ics_plan(
+    model: IcsModel,
+    problem: Problem,
+    plan_options: PlanOptions,
+    polished: bool = False,
+) -> tuple[PlanResult | None, IcsForward | None, str | None]:
+    """The ICS plan of a problem, or (None, ..., reason) when the model cannot answer it.
+
+    Returns (plan, forward, reason): without ``polished`` the plan is the integrated
+    prediction (approximate); with it the Newton solution from there (optimal when it
+    converges and passes verification). The caller falls back to the regular methods when
+    the plan is None or, polished, not optimal.
+    """
+    reason = applicability(model, problem)
+    if reason is not None:
+        return None, None, reason
+    fwd = ics_forward(model, problem)
+    if not np.all(np.isfinite(fwd.starts)) or not np.isfinite(fwd.terminal_error):
+        return None, fwd, "the integrated prediction is not finite"
+    if not polished:
+        return forward_trajectory_plan(model, problem, plan_options, fwd), fwd, None
+    plan, res = polish(model, problem, plan_options, fwd, plan_options.max_wall_time)
+    plan.solver["ics"] = ics_figures(model, fwd)
+    plan.solver["terminal_error"] = float(np.hypot(*(res.states[:2, -1] - problem.goal_array[:2])))
+    return plan, fwd, None
