@@ -21,7 +21,7 @@ import numpy as np
 from schemas.ics import SEGMENTS, IcsModelRequest
 from schemas.plan import PlanRequest
 from service.config import get_settings
-from solvers.ics.data import TrainSettings, train
+from solvers.ics.data import Executor, TrainSettings, train
 from solvers.ics.model import IcsModel, load_model
 from solvers.ics.scenario import GoalRegion
 from solvers.ics.use import ics_plan
@@ -170,8 +170,16 @@ def scenario_problem(req: IcsModelRequest) -> Problem:
         raise ProblemError(("scenario", *exc.loc), exc.message) from exc
 
 
-def train_job(payload: dict[str, Any], data_dir: str, model_id: str) -> dict[str, Any]:
-    """Train and save a model (runs in a worker process); returns its report."""
+def train_job(
+    payload: dict[str, Any],
+    data_dir: str,
+    model_id: str,
+    executor: Executor | None = None,
+    batch: int = 1,
+) -> dict[str, Any]:
+    """Train and save a model; returns its report. With ``executor`` (a map) the BVP solves
+    of the training data go through it, ``batch`` at a time (the service passes one that
+    spreads them over the worker pool); without, they run here one by one."""
     req = IcsModelRequest.model_validate(payload)
     problem = scenario_problem(req)
     region = GoalRegion(req.goal_region.x, req.goal_region.y)
@@ -181,8 +189,13 @@ def train_job(payload: dict[str, Any], data_dir: str, model_id: str) -> dict[str
         hidden=tuple(req.hidden),
         knots=req.knots,
         segments=SEGMENTS,
+        batch=max(1, batch),
     )
-    model = train(problem, region, settings, model_id=model_id)
+    model = train(problem, region, settings, executor, model_id=model_id)
+    model.meta["generation"] = {
+        "executor": "worker pool" if executor is not None else "in process",
+        "batch": settings.batch,
+    }
     model.save(ics_dir(data_dir) / model_id)
     return dict(model.meta)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable, Iterable, Iterator
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
@@ -16,6 +17,7 @@ from service.errors import ServiceBusy, problem_response
 from service.ics import IcsStore, scenario_problem, train_job
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
+from solvers.ics.data import Executor
 
 router = APIRouter(tags=["ics"])
 log = logging.getLogger(__name__)
@@ -47,23 +49,44 @@ def _not_found(model_id: str) -> JSONResponse:
     )
 
 
-async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict[str, Any]) -> None:
+async def _on_pool(pool: WorkerPool, fn: Callable[..., Any], *args: Any) -> Any:
+    """pool.run, waiting (up to MAX_WAIT_FOR_WORKER) while the pool is full."""
     waited = 0.0
-    error: str | None = None
     while True:
         try:
-            await pool.run(train_job, payload, store.data_dir, model_id)
-            break
+            return await pool.run(fn, *args)
         except ServiceBusy as exc:
             if waited >= MAX_WAIT_FOR_WORKER:
-                error = "no worker became free to train the model"
-                break
+                raise RuntimeError("no worker became free to train the model") from exc
             await asyncio.sleep(exc.retry_after)
             waited += exc.retry_after
-        except Exception as exc:  # the reason is kept with the model
-            log.exception("ICS training %s failed", model_id)
-            error = f"{type(exc).__name__}: {exc}"
-            break
+
+
+def _pool_map(pool: WorkerPool, loop: asyncio.AbstractEventLoop) -> Executor:
+    """A map that runs each call in the worker pool, all of a batch at once (from a thread)."""
+
+    def mapper(fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
+        futures = [
+            asyncio.run_coroutine_threadsafe(_on_pool(pool, fn, item), loop) for item in items
+        ]
+        return iter([f.result() for f in futures])
+
+    return mapper
+
+
+async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict[str, Any]) -> None:
+    """Train in a thread of the service: the training data's BVP solves fan out over the
+    worker pool (one batch per round of warm starts, as wide as the pool), then the (small)
+    fit runs in that thread."""
+    error: str | None = None
+    loop = asyncio.get_running_loop()
+    try:
+        await asyncio.to_thread(
+            train_job, payload, store.data_dir, model_id, _pool_map(pool, loop), pool.workers
+        )
+    except Exception as exc:  # the reason is kept with the model
+        log.exception("ICS training %s failed", model_id)
+        error = f"{type(exc).__name__}: {exc}"
     await asyncio.to_thread(store.finish, model_id, error)
 
 

@@ -220,7 +220,12 @@ def exact_data(
         valid.append(p)
     if not valid:
         return TrainingSet([], failed, 0.0, time.perf_counter() - t_start)
-    centre = solve_goal(_Task(valid[0], options, plan_opts, settings.knots, 0.0, None))
+    mapper: Executor = executor if executor is not None else map
+    # the centre first (it fixes the barrier weight and seeds the warm starts), through the
+    # executor too, so that no solve runs where the executor is not
+    (centre,) = list(
+        mapper(solve_goal, [_Task(valid[0], options, plan_opts, settings.knots, 0.0, None)])
+    )
     if not isinstance(centre, Sample):
         failed.append(centre)
         return TrainingSet([], failed, 0.0, time.perf_counter() - t_start)
@@ -230,7 +235,6 @@ def exact_data(
     # order by distance from the centre: each batch warm-starts from what is solved already
     rest.sort(key=lambda p: float(np.hypot(*(p.goal_array[:2] - valid[0].goal_array[:2]))))
     batch = max(1, settings.batch if executor is not None else 1)
-    mapper: Executor = executor if executor is not None else map
     for i in range(0, len(rest), batch):
         chunk = rest[i : i + batch]
         tasks = []

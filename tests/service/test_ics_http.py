@@ -28,7 +28,7 @@ class _Server:
     def __init__(self, data_dir: Path, log: Path) -> None:
         self.env = {
             **os.environ,
-            "AUVPLAN_WORKERS": "1",
+            "AUVPLAN_WORKERS": "2",
             "AUVPLAN_QUEUE_SIZE": "2",
             "AUVPLAN_WARM_UP": "0",
             "AUVPLAN_DATA_DIR": str(data_dir),
@@ -142,6 +142,8 @@ def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[_
     assert model["status"] == "ready", model["error"]
     report = model["report"]
     assert report["samples"] == 9 and report["goal_region"] == REGION
+    # the training data's solves fanned out over both workers of the pool
+    assert report["generation"] == {"executor": "worker pool", "batch": 2}
     assert report["validation"]["terminal_error_max"] < 0.3
     listed = httpx.get(url + "/ics/models", timeout=10).json()["items"]
     assert [m["id"] for m in listed] == [model_id]

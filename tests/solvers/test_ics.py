@@ -133,7 +133,8 @@ def test_generation_runs_in_batches_through_an_executor() -> None:
 
     st = replace(SETTINGS, samples=5, batch=2)
     data = exact_data(scenario(), REGION, st, executor=executor)
-    assert calls == [2, 2] and len(data.samples) == 5 and not data.failed
+    # the centre alone first (every solve goes through the executor), then batches of 2
+    assert calls == [1, 2, 2] and len(data.samples) == 5 and not data.failed
     assert all(s.how == "neighbour" for s in data.samples[1:])
 
 
