@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
-from pathlib import Path
 
-import httpx
 import pytest
 from hypothesis import settings
+
+from tests.servers import ROOT, Server
 
 # CI runs the property tests derandomized (a fixed example sequence, the same on every run);
 # locally each run explores new examples.
@@ -20,13 +16,7 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["ROOT"]
 
 
 @pytest.fixture(scope="session")
@@ -41,45 +31,12 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     if external:
         yield external.rstrip("/")
         return
-    port = _free_port()
-    env = dict(os.environ)
-    env.update({"AUVPLAN_WORKERS": "1", "AUVPLAN_QUEUE_SIZE": "1", "PYTHONUNBUFFERED": "1"})
-    log = open(tmp_path_factory.mktemp("server") / "uvicorn.log", "w")  # noqa: SIM115
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "service.main:app",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-        ],
-        cwd=ROOT,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
+    root = tmp_path_factory.mktemp("server")
+    server = Server(
+        root / "data", root / "uvicorn.log", AUVPLAN_WORKERS="1", AUVPLAN_QUEUE_SIZE="1"
     )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 120
+    server.env.pop("AUVPLAN_WARM_UP")  # the default: warm the worker up, as in production
     try:
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"uvicorn exited with {proc.returncode}; see {log.name}")
-            try:
-                if httpx.get(url + "/health", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("uvicorn did not become healthy in 120 s")
-            time.sleep(0.25)
-        yield url
+        yield server.start().url
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+        server.stop()

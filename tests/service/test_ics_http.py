@@ -5,10 +5,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,67 +13,16 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.conftest import ROOT, _free_port
 from tests.problems import example
+from tests.servers import Server
 
 PROBLEM_JSON = "application/problem+json"
 REGION = {"x": [9.5, 10.5], "y": [12.5, 13.5]}
 
 
-class _Server:
-    def __init__(self, data_dir: Path, log: Path) -> None:
-        self.env = {
-            **os.environ,
-            "AUVPLAN_WORKERS": "2",
-            "AUVPLAN_QUEUE_SIZE": "2",
-            "AUVPLAN_WARM_UP": "0",
-            "AUVPLAN_DATA_DIR": str(data_dir),
-            "PYTHONUNBUFFERED": "1",
-        }
-        self.log = log
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.url = ""
-
-    def start(self) -> _Server:
-        port = _free_port()
-        self.url = f"http://127.0.0.1:{port}"
-        with open(self.log, "a") as log:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uvicorn", "service.main:app", "--port", str(port)],
-                cwd=ROOT,
-                env=self.env,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-        deadline = time.monotonic() + 60
-        while True:
-            assert self.proc.poll() is None, self.log.read_text()[-3000:]
-            try:
-                if httpx.get(self.url + "/health", timeout=2).json()["status"] == "ok":
-                    return self
-            except (httpx.HTTPError, ValueError):
-                pass
-            assert time.monotonic() < deadline, "server did not start"
-            time.sleep(0.1)
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
 @pytest.fixture
-def servers(tmp_path: Path) -> Iterator[list[_Server]]:
-    made: list[_Server] = []
+def servers(tmp_path: Path) -> Iterator[list[Server]]:
+    made: list[Server] = []
     yield made
     for s in made:
         s.stop()
@@ -113,9 +58,11 @@ def _wait_ready(url: str, model_id: str, timeout: float = 150) -> dict[str, Any]
         time.sleep(0.5)
 
 
-def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[_Server]) -> None:
+def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[Server]) -> None:
     data = tmp_path / "data"
-    server = _Server(data, tmp_path / "uvicorn.log").start()
+    server = Server(
+        data, tmp_path / "uvicorn.log", AUVPLAN_WORKERS="2", AUVPLAN_QUEUE_SIZE="2"
+    ).start()
     servers.append(server)
     url = server.url
 
@@ -176,7 +123,9 @@ def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[_
     resp = httpx.post(url + "/ics/models", json={**body, "samples": 400}, timeout=30)
     interrupted = resp.json()["id"]
     server.kill()
-    server = _Server(data, tmp_path / "uvicorn.log").start()
+    server = Server(
+        data, tmp_path / "uvicorn.log", AUVPLAN_WORKERS="2", AUVPLAN_QUEUE_SIZE="2"
+    ).start()
     servers.append(server)
     url = server.url
     failed = httpx.get(f"{url}/ics/models/{interrupted}", timeout=10).json()

@@ -8,8 +8,6 @@ import copy
 import os
 import signal
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -29,8 +27,8 @@ from service.jobs.store import (
     connect,
     migrate,
 )
-from tests.conftest import ROOT, _free_port
 from tests.problems import example
+from tests.servers import Server, children_of
 
 PROBLEM_JSON = "application/problem+json"
 FINAL = ("done", "failed", "cancelled")
@@ -92,19 +90,6 @@ def assert_problem(resp: httpx.Response, status: int) -> dict[str, Any]:
 # -- servers of these tests' own (own data directory and settings; killed at will)
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(entry.name))
-    return out
-
-
 def _outlived(pids: list[int], timeout: float = 20) -> list[int]:
     """Those of ``pids`` still alive after ``timeout`` s (killed then, so none is left)."""
     deadline = time.monotonic() + timeout
@@ -122,64 +107,6 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
-class Server:
-    """A uvicorn of the service on its own port and data directory."""
-
-    def __init__(self, data_dir: Path, log: Path, **env: str) -> None:
-        self.data_dir = data_dir
-        self.log_path = log
-        self.env = {
-            **os.environ,
-            "AUVPLAN_WORKERS": "1",
-            "AUVPLAN_QUEUE_SIZE": "1",
-            "AUVPLAN_WARM_UP": "0",
-            "AUVPLAN_DATA_DIR": str(data_dir),
-            "PYTHONUNBUFFERED": "1",
-            **env,
-        }
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.url = ""
-
-    def start(self, timeout: float = 60) -> Server:
-        port = _free_port()
-        self.url = f"http://127.0.0.1:{port}"
-        with open(self.log_path, "a") as log:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uvicorn", "service.main:app", "--port", str(port)],
-                cwd=ROOT,
-                env=self.env,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-        deadline = time.monotonic() + timeout
-        while True:
-            assert self.proc.poll() is None, self.log_path.read_text()[-3000:]
-            try:
-                if httpx.get(self.url + "/health", timeout=2).json()["status"] == "ok":
-                    return self
-            except (httpx.HTTPError, ValueError):
-                pass
-            assert time.monotonic() < deadline, "server did not start"
-            time.sleep(0.1)
-
-    def kill(self) -> list[int]:
-        """SIGKILL the server, as a crash would; its child processes (pids returned) stay."""
-        assert self.proc is not None
-        children = _children(self.proc.pid)
-        os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(timeout=10)
-        return children
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
 
 
 @pytest.fixture
@@ -373,7 +300,7 @@ def test_graceful_shutdown(own_server: Any, tmp_path: Path) -> None:
     for job_id in (long, short):
         wait(server.url, job_id, until=("running",), timeout=10)
     assert server.proc is not None
-    children = _children(server.proc.pid)
+    children = children_of(server.proc.pid)
     t0 = time.monotonic()
     server.stop()  # SIGTERM
     assert time.monotonic() - t0 < 15 + 10
