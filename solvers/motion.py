@@ -47,6 +47,7 @@ import numbers
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
@@ -503,7 +504,15 @@ def compile_law(source: str | float | int) -> MotionLaw:
         raise MotionLawError(
             f"a motion law must be a string or a number, not {type(source).__name__}"
         )
-    text = str(source)
+    return _compile_text(str(source))
+
+
+@lru_cache(maxsize=1024)
+def _compile_text(text: str) -> MotionLaw:
+    """The text path of :func:`compile_law`, once per distinct text in a process: a request
+    is validated, checked and planned with the same compiled law (and its evaluation
+    programs), and the next request with the same laws starts from them. A law is immutable
+    apart from its caches, so sharing it is safe; rejections are not cached."""
     body, offset = _parse(text)
     _check_size(body, offset)
     expr = _Compiler(text, offset).expr(body)
