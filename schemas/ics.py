@@ -6,34 +6,14 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator
 
-from schemas.plan import (
-    MAX_OBSTACLES,
-    Finite,
-    Limits,
-    ObstacleIn,
-    Positive,
-    State,
-    VehicleIn,
-    _Strict,
-)
+# the scenario of a model is that of a plan request without its goal
+from schemas.plan import Finite, Scenario, _Strict
 
 #: Shooting segments of a model (the default of /plan's indirect method).
 SEGMENTS = 40
 KNOT_CHOICES = tuple(k for k in range(1, SEGMENTS + 1) if SEGMENTS % k == 0)
 
 ModelStatus = Literal["training", "ready", "failed"]
-
-
-class Scenario(_Strict):
-    """A /plan request without its goal: what a model is trained for."""
-
-    start: State
-    horizon: Positive = Field(description="T (s)")
-    obstacles: Annotated[list[ObstacleIn], Field(max_length=MAX_OBSTACLES)] = Field(
-        default_factory=list
-    )
-    limits: Limits = Field(default_factory=Limits)
-    vehicle: Literal["nerov"] | VehicleIn = "nerov"
 
 
 class GoalRegionIn(_Strict):

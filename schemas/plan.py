@@ -180,27 +180,32 @@ Method = Literal["collocation", "indirect", "both", "ics"]
 AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both", "ics")
 
 
-class PlanRequest(_Strict):
-    """A planning problem. Only start, goal and horizon are required."""
+class Scenario(_Strict):
+    """Everything of a planning problem but its goal (also what an ICS model is trained for)."""
 
     start: State
-    goal: State
     horizon: Positive = Field(description="T (s)")
     obstacles: Annotated[list[ObstacleIn], Field(max_length=MAX_OBSTACLES)] = Field(
         default_factory=list
     )
     limits: Limits = Field(default_factory=Limits)
     vehicle: Literal["nerov"] | VehicleIn = "nerov"
-    method: Method = "both"
-    options: Options = Field(default_factory=Options)
-    tracking: TrackingIn | None = None
 
     @model_validator(mode="after")
-    def _names(self) -> PlanRequest:
+    def _names(self) -> Scenario:
         for i, ob in enumerate(self.obstacles):
             if ob.name is None:
                 ob.name = f"ob{i + 1}"
         return self
+
+
+class PlanRequest(Scenario):
+    """A planning problem. Only start, goal and horizon are required."""
+
+    goal: State
+    method: Method = "both"
+    options: Options = Field(default_factory=Options)
+    tracking: TrackingIn | None = None
 
     @model_validator(mode="after")
     def _tracking_steps(self) -> PlanRequest:

@@ -257,7 +257,7 @@ def run_ics(req: PlanRequest, problem: Problem, options: PlanOptions) -> dict[st
     """POST /plan with method ics, in a worker: the ICS answer, or the indirect method's with
     a warning when the model cannot answer (goal outside its domain, another scenario) or
     the polish fails."""
-    from service.planning import json_safe, run_plan, run_tracking, to_response
+    from service.planning import attach_tracking, json_safe, run_plan, to_response
 
     assert req.options.ics_model is not None  # checked by build_problem
     model = load_ready(get_settings().data_dir, req.options.ics_model)
@@ -281,15 +281,7 @@ def run_ics(req: PlanRequest, problem: Problem, options: PlanOptions) -> dict[st
     response = to_response(req, plan)
     response.solver["ics"]["used"] = True
     response.solver["ics"]["polish"] = req.options.polish
-    if req.tracking is not None:
-        response.tracking = run_tracking(
-            req.tracking,
-            plan.trajectory.states,
-            problem.start,
-            problem.vehicle,
-            problem.limits,
-            plan.energy.objective,
-        )
+    attach_tracking(response, req, problem, plan)
     response.solver = json_safe(response.solver)
     result: dict[str, Any] = json_safe(response.model_dump(mode="json"))
     return result

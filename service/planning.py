@@ -144,6 +144,21 @@ def run_tracking(
     return TrackingOut.model_validate(block)
 
 
+def attach_tracking(
+    response: PlanResponse, req: PlanRequest, problem: Problem, plan: PlanResult
+) -> None:
+    """Simulate the request's tracking block (if any) on the returned plan."""
+    if req.tracking is not None:
+        response.tracking = run_tracking(
+            req.tracking,
+            plan.trajectory.states,
+            problem.start,
+            problem.vehicle,
+            problem.limits,
+            plan.energy.objective,
+        )
+
+
 def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
     T = req.horizon
     t = np.linspace(0.0, T, req.options.samples)
@@ -265,15 +280,7 @@ def run_plan(payload: dict[str, Any], progress: Progress | None = None) -> dict[
                 )
         if np.all(np.isfinite(solution.costates)):
             response.costates = Costates.model_validate(costates)
-    if req.tracking is not None:
-        response.tracking = run_tracking(
-            req.tracking,
-            result.trajectory.states,
-            problem.start,
-            problem.vehicle,
-            problem.limits,
-            result.energy.objective,
-        )
+    attach_tracking(response, req, problem, result)
     response.solver = json_safe(response.solver)  # before pydantic turns NaN into null
     return json_safe(response.model_dump(mode="json"))
 
