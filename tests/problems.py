@@ -3,14 +3,34 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
+
+import httpx
 
 from solvers.motion import compile_law
 from solvers.problem import Obstacle, Problem
 from solvers.vehicle import VehicleParams
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+PROBLEM_JSON = "application/problem+json"
+# what must never show in an error body: tracebacks, source paths, the checkout's location
+_LEAKS = re.compile(r"Traceback|File \"|\.py\b|site-packages|" + re.escape(str(EXAMPLES.parent)))
+
+
+def assert_problem(resp: httpx.Response, status: int | None = None) -> dict[str, Any]:
+    """A problem+json (RFC 9457) body without internals, of the given status (or any 4xx)."""
+    if status is None:
+        assert 400 <= resp.status_code < 500, (resp.status_code, resp.text[:300])
+    else:
+        assert resp.status_code == status, (resp.status_code, resp.text[:300])
+    assert resp.headers["content-type"].startswith(PROBLEM_JSON), resp.headers
+    body: dict[str, Any] = resp.json()
+    assert {"type", "title", "status", "detail"} <= body.keys()
+    assert body["status"] == resp.status_code
+    assert not _LEAKS.search(resp.text), resp.text[:300]
+    return body
 
 
 def example(name: str) -> dict[str, Any]:

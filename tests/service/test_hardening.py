@@ -22,24 +22,9 @@ from service.config import Settings
 from service.limits import LimitExceeded, check_limits
 from service.main import create_app
 from tests.conftest import ROOT
-from tests.problems import example
+from tests.problems import PROBLEM_JSON, assert_problem, example
 
-PROBLEM_JSON = "application/problem+json"
 LEAKS = re.compile(r"Traceback|File \"|\.py\b|site-packages|" + re.escape(str(ROOT)))
-
-
-def _problem(resp: httpx.Response, status: int | None = None) -> dict[str, Any]:
-    """A problem+json body without internals; its status as given (or any 4xx)."""
-    if status is None:
-        assert 400 <= resp.status_code < 500, (resp.status_code, resp.text[:300])
-    else:
-        assert resp.status_code == status, (resp.status_code, resp.text[:300])
-    assert resp.headers["content-type"].startswith(PROBLEM_JSON), resp.headers
-    body: dict[str, Any] = resp.json()
-    assert {"type", "title", "status", "detail"} <= body.keys()
-    assert body["status"] == resp.status_code
-    assert not LEAKS.search(resp.text), resp.text[:300]
-    return body
 
 
 def small(**changes: Any) -> dict[str, Any]:
@@ -112,7 +97,7 @@ OBSTACLE = {"x": "3 + 0.1*t", "y": 0, "clearance": 0.5}
 def test_a_limit_names_the_field_the_limit_and_the_setting(
     limited: InProcess, path: str, changes: dict[str, Any], loc: str, setting: str
 ) -> None:
-    problem = _problem(limited.post(path, json=small(**changes)), 422)
+    problem = assert_problem(limited.post(path, json=small(**changes)), 422)
     assert problem["type"] == "/problems/limit-exceeded"
     assert problem["detail"].startswith(f"{loc}: ") and setting in problem["detail"]
     (error,) = problem["errors"]
@@ -120,13 +105,13 @@ def test_a_limit_names_the_field_the_limit_and_the_setting(
 
 
 def test_limit_message_reads_well(limited: InProcess) -> None:
-    problem = _problem(limited.post("/plan", json=small(options={"nodes": 60})), 422)
+    problem = assert_problem(limited.post("/plan", json=small(options={"nodes": 60})), 422)
     assert problem["detail"] == "options.nodes: 60 exceeds the limit of 50 (AUVPLAN_MAX_NODES)"
 
 
 def test_a_batch_names_the_request_over_the_limit(limited: InProcess) -> None:
     body = {"requests": [small(), small(options={"nodes": 51})]}
-    problem = _problem(limited.post("/batch", json=body), 422)
+    problem = assert_problem(limited.post("/batch", json=body), 422)
     assert problem["detail"].startswith("requests[1].options.nodes: 51 exceeds the limit of 50")
 
 
@@ -139,7 +124,7 @@ def test_a_batch_names_the_request_over_the_limit(limited: InProcess) -> None:
     ],
 )
 def test_obstacles_endpoint_has_the_limits_too(limited: InProcess, body: Any, loc: str) -> None:
-    problem = _problem(limited.post("/obstacles", json=body), 422)
+    problem = assert_problem(limited.post("/obstacles", json=body), 422)
     assert problem["detail"].startswith(f"{loc}: ")
 
 
@@ -209,7 +194,7 @@ def test_oversized_body_is_413_with_content_length(base_url: str) -> None:
         base_url + "/plan", content=body, headers={"content-type": "application/json"}, timeout=30
     )
     assert resp.request.headers["content-length"] == str(len(body))
-    _problem(resp, 413)
+    assert_problem(resp, 413)
 
 
 def test_oversized_body_is_413_when_chunked(base_url: str) -> None:
@@ -229,7 +214,7 @@ def test_oversized_body_is_413_when_chunked(base_url: str) -> None:
     )
     assert "content-length" not in resp.request.headers
     assert resp.request.headers["transfer-encoding"] == "chunked"
-    _problem(resp, 413)
+    assert_problem(resp, 413)
 
 
 def test_a_small_chunked_body_is_read_whole(base_url: str) -> None:
@@ -240,7 +225,7 @@ def test_a_small_chunked_body_is_read_whole(base_url: str) -> None:
         headers={"content-type": "application/json"},
         timeout=30,
     )
-    assert "horizon" in _problem(resp, 422)["detail"]  # parsed: the schema's 422, not a 400
+    assert "horizon" in assert_problem(resp, 422)["detail"]  # parsed: the schema's 422, not a 400
 
 
 # -- hostile input: every answer a 4xx problem+json without internals --------------------------
@@ -403,7 +388,7 @@ def test_hostile_input_gets_a_clean_problem(
     if status == 200:  # accepted and planned: still no 5xx
         assert resp.status_code == 200, resp.text[:300]
         return
-    _problem(resp, status)
+    assert_problem(resp, status)
     if status == 405:
         assert resp.headers["allow"]
 
@@ -459,7 +444,7 @@ def test_a_burst_far_beyond_capacity_gets_only_200_and_503(
     assert codes.count(200) >= 1 and codes.count(503) >= 1, codes
     for r in responses:
         if r.status_code == 503:
-            _problem(r, 503)
+            assert_problem(r, 503)
             assert int(r.headers["retry-after"]) >= 1
         else:
             assert r.json()["status"] == "optimal"

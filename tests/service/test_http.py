@@ -10,22 +10,11 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.problems import example
-
-PROBLEM_JSON = "application/problem+json"
+from tests.problems import PROBLEM_JSON, assert_problem, example
 
 
 def _post(base_url: str, body: Any, **kw: Any) -> httpx.Response:
     return httpx.post(base_url + "/plan", json=body, timeout=120, **kw)
-
-
-def _assert_problem(resp: httpx.Response, status: int) -> dict[str, Any]:
-    assert resp.status_code == status, resp.text
-    assert resp.headers["content-type"].startswith(PROBLEM_JSON)
-    body: dict[str, Any] = resp.json()
-    assert body["status"] == status
-    assert {"type", "title", "status", "detail"} <= body.keys()
-    return body
 
 
 def test_health_and_docs(base_url: str) -> None:
@@ -89,7 +78,7 @@ def test_case1_over_http(base_url: str) -> None:
 def test_invalid_input_is_422_naming_the_field(base_url: str, mutate: Any, where: str) -> None:
     body = copy.deepcopy(example("case1"))
     mutate(body)
-    problem = _assert_problem(_post(base_url, body), 422)
+    problem = assert_problem(_post(base_url, body), 422)
     assert where in problem["detail"]
 
 
@@ -98,7 +87,7 @@ def test_nan_token_is_422(base_url: str) -> None:
     resp = httpx.post(
         base_url + "/plan", content=raw, headers={"content-type": "application/json"}, timeout=30
     )
-    problem = _assert_problem(resp, 422)
+    problem = assert_problem(resp, 422)
     assert "goal.x" in problem["detail"] and "horizon" in problem["detail"]
 
 
@@ -106,38 +95,38 @@ def test_malformed_json_is_422(base_url: str) -> None:
     resp = httpx.post(
         base_url + "/plan", content="{", headers={"content-type": "application/json"}, timeout=30
     )
-    _assert_problem(resp, 422)
+    assert_problem(resp, 422)
 
 
 def test_start_inside_keep_out(base_url: str) -> None:
     body = example("case1")
     body["start"] = {"x": 1, "y": 10}
-    problem = _assert_problem(_post(base_url, body), 422)
+    problem = assert_problem(_post(base_url, body), 422)
     assert "ob1" in problem["detail"] and "t = 0" in problem["detail"]
     assert "distance" in problem["detail"]
 
 
 def test_case3_as_stated_is_unplannable(base_url: str) -> None:
     """The paper's case 3 ends 2.24 m from obstacle 3, whose clearance is 3 m."""
-    problem = _assert_problem(_post(base_url, example("case3")), 422)
+    problem = assert_problem(_post(base_url, example("case3")), 422)
     assert "ob3" in problem["detail"] and "t = 10" in problem["detail"]
 
 
 def test_method_not_available_yet(base_url: str) -> None:
     body = example("case1")
     body["method"] = "ics"
-    problem = _assert_problem(_post(base_url, body), 422)
+    problem = assert_problem(_post(base_url, body), 422)
     assert "not available" in problem["detail"]
 
 
 def test_oversized_body_is_413(base_url: str) -> None:
     body = example("case1")
     body["padding"] = "x" * 2_000_000
-    _assert_problem(_post(base_url, body), 413)
+    assert_problem(_post(base_url, body), 413)
 
 
 def test_unknown_path_is_problem_json(base_url: str) -> None:
-    _assert_problem(httpx.get(base_url + "/nowhere", timeout=10), 404)
+    assert_problem(httpx.get(base_url + "/nowhere", timeout=10), 404)
 
 
 def test_busy_is_503_with_retry_after(base_url: str, local_server: bool) -> None:
@@ -202,14 +191,14 @@ def test_track_a_posted_reference(base_url: str) -> None:
 
 def test_track_rejects_a_bad_reference(base_url: str) -> None:
     ref = {"t": [0, 1, 1, 2], "x": [0, 1, 2, 3], "y": [0, 0, 0, 0]}
-    problem = _assert_problem(httpx.post(base_url + "/track", json={"reference": ref}), 422)
+    problem = assert_problem(httpx.post(base_url + "/track", json={"reference": ref}), 422)
     assert "reference.t" in problem["detail"] and "increasing" in problem["detail"]
 
 
 def test_tracking_step_count_is_bounded(base_url: str) -> None:
     body = example("case1")
     body["tracking"] = {"dt": 1e-6}
-    problem = _assert_problem(_post(base_url, body), 422)
+    problem = assert_problem(_post(base_url, body), 422)
     assert "tracking.dt" in problem["detail"]
 
 

@@ -13,10 +13,9 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.problems import example
+from tests.problems import assert_problem, example
 from tests.servers import Server
 
-PROBLEM_JSON = "application/problem+json"
 REGION = {"x": [9.5, 10.5], "y": [12.5, 13.5]}
 
 
@@ -41,13 +40,6 @@ def _plan_body(model: str | None, goal: tuple[float, float], **options: Any) -> 
     return body
 
 
-def _problem(resp: httpx.Response, status: int) -> dict[str, Any]:
-    assert resp.status_code == status, resp.text
-    assert resp.headers["content-type"].startswith(PROBLEM_JSON)
-    out: dict[str, Any] = resp.json()
-    return out
-
-
 def _wait_ready(url: str, model_id: str, timeout: float = 150) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while True:
@@ -68,12 +60,16 @@ def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[S
 
     # validation before anything is trained
     bad = {"scenario": _scenario(), "goal_region": {"x": [2, 1], "y": [12, 13]}}
-    assert "goal_region.x" in _problem(httpx.post(url + "/ics/models", json=bad), 422)["detail"]
+    assert (
+        "goal_region.x" in assert_problem(httpx.post(url + "/ics/models", json=bad), 422)["detail"]
+    )
     inside = {"scenario": _scenario(), "goal_region": {"x": [5.5, 6.5], "y": [7.5, 8.5]}}
-    assert "goal_region" in _problem(httpx.post(url + "/ics/models", json=inside), 422)["detail"]
+    assert (
+        "goal_region" in assert_problem(httpx.post(url + "/ics/models", json=inside), 422)["detail"]
+    )
     for model in (None, "0" * 32):
         resp = httpx.post(url + "/plan", json=_plan_body(model, (10, 13)), timeout=30)
-        assert "options.ics_model" in _problem(resp, 422)["detail"]
+        assert "options.ics_model" in assert_problem(resp, 422)["detail"]
 
     body = {"scenario": _scenario(), "goal_region": REGION, "samples": 9}
     resp = httpx.post(url + "/ics/models", json=body, timeout=30)
@@ -83,7 +79,7 @@ def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[S
     assert resp.headers["location"] == f"/ics/models/{model_id}"
     # not ready yet: refused, naming the option
     resp = httpx.post(url + "/plan", json=_plan_body(model_id, (10, 13)), timeout=30)
-    assert "training" in _problem(resp, 422)["detail"]
+    assert "training" in assert_problem(resp, 422)["detail"]
 
     model = _wait_ready(url, model_id)
     assert model["status"] == "ready", model["error"]
@@ -137,6 +133,6 @@ def test_train_plan_polish_fall_back_and_restart(tmp_path: Path, servers: list[S
     assert resp.json()["trajectory"] == approx["trajectory"]
 
     assert httpx.delete(f"{url}/ics/models/{interrupted}", timeout=10).status_code == 204
-    _problem(httpx.get(f"{url}/ics/models/{interrupted}", timeout=10), 404)
-    _problem(httpx.delete(f"{url}/ics/models/{interrupted}", timeout=10), 404)
+    assert_problem(httpx.get(f"{url}/ics/models/{interrupted}", timeout=10), 404)
+    assert_problem(httpx.delete(f"{url}/ics/models/{interrupted}", timeout=10), 404)
     assert json.loads((data / "ics" / f"{model_id}.json").read_text())["id"] == model_id

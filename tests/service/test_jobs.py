@@ -27,10 +27,9 @@ from service.jobs.store import (
     connect,
     migrate,
 )
-from tests.problems import example
+from tests.problems import assert_problem, example
 from tests.servers import Server, children_of
 
-PROBLEM_JSON = "application/problem+json"
 FINAL = ("done", "failed", "cancelled")
 
 
@@ -77,14 +76,6 @@ def wait(url: str, job_id: str, timeout: float = 60, until: tuple[str, ...] = FI
             return job
         assert time.monotonic() < deadline, f"job {job_id} still {job['status']}"
         time.sleep(0.1)
-
-
-def assert_problem(resp: httpx.Response, status: int) -> dict[str, Any]:
-    assert resp.status_code == status, resp.text
-    assert resp.headers["content-type"].startswith(PROBLEM_JSON)
-    body: dict[str, Any] = resp.json()
-    assert body["status"] == status and {"type", "title", "detail"} <= body.keys()
-    return body
 
 
 # -- servers of these tests' own (own data directory and settings; killed at will)

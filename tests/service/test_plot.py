@@ -13,9 +13,8 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.problems import EXAMPLES, example
+from tests.problems import EXAMPLES, assert_problem, example
 
-PROBLEM_JSON = "application/problem+json"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -32,15 +31,6 @@ def _quick_case1() -> dict[str, Any]:
     body = example("case1")
     body["method"] = "collocation"
     body["options"]["nodes"] = 40
-    return body
-
-
-def _assert_problem(resp: httpx.Response, status: int) -> dict[str, Any]:
-    assert resp.status_code == status, resp.text
-    assert resp.headers["content-type"].startswith(PROBLEM_JSON)
-    body: dict[str, Any] = resp.json()
-    assert body["status"] == status
-    assert {"type", "title", "status", "detail"} <= body.keys()
     return body
 
 
@@ -83,12 +73,12 @@ def test_plot_svg(base_url: str) -> None:
 
 def test_plot_bad_format_and_unplannable(base_url: str) -> None:
     resp = httpx.post(base_url + "/plot", params={"format": "gif"}, json=_quick_case1(), timeout=30)
-    problem = _assert_problem(resp, 422)
+    problem = assert_problem(resp, 422)
     assert "format" in problem["detail"]
     assert problem["errors"][0]["loc"] == "query.format"
     # case 3 as the paper states it: the goal is inside ob3's keep-out at t = T
     resp = httpx.post(base_url + "/plot", json=example("case3"), timeout=30)
-    problem = _assert_problem(resp, 422)
+    problem = assert_problem(resp, 422)
     assert "ob3" in problem["detail"] and "goal" in problem["detail"]
 
 
@@ -116,7 +106,7 @@ def test_examples(base_url: str) -> None:
     assert got.status_code == 200
     assert got.json() == json.loads((EXAMPLES / "case1.json").read_text())
     for bad in ("nope", "..%2Fpyproject", "case1.json"):
-        _assert_problem(httpx.get(f"{base_url}/examples/{bad}", timeout=10), 404)
+        assert_problem(httpx.get(f"{base_url}/examples/{bad}", timeout=10), 404)
 
 
 def test_obstacles_match_closed_form(base_url: str) -> None:
@@ -156,7 +146,7 @@ def test_obstacles_match_closed_form(base_url: str) -> None:
     ],
 )
 def test_obstacles_bounded_and_validated(base_url: str, body: dict[str, Any], where: str) -> None:
-    problem = _assert_problem(httpx.post(base_url + "/obstacles", json=body, timeout=30), 422)
+    problem = assert_problem(httpx.post(base_url + "/obstacles", json=body, timeout=30), 422)
     assert problem["detail"].startswith(where), problem["detail"]
 
 
@@ -168,7 +158,7 @@ def test_obstacles_rejects_non_finite_time(base_url: str) -> None:
         headers={"content-type": "application/json"},
         timeout=30,
     )
-    _assert_problem(resp, 422)
+    assert_problem(resp, 422)
 
 
 def test_page_in_browser(base_url: str, tmp_path: Path) -> None:
