@@ -11,9 +11,10 @@ the violation and the constraint backed off by the shortfall, and the NLP solved
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -151,6 +152,30 @@ def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
     return guesses[: max(1, max_starts)]
 
 
+def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -> tuple[int, ...]:
+    """Which side of every obstacle a path passes: per obstacle, the whole turns of the winding
+    of p(t) - o(t) about the obstacle's moving centre, relative to the shortest turn between the
+    (shared) start and end directions. Paths with the same start and goal that pass an obstacle
+    on opposite sides differ by one in its entry. ``path`` maps times (n,) to (>= 2, n)
+    positions."""
+    t = np.linspace(0.0, problem.horizon, _WINDING_SAMPLES)
+    p = np.asarray(path(t))[:2]
+    out = []
+    for ob in problem.obstacles:
+        rel = p - ob.position(t)
+        angle = np.unwrap(np.arctan2(rel[1], rel[0]))
+        total = float(angle[-1] - angle[0])
+        shortest = math.remainder(total, 2 * math.pi)
+        out.append(round((total - shortest) / (2 * math.pi)))
+    return tuple(out)
+
+
+#: samples of the winding computation (the angle about an obstacle must change by less than
+#: pi between samples; a path that clears the keep-out a by a, passing at relative speed V,
+#: turns at most about V T / (a n) rad per sample).
+_WINDING_SAMPLES = 4001
+
+
 # ---------------------------------------------------------------------------- solving
 @dataclass
 class _Candidate:
@@ -170,7 +195,10 @@ def _solve_on_mesh(
     controls_fn: Any,
     margins: FloatArray,
     settings: IpoptSettings,
+    warm: NlpOutcome | None = None,
 ) -> tuple[StructureKey, NlpOutcome, Trajectory]:
+    """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
+    solution of this same structure) from that primal-dual point."""
     key = StructureKey(problem.vehicle, len(problem.obstacles), breaks.size - 1, scheme)
     tr = transcription(key)
     lbx, ubx, lbg, ubg = tr.bounds(problem)
@@ -179,8 +207,19 @@ def _solve_on_mesh(
             (np.array([ob.clearance for ob in problem.obstacles]) + margins) ** 2, tr.n_points
         )
         lbg = np.concatenate([lbg[: tr.n_dyn], extra])
-    w0 = tr.initial_guess(breaks, states_fn, controls_fn)
-    outcome = solve_nlp(key, settings, w0, tr.parameters(problem, breaks), (lbx, ubx, lbg, ubg))
+    p = tr.parameters(problem, breaks)
+    if warm is not None and warm.w.size == tr.n_w:
+        outcome = solve_nlp(
+            key,
+            replace(settings, warm_start=True),
+            warm.w,
+            p,
+            (lbx, ubx, lbg, ubg),
+            (warm.lam_x, warm.lam_g),
+        )
+    else:
+        w0 = tr.initial_guess(breaks, states_fn, controls_fn)
+        outcome = solve_nlp(key, settings, w0, p, (lbx, ubx, lbg, ubg))
     return key, outcome, tr.trajectory(outcome.w, breaks)
 
 
@@ -251,35 +290,49 @@ def plan_collocation(
     failures: list[NlpOutcome] = []
     attempts: list[dict[str, Any]] = []
     timed_out = False
+    # A detour whose path passes every obstacle on the same sides as a solution already found
+    # (the same homotopy class) would, as a rule, converge to that solution again: skip it.
+    found: dict[tuple[int, ...], str] = {}
+    skipped: list[dict[str, Any]] = []
     for guess in starts:
         if attempts and remaining() <= 0:
             timed_out = True
             break
 
+        def guess_path(t: FloatArray, g: Guess = guess) -> FloatArray:
+            return g.path(problem, t)
+
         def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
             return g.states(problem, t)
 
+        if guess.offsets and found:
+            same = found.get(homotopy_class(problem, guess_path))
+            if same is not None:
+                skipped.append({"guess": guess.label, "same_class_as": same})
+                continue
         key, outcome, traj = _solve_on_mesh(
             problem, options.scheme, breaks, guess_states, zero_controls, no_margin, settings()
         )
-        attempts.append(
-            {
-                "guess": guess.label,
-                "status": outcome.return_status,
-                "objective": outcome.objective,
-                "iterations": outcome.iterations,
-                "wall_time": outcome.wall_time,
-            }
-        )
+        attempt: dict[str, Any] = {
+            "guess": guess.label,
+            "status": outcome.return_status,
+            "objective": outcome.objective,
+            "iterations": outcome.iterations,
+            "wall_time": outcome.wall_time,
+        }
+        attempts.append(attempt)
         if outcome.converged:
             candidates.append(_Candidate(guess.label, outcome, key, breaks, traj, no_margin))
+            cls = homotopy_class(problem, traj.states)
+            found.setdefault(cls, guess.label)
+            attempt["homotopy_class"] = list(cls)
         else:
             failures.append(outcome)
         if progress is not None:
             progress(
                 {
                     "phase": "collocation: multi-start",
-                    "starts_done": len(attempts),
+                    "starts_done": len(attempts) + len(skipped),
                     "starts": len(starts),
                     "ipopt_iterations": sum(a["iterations"] for a in attempts),
                 }
@@ -292,6 +345,7 @@ def plan_collocation(
         "linear_solver": "mumps",
         "scheme": options.scheme,
         "starts_tried": len(attempts),
+        "starts_skipped": skipped,
         "starts_converged": len(candidates),
         "distinct_local_optima": distinct,
         "starts": attempts,
@@ -370,6 +424,10 @@ def plan_collocation(
 #: How many converged candidates (best objective first) may go through verification.
 MAX_VERIFIED_CANDIDATES = 3
 
+#: Largest clearance shortfall, relative to the clearance, closed by backing the constraint off
+#: on the same mesh (larger ones refine the mesh first).
+BACKOFF_ONLY = 1e-2
+
 
 @dataclass
 class _Verified:
@@ -415,17 +473,22 @@ def _verify_and_refine(
         if verified or refinements >= options.max_refinements or remaining() <= 0:
             break
         refinements += 1
-        # Clearance: refine the mesh around the violation (the dip between constraint points
-        # shrinks with the spacing squared); from the second round on also back the constraint
-        # off by the shortfall that is left. Dynamics: split the intervals whose local
-        # integration error is largest.
+        # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the
+        # clearance) is closed by backing the constraint off by the shortfall, on the same
+        # mesh, warm-started from the solution (same structure: a few IPOPT iterations). A
+        # larger one means the mesh is too coarse for the obstacle's motion: refine the mesh
+        # around the violation (the dip shrinks with the spacing squared), and from the second
+        # round on also back off. Dynamics: split the intervals whose local integration error is
+        # largest.
         margins = current.margins.copy()
-        if refinements > 1:
+        small = all(r.required - r.min_distance <= BACKOFF_ONLY * r.required for r in violated)
+        back_off = small or refinements > 1
+        if back_off:
             for i, r in enumerate(reports):
                 if not r.satisfied:
                     margins[i] += 1.2 * max(r.required - r.min_distance, 1e-7 * r.required)
         new_breaks = current.breaks
-        if violated:
+        if violated and not small:
             spacing = float(np.max(np.diff(new_breaks)))
             new_breaks = _refine(new_breaks, [r.at_time for r in violated], 2 * spacing, 4)
         if drift:
@@ -433,13 +496,21 @@ def _verify_and_refine(
                 problem,
                 current.trajectory.states,
                 current.trajectory.controls,
-                current.breaks,
+                options.samples,
                 local_errors=True,
             ).local_position_errors
             new_breaks = _refine_where(current.breaks, new_breaks, local)
         prev = current.trajectory
+        same_mesh = new_breaks is current.breaks
         key, outcome, traj = _solve_on_mesh(
-            problem, options.scheme, new_breaks, prev.states, prev.controls, margins, settings()
+            problem,
+            options.scheme,
+            new_breaks,
+            prev.states,
+            prev.controls,
+            margins,
+            settings(),
+            current.outcome if same_mesh else None,
         )
         if not outcome.converged:
             warnings.append(
@@ -557,8 +628,7 @@ def _verify(
 ) -> tuple[list[ClearanceReport], ResimulationReport]:
     """Continuous-time clearance of every obstacle and the re-simulation of the controls."""
     reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
-    times = np.unique(np.concatenate([np.linspace(0.0, problem.horizon, samples), breaks]))
-    return reports, resimulate(problem, traj.states, traj.controls, times)
+    return reports, resimulate(problem, traj.states, traj.controls, samples)
 
 
 def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> float:

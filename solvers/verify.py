@@ -8,23 +8,25 @@
   distance is subdivided (branch and bound, a few levels), and the smallest value is refined by
   a bounded scalar minimisation. The result says whether the bound certifies the clearance.
 * Dynamics (:func:`resimulate`): the returned controls, read through the same interpolant, are
-  integrated from the start state with an independent integrator (scipy's DOP853, tight
-  tolerances) and compared with the returned states.
+  integrated from the start state with an independent integrator (SUNDIALS CVODES, variable
+  order BDF with error control, tight tolerances) and compared with the returned states. The
+  tests check this re-simulation against scipy's DOP853.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.problem import Obstacle, Problem
-from solvers.vehicle import dynamics
+from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
 
 FloatArray = NDArray[np.float64]
 
@@ -96,7 +98,8 @@ def check_clearance(states: PiecewisePolynomial, ob: Obstacle) -> ClearanceRepor
     # above the threshold is settled (it only feeds the floor); the others are subdivided.
     lb = 0.5 * (d[:-1] + d[1:] - lipschitz * dt)
     floor = math.inf
-    flagged = lb < threshold
+    # Already violated at a sample: nothing to certify, only the minimum to locate (below).
+    flagged = lb < threshold if best_d >= threshold else np.zeros(lb.size, dtype=bool)
     if np.any(~flagged):
         floor = float(np.min(lb[~flagged]))
     idx = np.nonzero(flagged)[0]
@@ -172,81 +175,98 @@ class ResimulationReport:
     local_position_errors: FloatArray
 
 
+#: integrator tolerances of the re-simulation (CVODES, relative and absolute).
+RESIM_TOL = 1e-10
+#: comparison points per mesh interval (at least; more on coarse meshes, see resimulate()).
+_MIN_FRACTIONS = 4
+
+
+@lru_cache(maxsize=16)
+def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: float) -> ca.Function:
+    """(x0, p) -> (x at the interval end, x at s = 1/m, 2/m, ..., 1 stacked): one mesh interval
+    of x' = f(x, u(t)) with u a polynomial of ``degree`` in s = (t - t_k) / h, integrated by
+    SUNDIALS CVODES (BDF, adaptive) in s; p = (h, the 3 x (degree + 1) coefficients by column).
+    """
+    f = dynamics(vehicle)
+    x = ca.SX.sym("x", N_STATES)
+    s = ca.SX.sym("s")
+    h = ca.SX.sym("h")
+    c = ca.SX.sym("c", N_INPUTS, degree + 1)
+    u = c[:, 0]
+    for j in range(1, degree + 1):
+        u = u + c[:, j] * s**j
+    dae = {"x": ca.vertcat(x, s), "p": ca.vertcat(h, ca.vec(c)), "ode": ca.vertcat(h * f(x, u), 1)}
+    grid = np.arange(1, fractions + 1) / fractions
+    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 100_000}
+    integ = ca.integrator("resim", "cvodes", dae, 0.0, grid, opts)
+    x0 = ca.MX.sym("x0", N_STATES)
+    p = ca.MX.sym("p", 1 + N_INPUTS * (degree + 1))
+    xs = integ(x0=ca.vertcat(x0, 0), p=p)["xf"][:N_STATES, :]
+    return ca.Function("interval_flow", [x0, p], [xs[:, -1], ca.vec(xs)])
+
+
+@lru_cache(maxsize=32)
+def _chained_flow(
+    vehicle: VehicleParams, degree: int, fractions: int, tol: float, intervals: int
+) -> tuple[ca.Function, ca.Function]:
+    """The interval flow chained over the mesh (mapaccum: the state carried across), and
+    mapped over it (each interval from its own start state), for ``intervals`` intervals."""
+    flow = _interval_flow(vehicle, degree, fractions, tol)
+    return flow.mapaccum("resim_chain", intervals), flow.map(intervals)
+
+
 def resimulate(
     problem: Problem,
     states: PiecewisePolynomial,
     controls: PiecewisePolynomial,
-    times: FloatArray,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
+    samples: int = 201,
+    tol: float = RESIM_TOL,
     local_errors: bool = False,
 ) -> ResimulationReport:
     """Integrate x_dot = f(x, tau(t)) with the plan's interpolated controls from the start.
 
-    The integration runs interval by interval of the mesh (the controls are polynomials there,
-    so the integrator never steps over a kink), carrying the state across.
+    The integration runs interval by interval of the controls' mesh (the controls are
+    polynomials there, so the integrator never steps over a kink), carrying the state across;
+    the whole chain is one call (CasADi mapaccum over a CVODES integrator). States are
+    compared at m equally spaced points of every interval, m = max(4, ceil(samples / N)).
 
     Parameters
     ----------
-    times : shape (n,), increasing, in [0, T], where the states are compared.
+    samples : at least this many comparison points in all.
+    tol : CVODES relative and absolute tolerance.
     local_errors : also integrate each interval from the plan's own state at its start, to
-        tell where the mesh is too coarse (costs a second integration; NaN when off).
+        tell where the mesh is too coarse (NaN when off).
     """
-    f = dynamics(problem.vehicle)
-    buf, run = f.buffer()
-    x_in, u_in, out = np.zeros(6), np.zeros(3), np.zeros(6)
-    for i, arr in enumerate((x_in, u_in)):
-        buf.set_arg(i, arr.data)  # type: ignore[call-arg]
-    buf.set_res(0, out.data)  # type: ignore[call-arg]
     breaks, coeffs = controls.breaks, controls.coeffs
-    t_eval_all = np.unique(np.concatenate([times, breaks]))
-    x = problem.start_array.copy()
-    sim_t: list[FloatArray] = []
-    sim_x: list[FloatArray] = []
-    local = np.full(breaks.size - 1, np.nan)
-    plan_at_breaks = states(breaks)
-    for k in range(breaks.size - 1):
-        t0, t1 = float(breaks[k]), float(breaks[k + 1])
-        h = t1 - t0
-        ck = coeffs[k][:, ::-1]  # highest power first, for Horner
-
-        def rhs(
-            t: float, y: FloatArray, ck: FloatArray = ck, t0: float = t0, h: float = h
-        ) -> FloatArray:
-            s = (t - t0) / h
-            acc = ck[:, 0].copy()
-            for j in range(1, ck.shape[1]):
-                acc = acc * s + ck[:, j]
-            x_in[:] = y
-            u_in[:] = acc
-            run()
-            return out.copy()
-
-        lo = np.searchsorted(t_eval_all, t0, side="left")
-        hi = np.searchsorted(t_eval_all, t1, side="right")
-        sol = solve_ivp(
-            rhs, (t0, t1), x, method="DOP853", t_eval=t_eval_all[lo:hi], rtol=rtol, atol=atol
-        )
-        if not sol.success:
-            nan = math.nan
-            return ResimulationReport(nan, nan, nan, nan, f"DOP853 failed: {sol.message}", local)
+    n = breaks.size - 1
+    fractions = max(_MIN_FRACTIONS, math.ceil(samples / n))
+    chain, mapped = _chained_flow(problem.vehicle, controls.degree, fractions, tol, n)
+    h = np.diff(breaks)
+    params = np.vstack([h[None, :], coeffs.transpose(2, 1, 0).reshape(-1, n)])
+    local = np.full(n, np.nan)
+    label = f"SUNDIALS CVODES (BDF) rtol=atol={tol:g}, per mesh interval"
+    nan = math.nan
+    if not (np.all(np.isfinite(params)) and np.all(np.isfinite(problem.start_array))):
+        return ResimulationReport(nan, nan, nan, nan, label + ": non-finite controls", local)
+    try:
+        x_end, x_all = chain(problem.start_array, params)
         if local_errors:
-            own = solve_ivp(
-                rhs, (t0, t1), plan_at_breaks[:, k], method="DOP853", rtol=rtol, atol=atol
-            )
-            local[k] = float(np.hypot(*(own.y[:2, -1] - plan_at_breaks[:2, k + 1])))
-        sim_t.append(sol.t)
-        sim_x.append(sol.y)
-        x = sol.y[:, -1].copy()  # t_eval holds every mesh time, so this is x(t1)
-    t_all = np.concatenate(sim_t)
-    y_all = np.concatenate(sim_x, axis=1)
-    plan = states(t_all)
-    gap = y_all - plan
+            own_start = states(breaks[:-1])
+            own_end, _ = mapped(own_start, params)
+            local = np.hypot(*(np.asarray(own_end)[:2] - states(breaks[1:])[:2]))
+    except RuntimeError as exc:  # CVODES gave up (a diverging plan)
+        return ResimulationReport(nan, nan, nan, nan, f"{label}: failed ({exc})"[:300], local)
+    sim = np.asarray(x_all).reshape(N_STATES, fractions, n, order="F")  # (6, m, N)
+    grid = np.arange(1, fractions + 1) / fractions
+    t = (breaks[:-1, None] + h[:, None] * grid[None, :]).ravel()  # interval-major
+    sim_flat = sim.transpose(0, 2, 1).reshape(N_STATES, -1)
+    gap = sim_flat - states(t)
+    final = np.asarray(x_end)[:, -1]
     return ResimulationReport(
         max_position_gap=float(np.max(np.hypot(gap[0], gap[1]))),
         max_heading_gap=float(np.max(np.abs(gap[2]))),
         max_velocity_gap=float(np.max(np.abs(gap[3:6]))),
-        final_state_error=float(np.max(np.abs(x - problem.goal_array))),
-        integrator=f"scipy DOP853 rtol={rtol:g} atol={atol:g}, per mesh interval",
+        final_state_error=float(np.max(np.abs(final - problem.goal_array))),
+        integrator=label,
         local_position_errors=local,
     )

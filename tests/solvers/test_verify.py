@@ -1,0 +1,155 @@
+"""The verifier's re-simulation against an independent integrator, homotopy classes, and the
+back-off that closes a small clearance dip on the same mesh."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from solvers.interpolant import PiecewisePolynomial
+from solvers.planner import PlanOptions, homotopy_class, plan_collocation
+from solvers.problem import Problem
+from solvers.vehicle import dynamics
+from solvers.verify import resimulate
+from tests.problems import case1, obstacle
+
+
+@pytest.fixture(scope="module")
+def case1_plan():  # type: ignore[no-untyped-def]
+    return plan_collocation(case1(), PlanOptions(nodes=60))
+
+
+def _dop853_gap(problem: Problem, states: PiecewisePolynomial, controls: PiecewisePolynomial):  # type: ignore[no-untyped-def]
+    """scipy's DOP853 over the whole horizon (stopping at every mesh time), compared with the
+    plan at 20 points per interval: max position gap and the final state."""
+    f = dynamics(problem.vehicle)
+    breaks = controls.breaks
+    x = problem.start_array.copy()
+    worst = 0.0
+    for k in range(breaks.size - 1):
+        t0, t1 = float(breaks[k]), float(breaks[k + 1])
+        t_eval = np.linspace(t0, t1, 21)
+
+        def rhs(t: float, y: np.ndarray) -> np.ndarray:
+            return np.asarray(f(y, controls(np.array([t]))[:, 0])).ravel()
+
+        sol = solve_ivp(rhs, (t0, t1), x, method="DOP853", t_eval=t_eval, rtol=1e-11, atol=1e-11)
+        assert sol.success
+        gap = sol.y[:2] - states(t_eval)[:2]
+        worst = max(worst, float(np.max(np.hypot(*gap))))
+        x = sol.y[:, -1]
+    return worst, x
+
+
+def test_resimulation_agrees_with_dop853(case1_plan) -> None:  # type: ignore[no-untyped-def]
+    problem = case1()
+    tr = case1_plan.trajectory
+    rep = resimulate(problem, tr.states, tr.controls, samples=1200)
+    ref_gap, ref_final = _dop853_gap(problem, tr.states, tr.controls)
+    assert rep.max_position_gap == pytest.approx(ref_gap, rel=1e-2, abs=1e-8)
+    assert rep.final_state_error == pytest.approx(
+        float(np.max(np.abs(ref_final - problem.goal_array))), rel=1e-2, abs=1e-8
+    )
+
+
+def test_resimulation_sees_wrong_controls(case1_plan) -> None:  # type: ignore[no-untyped-def]
+    """Controls 2 % too strong drift the vehicle: both integrators see the same large gap."""
+    problem = case1()
+    tr = case1_plan.trajectory
+    strong = PiecewisePolynomial(tr.controls.breaks, 1.02 * tr.controls.coeffs)
+    rep = resimulate(problem, tr.states, strong, samples=1200)
+    ref_gap, _ = _dop853_gap(problem, tr.states, strong)
+    assert rep.max_position_gap > 1e-2
+    assert rep.max_position_gap == pytest.approx(ref_gap, rel=1e-3)
+
+
+def test_resimulation_local_errors_flag_the_bad_interval(case1_plan) -> None:  # type: ignore[no-untyped-def]
+    problem = case1()
+    tr = case1_plan.trajectory
+    coeffs = tr.controls.coeffs.copy()
+    coeffs[30] *= 1.5  # one interval with wrong controls
+    rep = resimulate(
+        problem, tr.states, PiecewisePolynomial(tr.controls.breaks, coeffs), local_errors=True
+    )
+    local = rep.local_position_errors
+    assert int(np.argmax(local)) == 30
+    assert local[30] > 100 * np.median(local)
+
+
+def test_resimulation_of_nonfinite_controls_is_nan(case1_plan) -> None:  # type: ignore[no-untyped-def]
+    tr = case1_plan.trajectory
+    coeffs = tr.controls.coeffs.copy()
+    coeffs[5, 0, 0] = np.nan
+    rep = resimulate(case1(), tr.states, PiecewisePolynomial(tr.controls.breaks, coeffs))
+    assert math.isnan(rep.max_position_gap)
+
+
+def test_homotopy_class_sides() -> None:
+    """A static obstacle at (5, 0) between start (0, 0) and goal (10, 0): paths above and below
+    it differ by one whole turn, and a path that circles it once more differs by one again."""
+    problem = Problem(
+        start=(0, 0, 0, 0, 0, 0),
+        goal=(10, 0, 0, 0, 0, 0),
+        horizon=10.0,
+        obstacles=(obstacle("rock", "5", "0.3", 1.0),),
+    )
+
+    def arc(sign: float):  # type: ignore[no-untyped-def]
+        def path(t: np.ndarray) -> np.ndarray:
+            s = t / 10.0
+            return np.vstack([10 * s, sign * 3 * np.sin(np.pi * s)])
+
+        return path
+
+    above, below = homotopy_class(problem, arc(1.0)), homotopy_class(problem, arc(-1.0))
+    assert abs(above[0] - below[0]) == 1
+
+    def circling(t: np.ndarray) -> np.ndarray:
+        # below the rock, then once around it counter-clockwise (radius 2), then on to the goal
+        s = t / 10.0
+        base = arc(-1.0)(t)
+        ang = 2 * np.pi * np.clip((s - 0.3) / 0.4, 0, 1)
+        ring = np.vstack([5 + 2 * np.sin(ang), 0.3 - 2 * np.cos(ang)])
+        inside = (s > 0.3) & (s < 0.7)
+        return np.where(inside, ring, base)
+
+    looped = homotopy_class(problem, circling)
+    assert abs(looped[0] - below[0]) == 1 and looped != above
+    # the planner's own solutions: straight (rock 0.3 m above the line: it passes below) and
+    # the detours; every converged start records its class
+    res = plan_collocation(problem, PlanOptions(nodes=40))
+    assert res.status == "optimal", res.message
+    classes = {tuple(a["homotopy_class"]) for a in res.solver["starts"] if "homotopy_class" in a}
+    assert classes <= {above, below}
+    chosen = homotopy_class(problem, res.trajectory.states)
+    assert chosen == below  # below the rock is shorter: it sits 0.3 m above the line
+
+
+def test_same_class_detour_is_skipped() -> None:
+    """Case 1: the straight start already ends on ob1's left, so the left detour is skipped and
+    the right one tried; the plan is the same as with every start solved."""
+    res = plan_collocation(case1(), PlanOptions(nodes=60))
+    assert res.status == "optimal", res.message
+    tried = [a["guess"] for a in res.solver["starts"]]
+    skipped = res.solver["starts_skipped"]
+    assert tried == ["straight", "ob1:right"]
+    assert skipped == [{"guess": "ob1:left", "same_class_as": "straight"}]
+    classes = [tuple(a["homotopy_class"]) for a in res.solver["starts"]]
+    assert classes[0] != classes[1]
+
+
+def test_small_dip_backed_off_on_the_same_mesh(case1_plan) -> None:  # type: ignore[no-untyped-def]
+    """The first solution dips below the clearance between constraint points by well under
+    1 %: one warm-started re-solve on the same mesh with the constraint backed off closes it."""
+    hist = case1_plan.solver["refinement_history"]
+    assert hist[0]["worst_shortfall"] > 0
+    assert hist[0]["worst_shortfall"] < 1e-2 * 4.0
+    assert hist[-1]["worst_shortfall"] == 0.0
+    assert {h["intervals"] for h in hist} == {60}
+    margin = case1_plan.solver["clearance_margins"]["ob1"]
+    assert margin == pytest.approx(1.2 * hist[0]["worst_shortfall"], rel=1e-6)
+    (rep,) = case1_plan.clearance
+    assert rep.satisfied and rep.lower_bound >= 4.0 * (1 - 1e-6)
