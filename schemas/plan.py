@@ -104,6 +104,12 @@ class Options(_Strict):
     dynamics_tolerance: Positive = Field(
         default=0.01, description="largest re-simulated position gap (m) of an optimal plan"
     )
+    reuse_solutions: bool = Field(
+        default=True,
+        description="collocation: start first from the worker's earlier solutions of the same "
+        "NLP structure (one per homotopy class, warm primal-dual starts); the usual guesses "
+        "follow for the sides of the obstacles those do not cover",
+    )
     segments: Annotated[int, Field(ge=2, le=1000)] = Field(
         default=40, description="indirect method: multiple-shooting segments"
     )

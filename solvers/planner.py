@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -42,6 +44,9 @@ class PlanOptions:
     max_starts : cap on the initial guesses tried.
     max_refinements : cap on verify -> refine -> re-solve rounds.
     dynamics_tolerance : largest re-simulated position gap (m) a plan may have to be optimal.
+    reuse_solutions : start first from this process's earlier solutions of the same NLP
+        structure (one per homotopy class, with their clearance margins), warm (primal-dual);
+        the usual guesses follow for the classes those do not cover.
     """
 
     nodes: int = 100
@@ -51,6 +56,7 @@ class PlanOptions:
     max_starts: int = 8
     max_refinements: int = 4
     dynamics_tolerance: float = 1e-2
+    reuse_solutions: bool = False
 
 
 @dataclass
@@ -187,6 +193,55 @@ class _Candidate:
     margins: FloatArray
 
 
+@dataclass(frozen=True)
+class _Remembered:
+    """A converged solution kept as a warm start for later plans of the same structure."""
+
+    homotopy: tuple[int, ...]
+    outcome: NlpOutcome
+    margins: FloatArray
+
+
+class SolutionMemory:
+    """Per process: for each NLP structure (bounded LRU), the last converged solution of every
+    homotopy class found on the initial mesh, with the clearance margins it was verified with.
+    Thread-safe (a Dask worker may run plans in threads)."""
+
+    def __init__(self, structures: int = 16, classes: int = 8) -> None:
+        self._data: OrderedDict[StructureKey, dict[tuple[int, ...], _Remembered]] = OrderedDict()
+        self._structures = structures
+        self._classes = classes
+        self._lock = threading.Lock()
+
+    def get(self, key: StructureKey) -> list[_Remembered]:
+        """The solutions kept for ``key``, best objective first."""
+        with self._lock:
+            entries = self._data.get(key)
+            if entries is None:
+                return []
+            self._data.move_to_end(key)
+            return sorted(entries.values(), key=lambda r: r.outcome.objective)
+
+    def put(self, key: StructureKey, item: _Remembered) -> None:
+        with self._lock:
+            entries = self._data.setdefault(key, {})
+            self._data.move_to_end(key)
+            entries.pop(item.homotopy, None)
+            entries[item.homotopy] = item
+            while len(entries) > self._classes:
+                entries.pop(next(iter(entries)))
+            while len(self._data) > self._structures:
+                self._data.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._data.clear()
+
+
+#: The process's solution memory (used when PlanOptions.reuse_solutions is set).
+MEMORY = SolutionMemory()
+
+
 def _solve_on_mesh(
     problem: Problem,
     scheme: Scheme,
@@ -294,6 +349,41 @@ def plan_collocation(
     # (the same homotopy class) would, as a rule, converge to that solution again: skip it.
     found: dict[tuple[int, ...], str] = {}
     skipped: list[dict[str, Any]] = []
+    classes: dict[str, tuple[int, ...]] = {}
+    key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+    remembered = MEMORY.get(key0) if options.reuse_solutions else []
+    for item in remembered:
+        if attempts and remaining() <= 0:
+            timed_out = True
+            break
+        label = "remembered:" + ",".join(str(c) for c in item.homotopy)
+        key, outcome, traj = _solve_on_mesh(
+            problem,
+            options.scheme,
+            breaks,
+            zero_controls,
+            zero_controls,
+            item.margins,
+            settings(),
+            item.outcome,
+        )
+        attempt: dict[str, Any] = {
+            "guess": label,
+            "status": outcome.return_status,
+            "objective": outcome.objective,
+            "iterations": outcome.iterations,
+            "wall_time": outcome.wall_time,
+            "clearance_margins": item.margins.tolist(),
+        }
+        attempts.append(attempt)
+        if outcome.converged:
+            candidates.append(_Candidate(label, outcome, key, breaks, traj, item.margins))
+            cls = homotopy_class(problem, traj.states)
+            found.setdefault(cls, label)
+            classes[label] = cls
+            attempt["homotopy_class"] = list(cls)
+        else:
+            failures.append(outcome)
     for guess in starts:
         if attempts and remaining() <= 0:
             timed_out = True
@@ -305,7 +395,7 @@ def plan_collocation(
         def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
             return g.states(problem, t)
 
-        if guess.offsets and found:
+        if found and (guess.offsets or remembered):
             same = found.get(homotopy_class(problem, guess_path))
             if same is not None:
                 skipped.append({"guess": guess.label, "same_class_as": same})
@@ -313,7 +403,7 @@ def plan_collocation(
         key, outcome, traj = _solve_on_mesh(
             problem, options.scheme, breaks, guess_states, zero_controls, no_margin, settings()
         )
-        attempt: dict[str, Any] = {
+        attempt = {
             "guess": guess.label,
             "status": outcome.return_status,
             "objective": outcome.objective,
@@ -325,6 +415,7 @@ def plan_collocation(
             candidates.append(_Candidate(guess.label, outcome, key, breaks, traj, no_margin))
             cls = homotopy_class(problem, traj.states)
             found.setdefault(cls, guess.label)
+            classes[guess.label] = cls
             attempt["homotopy_class"] = list(cls)
         else:
             failures.append(outcome)
@@ -391,6 +482,8 @@ def plan_collocation(
             break
     chosen = next((c for c in outcome_of if c.verified), outcome_of[0])
     current = chosen.candidate
+    if options.reuse_solutions:
+        _remember(problem, key0, candidates, classes, chosen)
     warnings.extend(chosen.warnings)
     if chosen is not outcome_of[0]:
         warnings.append(
@@ -520,6 +613,24 @@ def _verify_and_refine(
             break
         current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins)
     return _Verified(current, reports, resim, verified, refinements, history, warnings, verify_time)
+
+
+def _remember(
+    problem: Problem,
+    key0: StructureKey,
+    candidates: list[_Candidate],
+    classes: dict[str, tuple[int, ...]],
+    chosen: _Verified,
+) -> None:
+    """Keep every converged start of this plan (on the initial mesh) in the memory; the chosen
+    one as it ended, with its margins, when it ended verified on that same mesh."""
+    for c in candidates:
+        cls = classes.get(c.guess)
+        if cls is not None and c.key == key0:
+            MEMORY.put(key0, _Remembered(cls, c.outcome, c.margins))
+    final = chosen.candidate
+    if chosen.verified and final.key == key0 and final.guess in classes:
+        MEMORY.put(key0, _Remembered(classes[final.guess], final.outcome, final.margins))
 
 
 def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:

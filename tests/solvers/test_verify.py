@@ -3,6 +3,7 @@ back-off that closes a small clearance dip on the same mesh."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from solvers.interpolant import PiecewisePolynomial
-from solvers.planner import PlanOptions, homotopy_class, plan_collocation
+from solvers.planner import MEMORY, PlanOptions, homotopy_class, plan_collocation
 from solvers.problem import Problem
 from solvers.vehicle import dynamics
 from solvers.verify import resimulate
@@ -153,3 +154,50 @@ def test_small_dip_backed_off_on_the_same_mesh(case1_plan) -> None:  # type: ign
     assert margin == pytest.approx(1.2 * hist[0]["worst_shortfall"], rel=1e-6)
     (rep,) = case1_plan.clearance
     assert rep.satisfied and rep.lower_bound >= 4.0 * (1 - 1e-6)
+
+
+def test_remembered_solutions_warm_start_the_next_plan() -> None:
+    """With reuse, a second plan of the same structure starts from the first one's solutions
+    (one per homotopy class, warm): few iterations, and the same plan as a fresh solve."""
+    MEMORY.clear()
+    opts = PlanOptions(nodes=60, reuse_solutions=True)
+    first = plan_collocation(case1(), opts)
+    assert first.status == "optimal", first.message
+    again = plan_collocation(case1(), opts)
+    assert again.status == "optimal", again.message
+    labels = [a["guess"] for a in again.solver["starts"]]
+    assert all(label.startswith("remembered:") for label in labels) and len(labels) == 2
+    assert sum(a["iterations"] for a in again.solver["starts"]) < sum(
+        a["iterations"] for a in first.solver["starts"]
+    )
+    assert again.energy.objective == pytest.approx(first.energy.objective, rel=1e-7)
+    # a different goal: the remembered starts still lead to the plan a fresh solve finds
+    moved = dataclasses.replace(case1(), goal=(10.4, 9.7, 0.0, 0.0, 0.0, 0.0))
+    warm = plan_collocation(moved, opts)
+    fresh = plan_collocation(moved, PlanOptions(nodes=60))
+    assert warm.status == fresh.status == "optimal"
+    assert all(a["guess"].startswith("remembered:") for a in warm.solver["starts"])
+    assert warm.energy.objective == pytest.approx(fresh.energy.objective, rel=1e-4)
+    MEMORY.clear()
+
+
+def test_solution_memory_is_bounded() -> None:
+    from solvers.backend import NlpOutcome
+    from solvers.collocation import StructureKey
+    from solvers.planner import SolutionMemory, _Remembered
+
+    mem = SolutionMemory(structures=2, classes=2)
+    vehicle = case1().vehicle
+
+    def outcome(obj: float) -> NlpOutcome:
+        z = np.zeros(1)
+        return NlpOutcome(z, z, z, obj, "Solve_Succeeded", 1, 0.0, 0.0)
+
+    keys = [StructureKey(vehicle, 1, n, "hermite-simpson") for n in (10, 20, 30)]
+    for i in range(3):
+        mem.put(keys[0], _Remembered((i,), outcome(float(10 - i)), np.zeros(1)))
+    assert [r.homotopy for r in mem.get(keys[0])] == [(2,), (1,)]  # best first, oldest gone
+    mem.put(keys[1], _Remembered((0,), outcome(1.0), np.zeros(1)))
+    mem.get(keys[0])  # keys[0] used last
+    mem.put(keys[2], _Remembered((0,), outcome(1.0), np.zeros(1)))
+    assert mem.get(keys[1]) == [] and mem.get(keys[0]) and mem.get(keys[2])
