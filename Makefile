@@ -9,7 +9,7 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint docker-test audit reproduce clean
+.PHONY: venv serve test lint typecheck pytest docker-lint docker-test audit reproduce bench clean
 
 $(BIN)/.installed: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -37,6 +37,18 @@ pytest: venv
 	$(BIN)/pytest
 
 test: lint typecheck docker-lint pytest
+
+# The benchmark (a script, not a test): its own venv with the peers (rockit) on top of the
+# project; `make bench BENCH_ARGS=--quick` for a short run. Writes bench/results.json.
+BENCH_BIN := bench/.venv/bin
+$(BENCH_BIN)/.installed: pyproject.toml constraints.txt bench/requirements.txt
+	$(PYTHON) -m venv bench/.venv
+	$(BENCH_BIN)/pip install --quiet --upgrade "pip==26.3"
+	$(BENCH_BIN)/pip install --quiet -c constraints.txt -e . -r bench/requirements.txt
+	touch $@
+
+bench: venv $(BENCH_BIN)/.installed
+	$(BENCH_BIN)/python bench/run.py $(BENCH_ARGS)
 
 # The integration suite against the service in a container (where a Docker engine exists)
 docker-test: venv

@@ -155,10 +155,65 @@ def machine_info() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- section 1
-def ours(problem: Any, nodes: int = 100) -> tuple[float, PlanResult]:
+def ours(problem: Any, nodes: int = 100, reuse: bool = False) -> tuple[float, PlanResult]:
+    """One plan in this process. ``reuse``: start from the process's earlier solutions of the
+    same structure (the service's default); without it every plan is solved from the guesses
+    (the compiled NLPs are cached either way)."""
     t0 = time.perf_counter()
-    result = plan_collocation(problem, PlanOptions(nodes=nodes))
+    result = plan_collocation(problem, PlanOptions(nodes=nodes, reuse_solutions=reuse))
     return time.perf_counter() - t0, result
+
+
+#: replanning: the goal of each request moves by up to this much (m) in x and y.
+REPLAN_JITTER = 0.5
+
+
+def replan_sequence(problem: Any, count: int, seed: int = 7) -> list[Any]:
+    """``count`` variants of ``problem`` with the goal moved at random (as a replanning loop
+    sends them: same structure, new data)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        goal = list(problem.goal)
+        goal[0] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        goal[1] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        out.append(replace(problem, goal=tuple(goal)))
+    return out
+
+
+def section_replan(problem: Any, cfg: Config) -> dict[str, Any]:
+    """A replanning loop: perturbed problems solved in turn with reuse (ours, as the service
+    runs), from scratch (ours without reuse), and by the Opti peer built per request."""
+    from solvers.planner import MEMORY
+
+    seq = replan_sequence(problem, cfg.repeats)
+    MEMORY.clear()
+    ours(problem, cfg.nodes, reuse=True)  # the loop's first plan fills the memory
+    reuse_t, fresh_t, opti_t, diffs, diffs_opti, statuses = [], [], [], [], [], []
+    for prob in seq:
+        w, r = ours(prob, cfg.nodes, reuse=True)
+        wf, rf = ours(prob, cfg.nodes, reuse=False)
+        po = peers.opti_plan(prob, cfg.nodes, "hermite-simpson")
+        reuse_t.append(w)
+        fresh_t.append(wf)
+        opti_t.append(po.total_time)
+        statuses.append(r.status)
+        diffs.append(abs(rel_diff(r.energy.objective, rf.energy.objective)))
+        diffs_opti.append(abs(rel_diff(po.objective, r.energy.objective)))
+    MEMORY.clear()
+    return {
+        "requests": len(seq),
+        "goal_jitter": REPLAN_JITTER,
+        "latency_reuse": median(reuse_t),
+        "latency_fresh": median(fresh_t),
+        "latency_opti": median(opti_t),
+        "opti_over_reuse": median(opti_t) / median(reuse_t),
+        "all_optimal": all(st == "optimal" for st in statuses),
+        "max_rel_diff_reuse_vs_fresh": max(diffs),
+        "max_rel_diff_opti_vs_reuse": max(diffs_opti),
+    }
 
 
 def ours_record(wall: float, result: PlanResult) -> dict[str, Any]:
@@ -260,6 +315,15 @@ def section_inprocess(cfg: Config) -> dict[str, Any]:
         ours(problem, cfg.nodes)  # warm-up: builds and caches the NLPs of this structure
         runs = [ours_record(*ours(problem, cfg.nodes)) for _ in range(cfg.repeats)]
         ref = runs[-1]["objective"]
+        log(f"[1] {case}: ours, repeated request with reuse")
+        from solvers.planner import MEMORY
+
+        MEMORY.clear()
+        ours(problem, cfg.nodes, reuse=True)
+        repeat = [ours_record(*ours(problem, cfg.nodes, reuse=True)) for _ in range(cfg.repeats)]
+        MEMORY.clear()
+        log(f"[1] {case}: replanning loop (ours with and without reuse, Opti)")
+        replan = section_replan(problem, cfg)
         entry: dict[str, Any] = {
             "ours": {
                 "latency": median([r["latency"] for r in runs]),
@@ -273,7 +337,16 @@ def section_inprocess(cfg: Config) -> dict[str, Any]:
                     if k not in ("latency", "solve_time", "verify_time", "first_start_time")
                 },
                 "cold": colds.get("ours"),
-            }
+            },
+            "ours_repeat": {
+                "latency": median([r["latency"] for r in repeat]),
+                "solve_time": median([r["solve_time"] for r in repeat]),
+                "verify_time": median([r["verify_time"] for r in repeat]),
+                "objective": repeat[-1]["objective"],
+                "status": repeat[-1]["status"],
+                "rel_diff_vs_fresh": rel_diff(repeat[-1]["objective"], ref),
+            },
+            "replan": replan,
         }
         peer_fns: dict[str, tuple[Callable[[], peers.PeerResult], int]] = {
             "opti-hermite-simpson": (
@@ -303,6 +376,7 @@ def section_inprocess(cfg: Config) -> dict[str, Any]:
                 rec["objective"], runs[-1]["first_start_objective"]
             )
             rec["latency_ratio_vs_ours"] = rec["latency"] / entry["ours"]["latency"]
+            rec["latency_ratio_vs_ours_repeat"] = rec["latency"] / entry["ours_repeat"]["latency"]
             rec["cold"] = colds.get(name)
             entry[name] = rec
         out[case] = entry
@@ -414,29 +488,60 @@ def server(workers: int) -> Iterator[str]:
                 proc.wait()
 
 
+def http_bodies(mode: str, count: int) -> list[dict[str, Any]]:
+    """Case 1 request bodies: "fresh" (reuse_solutions off: every request solved from the
+    guesses), "repeat" (the same request, the service's defaults), "replan" (the goal moved
+    at random per request, the service's defaults)."""
+    body = cases.request_body("case1", "collocation")
+    if mode == "fresh":
+        body["options"]["reuse_solutions"] = False
+        return [body] * count
+    if mode == "repeat":
+        return [body] * count
+    rng = np.random.default_rng(11)
+    out = []
+    for _ in range(count):
+        b = json.loads(json.dumps(body))
+        b["goal"]["x"] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        b["goal"]["y"] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        out.append(b)
+    return out
+
+
 def section_http(url: str, cfg: Config) -> dict[str, Any]:
+    return {mode: http_latency(url, mode, cfg) for mode in ("fresh", "repeat", "replan")}
+
+
+def http_latency(url: str, mode: str, cfg: Config) -> dict[str, Any]:
     import httpx
 
-    body = cases.request_body("case1", "collocation")
+    warm_up = cases.request_body("case1", "collocation")
     rows: list[dict[str, float]] = []
     with httpx.Client(base_url=url, timeout=120) as client:
-        for i in range(2 + cfg.http_repeats):
+        for _ in range(2):  # warm the worker's caches (and its memory, for repeat/replan)
+            client.post("/plan", json=warm_up).raise_for_status()
+        for body in http_bodies(mode, cfg.http_repeats):
             t0 = time.perf_counter()
             r = client.post("/plan", json=body)
             latency = time.perf_counter() - t0
             r.raise_for_status()
-            solver = r.json()["solver"]
-            if i >= 2:  # the first two warm the worker's caches
-                rows.append(
-                    {
-                        "latency": latency,
-                        "total_time": float(solver["total_time"]),
-                        "verify_time": float(solver["verify_time"]),
-                        "bytes": len(r.content),
-                    }
-                )
+            data = r.json()
+            solver = data["solver"]
+            rows.append(
+                {
+                    "latency": latency,
+                    "total_time": float(solver["total_time"]),
+                    "verify_time": float(solver["verify_time"]),
+                    "bytes": len(r.content),
+                    "optimal": data["status"] == "optimal",
+                    "objective": float(data["energy"]["objective"]),
+                }
+            )
     lat = median([r["latency"] for r in rows])
     return {
+        "mode": mode,
+        "all_optimal": all(r["optimal"] for r in rows),
+        "objective": rows[-1]["objective"],
         "repeats": len(rows),
         "latency": lat,
         "solver_total_time": median([r["total_time"] for r in rows]),
@@ -479,7 +584,7 @@ async def _burst(url: str, body: dict[str, Any], total: int, in_flight: int) -> 
 
 
 def throughput(url: str, workers: int, cfg: Config, warm: bool = False) -> dict[str, Any]:
-    body = cases.request_body("case1", "collocation")
+    body = http_bodies("fresh", 1)[0]  # every request a full solve: the cores do the work
     in_flight = 2 * workers
     if not warm:  # warm every worker's caches: a burst of concurrent requests, not timed
         asyncio.run(_burst(url, body, 2 * workers, workers))
@@ -613,8 +718,14 @@ def print_report(res: dict[str, Any]) -> str:
             f"{fmt(rel_diff(o['first_start_objective'], o['objective'])):>10} {'0':>10} "
             "straight line, uniform mesh, no verification"
         )
+        rp = e["ours_repeat"]
+        p(
+            f"{case:6} {'  ours: same request, reuse':26} {'-':>7} {fmt(rp['latency']):>7} "
+            f"{fmt(rp['latency'] / o['latency']):>7} {rp['objective']:14.6f} "
+            f"{fmt(rp['rel_diff_vs_fresh']):>10} {'-':>10} {rp['status']}"
+        )
         for name, r in e.items():
-            if name == "ours" or "objective" not in r:
+            if name in ("ours", "ours_repeat") or "objective" not in r:
                 continue
             cc = r.get("cold") or {}
             p(
@@ -625,6 +736,15 @@ def print_report(res: dict[str, Any]) -> str:
             )
         if "rockit" in e:
             p(f"{case:6} rockit: {e['rockit']['error']}")
+        rl = e["replan"]
+        p(
+            f"{case:6} replanning loop, {rl['requests']} goals moved up to "
+            f"{rl['goal_jitter']} m: ours with reuse {fmt(rl['latency_reuse'])} s, without "
+            f"{fmt(rl['latency_fresh'])} s, Opti {fmt(rl['latency_opti'])} s "
+            f"({fmt(rl['opti_over_reuse'])} x ours); objectives: reuse vs fresh "
+            f"{fmt(rl['max_rel_diff_reuse_vs_fresh'])}, Opti vs ours "
+            f"{fmt(rl['max_rel_diff_opti_vs_reuse'])}; all optimal: {rl['all_optimal']}"
+        )
     p(
         "   cold = first call in a fresh interpreter (imports excluded, shown in the JSON); "
         "warm = median; x ours = warm latency / ours;"
@@ -647,16 +767,22 @@ def print_report(res: dict[str, Any]) -> str:
         )
     p(f"   collocation objective {b['collocation_objective']:.6f}")
 
-    h = res.get("http")
+    hh = res.get("http")
     p("")
     p("2. HTTP POST /plan, case 1, collocation, 1 worker, sequential")
-    if h:
-        p(
-            f"   latency {fmt(h['latency'])} s (median of {h['repeats']}), solver total "
-            f"{fmt(h['solver_total_time'])} s, non-solver share {pct(h['non_solver_share'])}, "
-            f"verify share of solver {pct(h['verify_share_of_solver'])} "
-            f"({pct(h['verify_share_of_http'])} of HTTP), response {h['response_bytes']} bytes"
-        )
+    if hh:
+        e1 = res["inprocess"]["case1"]
+        opti = e1["opti-hermite-simpson"]["latency"]
+        rockit = e1.get("rockit-multiple-shooting", {}).get("latency")
+        for mode, h in hh.items():
+            vs_rockit = f", rockit / ours {fmt(rockit / h['latency'])}" if rockit else ""
+            p(
+                f"   {mode:7} latency {fmt(h['latency'])} s (median of {h['repeats']}), solver "
+                f"total {fmt(h['solver_total_time'])} s, non-solver share "
+                f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])} "
+                f"of HTTP; Opti / ours {fmt(opti / h['latency'])}{vs_rockit}; "
+                f"all optimal: {h['all_optimal']}"
+            )
     s3 = res["scaling"]
     p("")
     p("3. scaling (warm, case 1)")
@@ -715,27 +841,40 @@ def markdown(res: dict[str, Any]) -> str:
             f"| {case}: ours, warm / cold latency | {fmt(o['latency'])} s / "
             f"{fmt(c.get('first_call'))} s (J = {o['objective']:.1f}) |"
         )
+        rp = e["ours_repeat"]
+        add(f"| {case}: ours, same request again (reuse) | {fmt(rp['latency'])} s |")
         for name, r in e.items():
-            if name == "ours" or "objective" not in r:
+            if name in ("ours", "ours_repeat") or "objective" not in r:
                 continue
             add(
                 f"| {case}: {name}, warm latency | {fmt(r['latency'])} s "
                 f"({fmt(r['latency_ratio_vs_ours'])} x ours), J rel. diff "
                 f"{r['rel_diff_vs_ours']:+.1e} |"
             )
+        rl = e["replan"]
+        add(
+            f"| {case}: replanning loop (goal moved up to {rl['goal_jitter']} m) | ours "
+            f"{fmt(rl['latency_reuse'])} s with reuse, {fmt(rl['latency_fresh'])} s without; "
+            f"Opti {fmt(rl['latency_opti'])} s ({fmt(rl['opti_over_reuse'])} x ours) |"
+        )
     b = res["inprocess"]["bvp"]["warm"]
     add(
         f"| obstacle-free case 1: solve_indirect / solve_bvp | {fmt(b['ours']['latency'])} s / "
         f"{fmt(b['solve_bvp']['latency'])} s, J rel. diff "
         f"{b['solve_bvp']['rel_diff_vs_ours']:+.1e} |"
     )
-    h = res.get("http")
-    if h:
-        add(
-            f"| HTTP POST /plan case 1 (1 worker) | {fmt(h['latency'])} s, non-solver "
-            f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_solver'])} "
-            "of solver time |"
-        )
+    hh = res.get("http")
+    if hh:
+        e1 = res["inprocess"]["case1"]
+        opti = e1["opti-hermite-simpson"]["latency"]
+        rockit = e1.get("rockit-multiple-shooting", {}).get("latency")
+        for mode, h in hh.items():
+            vs_rockit = f", rockit {fmt(rockit / h['latency'])} x" if rockit else ""
+            add(
+                f"| HTTP POST /plan case 1, {mode} (1 worker) | {fmt(h['latency'])} s; Opti "
+                f"{fmt(opti / h['latency'])} x{vs_rockit}; non-solver "
+                f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])} |"
+            )
     s3 = res["scaling"]
     add(
         f"| solve time vs nodes ({', '.join(s3['nodes'])}) | exponent "

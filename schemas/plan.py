@@ -110,6 +110,12 @@ class Options(_Strict):
         "NLP structure (one per homotopy class, warm primal-dual starts); the usual guesses "
         "follow for the sides of the obstacles those do not cover",
     )
+    screening: bool = Field(
+        default=True,
+        description="collocation: solve the initial guesses on a coarse mesh (a fifth of nodes, "
+        "when nodes >= 50) and only the homotopy classes within 25 % of the best coarse "
+        "objective on the full mesh",
+    )
     segments: Annotated[int, Field(ge=2, le=1000)] = Field(
         default=40, description="indirect method: multiple-shooting segments"
     )

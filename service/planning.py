@@ -90,6 +90,7 @@ def plan_options(req: PlanRequest) -> PlanOptions:
         max_refinements=o.max_refinements,
         dynamics_tolerance=o.dynamics_tolerance,
         reuse_solutions=o.reuse_solutions,
+        screening=o.screening,
     )
 
 

@@ -47,6 +47,9 @@ class PlanOptions:
     reuse_solutions : start first from this process's earlier solutions of the same NLP
         structure (one per homotopy class, with their clearance margins), warm (primal-dual);
         the usual guesses follow for the classes those do not cover.
+    screening : solve the guesses on a coarse mesh first (a fifth of ``nodes``, when
+        ``nodes`` >= 50) and only the homotopy classes within SCREEN_MARGIN of the best coarse
+        objective on the full mesh, from their coarse solutions.
     """
 
     nodes: int = 100
@@ -57,6 +60,21 @@ class PlanOptions:
     max_refinements: int = 4
     dynamics_tolerance: float = 1e-2
     reuse_solutions: bool = False
+    screening: bool = True
+
+
+#: Coarse-mesh screening: classes whose coarse objective exceeds the best by more than this
+#: fraction are not solved on the full mesh.
+SCREEN_MARGIN = 0.25
+#: Screening needs at least this many intervals on the full mesh (below, it saves little).
+SCREEN_MIN_NODES = 50
+
+
+def screening_intervals(options: PlanOptions) -> int:
+    """Intervals of the coarse screening mesh (0: no screening): a fifth of the full mesh."""
+    if not options.screening or options.nodes < SCREEN_MIN_NODES:
+        return 0
+    return max(10, options.nodes // 5)
 
 
 @dataclass
@@ -369,6 +387,7 @@ def plan_collocation(
         )
         attempt: dict[str, Any] = {
             "guess": label,
+            "intervals": options.nodes,
             "status": outcome.return_status,
             "objective": outcome.objective,
             "iterations": outcome.iterations,
@@ -384,61 +403,131 @@ def plan_collocation(
             attempt["homotopy_class"] = list(cls)
         else:
             failures.append(outcome)
-    for guess in starts:
-        if attempts and remaining() <= 0:
-            timed_out = True
-            break
 
-        def guess_path(t: FloatArray, g: Guess = guess) -> FloatArray:
-            return g.path(problem, t)
+    def run_guesses(mesh: FloatArray, into: list[_Candidate]) -> None:
+        nonlocal timed_out
+        for guess in starts:
+            if attempts and remaining() <= 0:
+                timed_out = True
+                break
 
-        def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
-            return g.states(problem, t)
+            def guess_path(t: FloatArray, g: Guess = guess) -> FloatArray:
+                return g.path(problem, t)
 
-        if found and (guess.offsets or remembered):
-            same = found.get(homotopy_class(problem, guess_path))
-            if same is not None:
-                skipped.append({"guess": guess.label, "same_class_as": same})
-                continue
-        key, outcome, traj = _solve_on_mesh(
-            problem, options.scheme, breaks, guess_states, zero_controls, no_margin, settings()
-        )
-        attempt = {
-            "guess": guess.label,
-            "status": outcome.return_status,
-            "objective": outcome.objective,
-            "iterations": outcome.iterations,
-            "wall_time": outcome.wall_time,
-        }
-        attempts.append(attempt)
-        if outcome.converged:
-            candidates.append(_Candidate(guess.label, outcome, key, breaks, traj, no_margin))
-            cls = homotopy_class(problem, traj.states)
-            found.setdefault(cls, guess.label)
-            classes[guess.label] = cls
-            attempt["homotopy_class"] = list(cls)
-        else:
-            failures.append(outcome)
-        if progress is not None:
-            progress(
-                {
-                    "phase": "collocation: multi-start",
-                    "starts_done": len(attempts) + len(skipped),
-                    "starts": len(starts),
-                    "ipopt_iterations": sum(a["iterations"] for a in attempts),
-                }
+            def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
+                return g.states(problem, t)
+
+            if found and (guess.offsets or remembered):
+                same = found.get(homotopy_class(problem, guess_path))
+                if same is not None:
+                    skipped.append({"guess": guess.label, "same_class_as": same})
+                    continue
+            key, outcome, traj = _solve_on_mesh(
+                problem, options.scheme, mesh, guess_states, zero_controls, no_margin, settings()
             )
+            attempt: dict[str, Any] = {
+                "guess": guess.label,
+                "intervals": int(mesh.size - 1),
+                "status": outcome.return_status,
+                "objective": outcome.objective,
+                "iterations": outcome.iterations,
+                "wall_time": outcome.wall_time,
+            }
+            attempts.append(attempt)
+            if outcome.converged:
+                into.append(_Candidate(guess.label, outcome, key, mesh, traj, no_margin))
+                cls = homotopy_class(problem, traj.states)
+                found.setdefault(cls, guess.label)
+                classes[guess.label] = cls
+                attempt["homotopy_class"] = list(cls)
+            else:
+                failures.append(outcome)
+            if progress is not None:
+                progress(
+                    {
+                        "phase": "collocation: multi-start",
+                        "starts_done": len(attempts) + len(skipped),
+                        "starts": len(starts),
+                        "ipopt_iterations": sum(a["iterations"] for a in attempts),
+                    }
+                )
+
+    # Screening: the guesses are first solved on a coarse mesh (a fifth of the intervals,
+    # several times cheaper), and only the homotopy classes whose coarse objective is within
+    # SCREEN_MARGIN of the best are solved on the full mesh, from their coarse solutions.
+    screen = screening_intervals(options)
+    screened_out: list[dict[str, Any]] = []
+    coarse: list[_Candidate] = []
+    if screen:
+        run_guesses(np.linspace(0.0, T, screen + 1), coarse)
+    else:
+        run_guesses(breaks, candidates)
+    if screen and coarse:
+        best_coarse = min(c.outcome.objective for c in coarse + candidates)
+        covered = {classes[c.guess] for c in candidates}  # remembered ones
+        kept: dict[tuple[int, ...], _Candidate] = {}
+        for c in sorted(coarse, key=lambda c: c.outcome.objective):
+            cls = classes[c.guess]
+            same = cls in kept or cls in covered
+            if same or c.outcome.objective > (1 + SCREEN_MARGIN) * best_coarse:
+                reason = "same class" if same else "objective"
+                screened_out.append(
+                    {"guess": c.guess, "coarse_objective": c.outcome.objective, "why": reason}
+                )
+                continue
+            kept[cls] = c
+        for c in kept.values():
+            if attempts and remaining() <= 0:
+                timed_out = True
+                break
+            key, outcome, traj = _solve_on_mesh(
+                problem,
+                options.scheme,
+                breaks,
+                c.trajectory.states,
+                c.trajectory.controls,
+                no_margin,
+                settings(),
+            )
+            attempt = {
+                "guess": c.guess,
+                "intervals": options.nodes,
+                "from": f"coarse solution ({screen} intervals)",
+                "status": outcome.return_status,
+                "objective": outcome.objective,
+                "iterations": outcome.iterations,
+                "wall_time": outcome.wall_time,
+            }
+            attempts.append(attempt)
+            if outcome.converged:
+                candidates.append(_Candidate(c.guess, outcome, key, breaks, traj, no_margin))
+                cls = homotopy_class(problem, traj.states)
+                classes[c.guess] = cls
+                attempt["homotopy_class"] = list(cls)
+            else:
+                failures.append(outcome)
+    if screen and not candidates and not timed_out:
+        # nothing came through the screening: the guesses on the full mesh
+        failures.clear()
+        found.clear()
+        skipped.clear()
+        run_guesses(breaks, candidates)
 
     candidates.sort(key=lambda c: c.outcome.objective)
-    distinct = _distinct_objectives([c.outcome.objective for c in candidates])
+    distinct = max(
+        _distinct_objectives([c.outcome.objective for c in candidates]),
+        _distinct_objectives([c.outcome.objective for c in coarse]),
+    )
     solver: dict[str, Any] = {
         "backend": "ipopt",
         "linear_solver": "mumps",
         "scheme": options.scheme,
         "starts_tried": len(attempts),
         "starts_skipped": skipped,
-        "starts_converged": len(candidates),
+        "starts_converged": len(candidates) + len(coarse),
         "distinct_local_optima": distinct,
+        "screening_intervals": screen,
+        "screened_out": screened_out,
         "starts": attempts,
     }
     warnings: list[str] = []
@@ -446,8 +535,13 @@ def plan_collocation(
     if not candidates:
         status = "time_limit" if timed_out else _status_of_failures(failures)
         # report the least-infeasible iterate, clearly not optimal
-        best = min(failures, key=lambda o: o.constraint_violation)
         key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+        n_w = transcription(key).n_w
+        fine = [o for o in failures if o.w.size == n_w] or failures
+        best = min(fine, key=lambda o: o.constraint_violation)
+        if best.w.size != n_w:  # only coarse iterates (out of time): read on their own mesh
+            breaks = np.linspace(0.0, T, screen + 1)
+            key = replace(key, intervals=screen)
         traj = transcription(key).trajectory(best.w, breaks)
         return assess(
             problem,

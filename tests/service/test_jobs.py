@@ -43,9 +43,16 @@ def quick(nodes: int = 30, **changes: Any) -> dict[str, Any]:
 
 
 def slow() -> dict[str, Any]:
-    """Case 1 by both methods on a fine grid: well over ten seconds."""
+    """Case 1 by both methods on a fine grid: well over ten seconds (every start on the fine
+    grid, none from an earlier solution)."""
     body = example("case1")
-    body["options"] = {**body["options"], "nodes": 800, "samples": 51}
+    body["options"] = {
+        **body["options"],
+        "nodes": 800,
+        "samples": 51,
+        "screening": False,
+        "reuse_solutions": False,
+    }
     return body
 
 

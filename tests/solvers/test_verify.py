@@ -132,7 +132,7 @@ def test_homotopy_class_sides() -> None:
 def test_same_class_detour_is_skipped() -> None:
     """Case 1: the straight start already ends on ob1's left, so the left detour is skipped and
     the right one tried; the plan is the same as with every start solved."""
-    res = plan_collocation(case1(), PlanOptions(nodes=60))
+    res = plan_collocation(case1(), PlanOptions(nodes=60, screening=False))
     assert res.status == "optimal", res.message
     tried = [a["guess"] for a in res.solver["starts"]]
     skipped = res.solver["starts_skipped"]
@@ -165,8 +165,11 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     assert first.status == "optimal", first.message
     again = plan_collocation(case1(), opts)
     assert again.status == "optimal", again.message
-    labels = [a["guess"] for a in again.solver["starts"]]
-    assert all(label.startswith("remembered:") for label in labels) and len(labels) == 2
+    fine = [a for a in again.solver["starts"] if a["intervals"] == 60]
+    assert [a["guess"] for a in fine] == ["remembered:0"]  # ob1's left side: class 0
+    assert fine[0]["iterations"] <= 4
+    # the other side is still explored (on the coarse mesh) and screened out
+    assert [o["guess"] for o in again.solver["screened_out"]] == ["ob1:right"]
     assert sum(a["iterations"] for a in again.solver["starts"]) < sum(
         a["iterations"] for a in first.solver["starts"]
     )
@@ -176,7 +179,7 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     warm = plan_collocation(moved, opts)
     fresh = plan_collocation(moved, PlanOptions(nodes=60))
     assert warm.status == fresh.status == "optimal"
-    assert all(a["guess"].startswith("remembered:") for a in warm.solver["starts"])
+    assert [a["guess"] for a in warm.solver["starts"] if a["intervals"] == 60] == ["remembered:0"]
     assert warm.energy.objective == pytest.approx(fresh.energy.objective, rel=1e-4)
     MEMORY.clear()
 
@@ -201,3 +204,40 @@ def test_solution_memory_is_bounded() -> None:
     mem.get(keys[0])  # keys[0] used last
     mem.put(keys[2], _Remembered((0,), outcome(1.0), np.zeros(1)))
     assert mem.get(keys[1]) == [] and mem.get(keys[0]) and mem.get(keys[2])
+
+
+def test_screening_keeps_the_plan_and_drops_the_far_worse_class() -> None:
+    """Case 1: on the coarse mesh the right detour costs 11 times the left one, so only the left
+    class is solved on the full mesh, from its coarse solution; the plan is the one found with
+    every class solved on the full mesh."""
+    full = plan_collocation(case1(), PlanOptions(nodes=60, screening=False))
+    screened = plan_collocation(case1(), PlanOptions(nodes=60))
+    assert full.status == screened.status == "optimal"
+    assert screened.energy.objective == pytest.approx(full.energy.objective, rel=1e-6)
+    s = screened.solver
+    assert s["screening_intervals"] == 12
+    coarse = [a for a in s["starts"] if a["intervals"] == 12]
+    fine = [a for a in s["starts"] if a["intervals"] == 60]
+    assert [a["guess"] for a in coarse] == ["straight", "ob1:right"]
+    assert [a["guess"] for a in fine] == ["straight"] and "coarse" in fine[0]["from"]
+    (out,) = s["screened_out"]
+    assert out["guess"] == "ob1:right" and out["why"] == "objective"
+    assert out["coarse_objective"] > 5 * coarse[0]["objective"]
+    # the coarse objective ranks the classes: it is within 1e-3 of the full-mesh one
+    assert coarse[0]["objective"] == pytest.approx(fine[0]["objective"], rel=1e-3)
+
+
+def test_screening_keeps_classes_within_the_margin() -> None:
+    """The ICS scenario: passing the static obstacle on its other side costs 7 % more, within
+    the margin, so both classes are solved on the full mesh and the cheaper one wins."""
+    from schemas.plan import PlanRequest
+    from service.planning import build_problem
+    from tests.problems import example
+
+    problem = build_problem(PlanRequest.model_validate(example("ics")))
+    res = plan_collocation(problem, PlanOptions(nodes=50))
+    assert res.status == "optimal", res.message
+    fine = [a for a in res.solver["starts"] if a["intervals"] == 50]
+    assert len({tuple(a["homotopy_class"]) for a in fine}) == len(fine) >= 2
+    full = plan_collocation(problem, PlanOptions(nodes=50, screening=False))
+    assert res.energy.objective == pytest.approx(full.energy.objective, rel=1e-6)
