@@ -222,11 +222,13 @@ class _Remembered:
 
 class SolutionMemory:
     """Per process: for each NLP structure (bounded LRU), the last converged solution of every
-    homotopy class found on the initial mesh, with the clearance margins it was verified with.
+    homotopy class found on it (the full mesh with the clearance margins the plan was verified
+    with; the coarse screening mesh too), and which class each initial guess converged to.
     Thread-safe (a Dask worker may run plans in threads)."""
 
     def __init__(self, structures: int = 16, classes: int = 8) -> None:
         self._data: OrderedDict[StructureKey, dict[tuple[int, ...], _Remembered]] = OrderedDict()
+        self._dest: OrderedDict[tuple[StructureKey, str], tuple[int, ...]] = OrderedDict()
         self._structures = structures
         self._classes = classes
         self._lock = threading.Lock()
@@ -251,9 +253,22 @@ class SolutionMemory:
             while len(self._data) > self._structures:
                 self._data.popitem(last=False)
 
+    def destination(self, key: StructureKey, guess: str) -> tuple[int, ...] | None:
+        """The homotopy class the guess ``guess`` converged to last time on this structure."""
+        with self._lock:
+            return self._dest.get((key, guess))
+
+    def put_destination(self, key: StructureKey, guess: str, cls: tuple[int, ...]) -> None:
+        with self._lock:
+            self._dest[(key, guess)] = cls
+            self._dest.move_to_end((key, guess))
+            while len(self._dest) > 8 * self._structures * self._classes:
+                self._dest.popitem(last=False)
+
     def clear(self) -> None:
         with self._lock:
             self._data.clear()
+            self._dest.clear()
 
 
 #: The process's solution memory (used when PlanOptions.reuse_solutions is set).
@@ -369,40 +384,52 @@ def plan_collocation(
     skipped: list[dict[str, Any]] = []
     classes: dict[str, tuple[int, ...]] = {}
     key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
-    remembered = MEMORY.get(key0) if options.reuse_solutions else []
-    for item in remembered:
-        if attempts and remaining() <= 0:
-            timed_out = True
-            break
-        label = "remembered:" + ",".join(str(c) for c in item.homotopy)
-        key, outcome, traj = _solve_on_mesh(
-            problem,
-            options.scheme,
-            breaks,
-            zero_controls,
-            zero_controls,
-            item.margins,
-            settings(),
-            item.outcome,
-        )
-        attempt: dict[str, Any] = {
-            "guess": label,
-            "intervals": options.nodes,
-            "status": outcome.return_status,
-            "objective": outcome.objective,
-            "iterations": outcome.iterations,
-            "wall_time": outcome.wall_time,
-            "clearance_margins": item.margins.tolist(),
-        }
-        attempts.append(attempt)
-        if outcome.converged:
-            candidates.append(_Candidate(label, outcome, key, breaks, traj, item.margins))
-            cls = homotopy_class(problem, traj.states)
-            found.setdefault(cls, label)
-            classes[label] = cls
-            attempt["homotopy_class"] = list(cls)
-        else:
-            failures.append(outcome)
+    reuse = options.reuse_solutions
+    destinations: dict[tuple[StructureKey, str], tuple[int, ...]] = {}
+
+    def mesh_key(mesh: FloatArray) -> StructureKey:
+        return replace(key0, intervals=int(mesh.size - 1))
+
+    def run_remembered(mesh: FloatArray, items: list[_Remembered], into: list[_Candidate]) -> None:
+        nonlocal timed_out
+        for item in items:
+            if item.homotopy in found:
+                continue
+            if attempts and remaining() <= 0:
+                timed_out = True
+                break
+            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
+            key, outcome, traj = _solve_on_mesh(
+                problem,
+                options.scheme,
+                mesh,
+                zero_controls,
+                zero_controls,
+                item.margins,
+                settings(),
+                item.outcome,
+            )
+            attempt: dict[str, Any] = {
+                "guess": label,
+                "intervals": int(mesh.size - 1),
+                "status": outcome.return_status,
+                "objective": outcome.objective,
+                "iterations": outcome.iterations,
+                "wall_time": outcome.wall_time,
+                "clearance_margins": item.margins.tolist(),
+            }
+            attempts.append(attempt)
+            if outcome.converged:
+                into.append(_Candidate(label, outcome, key, mesh, traj, item.margins))
+                cls = homotopy_class(problem, traj.states)
+                found.setdefault(cls, label)
+                classes[label] = cls
+                attempt["homotopy_class"] = list(cls)
+            else:
+                failures.append(outcome)
+
+    remembered = MEMORY.get(key0) if reuse else []
+    run_remembered(breaks, remembered, candidates)
 
     def run_guesses(mesh: FloatArray, into: list[_Candidate]) -> None:
         nonlocal timed_out
@@ -417,8 +444,10 @@ def plan_collocation(
             def guess_states(t: FloatArray, g: Guess = guess) -> FloatArray:
                 return g.states(problem, t)
 
-            if found and (guess.offsets or remembered):
-                same = found.get(homotopy_class(problem, guess_path))
+            if found and (guess.offsets or reuse):
+                # where this guess went last time on this mesh, else the side its path takes
+                target = MEMORY.destination(mesh_key(mesh), guess.label) if reuse else None
+                same = found.get(target or homotopy_class(problem, guess_path))
                 if same is not None:
                     skipped.append({"guess": guess.label, "same_class_as": same})
                     continue
@@ -439,6 +468,7 @@ def plan_collocation(
                 cls = homotopy_class(problem, traj.states)
                 found.setdefault(cls, guess.label)
                 classes[guess.label] = cls
+                destinations[(key, guess.label)] = cls
                 attempt["homotopy_class"] = list(cls)
             else:
                 failures.append(outcome)
@@ -459,7 +489,10 @@ def plan_collocation(
     screened_out: list[dict[str, Any]] = []
     coarse: list[_Candidate] = []
     if screen:
-        run_guesses(np.linspace(0.0, T, screen + 1), coarse)
+        coarse_mesh = np.linspace(0.0, T, screen + 1)
+        if reuse:
+            run_remembered(coarse_mesh, MEMORY.get(mesh_key(coarse_mesh)), coarse)
+        run_guesses(coarse_mesh, coarse)
     else:
         run_guesses(breaks, candidates)
     if screen and coarse:
@@ -576,8 +609,10 @@ def plan_collocation(
             break
     chosen = next((c for c in outcome_of if c.verified), outcome_of[0])
     current = chosen.candidate
-    if options.reuse_solutions:
-        _remember(problem, key0, candidates, classes, chosen)
+    if reuse:
+        _remember(key0, candidates + coarse, classes, chosen)
+        for (key, label), cls in destinations.items():
+            MEMORY.put_destination(key, label, cls)
     warnings.extend(chosen.warnings)
     if chosen is not outcome_of[0]:
         warnings.append(
@@ -710,18 +745,18 @@ def _verify_and_refine(
 
 
 def _remember(
-    problem: Problem,
     key0: StructureKey,
     candidates: list[_Candidate],
     classes: dict[str, tuple[int, ...]],
     chosen: _Verified,
 ) -> None:
-    """Keep every converged start of this plan (on the initial mesh) in the memory; the chosen
-    one as it ended, with its margins, when it ended verified on that same mesh."""
+    """Keep every converged start of this plan (on the full or the screening mesh) in the
+    memory; the chosen one as it ended, with its margins, when it ended verified on the full
+    mesh."""
     for c in candidates:
         cls = classes.get(c.guess)
-        if cls is not None and c.key == key0:
-            MEMORY.put(key0, _Remembered(cls, c.outcome, c.margins))
+        if cls is not None:
+            MEMORY.put(c.key, _Remembered(cls, c.outcome, c.margins))
     final = chosen.candidate
     if chosen.verified and final.key == key0 and final.guess in classes:
         MEMORY.put(key0, _Remembered(classes[final.guess], final.outcome, final.margins))

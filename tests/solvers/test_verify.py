@@ -168,8 +168,16 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     fine = [a for a in again.solver["starts"] if a["intervals"] == 60]
     assert [a["guess"] for a in fine] == ["remembered:0"]  # ob1's left side: class 0
     assert fine[0]["iterations"] <= 4
-    # the other side is still explored (on the coarse mesh) and screened out
-    assert [o["guess"] for o in again.solver["screened_out"]] == ["ob1:right"]
+    # the other side is still explored, from its remembered coarse solution, and screened out
+    coarse = [a for a in again.solver["starts"] if a["intervals"] == 12]
+    assert [a["guess"] for a in coarse] == ["remembered:1"] and coarse[0]["iterations"] <= 4
+    assert [o["guess"] for o in again.solver["screened_out"]] == ["remembered:1"]
+    # every guess is skipped: each went last time to a class already covered
+    assert {k["guess"] for k in again.solver["starts_skipped"]} == {
+        "straight",
+        "ob1:left",
+        "ob1:right",
+    }
     assert sum(a["iterations"] for a in again.solver["starts"]) < sum(
         a["iterations"] for a in first.solver["starts"]
     )
