@@ -37,8 +37,8 @@ class IpoptSettings:
     max_iter : iteration cap per solve.
     tol : IPOPT's convergence tolerance on the scaled NLP error.
     warm_start : start from a given primal-dual point (a previous solution of the same
-        structure): IPOPT's warm-start initialisation with small bound pushes and a small,
-        monotone barrier parameter, so a nearby problem converges in a few iterations.
+        structure): IPOPT's warm-start initialisation with small bound pushes and a small
+        barrier parameter, so a nearby problem converges in a few iterations.
     """
 
     max_wall_time: float = 30.0
@@ -47,14 +47,15 @@ class IpoptSettings:
     warm_start: bool = False
 
 
-#: IPOPT options of a warm start (measured on case 1 re-solved with the clearance backed off
-#: by 0.8 mm: 3 iterations and 23 ms, against 10 iterations and 55 ms from the same point cold).
+#: IPOPT options of a warm start. Measured on replanning loops (10 goals moved by up to
+#: 0.5 m, from the remembered solutions): the adaptive barrier from mu_init 1e-6 with small
+#: pushes, 57 ms (case 1) and 117 ms (ICS scenario) median, against 67 and 166 ms with a
+#: monotone barrier (which is a little quicker only on an unchanged problem: 40 against 50 ms).
 WARM_START_OPTIONS: dict[str, Any] = {
     "warm_start_init_point": "yes",
     "warm_start_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "mu_init": 1e-6,
-    "mu_strategy": "monotone",
 }
 
 

@@ -238,6 +238,22 @@ class Transcription:
             parts = {"Z": xs, "U": us}
         return self._join(parts)
 
+    def shift_states(
+        self, w: FloatArray, breaks: FloatArray, delta: Callable[[FloatArray], FloatArray]
+    ) -> FloatArray:
+        """A copy of the NLP vector ``w`` with delta(t) (6, n) added to the state at every
+        state point (to move a previous solution onto new boundary states)."""
+        parts = self._split(w)
+        pts = self.point_times(breaks)
+        d = delta(pts)
+        if self.key.scheme == "hermite-simpson":
+            n1 = breaks.size
+            parts["X"] = parts["X"] + d[:, :n1]
+            parts["Xm"] = parts["Xm"] + d[:, n1:]
+        else:
+            parts["Z"] = parts["Z"] + d
+        return self._join(parts)
+
     def trajectory(self, w: FloatArray, breaks: FloatArray) -> Trajectory:
         """Read an NLP solution back as the scheme's interpolant."""
         parts = self._split(w)

@@ -177,20 +177,20 @@ def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
 
 
 def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -> tuple[int, ...]:
-    """Which side of every obstacle a path passes: per obstacle, the whole turns of the winding
-    of p(t) - o(t) about the obstacle's moving centre, relative to the shortest turn between the
-    (shared) start and end directions. Paths with the same start and goal that pass an obstacle
-    on opposite sides differ by one in its entry. ``path`` maps times (n,) to (>= 2, n)
-    positions."""
+    """Which side of every obstacle a path passes: per obstacle, floor(W / 2 pi) of the total
+    winding angle W of p(t) - o(t) about the obstacle's moving centre. Paths with the same start
+    and goal have windings that differ by whole turns, so passing an obstacle on the other side
+    changes its entry by one. The labels stay put when the goal moves a little with the obstacle
+    between start and goal (W near +-pi, the common case); they shift when the start and end
+    directions seen from the obstacle nearly coincide (W near a whole turn). ``path`` maps times
+    (n,) to (>= 2, n) positions."""
     t = np.linspace(0.0, problem.horizon, _WINDING_SAMPLES)
     p = np.asarray(path(t))[:2]
     out = []
     for ob in problem.obstacles:
         rel = p - ob.position(t)
         angle = np.unwrap(np.arctan2(rel[1], rel[0]))
-        total = float(angle[-1] - angle[0])
-        shortest = math.remainder(total, 2 * math.pi)
-        out.append(round((total - shortest) / (2 * math.pi)))
+        out.append(math.floor(float(angle[-1] - angle[0]) / (2 * math.pi)))
     return tuple(out)
 
 
@@ -218,6 +218,8 @@ class _Remembered:
     homotopy: tuple[int, ...]
     outcome: NlpOutcome
     margins: FloatArray
+    start: tuple[float, ...] = ()
+    goal: tuple[float, ...] = ()
 
 
 class SolutionMemory:
@@ -407,7 +409,7 @@ def plan_collocation(
                 zero_controls,
                 item.margins,
                 settings(),
-                item.outcome,
+                _moved_to(problem, item, mesh_key(mesh), mesh),
             )
             attempt: dict[str, Any] = {
                 "guess": label,
@@ -610,7 +612,7 @@ def plan_collocation(
     chosen = next((c for c in outcome_of if c.verified), outcome_of[0])
     current = chosen.candidate
     if reuse:
-        _remember(key0, candidates + coarse, classes, chosen)
+        _remember(problem, key0, candidates + coarse, classes, chosen)
         for (key, label), cls in destinations.items():
             MEMORY.put_destination(key, label, cls)
     warnings.extend(chosen.warnings)
@@ -744,7 +746,26 @@ def _verify_and_refine(
     return _Verified(current, reports, resim, verified, refinements, history, warnings, verify_time)
 
 
+def _moved_to(
+    problem: Problem, item: _Remembered, key: StructureKey, mesh: FloatArray
+) -> NlpOutcome:
+    """The remembered solution with its states moved onto this problem's boundary states: the
+    start's change fading out linearly in time, the goal's fading in (multipliers kept)."""
+    if not item.start or (item.start == problem.start and item.goal == problem.goal):
+        return item.outcome
+    d0 = problem.start_array - np.asarray(item.start)
+    d1 = problem.goal_array - np.asarray(item.goal)
+
+    def delta(t: FloatArray) -> FloatArray:
+        s = np.clip(t / problem.horizon, 0.0, 1.0)[None, :]
+        return d0[:, None] * (1 - s) + d1[:, None] * s
+
+    w = transcription(key).shift_states(item.outcome.w, mesh, delta)
+    return replace(item.outcome, w=w)
+
+
 def _remember(
+    problem: Problem,
     key0: StructureKey,
     candidates: list[_Candidate],
     classes: dict[str, tuple[int, ...]],
@@ -756,10 +777,13 @@ def _remember(
     for c in candidates:
         cls = classes.get(c.guess)
         if cls is not None:
-            MEMORY.put(c.key, _Remembered(cls, c.outcome, c.margins))
+            MEMORY.put(c.key, _Remembered(cls, c.outcome, c.margins, problem.start, problem.goal))
     final = chosen.candidate
     if chosen.verified and final.key == key0 and final.guess in classes:
-        MEMORY.put(key0, _Remembered(classes[final.guess], final.outcome, final.margins))
+        item = _Remembered(
+            classes[final.guess], final.outcome, final.margins, problem.start, problem.goal
+        )
+        MEMORY.put(key0, item)
 
 
 def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:

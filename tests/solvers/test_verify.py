@@ -165,13 +165,17 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     assert first.status == "optimal", first.message
     again = plan_collocation(case1(), opts)
     assert again.status == "optimal", again.message
+    (side,) = homotopy_class(case1(), first.trajectory.states)  # ob1's side of the plan
     fine = [a for a in again.solver["starts"] if a["intervals"] == 60]
-    assert [a["guess"] for a in fine] == ["remembered:0"]  # ob1's left side: class 0
-    assert fine[0]["iterations"] <= 4
+    assert [a["guess"] for a in fine] == [f"remembered:{side}"]
+    first_fine = [a for a in first.solver["starts"] if a["intervals"] == 60]
+    assert fine[0]["iterations"] < min(a["iterations"] for a in first_fine)
     # the other side is still explored, from its remembered coarse solution, and screened out
     coarse = [a for a in again.solver["starts"] if a["intervals"] == 12]
-    assert [a["guess"] for a in coarse] == ["remembered:1"] and coarse[0]["iterations"] <= 4
-    assert [o["guess"] for o in again.solver["screened_out"]] == ["remembered:1"]
+    other = [a["guess"] for a in coarse]
+    assert other in (["remembered:-1"], ["remembered:0"], ["remembered:1"])
+    assert other != [f"remembered:{side}"] and coarse[0]["iterations"] <= 8
+    assert [o["guess"] for o in again.solver["screened_out"]] == other
     # every guess is skipped: each went last time to a class already covered
     assert {k["guess"] for k in again.solver["starts_skipped"]} == {
         "straight",
@@ -187,7 +191,9 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     warm = plan_collocation(moved, opts)
     fresh = plan_collocation(moved, PlanOptions(nodes=60))
     assert warm.status == fresh.status == "optimal"
-    assert [a["guess"] for a in warm.solver["starts"] if a["intervals"] == 60] == ["remembered:0"]
+    assert [a["guess"] for a in warm.solver["starts"] if a["intervals"] == 60] == [
+        f"remembered:{side}"
+    ]
     assert warm.energy.objective == pytest.approx(fresh.energy.objective, rel=1e-4)
     MEMORY.clear()
 
@@ -249,3 +255,32 @@ def test_screening_keeps_classes_within_the_margin() -> None:
     assert len({tuple(a["homotopy_class"]) for a in fine}) == len(fine) >= 2
     full = plan_collocation(problem, PlanOptions(nodes=50, screening=False))
     assert res.energy.objective == pytest.approx(full.energy.objective, rel=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["hermite-simpson", "radau"])
+def test_shift_states_moves_the_boundary_states(scheme: str) -> None:
+    """A remembered solution moved onto new boundary states: exactly the new start and goal,
+    the change at the mesh nodes linear in time, the controls untouched."""
+    from solvers.collocation import StructureKey, transcription
+
+    problem = case1()
+    res = plan_collocation(problem, PlanOptions(nodes=20, scheme=scheme))  # type: ignore[arg-type]
+    assert res.nlp is not None and res.structure is not None
+    breaks = res.trajectory.states.breaks
+    key = StructureKey(problem.vehicle, 1, breaks.size - 1, scheme)  # type: ignore[arg-type]
+    tr = transcription(key)
+    d0 = np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0])
+    d1 = np.array([-0.5, 0.4, 0.1, 0.0, 0.0, 0.0])
+
+    def delta(t: np.ndarray) -> np.ndarray:
+        s = (t / problem.horizon)[None, :]
+        return d0[:, None] * (1 - s) + d1[:, None] * s
+
+    w = tr.shift_states(res.nlp.w, breaks, delta)
+    moved, old = tr.trajectory(w, breaks), tr.trajectory(res.nlp.w, breaks)
+    t = breaks[:-1]  # each interval's polynomial starts at the state variable of its node
+    np.testing.assert_allclose(moved.states(t) - old.states(t), delta(t), atol=1e-9)
+    first = "X" if scheme == "hermite-simpson" else "Z"
+    end_moved, end_old = tr._split(w)[first][:, -1], tr._split(res.nlp.w)[first][:, -1]
+    np.testing.assert_allclose(end_moved - end_old, d1, atol=1e-12)
+    np.testing.assert_allclose(moved.controls(t), old.controls(t), atol=1e-12)
