@@ -26,6 +26,7 @@ import contextlib
 import datetime as dt
 import functools
 import json
+import math
 import os
 import platform
 import socket
@@ -219,6 +220,12 @@ def section_replan(problem: Any, cfg: Config) -> dict[str, Any]:
 def ours_record(wall: float, result: PlanResult) -> dict[str, Any]:
     s = result.solver
     starts = s.get("starts", [])
+    history = s.get("refinement_history") or [{}]
+    n0 = history[0].get("intervals")  # the full mesh the plan started on
+    first = next(
+        (a for a in starts if a.get("intervals") == n0 and not any(a.get("clearance_margins", []))),
+        None,
+    )
     return {
         "latency": wall,
         "status": result.status,
@@ -229,9 +236,10 @@ def ours_record(wall: float, result: PlanResult) -> dict[str, Any]:
         "starts_tried": s.get("starts_tried"),
         "mesh_refinements": s.get("mesh_refinements"),
         "intervals": s.get("intervals"),
-        # the straight-line start on the uniform mesh: the same NLP as the Opti peer
-        "first_start_objective": starts[0]["objective"] if starts else None,
-        "first_start_time": starts[0]["wall_time"] if starts else None,
+        # the first IPOPT run on the full uniform mesh without clearance margins: the same
+        # NLP as the Opti peer (with screening it starts from the coarse solution)
+        "first_start_objective": first["objective"] if first else None,
+        "first_start_time": first["wall_time"] if first else None,
     }
 
 
@@ -712,11 +720,11 @@ def print_report(res: dict[str, Any]) -> str:
             f"{o['status']} ({o['starts_tried']} starts, {o['mesh_refinements']} refinements)"
         )
         p(
-            f"{case:6} {'  ours: 1st start, IPOPT':26} {'-':>7} {fmt(o['first_start_time']):>7} "
+            f"{case:6} {'  ours: 1st full-mesh run':26} {'-':>7} {fmt(o['first_start_time']):>7} "
             f"{fmt(o['first_start_time'] / o['latency']):>7} "
             f"{o['first_start_objective']:14.6f} "
             f"{fmt(rel_diff(o['first_start_objective'], o['objective'])):>10} {'0':>10} "
-            "straight line, uniform mesh, no verification"
+            "IPOPT alone, uniform mesh, no margins, no verification"
         )
         rp = e["ours_repeat"]
         p(
@@ -751,7 +759,7 @@ def print_report(res: dict[str, Any]) -> str:
     )
     p(
         "   rel.diff = (objective - ours) / ours; vs uniform = against our first start "
-        "(straight line, uniform mesh: the same NLP as opti-hermite-simpson)"
+        "(its first IPOPT run on the uniform mesh: the same NLP as opti-hermite-simpson)"
     )
     b = res["inprocess"]["bvp"]
     p("")
@@ -899,7 +907,8 @@ def markdown(res: dict[str, Any]) -> str:
     head = (
         f"Measured {m['date'][:10]} on {m['cores']} cores ({m['cpu_model']}), python "
         f"{m['python']}, casadi {m['casadi']}{'' if not res.get('quick') else ', --quick'}; "
-        "medians; the machine was shared, so treat the figures as indicative."
+        f"medians; load average {m['load_average_start'][0]:.2f} at the start, "
+        f"{m.get('load_average_end', [math.nan])[0]:.2f} at the end."
     )
     return head + "\n\n" + "\n".join(rows)
 

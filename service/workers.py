@@ -58,7 +58,10 @@ def _die_with(parent: int) -> None:
 
 
 def _warm_up() -> str:
-    """Import the solver stack and solve a tiny problem, so the first request is not cold."""
+    """Import the solver stack and solve a small problem with the default mesh and one
+    obstacle, so the first request of that common structure finds its NLPs (full and
+    screening mesh), IPOPT solvers, re-simulation and indirect functions built. The warm-up's
+    solutions are not remembered (they would seed the next plans with another problem's)."""
     from service.planning import run_plan
 
     run_plan(
@@ -67,7 +70,7 @@ def _warm_up() -> str:
             "goal": {"x": 1, "y": 1},
             "horizon": 5.0,
             "obstacles": [{"x": "2 + 0.1*t", "y": 0, "clearance": 0.5}],
-            "options": {"nodes": 10, "max_starts": 1, "samples": 3},
+            "options": {"max_starts": 1, "samples": 3, "reuse_solutions": False},
         }
     )
     return "ok"
