@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,10 +30,9 @@ class Energy:
 
 def _quadrature(breaks: np.ndarray, subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     x, w = np.polynomial.legendre.leggauss(_GAUSS_POINTS)
-    edges = np.concatenate(
-        [np.linspace(a, b, subdivisions + 1)[:-1] for a, b in itertools.pairwise(breaks)]
-        + [breaks[-1:]]
-    )
+    frac = np.arange(subdivisions) / subdivisions
+    inner = breaks[:-1, None] + np.diff(breaks)[:, None] * frac[None, :]
+    edges = np.concatenate([inner.ravel(), breaks[-1:]])
     a, b = edges[:-1], edges[1:]
     t = (0.5 * (b - a)[:, None] * (x[None, :] + 1) + a[:, None]).ravel()
     weights = (0.5 * (b - a)[:, None] * w[None, :]).ravel()
