@@ -555,6 +555,10 @@ def http_latency(url: str, mode: str, cfg: Config) -> dict[str, Any]:
         "solver_total_time": median([r["total_time"] for r in rows]),
         "verify_time": median([r["verify_time"] for r in rows]),
         "non_solver_share": median([1 - r["total_time"] / r["latency"] for r in rows]),
+        # the definition: HTTP, validation and verification, i.e. all but the solving
+        "non_solver_share_with_verification": median(
+            [1 - (r["total_time"] - r["verify_time"]) / r["latency"] for r in rows]
+        ),
         "verify_share_of_solver": median([r["verify_time"] / r["total_time"] for r in rows]),
         "verify_share_of_http": median([r["verify_time"] / r["latency"] for r in rows]),
         "response_bytes": int(median([r["bytes"] for r in rows])),
@@ -786,9 +790,10 @@ def print_report(res: dict[str, Any]) -> str:
             vs_rockit = f", rockit / ours {fmt(rockit / h['latency'])}" if rockit else ""
             p(
                 f"   {mode:7} latency {fmt(h['latency'])} s (median of {h['repeats']}), solver "
-                f"total {fmt(h['solver_total_time'])} s, non-solver share "
-                f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])} "
-                f"of HTTP; Opti / ours {fmt(opti / h['latency'])}{vs_rockit}; "
+                f"total {fmt(h['solver_total_time'])} s, outside the solver "
+                f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])}, "
+                f"together {pct(h['non_solver_share_with_verification'])} of HTTP; "
+                f"Opti / ours {fmt(opti / h['latency'])}{vs_rockit}; "
                 f"all optimal: {h['all_optimal']}"
             )
     s3 = res["scaling"]
@@ -880,7 +885,7 @@ def markdown(res: dict[str, Any]) -> str:
             vs_rockit = f", rockit {fmt(rockit / h['latency'])} x" if rockit else ""
             add(
                 f"| HTTP POST /plan case 1, {mode} (1 worker) | {fmt(h['latency'])} s; Opti "
-                f"{fmt(opti / h['latency'])} x{vs_rockit}; non-solver "
+                f"{fmt(opti / h['latency'])} x{vs_rockit}; HTTP + validation "
                 f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])} |"
             )
     s3 = res["scaling"]

@@ -9,8 +9,8 @@
   a bounded scalar minimisation. The result says whether the bound certifies the clearance.
 * Dynamics (:func:`resimulate`): the returned controls, read through the same interpolant, are
   integrated from the start state with an independent integrator (SUNDIALS CVODES, variable
-  order BDF with error control, tight tolerances) and compared with the returned states. The
-  tests check this re-simulation against scipy's DOP853.
+  order Adams-Moulton with error control, tight tolerances) and compared with the returned
+  states. The tests check this re-simulation against scipy's DOP853.
 """
 
 from __future__ import annotations
@@ -185,7 +185,8 @@ _MIN_FRACTIONS = 4
 def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: float) -> ca.Function:
     """(x0, p) -> (x at the interval end, x at s = 1/m, 2/m, ..., 1 stacked): one mesh interval
     of x' = f(x, u(t)) with u a polynomial of ``degree`` in s = (t - t_k) / h, integrated by
-    SUNDIALS CVODES (BDF, adaptive) in s; p = (h, the 3 x (degree + 1) coefficients by column).
+    SUNDIALS CVODES (Adams-Moulton, adaptive) in s; p = (h, the 3 x (degree + 1) coefficients
+    by column).
     """
     f = dynamics(vehicle)
     x = ca.SX.sym("x", N_STATES)
@@ -197,7 +198,16 @@ def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: flo
         u = u + c[:, j] * s**j
     dae = {"x": ca.vertcat(x, s), "p": ca.vertcat(h, ca.vec(c)), "ode": ca.vertcat(h * f(x, u), 1)}
     grid = np.arange(1, fractions + 1) / fractions
-    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 100_000}
+    # Adams-Moulton with functional iteration: the vehicle's dynamics are not stiff, and this
+    # is about twice as fast as BDF with Newton here (3.3 against 7.7 ms for case 1's 100
+    # intervals) with the same gaps.
+    opts = {
+        "abstol": tol,
+        "reltol": tol,
+        "max_num_steps": 100_000,
+        "linear_multistep_method": "adams",
+        "nonlinear_solver_iteration": "functional",
+    }
     integ = ca.integrator("resim", "cvodes", dae, 0.0, grid, opts)
     x0 = ca.MX.sym("x0", N_STATES)
     p = ca.MX.sym("p", 1 + N_INPUTS * (degree + 1))
@@ -244,7 +254,7 @@ def resimulate(
     h = np.diff(breaks)
     params = np.vstack([h[None, :], coeffs.transpose(2, 1, 0).reshape(-1, n)])
     local = np.full(n, np.nan)
-    label = f"SUNDIALS CVODES (BDF) rtol=atol={tol:g}, per mesh interval"
+    label = f"SUNDIALS CVODES (Adams) rtol=atol={tol:g}, per mesh interval"
     nan = math.nan
     if not (np.all(np.isfinite(params)) and np.all(np.isfinite(problem.start_array))):
         return ResimulationReport(nan, nan, nan, nan, label + ": non-finite controls", local)
