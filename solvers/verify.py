@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -201,7 +202,7 @@ def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: flo
     # Adams-Moulton with functional iteration: the vehicle's dynamics are not stiff, and this
     # is about twice as fast as BDF with Newton here (3.3 against 7.7 ms for case 1's 100
     # intervals) with the same gaps.
-    opts = {
+    opts: dict[str, Any] = {
         "abstol": tol,
         "reltol": tol,
         "max_num_steps": 100_000,
