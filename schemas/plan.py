@@ -107,8 +107,9 @@ class Options(_Strict):
     reuse_solutions: bool = Field(
         default=True,
         description="collocation: start first from the worker's earlier solutions of the same "
-        "NLP structure (one per homotopy class, warm primal-dual starts); the usual guesses "
-        "follow for the sides of the obstacles those do not cover",
+        "NLP structure and scenario (horizon, limits, obstacles; start and goal may differ), "
+        "one per homotopy class, as warm primal-dual starts; the usual guesses follow for the "
+        "sides of the obstacles those do not cover",
     )
     screening: bool = Field(
         default=True,

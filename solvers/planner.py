@@ -15,7 +15,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -222,20 +222,35 @@ class _Remembered:
     goal: tuple[float, ...] = ()
 
 
+#: What the memory is keyed by: the NLP structure and the scenario (see scenario_key).
+MemoryKey = tuple[StructureKey, Hashable]
+
+
+def scenario_key(problem: Problem) -> Hashable:
+    """What must not change for a remembered solution to be reused: the horizon, the limits
+    and the obstacles (motion laws and clearances). Start and goal may (a replanning loop)."""
+    return (
+        problem.horizon,
+        problem.limits,
+        tuple((ob.x.source, ob.y.source, ob.clearance) for ob in problem.obstacles),
+    )
+
+
 class SolutionMemory:
-    """Per process: for each NLP structure (bounded LRU), the last converged solution of every
+    """Per process: for each NLP structure and scenario (bounded LRU), the last converged
+    solution of every
     homotopy class found on it (the full mesh with the clearance margins the plan was verified
     with; the coarse screening mesh too), and which class each initial guess converged to.
     Thread-safe (a Dask worker may run plans in threads)."""
 
     def __init__(self, structures: int = 16, classes: int = 8) -> None:
-        self._data: OrderedDict[StructureKey, dict[tuple[int, ...], _Remembered]] = OrderedDict()
-        self._dest: OrderedDict[tuple[StructureKey, str], tuple[int, ...]] = OrderedDict()
+        self._data: OrderedDict[MemoryKey, dict[tuple[int, ...], _Remembered]] = OrderedDict()
+        self._dest: OrderedDict[tuple[MemoryKey, str], tuple[int, ...]] = OrderedDict()
         self._structures = structures
         self._classes = classes
         self._lock = threading.Lock()
 
-    def get(self, key: StructureKey) -> list[_Remembered]:
+    def get(self, key: MemoryKey) -> list[_Remembered]:
         """The solutions kept for ``key``, best objective first."""
         with self._lock:
             entries = self._data.get(key)
@@ -244,7 +259,7 @@ class SolutionMemory:
             self._data.move_to_end(key)
             return sorted(entries.values(), key=lambda r: r.outcome.objective)
 
-    def put(self, key: StructureKey, item: _Remembered) -> None:
+    def put(self, key: MemoryKey, item: _Remembered) -> None:
         with self._lock:
             entries = self._data.setdefault(key, {})
             self._data.move_to_end(key)
@@ -255,12 +270,12 @@ class SolutionMemory:
             while len(self._data) > self._structures:
                 self._data.popitem(last=False)
 
-    def destination(self, key: StructureKey, guess: str) -> tuple[int, ...] | None:
+    def destination(self, key: MemoryKey, guess: str) -> tuple[int, ...] | None:
         """The homotopy class the guess ``guess`` converged to last time on this structure."""
         with self._lock:
             return self._dest.get((key, guess))
 
-    def put_destination(self, key: StructureKey, guess: str, cls: tuple[int, ...]) -> None:
+    def put_destination(self, key: MemoryKey, guess: str, cls: tuple[int, ...]) -> None:
         with self._lock:
             self._dest[(key, guess)] = cls
             self._dest.move_to_end((key, guess))
@@ -387,10 +402,14 @@ def plan_collocation(
     classes: dict[str, tuple[int, ...]] = {}
     key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
     reuse = options.reuse_solutions
-    destinations: dict[tuple[StructureKey, str], tuple[int, ...]] = {}
+    destinations: dict[tuple[MemoryKey, str], tuple[int, ...]] = {}
+    scenario = scenario_key(problem)
 
     def mesh_key(mesh: FloatArray) -> StructureKey:
         return replace(key0, intervals=int(mesh.size - 1))
+
+    def memory_key(mesh: FloatArray) -> MemoryKey:
+        return (mesh_key(mesh), scenario)
 
     def run_remembered(mesh: FloatArray, items: list[_Remembered], into: list[_Candidate]) -> None:
         nonlocal timed_out
@@ -430,7 +449,7 @@ def plan_collocation(
             else:
                 failures.append(outcome)
 
-    remembered = MEMORY.get(key0) if reuse else []
+    remembered = MEMORY.get((key0, scenario)) if reuse else []
     run_remembered(breaks, remembered, candidates)
 
     def run_guesses(mesh: FloatArray, into: list[_Candidate]) -> None:
@@ -448,7 +467,7 @@ def plan_collocation(
 
             if found and (guess.offsets or reuse):
                 # where this guess went last time on this mesh, else the side its path takes
-                target = MEMORY.destination(mesh_key(mesh), guess.label) if reuse else None
+                target = MEMORY.destination(memory_key(mesh), guess.label) if reuse else None
                 same = found.get(target or homotopy_class(problem, guess_path))
                 if same is not None:
                     skipped.append({"guess": guess.label, "same_class_as": same})
@@ -470,7 +489,7 @@ def plan_collocation(
                 cls = homotopy_class(problem, traj.states)
                 found.setdefault(cls, guess.label)
                 classes[guess.label] = cls
-                destinations[(key, guess.label)] = cls
+                destinations[((key, scenario), guess.label)] = cls
                 attempt["homotopy_class"] = list(cls)
             else:
                 failures.append(outcome)
@@ -493,7 +512,7 @@ def plan_collocation(
     if screen:
         coarse_mesh = np.linspace(0.0, T, screen + 1)
         if reuse:
-            run_remembered(coarse_mesh, MEMORY.get(mesh_key(coarse_mesh)), coarse)
+            run_remembered(coarse_mesh, MEMORY.get(memory_key(coarse_mesh)), coarse)
         run_guesses(coarse_mesh, coarse)
     else:
         run_guesses(breaks, candidates)
@@ -613,8 +632,8 @@ def plan_collocation(
     current = chosen.candidate
     if reuse:
         _remember(problem, key0, candidates + coarse, classes, chosen)
-        for (key, label), cls in destinations.items():
-            MEMORY.put_destination(key, label, cls)
+        for (mkey, label), cls in destinations.items():
+            MEMORY.put_destination(mkey, label, cls)
     warnings.extend(chosen.warnings)
     if chosen is not outcome_of[0]:
         warnings.append(
@@ -777,13 +796,14 @@ def _remember(
     for c in candidates:
         cls = classes.get(c.guess)
         if cls is not None:
-            MEMORY.put(c.key, _Remembered(cls, c.outcome, c.margins, problem.start, problem.goal))
+            item = _Remembered(cls, c.outcome, c.margins, problem.start, problem.goal)
+            MEMORY.put((c.key, scenario_key(problem)), item)
     final = chosen.candidate
     if chosen.verified and final.key == key0 and final.guess in classes:
         item = _Remembered(
             classes[final.guess], final.outcome, final.margins, problem.start, problem.goal
         )
-        MEMORY.put(key0, item)
+        MEMORY.put((key0, scenario_key(problem)), item)
 
 
 def _distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:

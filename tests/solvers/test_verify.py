@@ -284,3 +284,18 @@ def test_shift_states_moves_the_boundary_states(scheme: str) -> None:
     end_moved, end_old = tr._split(w)[first][:, -1], tr._split(res.nlp.w)[first][:, -1]
     np.testing.assert_allclose(end_moved - end_old, d1, atol=1e-12)
     np.testing.assert_allclose(moved.controls(t), old.controls(t), atol=1e-12)
+
+
+def test_memory_is_not_shared_between_scenarios() -> None:
+    """Two problems of the same structure (one obstacle, 60 intervals) but different obstacles:
+    the second plan starts from its own guesses, not from the first one's solutions, and
+    ends where a plan without reuse ends."""
+    MEMORY.clear()
+    opts = PlanOptions(nodes=60, reuse_solutions=True)
+    other = dataclasses.replace(case1(), obstacles=(obstacle("rock", "5", "3", 1.5),))
+    assert plan_collocation(other, opts).status == "optimal"
+    res = plan_collocation(case1(), opts)
+    assert not any(a["guess"].startswith("remembered") for a in res.solver["starts"])
+    fresh = plan_collocation(case1(), PlanOptions(nodes=60))
+    assert res.energy.objective == pytest.approx(fresh.energy.objective, rel=1e-9)
+    MEMORY.clear()
