@@ -399,7 +399,8 @@ def plan_collocation(
     # (the same homotopy class) would, as a rule, converge to that solution again: skip it.
     found: dict[tuple[int, ...], str] = {}
     skipped: list[dict[str, Any]] = []
-    classes: dict[str, tuple[int, ...]] = {}
+    # the class each converged start ended in, by (label, mesh intervals)
+    classes: dict[tuple[str, int], tuple[int, ...]] = {}
     key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
     reuse = options.reuse_solutions
     destinations: dict[tuple[MemoryKey, str], tuple[int, ...]] = {}
@@ -444,7 +445,7 @@ def plan_collocation(
                 into.append(_Candidate(label, outcome, key, mesh, traj, item.margins))
                 cls = homotopy_class(problem, traj.states)
                 found.setdefault(cls, label)
-                classes[label] = cls
+                classes[(label, key.intervals)] = cls
                 attempt["homotopy_class"] = list(cls)
             else:
                 failures.append(outcome)
@@ -488,7 +489,7 @@ def plan_collocation(
                 into.append(_Candidate(guess.label, outcome, key, mesh, traj, no_margin))
                 cls = homotopy_class(problem, traj.states)
                 found.setdefault(cls, guess.label)
-                classes[guess.label] = cls
+                classes[(guess.label, key.intervals)] = cls
                 destinations[((key, scenario), guess.label)] = cls
                 attempt["homotopy_class"] = list(cls)
             else:
@@ -518,10 +519,10 @@ def plan_collocation(
         run_guesses(breaks, candidates)
     if screen and coarse:
         best_coarse = min(c.outcome.objective for c in coarse + candidates)
-        covered = {classes[c.guess] for c in candidates}  # remembered ones
+        covered = {classes[(c.guess, c.key.intervals)] for c in candidates}  # remembered
         kept: dict[tuple[int, ...], _Candidate] = {}
         for c in sorted(coarse, key=lambda c: c.outcome.objective):
-            cls = classes[c.guess]
+            cls = classes[(c.guess, c.key.intervals)]
             same = cls in kept or cls in covered
             if same or c.outcome.objective > (1 + SCREEN_MARGIN) * best_coarse:
                 reason = "same class" if same else "objective"
@@ -556,7 +557,7 @@ def plan_collocation(
             if outcome.converged:
                 candidates.append(_Candidate(c.guess, outcome, key, breaks, traj, no_margin))
                 cls = homotopy_class(problem, traj.states)
-                classes[c.guess] = cls
+                classes[(c.guess, key.intervals)] = cls
                 attempt["homotopy_class"] = list(cls)
             else:
                 failures.append(outcome)
@@ -787,21 +788,25 @@ def _remember(
     problem: Problem,
     key0: StructureKey,
     candidates: list[_Candidate],
-    classes: dict[str, tuple[int, ...]],
+    classes: dict[tuple[str, int], tuple[int, ...]],
     chosen: _Verified,
 ) -> None:
     """Keep every converged start of this plan (on the full or the screening mesh) in the
     memory; the chosen one as it ended, with its margins, when it ended verified on the full
     mesh."""
     for c in candidates:
-        cls = classes.get(c.guess)
+        cls = classes.get((c.guess, c.key.intervals))
         if cls is not None:
             item = _Remembered(cls, c.outcome, c.margins, problem.start, problem.goal)
             MEMORY.put((c.key, scenario_key(problem)), item)
     final = chosen.candidate
-    if chosen.verified and final.key == key0 and final.guess in classes:
+    if chosen.verified and final.key == key0 and (final.guess, key0.intervals) in classes:
         item = _Remembered(
-            classes[final.guess], final.outcome, final.margins, problem.start, problem.goal
+            classes[(final.guess, key0.intervals)],
+            final.outcome,
+            final.margins,
+            problem.start,
+            problem.goal,
         )
         MEMORY.put((key0, scenario_key(problem)), item)
 

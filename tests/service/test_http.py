@@ -62,6 +62,28 @@ def test_case1_over_http(base_url: str) -> None:
     assert max(abs(x) for x in plan["controls"]["X"]) <= 700 * (1 + 1e-6)
 
 
+def test_screening_and_reuse_options_over_http(base_url: str) -> None:
+    """Without reuse and without screening, every start is a guess on the full mesh; with
+    screening (the default) the guesses run on a fifth of the mesh first, and the plan is the
+    same."""
+    body = example("case1")
+    body["method"] = "collocation"
+    body["options"].update({"nodes": 60, "samples": 31, "reuse_solutions": False})
+    plain = copy.deepcopy(body)
+    plain["options"]["screening"] = False
+    a, b = _post(base_url, body), _post(base_url, plain)
+    assert a.status_code == b.status_code == 200, (a.text, b.text)
+    sa, sb = a.json()["solver"], b.json()["solver"]
+    assert not any(x["guess"].startswith("remembered") for x in sa["starts"] + sb["starts"])
+    assert sa["screening_intervals"] == 12 and sb["screening_intervals"] == 0
+    assert {x["intervals"] for x in sa["starts"]} == {12, 60}
+    assert {x["intervals"] for x in sb["starts"]} == {60}
+    assert [o["guess"] for o in sa["screened_out"]] == ["ob1:right"]
+    assert a.json()["energy"]["objective"] == pytest.approx(
+        b.json()["energy"]["objective"], rel=1e-7
+    )
+
+
 @pytest.mark.parametrize(
     ("mutate", "where"),
     [
