@@ -58,21 +58,24 @@ def _die_with(parent: int) -> None:
 
 
 def _warm_up() -> str:
-    """Import the solver stack and solve a small problem with the default mesh and one
-    obstacle, so the first request of that common structure finds its NLPs (full and
-    screening mesh), IPOPT solvers, re-simulation and indirect functions built. The warm-up's
-    solutions are not remembered (they would seed the next plans with another problem's)."""
+    """Import the solver stack and plan a small problem with the default mesh and one obstacle,
+    so the first request of that common structure finds its NLPs (full and screening mesh),
+    IPOPT solvers, re-simulation and indirect functions built: once from the guesses, once
+    again (the warm start of a repeated request) and once with the goal moved (the warm start
+    of a replanning step). The warm-up's own scenario is all that stays in the solution memory
+    (it is keyed by scenario, so no real plan starts from it)."""
     from service.planning import run_plan
 
-    run_plan(
-        {
-            "start": {"x": 0, "y": 0},
-            "goal": {"x": 1, "y": 1},
-            "horizon": 5.0,
-            "obstacles": [{"x": "2 + 0.1*t", "y": 0, "clearance": 0.5}],
-            "options": {"max_starts": 1, "samples": 3, "reuse_solutions": False},
-        }
-    )
+    body: dict[str, Any] = {
+        "start": {"x": 0, "y": 0},
+        "goal": {"x": 1, "y": 1},
+        "horizon": 5.0,
+        "obstacles": [{"x": "2 + 0.1*t", "y": 0, "clearance": 0.5}],
+        "options": {"max_starts": 1, "samples": 3},
+    }
+    run_plan(body)
+    run_plan(body)
+    run_plan({**body, "goal": {"x": 1.1, "y": 0.9}})
     return "ok"
 
 

@@ -39,12 +39,15 @@ class IpoptSettings:
     warm_start : start from a given primal-dual point (a previous solution of the same
         structure): IPOPT's warm-start initialisation with small bound pushes and a small
         barrier parameter, so a nearby problem converges in a few iterations.
+    same_problem : with ``warm_start``, the point solves this very problem already (a
+        repeated request): a monotone barrier from mu_init 1e-9, which only confirms it.
     """
 
     max_wall_time: float = 30.0
     max_iter: int = 1000
     tol: float = 1e-8
     warm_start: bool = False
+    same_problem: bool = False
 
 
 #: IPOPT options of a warm start. Measured on replanning loops (10 goals moved by up to
@@ -56,6 +59,13 @@ WARM_START_OPTIONS: dict[str, Any] = {
     "warm_start_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "mu_init": 1e-6,
+}
+#: ... and of a warm start from a solution of the same problem (case 1: 1 iteration, 9 ms,
+#: against 5 iterations, 20 ms, with the options above).
+SAME_PROBLEM_OPTIONS: dict[str, Any] = {
+    **WARM_START_OPTIONS,
+    "mu_init": 1e-9,
+    "mu_strategy": "monotone",
 }
 
 
@@ -103,7 +113,11 @@ def ipopt_solver(key: StructureKey, settings: IpoptSettings) -> ca.Function:
             "max_iter": int(settings.max_iter),
             "tol": float(settings.tol),
             "mu_strategy": "adaptive",
-            **(WARM_START_OPTIONS if settings.warm_start else {}),
+            **(
+                (SAME_PROBLEM_OPTIONS if settings.same_problem else WARM_START_OPTIONS)
+                if settings.warm_start
+                else {}
+            ),
         },
     }
     return ca.nlpsol(

@@ -301,6 +301,7 @@ def _solve_on_mesh(
     margins: FloatArray,
     settings: IpoptSettings,
     warm: NlpOutcome | None = None,
+    same_problem: bool = False,
 ) -> tuple[StructureKey, NlpOutcome, Trajectory]:
     """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
     solution of this same structure) from that primal-dual point."""
@@ -316,7 +317,7 @@ def _solve_on_mesh(
     if warm is not None and warm.w.size == tr.n_w:
         outcome = solve_nlp(
             key,
-            replace(settings, warm_start=True),
+            replace(settings, warm_start=True, same_problem=same_problem),
             warm.w,
             p,
             (lbx, ubx, lbg, ubg),
@@ -430,6 +431,7 @@ def plan_collocation(
                 item.margins,
                 settings(),
                 _moved_to(problem, item, mesh_key(mesh), mesh),
+                item.start == problem.start and item.goal == problem.goal,
             )
             attempt: dict[str, Any] = {
                 "guess": label,
