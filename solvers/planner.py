@@ -218,8 +218,8 @@ class _Remembered:
     homotopy: tuple[int, ...]
     outcome: NlpOutcome
     margins: FloatArray
-    start: tuple[float, ...] = ()
-    goal: tuple[float, ...] = ()
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
 
 
 #: What the memory is keyed by: the NLP structure and the scenario (see scenario_key).
@@ -413,6 +413,37 @@ def plan_collocation(
     def memory_key(mesh: FloatArray) -> MemoryKey:
         return (mesh_key(mesh), scenario)
 
+    def record(
+        label: str,
+        mesh: FloatArray,
+        solved: tuple[StructureKey, NlpOutcome, Trajectory],
+        margins: FloatArray,
+        into: list[_Candidate],
+        **extra: Any,
+    ) -> tuple[int, ...] | None:
+        """Report one IPOPT run as an attempt; a converged one becomes a candidate and its
+        homotopy class is recorded (returned; None when it did not converge)."""
+        key, outcome, traj = solved
+        attempt: dict[str, Any] = {
+            "guess": label,
+            "intervals": int(mesh.size - 1),
+            **extra,
+            "status": outcome.return_status,
+            "objective": outcome.objective,
+            "iterations": outcome.iterations,
+            "wall_time": outcome.wall_time,
+        }
+        attempts.append(attempt)
+        if not outcome.converged:
+            failures.append(outcome)
+            return None
+        into.append(_Candidate(label, outcome, key, mesh, traj, margins))
+        cls = homotopy_class(problem, traj.states)
+        found.setdefault(cls, label)
+        classes[(label, key.intervals)] = cls
+        attempt["homotopy_class"] = list(cls)
+        return cls
+
     def run_remembered(mesh: FloatArray, items: list[_Remembered], into: list[_Candidate]) -> None:
         nonlocal timed_out
         for item in items:
@@ -421,8 +452,7 @@ def plan_collocation(
             if attempts and remaining() <= 0:
                 timed_out = True
                 break
-            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
-            key, outcome, traj = _solve_on_mesh(
+            solved = _solve_on_mesh(
                 problem,
                 options.scheme,
                 mesh,
@@ -433,24 +463,8 @@ def plan_collocation(
                 _moved_to(problem, item, mesh_key(mesh), mesh),
                 item.start == problem.start and item.goal == problem.goal,
             )
-            attempt: dict[str, Any] = {
-                "guess": label,
-                "intervals": int(mesh.size - 1),
-                "status": outcome.return_status,
-                "objective": outcome.objective,
-                "iterations": outcome.iterations,
-                "wall_time": outcome.wall_time,
-                "clearance_margins": item.margins.tolist(),
-            }
-            attempts.append(attempt)
-            if outcome.converged:
-                into.append(_Candidate(label, outcome, key, mesh, traj, item.margins))
-                cls = homotopy_class(problem, traj.states)
-                found.setdefault(cls, label)
-                classes[(label, key.intervals)] = cls
-                attempt["homotopy_class"] = list(cls)
-            else:
-                failures.append(outcome)
+            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
+            record(label, mesh, solved, item.margins, into, clearance_margins=item.margins.tolist())
 
     remembered = MEMORY.get((key0, scenario)) if reuse else []
     run_remembered(breaks, remembered, candidates)
@@ -475,27 +489,12 @@ def plan_collocation(
                 if same is not None:
                     skipped.append({"guess": guess.label, "same_class_as": same})
                     continue
-            key, outcome, traj = _solve_on_mesh(
+            solved = _solve_on_mesh(
                 problem, options.scheme, mesh, guess_states, zero_controls, no_margin, settings()
             )
-            attempt: dict[str, Any] = {
-                "guess": guess.label,
-                "intervals": int(mesh.size - 1),
-                "status": outcome.return_status,
-                "objective": outcome.objective,
-                "iterations": outcome.iterations,
-                "wall_time": outcome.wall_time,
-            }
-            attempts.append(attempt)
-            if outcome.converged:
-                into.append(_Candidate(guess.label, outcome, key, mesh, traj, no_margin))
-                cls = homotopy_class(problem, traj.states)
-                found.setdefault(cls, guess.label)
-                classes[(guess.label, key.intervals)] = cls
-                destinations[((key, scenario), guess.label)] = cls
-                attempt["homotopy_class"] = list(cls)
-            else:
-                failures.append(outcome)
+            cls = record(guess.label, mesh, solved, no_margin, into)
+            if cls is not None:
+                destinations[(memory_key(mesh), guess.label)] = cls
             if progress is not None:
                 progress(
                     {
@@ -537,7 +536,7 @@ def plan_collocation(
             if attempts and remaining() <= 0:
                 timed_out = True
                 break
-            key, outcome, traj = _solve_on_mesh(
+            solved = _solve_on_mesh(
                 problem,
                 options.scheme,
                 breaks,
@@ -546,23 +545,14 @@ def plan_collocation(
                 no_margin,
                 settings(),
             )
-            attempt = {
-                "guess": c.guess,
-                "intervals": options.nodes,
-                "from": f"coarse solution ({screen} intervals)",
-                "status": outcome.return_status,
-                "objective": outcome.objective,
-                "iterations": outcome.iterations,
-                "wall_time": outcome.wall_time,
-            }
-            attempts.append(attempt)
-            if outcome.converged:
-                candidates.append(_Candidate(c.guess, outcome, key, breaks, traj, no_margin))
-                cls = homotopy_class(problem, traj.states)
-                classes[(c.guess, key.intervals)] = cls
-                attempt["homotopy_class"] = list(cls)
-            else:
-                failures.append(outcome)
+            record(
+                c.guess,
+                breaks,
+                solved,
+                no_margin,
+                candidates,
+                **{"from": f"coarse solution ({screen} intervals)"},
+            )
     if screen and not candidates and not timed_out:
         # nothing came through the screening: the guesses on the full mesh
         failures.clear()
@@ -773,7 +763,7 @@ def _moved_to(
 ) -> NlpOutcome:
     """The remembered solution with its states moved onto this problem's boundary states: the
     start's change fading out linearly in time, the goal's fading in (multipliers kept)."""
-    if not item.start or (item.start == problem.start and item.goal == problem.goal):
+    if item.start == problem.start and item.goal == problem.goal:
         return item.outcome
     d0 = problem.start_array - np.asarray(item.start)
     d1 = problem.goal_array - np.asarray(item.goal)

@@ -210,13 +210,16 @@ def test_solution_memory_is_bounded() -> None:
         z = np.zeros(1)
         return NlpOutcome(z, z, z, obj, "Solve_Succeeded", 1, 0.0, 0.0)
 
-    keys = [StructureKey(vehicle, 1, n, "hermite-simpson") for n in (10, 20, 30)]
+    def remembered(cls: tuple[int, ...], obj: float) -> _Remembered:
+        return _Remembered(cls, outcome(obj), np.zeros(1), (0.0,) * 6, (1.0,) * 6)
+
+    keys = [(StructureKey(vehicle, 1, n, "hermite-simpson"), "scenario") for n in (10, 20, 30)]
     for i in range(3):
-        mem.put(keys[0], _Remembered((i,), outcome(float(10 - i)), np.zeros(1)))
+        mem.put(keys[0], remembered((i,), float(10 - i)))
     assert [r.homotopy for r in mem.get(keys[0])] == [(2,), (1,)]  # best first, oldest gone
-    mem.put(keys[1], _Remembered((0,), outcome(1.0), np.zeros(1)))
+    mem.put(keys[1], remembered((0,), 1.0))
     mem.get(keys[0])  # keys[0] used last
-    mem.put(keys[2], _Remembered((0,), outcome(1.0), np.zeros(1)))
+    mem.put(keys[2], remembered((0,), 1.0))
     assert mem.get(keys[1]) == [] and mem.get(keys[0]) and mem.get(keys[2])
 
 
