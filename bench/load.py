@@ -21,23 +21,17 @@ import asyncio
 import contextlib
 import ipaddress
 import json
-import os
 import random
-import socket
-import subprocess
 import sys
-import tempfile
 import time
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 import httpx
-
-ROOT = Path(__file__).resolve().parent.parent
+from serving import server
 
 SMALL_PLAN: dict[str, Any] = {
     "start": {"x": 0, "y": 0},
@@ -81,12 +75,6 @@ class Tally:
     busy_without_retry_after: int = 0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _loopback(url: str) -> bool:
     host = urlsplit(url).hostname or ""
     if host == "localhost":
@@ -97,46 +85,10 @@ def _loopback(url: str) -> bool:
         return False
 
 
-@contextlib.contextmanager
-def local_server(workers: int, queue: int) -> Iterator[str]:
-    """A uvicorn subprocess of the service on a free loopback port, with its own data dir."""
-    port = _free_port()
-    python = ROOT / ".venv" / "bin" / "python"
-    with tempfile.TemporaryDirectory(prefix="auvplan-load-") as data:
-        env = {
-            **os.environ,
-            "AUVPLAN_WORKERS": str(workers),
-            "AUVPLAN_QUEUE_SIZE": str(queue),
-            "AUVPLAN_DATA_DIR": data,
-            "OMP_NUM_THREADS": "1",
-            "OPENBLAS_NUM_THREADS": "1",
-            "MKL_NUM_THREADS": "1",
-        }
-        log = open(Path(data) / "uvicorn.log", "w")  # noqa: SIM115
-        cmd = [str(python if python.exists() else sys.executable), "-m", "uvicorn"]
-        cmd += ["service.main:app", "--host", "127.0.0.1", "--port", str(port)]
-        cmd += ["--log-level", "warning"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-        url = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 120
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"the server exited with {proc.returncode}")
-                with contextlib.suppress(httpx.HTTPError):
-                    if httpx.get(url + "/health", timeout=2).json().get("status") == "ok":
-                        break
-                if time.monotonic() > deadline:
-                    raise RuntimeError("the server did not become healthy in 120 s")
-                time.sleep(0.25)
-            yield url
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-            log.close()
+def local_server(workers: int, queue: int) -> contextlib.AbstractContextManager[str]:
+    """The service on a free loopback port with its own data dir (bench/serving.py)."""
+    one = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    return server(workers, AUVPLAN_QUEUE_SIZE=str(queue), **one)
 
 
 def schedule(rate: float, duration: float, seed: int) -> list[tuple[float, Endpoint]]:

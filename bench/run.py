@@ -29,13 +29,11 @@ import json
 import math
 import os
 import platform
-import socket
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +50,7 @@ if str(BENCH) not in sys.path:
 
 import cases  # noqa: E402
 import peers  # noqa: E402
+from serving import server  # noqa: E402
 
 from solvers.planner import PlanOptions, PlanResult, plan_collocation  # noqa: E402
 
@@ -437,65 +436,7 @@ def section_bvp(cfg: Config) -> dict[str, Any]:
     return out
 
 
-# ---------------------------------------------------------------------------- HTTP helpers
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-_QUIET = ("--log-level", "warning")
-
-
-@contextlib.contextmanager
-def server(workers: int) -> Iterator[str]:
-    """A uvicorn subprocess with ``workers`` solver workers; yields its base URL once
-    /health says ok. Stopped (its process group) on exit."""
-    import httpx
-
-    python = ROOT / ".venv" / "bin" / "python"
-    exe = str(python) if python.exists() else sys.executable
-    port = free_port()
-    with tempfile.TemporaryDirectory(prefix="auvplan-bench-") as tmp:
-        env = dict(os.environ)
-        env.update(
-            {"AUVPLAN_WORKERS": str(workers), "AUVPLAN_PORT": str(port), "AUVPLAN_DATA_DIR": tmp}
-        )
-        errlog = Path(tmp) / "server.log"
-        with errlog.open("w") as err:
-            proc = subprocess.Popen(
-                [exe, "-m", "uvicorn", "service.main:app", "--port", str(port), *_QUIET],
-                cwd=ROOT,
-                env=env,
-                stdout=subprocess.DEVNULL,
-                stderr=err,
-                start_new_session=True,
-            )
-        url = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 180
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"uvicorn exited: {errlog.read_text()[-2000:]}")
-                with contextlib.suppress(httpx.HTTPError):
-                    r = httpx.get(url + "/health", timeout=2)
-                    if r.status_code == 200 and r.json().get("status") == "ok":
-                        break
-                if time.monotonic() > deadline:
-                    raise RuntimeError("uvicorn did not become healthy in 180 s")
-                time.sleep(0.2)
-            yield url
-        finally:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, 15)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, 9)
-                proc.wait()
-
-
+# ---------------------------------------------------------------------------- HTTP
 def http_bodies(mode: str, count: int) -> list[dict[str, Any]]:
     """Case 1 request bodies: "fresh" (reuse_solutions off: every request solved from the
     guesses), "repeat" (the same request, the service's defaults), "replan" (the goal moved
@@ -696,6 +637,15 @@ def pct(x: float | None) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{100 * x:.1f} %"
 
 
+def peer_ratios(res: dict[str, Any], latency: float) -> tuple[float, float | None]:
+    """Case 1's in-process Opti and rockit (multiple shooting) latencies over ``latency``;
+    None for rockit when it did not run."""
+    e1 = res["inprocess"]["case1"]
+    rockit = e1.get("rockit-multiple-shooting", {}).get("latency")
+    opti = e1["opti-hermite-simpson"]["latency"] / latency
+    return opti, (rockit / latency if rockit else None)
+
+
 def print_report(res: dict[str, Any]) -> str:
     """Print the plain-text tables; return the Markdown summary."""
     lines: list[str] = []
@@ -783,17 +733,15 @@ def print_report(res: dict[str, Any]) -> str:
     p("")
     p("2. HTTP POST /plan, case 1, collocation, 1 worker, sequential")
     if hh:
-        e1 = res["inprocess"]["case1"]
-        opti = e1["opti-hermite-simpson"]["latency"]
-        rockit = e1.get("rockit-multiple-shooting", {}).get("latency")
         for mode, h in hh.items():
-            vs_rockit = f", rockit / ours {fmt(rockit / h['latency'])}" if rockit else ""
+            opti, rockit = peer_ratios(res, h["latency"])
+            vs_rockit = f", rockit / ours {fmt(rockit)}" if rockit else ""
             p(
                 f"   {mode:7} latency {fmt(h['latency'])} s (median of {h['repeats']}), solver "
                 f"total {fmt(h['solver_total_time'])} s, outside the solver "
                 f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])}, "
                 f"together {pct(h['non_solver_share_with_verification'])} of HTTP; "
-                f"Opti / ours {fmt(opti / h['latency'])}{vs_rockit}; "
+                f"Opti / ours {fmt(opti)}{vs_rockit}; "
                 f"all optimal: {h['all_optimal']}"
             )
     s3 = res["scaling"]
@@ -878,14 +826,12 @@ def markdown(res: dict[str, Any]) -> str:
     )
     hh = res.get("http")
     if hh:
-        e1 = res["inprocess"]["case1"]
-        opti = e1["opti-hermite-simpson"]["latency"]
-        rockit = e1.get("rockit-multiple-shooting", {}).get("latency")
         for mode, h in hh.items():
-            vs_rockit = f", rockit {fmt(rockit / h['latency'])} x" if rockit else ""
+            opti, rockit = peer_ratios(res, h["latency"])
+            vs_rockit = f", rockit {fmt(rockit)} x" if rockit else ""
             add(
                 f"| HTTP POST /plan case 1, {mode} (1 worker) | {fmt(h['latency'])} s; Opti "
-                f"{fmt(opti / h['latency'])} x{vs_rockit}; HTTP + validation "
+                f"{fmt(opti)} x{vs_rockit}; HTTP + validation "
                 f"{pct(h['non_solver_share'])}, verification {pct(h['verify_share_of_http'])} |"
             )
     s3 = res["scaling"]
