@@ -73,9 +73,10 @@ def _warm_up() -> str:
         "obstacles": [{"x": "2 + 0.1*t", "y": 0, "clearance": 0.5}],
         "options": {"max_starts": 1, "samples": 3},
     }
-    run_plan(body)
-    run_plan(body)
-    run_plan({**body, "goal": {"x": 1.1, "y": 0.9}})
+    run_plan(body)  # both methods: the indirect functions too
+    again = {**body, "method": "collocation"}  # only the warm-start solvers are new below
+    run_plan(again)
+    run_plan({**again, "goal": {"x": 1.1, "y": 0.9}})
     return "ok"
 
 
