@@ -108,8 +108,9 @@ class Transcription:
         Xm = ca.SX.sym("Xm", N_STATES, n)
         Um = ca.SX.sym("Um", N_INPUTS, n)
         h = ca.SX.sym("h", 1, n)
-        F = self.f.map(n + 1)(X, U)
-        Fm = self.f.map(n)(Xm, Um)
+        self._f_nodes, self._f_mids = self.f.map(n + 1), self.f.map(n)  # reused in trajectory()
+        F = self._f_nodes(X, U)
+        Fm = self._f_mids(Xm, Um)
         H = ca.repmat(h, N_STATES, 1)
         g_mid = Xm - 0.5 * (X[:, :n] + X[:, 1:]) - H / 8 * (F[:, :n] - F[:, 1:])
         g_def = X[:, 1:] - X[:, :n] - H / 6 * (F[:, :n] + 4 * Fm + F[:, 1:])
@@ -261,8 +262,8 @@ class Transcription:
         n = h.size
         if self.key.scheme == "hermite-simpson":
             X, U, Xm, Um = parts["X"], parts["U"], parts["Xm"], parts["Um"]
-            F = np.asarray(self.f.map(n + 1)(X, U))
-            Fm = np.asarray(self.f.map(n)(Xm, Um))
+            F = np.asarray(self._f_nodes(X, U))
+            Fm = np.asarray(self._f_mids(Xm, Um))
             fk, fk1, x0 = F[:, :n], F[:, 1:], X[:, :n]
             sc = np.zeros((n, N_STATES, 4))
             sc[:, :, 0] = x0.T
