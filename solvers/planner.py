@@ -342,6 +342,22 @@ def _refine(breaks: FloatArray, times: list[float], window: float, split: int) -
     return np.concatenate(pieces)
 
 
+def _refine_dips(breaks: FloatArray, dips: list[tuple[float, float]]) -> FloatArray:
+    """Constraint points where the clearance check found a dip: 9 breaks evenly over every
+    window [a, b] widened by its width on both sides, so an event shorter than the mesh
+    spacing (a fast pass, a pulse) is seen by the next solve."""
+    t0, tf = float(breaks[0]), float(breaks[-1])
+    points = [breaks]
+    for a, b in dips:
+        w = max(b - a, 1e-9 * (tf - t0))
+        points.append(np.clip(np.linspace(a - w, b + w, 9), t0, tf))
+    merged = np.unique(np.concatenate(points))
+    keep = np.concatenate([[True], np.diff(merged) > 1e-9 * (tf - t0)])
+    out = merged[keep]
+    out[-1] = tf
+    return out
+
+
 def _refine_where(old: FloatArray, breaks: FloatArray, local_errors: FloatArray) -> FloatArray:
     """Halve the intervals of ``old`` whose local error is within 10x of the largest; merge
     the new points into ``breaks`` (which may already be refined elsewhere)."""
@@ -727,6 +743,7 @@ def _verify_and_refine(
         if violated and not small:
             spacing = float(np.max(np.diff(new_breaks)))
             new_breaks = _refine(new_breaks, [r.at_time for r in violated], 2 * spacing, 4)
+            new_breaks = _refine_dips(new_breaks, [w for r in violated for w in r.dips])
         if drift:
             local = resimulate(
                 problem,

@@ -1,0 +1,259 @@
+"""A rigorous lower bound of the distance between a planned path and a moving obstacle.
+
+The distance d(t) = |p(t) - o(t)| between the plan's own interpolant p (a polynomial on every
+mesh interval) and an obstacle's centre o (its motion law) is bounded below on [0, T] by a
+branch and bound over time:
+
+* Every box [t_lo, t_hi] lies in one mesh interval. p is enclosed by interval Horner evaluation
+  of its polynomial in s = (t - t_k) / h_k, and o by the law's interval enclosure
+  (:mod:`solvers.enclosure`), all with outward rounding.
+* Two lower bounds of f = d^2 are taken and the larger kept: the natural one,
+  mig(px - ox)^2 + mig(py - oy)^2, and the mean-value form f(c) + f'([t]) ([t] - c) about the
+  box's midpoint c (quadratically tight on small boxes; skipped where the law may jump or its
+  derivative is unbounded).
+* The midpoint's distance is a value d actually takes; the smallest is ``min_distance``. A box
+  whose bound is within a small gap of it (or above it) is settled; the others are split in
+  four, until every box is settled or the work budget is spent.
+
+``lower_bound`` is the smallest bound of all final boxes, so d(t) >= lower_bound for every t in
+[0, T] whatever the budget; ``satisfied`` means lower_bound >= a (1 - CLEARANCE_RTOL): proven.
+When the budget ran out first (``proven`` false), the bound is valid but may be loose, and the
+report says so instead of certifying.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.enclosure import _add, _div, _mul, _sq, _sub, enclose
+from solvers.interpolant import PiecewisePolynomial
+from solvers.problem import Obstacle
+
+FloatArray = NDArray[np.float64]
+_Pair = tuple[FloatArray, FloatArray]
+
+#: relative tolerance of the clearance test: satisfied means d >= a (1 - CLEARANCE_RTOL).
+CLEARANCE_RTOL = 1e-6
+#: settle a box once its bound is within this fraction of the clearance of the smallest
+#: distance found (or within 1 % of the distance between that and the threshold, if larger).
+GAP_RTOL = 1e-7
+#: most live boxes in one round, and distance evaluations in all, of one check.
+MAX_BOXES = 400_000
+MAX_EVALUATIONS = 8_000_000
+#: default wall-time budget of one check (s).
+DEFAULT_TIME = 5.0
+_SPLIT = 4
+
+
+@dataclass(frozen=True)
+class ClearanceReport:
+    """Minimum distance to one obstacle over continuous time.
+
+    Attributes
+    ----------
+    name, required : the obstacle and its clearance a (m).
+    min_distance : the smallest distance found (m), a value d(t) takes at ``at_time``.
+    at_time : when (s).
+    lower_bound : d(t) >= lower_bound for every t in [0, T] (m), rounding included.
+    satisfied : lower_bound >= a (1 - CLEARANCE_RTOL): the clearance is proven.
+    samples : boxes evaluated.
+    proven : the branch and bound finished within its budget (lower_bound is then within a
+        small gap of min_distance); when false the bound is valid but may be loose.
+    dips : merged time windows (s) of the final boxes whose bound is below the threshold:
+        where the clearance is violated or could not be proven (empty when satisfied).
+    """
+
+    name: str
+    required: float
+    min_distance: float
+    at_time: float
+    lower_bound: float
+    satisfied: bool
+    samples: int
+    proven: bool = True
+    dips: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def shortfall(self) -> float:
+        """How far the distance reached falls short of the clearance (m, > 0 when it does)."""
+        return self.required - self.min_distance
+
+
+@dataclass
+class _Boxes:
+    lo: FloatArray
+    hi: FloatArray
+    piece: NDArray[np.intp]
+
+    def split(self, parts: int) -> _Boxes:
+        frac = np.arange(parts + 1) / parts
+        edges = self.lo[:, None] + (self.hi - self.lo)[:, None] * frac[None, :]
+        edges[:, -1] = self.hi
+        return _Boxes(edges[:, :-1].ravel(), edges[:, 1:].ravel(), np.repeat(self.piece, parts))
+
+
+def _horner(coeffs: FloatArray, s: _Pair) -> _Pair:
+    """Interval Horner: coeffs shape (m, deg + 1), lowest power first; s bounds shape (m,)."""
+    lo = coeffs[:, -1].copy()
+    hi = lo.copy()
+    for j in range(coeffs.shape[1] - 2, -1, -1):
+        lo, hi, _, _ = _mul(lo, hi, *s)
+        lo, hi, _, _ = _add(lo, hi, coeffs[:, j], coeffs[:, j])
+    return lo, hi
+
+
+def _path_bounds(
+    path: PiecewisePolynomial, boxes: _Boxes, derivative: bool
+) -> tuple[list[_Pair], list[_Pair]]:
+    """Bounds of each position component over the boxes, and of its time derivative."""
+    k = boxes.piece
+    t0 = path.breaks[k]
+    h = path.breaks[k + 1] - t0
+    s_lo, _, _, _ = _div(*_sub(boxes.lo, boxes.lo, t0, t0)[:2], h, h)
+    _, s_hi, _, _ = _div(*_sub(boxes.hi, boxes.hi, t0, t0)[:2], h, h)
+    s = (s_lo, s_hi)
+    values, slopes = [], []
+    deg = path.degree
+    powers = np.arange(1, deg + 1, dtype=float)
+    for i in range(path.dim):
+        c = path.coeffs[k, i, :]
+        values.append(_horner(c, s))
+        if derivative and deg >= 1:
+            dc = c[:, 1:] * powers  # j c_j: exact for j = 1, 2; bounded below otherwise
+            lo_c = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
+            hi_c = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
+            lo1, hi1 = _horner(lo_c, s)
+            lo2, hi2 = _horner(hi_c, s)
+            lo_d, hi_d, _, _ = _div(np.minimum(lo1, lo2), np.maximum(hi1, hi2), h, h)
+            slopes.append((lo_d, hi_d))
+    return values, slopes
+
+
+def _distance_bounds(
+    path: PiecewisePolynomial, ob: Obstacle, boxes: _Boxes
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint."""
+    mid = 0.5 * (boxes.lo + boxes.hi)
+    # the box's bounds with slopes, and the midpoint's (a degenerate box)
+    (px, py), (dpx, dpy) = _path_bounds(path, boxes, derivative=True)
+    ex = enclose(ob.x, boxes.lo, boxes.hi, derivative=True)
+    ey = enclose(ob.y, boxes.lo, boxes.hi, derivative=True)
+    point = _Boxes(mid, mid, boxes.piece)
+    (cx, cy), _ = _path_bounds(path, point, derivative=False)
+    ecx = enclose(ob.x, mid, mid)
+    ecy = enclose(ob.y, mid, mid)
+    gx = _sub(*px, ex.lo, ex.hi)[:2]
+    gy = _sub(*py, ey.lo, ey.hi)[:2]
+    natural = _add(*_sq(*gx)[:2], *_sq(*gy)[:2])[0]
+    # mean-value form about the midpoint: f(c) + f'([t]) * ([t] - c), f' = 2 (g . g')
+    gcx = _sub(*cx, ecx.lo, ecx.hi)[:2]
+    gcy = _sub(*cy, ecy.lo, ecy.hi)[:2]
+    fc = _add(*_sq(*gcx)[:2], *_sq(*gcy)[:2])[:2]
+    assert ex.dlo is not None and ex.dhi is not None and ey.dlo is not None and ey.dhi is not None
+    dgx = _sub(*dpx, ex.dlo, ex.dhi)[:2]
+    dgy = _sub(*dpy, ey.dlo, ey.dhi)[:2]
+    slope = _add(*_mul(*gx, *dgx)[:2], *_mul(*gy, *dgy)[:2])[:2]
+    offset = (_sub(boxes.lo, boxes.lo, mid, mid)[0], _sub(boxes.hi, boxes.hi, mid, mid)[1])
+    change = _mul(*slope, *offset)[:2]
+    centred = _add(fc[0], fc[1], 2.0 * change[0], 2.0 * change[1])[0]
+    smooth = ~(ex.jump | ey.jump | ex.undefined | ey.undefined)
+    smooth &= np.isfinite(centred)
+    f_lo = np.where(smooth, np.maximum(natural, centred), natural)
+    f_lo = np.where(np.isnan(f_lo), -np.inf, f_lo)
+    d_lo = np.where(f_lo > 0, np.nextafter(np.sqrt(np.maximum(f_lo, 0.0)), -np.inf), 0.0)
+    d_lo = np.maximum(d_lo, 0.0)
+    p_mid = path(mid)
+    o_mid = ob.position(mid)
+    d_mid = np.hypot(p_mid[0] - o_mid[0], p_mid[1] - o_mid[1])
+    return d_lo, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
+
+
+def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
+    """The union of the intervals [lo_i, hi_i] as sorted, disjoint windows."""
+    if lo.size == 0:
+        return ()
+    order = np.argsort(lo)
+    out: list[list[float]] = []
+    for a, b in zip(lo[order], hi[order], strict=True):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], float(b))
+        else:
+            out.append([float(a), float(b)])
+    return tuple((a, b) for a, b in out)
+
+
+def check_clearance(
+    states: PiecewisePolynomial, ob: Obstacle, time_limit: float = DEFAULT_TIME
+) -> ClearanceReport:
+    """Rigorous continuous-time minimum distance between the planned path and one obstacle.
+
+    Parameters
+    ----------
+    states : the plan's state interpolant (rows 0 and 1 are x and y, m).
+    ob : the obstacle.
+    time_limit : wall-time budget (s); past it the bound found so far is reported (valid, but
+        ``proven`` false).
+    """
+    a = ob.clearance
+    threshold = a * (1 - CLEARANCE_RTOL)
+    path = states.component(slice(0, 2))
+    nan = math.nan
+    if not np.all(np.isfinite(path.coeffs)):
+        return ClearanceReport(ob.name, a, nan, nan, nan, False, 0, False)
+    deadline = time.perf_counter() + time_limit
+    n = path.breaks.size - 1
+    boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
+    best, best_t = math.inf, nan
+    settled_lo: list[FloatArray] = []
+    settled_hi: list[FloatArray] = []
+    settled_lb: list[FloatArray] = []
+    evaluations = 0
+    proven = True
+    while True:
+        lb, d_mid, mid = _distance_bounds(path, ob, boxes)
+        evaluations += lb.size
+        i = int(np.argmin(d_mid))
+        if d_mid[i] < best:
+            best, best_t = float(d_mid[i]), float(mid[i])
+        gap = max(GAP_RTOL * a, 0.01 * abs(best - threshold))
+        tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
+        done = (lb >= best - gap) | tiny
+        settled_lo.append(boxes.lo[done])
+        settled_hi.append(boxes.hi[done])
+        settled_lb.append(lb[done])
+        live = ~done
+        if not np.any(live):
+            break
+        over = (
+            np.count_nonzero(live) * _SPLIT > MAX_BOXES
+            or evaluations > MAX_EVALUATIONS
+            or time.perf_counter() > deadline
+        )
+        if over:
+            proven = False
+            settled_lo.append(boxes.lo[live])
+            settled_hi.append(boxes.hi[live])
+            settled_lb.append(lb[live])
+            break
+        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(_SPLIT)
+    all_lb = np.concatenate(settled_lb)
+    lower = float(min(np.min(all_lb), best))
+    low = all_lb < threshold
+    dips = _merge(np.concatenate(settled_lo)[low], np.concatenate(settled_hi)[low])
+    satisfied = bool(lower >= threshold)
+    return ClearanceReport(
+        name=ob.name,
+        required=a,
+        min_distance=best,
+        at_time=best_t,
+        lower_bound=max(0.0, lower),
+        satisfied=satisfied,
+        samples=evaluations,
+        proven=proven or satisfied,
+        dips=() if satisfied else dips,
+    )
