@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
 
 from solvers.enclosure import _add, _div, _mul, _sq, _sub, enclose
 from solvers.interpolant import PiecewisePolynomial
@@ -173,6 +174,25 @@ def _distance_bounds(
     return d_lo, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
 
 
+def _polish(
+    path: PiecewisePolynomial, ob: Obstacle, best: float, at: float, width: float
+) -> tuple[float, float]:
+    """The smallest distance found, refined by a bounded scalar minimisation about it."""
+    lo, hi = max(path.t0, at - width), min(path.tf, at + width)
+    if not hi > lo:
+        return best, at
+
+    def distance(t: float) -> float:
+        tt = np.array([t])
+        p, o = path(tt), ob.position(tt)
+        return float(np.hypot(p[0, 0] - o[0, 0], p[1, 0] - o[1, 0]))
+
+    res = minimize_scalar(distance, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
+    if math.isfinite(float(res.fun)) and float(res.fun) < best:
+        return float(res.fun), float(res.x)
+    return best, at
+
+
 def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
     """The union of the intervals [lo_i, hi_i] as sorted, disjoint windows."""
     if lo.size == 0:
@@ -208,7 +228,7 @@ def check_clearance(
     deadline = time.perf_counter() + time_limit
     n = path.breaks.size - 1
     boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
-    best, best_t = math.inf, nan
+    best, best_t, best_width = math.inf, nan, 0.0
     settled_lo: list[FloatArray] = []
     settled_hi: list[FloatArray] = []
     settled_lb: list[FloatArray] = []
@@ -220,6 +240,7 @@ def check_clearance(
         i = int(np.argmin(d_mid))
         if d_mid[i] < best:
             best, best_t = float(d_mid[i]), float(mid[i])
+            best_width = float(boxes.hi[i] - boxes.lo[i])
         gap = max(GAP_RTOL * a, 0.01 * abs(best - threshold))
         tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
         done = (lb >= best - gap) | tiny
@@ -241,6 +262,8 @@ def check_clearance(
             settled_lb.append(lb[live])
             break
         boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(_SPLIT)
+    if math.isfinite(best):
+        best, best_t = _polish(path, ob, best, best_t, best_width)
     all_lb = np.concatenate(settled_lb)
     lower = float(min(np.min(all_lb), best))
     low = all_lb < threshold

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.motion import MotionLaw, MotionLawError, check_finite
+from solvers.law_check import check_law
+from solvers.motion import MotionLaw, MotionLawError
 from solvers.vehicle import NEROV, STATE_NAMES, VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -91,8 +92,9 @@ def check_problem(problem: Problem) -> None:
     Raises
     ------
     ProblemError
-        horizon not finite and > 0; non-finite boundary states; a motion law that is not finite
-        on [0, T]; a start or goal inside an obstacle's keep-out at t = 0 or t = T.
+        horizon not finite and > 0; non-finite boundary states; a motion law that is not
+        proven finite, bounded and continuous on [0, T] (:func:`solvers.law_check.check_law`);
+        a start or goal inside an obstacle's keep-out at t = 0 or t = T.
     """
     T = problem.horizon
     if not (math.isfinite(T) and T > 0):
@@ -117,7 +119,7 @@ def check_problem(problem: Problem) -> None:
             )
         for axis, law in (("x", ob.x), ("y", ob.y)):
             try:
-                check_finite(law, T)
+                check_law(law, T)
             except MotionLawError as exc:
                 raise ProblemError(("obstacles", i, axis), str(exc)) from exc
         for key, state, t in (("start", problem.start, 0.0), ("goal", problem.goal, T)):
