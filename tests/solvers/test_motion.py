@@ -20,7 +20,6 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from solvers import motion
 from solvers.motion import (
     MAX_CONSTANT,
     MAX_DEPTH,
@@ -31,6 +30,7 @@ from solvers.motion import (
     MotionLawError,
     check_finite,
     compile_law,
+    numeric,
     t_symbol,
 )
 
@@ -650,7 +650,7 @@ def test_check_finite_rejects_bad_arguments(horizon: float, samples: int) -> Non
 
 
 def test_unsupported_opcode_falls_back_to_casadi(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delitem(motion._NP_UNARY, ca.OP_SIN)
+    monkeypatch.delitem(numeric._NP_UNARY, ca.OP_SIN)
     law = compile_law("3*sin(2*t) + t")
     assert law._program(0) is None
     times = np.linspace(0.0, 2.0, 3001)
