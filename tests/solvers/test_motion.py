@@ -665,3 +665,52 @@ def test_signed_zero_at_a_branch_cut_matches_casadi(source: str) -> None:
     law = compile_law(source)
     scalar = float(law.function()(0.0)[0])
     np.testing.assert_array_equal(law.evaluate(np.zeros(64)), np.full(64, scalar))
+
+
+_PY_OPS: dict[int, Callable[..., float]] = {
+    ca.OP_ADD: lambda a, b: a + b,
+    ca.OP_SUB: lambda a, b: a - b,
+    ca.OP_MUL: lambda a, b: a * b,
+    ca.OP_DIV: lambda a, b: a / b,
+    ca.OP_NEG: lambda a: -a,
+    ca.OP_SQ: lambda a: a * a,
+    ca.OP_TWICE: lambda a: 2 * a,
+    ca.OP_SIN: math.sin,
+    ca.OP_COS: math.cos,
+    ca.OP_EXP: math.exp,
+    ca.OP_CONSTPOW: math.pow,
+}
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_instructions_walk_the_scalar_function_of_a_law(order: int) -> None:
+    """A plain-Python walk of :func:`numeric.instructions` reproduces the law's values."""
+    law = compile_law("3*sin(2*t) + exp(-t)*t**3 - cos(t)/4")
+    walked = numeric.instructions(law.scalar_function(order))
+    assert walked is not None
+    size, steps = walked
+    assert sum(step.op == ca.OP_OUTPUT for step in steps) == 1
+    for t in (0.0, 0.3, 1.7, 4.0):
+        w = [math.nan] * size
+        value = math.nan
+        for op, out, ins, constant in steps:
+            assert all(0 <= i < size for i in ins)
+            if op == ca.OP_INPUT:
+                w[out] = t
+            elif op == ca.OP_CONST:
+                w[out] = constant
+            elif op == ca.OP_OUTPUT:
+                value = w[ins[0]]
+            else:
+                w[out] = _PY_OPS[op](*(w[i] for i in ins))
+        expected = float(law.evaluate(np.array([t]), order)[0])
+        assert value == pytest.approx(expected, rel=1e-14, abs=1e-14)
+
+
+def test_scalar_function_checks_its_order() -> None:
+    law = compile_law("t**2")
+    assert law.scalar_function(1) is law._scalar_function(1)
+    assert float(law.scalar_function(1)(3.0)) == 6.0
+    for bad in (3, -1, True):
+        with pytest.raises(ValueError, match="order must be 0, 1 or 2"):
+            law.scalar_function(bad)
