@@ -6,7 +6,7 @@ branch and bound over time:
 
 * Every box [t_lo, t_hi] lies in one mesh interval. p is enclosed by interval Horner evaluation
   of its polynomial in s = (t - t_k) / h_k, and o by the law's interval enclosure
-  (:mod:`solvers.enclosure`), all with outward rounding.
+  (:mod:`solvers.motion.enclosure`), all with outward rounding.
 * Two lower bounds of f = d^2 are taken and the larger kept: the natural one,
   mig(px - ox)^2 + mig(py - oy)^2, and the mean-value form f(c) + f'([t]) ([t] - c) about the
   box's midpoint c (quadratically tight on small boxes; skipped where the law may jump or its
@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
-from solvers.enclosure import _add, _div, _mul, _sq, _sub, enclose
 from solvers.interpolant import PiecewisePolynomial
+from solvers.motion.enclosure import _add, _div, _mul, _sq, _sub, enclose
 from solvers.problem import Obstacle
 
 FloatArray = NDArray[np.float64]

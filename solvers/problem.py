@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.law_check import check_law
-from solvers.motion import MotionLaw, MotionLawError
+from solvers.motion import MotionLaw, MotionLawError, check_law
 from solvers.vehicle import NEROV, STATE_NAMES, VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -93,7 +92,7 @@ def check_problem(problem: Problem) -> None:
     ------
     ProblemError
         horizon not finite and > 0; non-finite boundary states; a motion law that is not
-        proven finite, bounded and continuous on [0, T] (:func:`solvers.law_check.check_law`);
+        proven finite, bounded and continuous on [0, T] (:func:`solvers.motion.check_law`);
         a start or goal inside an obstacle's keep-out at t = 0 or t = T.
     """
     T = problem.horizon

@@ -12,7 +12,9 @@ The package, one thing per module (no module imports this one):
 * :mod:`.law` -- :class:`MotionLaw`: derivatives, CasADi functions, evaluation, pickling;
 * :mod:`.numeric` -- the numpy evaluator of a law's CasADi instruction list, and the walk of
   that list (:func:`.numeric.instructions`) other evaluators share;
-* :mod:`.finite` -- :func:`check_finite`, the sampled finiteness check over a horizon;
+* :mod:`.enclosure` -- rigorous interval bounds of a law (and its slope) over boxes of time;
+* :mod:`.checks` -- :func:`check_law`, the one rule for laws: proven finite, bounded and
+  continuous on the whole horizon;
 * :mod:`.errors` and :mod:`.symbol` -- :class:`MotionLawError` and the shared symbol ``t``.
 """
 
@@ -26,8 +28,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from solvers.motion.checks import check_law
 from solvers.motion.errors import MotionLawError, excerpt
-from solvers.motion.finite import check_finite
 from solvers.motion.grammar import (
     MAX_CONSTANT,
     MAX_DEPTH,
@@ -108,7 +110,7 @@ __all__: Sequence[str] = (
     "T_SYMBOL",
     "MotionLaw",
     "MotionLawError",
-    "check_finite",
+    "check_law",
     "compile_law",
     "t_symbol",
 )

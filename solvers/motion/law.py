@@ -152,7 +152,7 @@ class MotionLaw:
         ndarray of float64, shape (n,)
             Values at ``times`` (same shape as ``times``). Non-finite results (e.g. a log of a
             negative number) are returned as NaN/inf, not raised; see
-            :func:`solvers.motion.check_finite`.
+            :func:`solvers.motion.check_law`.
         """
         _check_order(order)
         t = np.asarray(times, dtype=np.float64)

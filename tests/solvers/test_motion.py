@@ -28,7 +28,7 @@ from solvers.motion import (
     MAX_SOURCE_LENGTH,
     MotionLaw,
     MotionLawError,
-    check_finite,
+    check_law,
     compile_law,
     numeric,
     t_symbol,
@@ -611,42 +611,56 @@ def test_long_law_compiles_quickly() -> None:
     )
 
 
-# ----------------------------------------------------------------------------- check_finite
+# ----------------------------------------------------------------------------- check_law
 
 
-def test_check_finite_log_of_negative_names_the_time() -> None:
-    with pytest.raises(MotionLawError, match=r"not finite at t = 0 s \(log of a negative"):
-        check_finite(compile_law("log(t - 5)"), 10.0)
+def test_check_law_log_of_negative_names_the_time() -> None:
+    with pytest.raises(MotionLawError, match=r"'log\(t - 5\)' is not finite at t = 0\.\d* s"):
+        check_law(compile_law("log(t - 5)"), 10.0)
 
 
-def test_check_finite_sqrt_has_infinite_velocity_at_zero() -> None:
-    with pytest.raises(MotionLawError, match=r"first derivative .* at t = 0 s") as info:
-        check_finite(compile_law("sqrt(t)"), 10.0)
+def test_check_law_sqrt_has_unbounded_velocity_at_zero() -> None:
+    with pytest.raises(MotionLawError, match=r"unbounded velocity near t = [0-9.e-]+ s") as info:
+        check_law(compile_law("sqrt(t)"), 10.0)
     assert "sqrt" in info.value.message
-    check_finite(compile_law("sqrt(t + 1)"), 10.0)
+    check_law(compile_law("sqrt(t + 1)"), 10.0)
 
 
-def test_check_finite_accepts_exp_and_rejects_overflow() -> None:
-    check_finite(compile_law("exp(t)"), 10.0)
-    with pytest.raises(MotionLawError, match="overflow") as info:
-        check_finite(compile_law("exp(100*t)"), 10.0)
-    assert "t = 7.1 s" in info.value.message
+@pytest.mark.parametrize("where", ["5", "5.123457", "2.000000001", "7.77"])
+def test_check_law_judges_a_singular_point_wherever_it_falls(where: str) -> None:
+    # the same law with its cusp at a sample time or between samples: the same verdict
+    with pytest.raises(MotionLawError, match="unbounded velocity near t = ") as info:
+        check_law(compile_law(f"sqrt(abs(t - {where}))"), 10.0)
+    t = float(info.value.message.split("near t = ")[1].split(" s")[0])
+    assert t == pytest.approx(float(where), abs=1e-5)
 
 
-def test_check_finite_other_cases() -> None:
-    with pytest.raises(MotionLawError, match="division by zero"):
-        check_finite(compile_law("1/(t - 2)"), 10.0)
-    with pytest.raises(MotionLawError, match="second derivative"):
-        check_finite(compile_law("t**1.5"), 1.0)
-    for law in ("2.1*t", "8 + 2*cos(60*t)", "7 - 2*t**2", "6", "abs(t - 1)", "min(t, 3)"):
-        check_finite(compile_law(law), 10.0)
-    check_finite(compile_law(6), 0.0)
+def test_check_law_rejects_magnitudes_that_would_overflow() -> None:
+    check_law(compile_law("exp(t)"), 10.0)
+    with pytest.raises(MotionLawError, match=r"exp\(100\*t - 500\)' (reaches|moves at)") as info:
+        check_law(compile_law("5 + exp(100*t - 500)"), 10.0)
+    assert "t = 5.1" in info.value.message
+    with pytest.raises(MotionLawError, match=r"reaches 1\.\d+e\+06 m at t = 1\.\d+ s"):
+        check_law(compile_law("exp(14*t)"), 10.0)
 
 
-@pytest.mark.parametrize(("horizon", "samples"), [(-1.0, 10), (math.inf, 10), (1.0, 1)])
-def test_check_finite_rejects_bad_arguments(horizon: float, samples: int) -> None:
+def test_check_law_other_cases() -> None:
+    with pytest.raises(MotionLawError, match=r"1/\(t - 2\)"):
+        check_law(compile_law("1/(t - 2)"), 10.0)
+    with pytest.raises(MotionLawError, match=r"may jump near t = 3\.14159"):
+        check_law(compile_law("atan2(sin(t), cos(t))"), 10.0)
+    accepted = (
+        "2.1*t", "8 + 2*cos(60*t)", "7 - 2*t**2", "6", "abs(t - 1)", "min(t, 3)", "t**1.5",
+        "5 + cos(100000*t)", "atan2(1, t - 5)", "1 + 8*min(max((t - 5)*1e6, 0), 1)",
+    )  # fmt: skip
+    for law in accepted:
+        check_law(compile_law(law), 10.0)
+
+
+@pytest.mark.parametrize("horizon", [-1.0, math.inf, 0.0])
+def test_check_law_rejects_bad_horizons(horizon: float) -> None:
     with pytest.raises(ValueError):
-        check_finite(compile_law("t"), horizon, samples)
+        check_law(compile_law("t"), horizon)
 
 
 def test_unsupported_opcode_falls_back_to_casadi(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -41,7 +41,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solvers.motion import MotionLaw
+from solvers.motion.law import MotionLaw
+from solvers.motion.numeric import instructions
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -447,30 +448,25 @@ class _Program:
 
 def _program(f: ca.Function) -> _Program:
     """The instruction list of a scalar SX function t -> y, for the interval evaluator."""
+    walked = instructions(f)
+    if walked is None:
+        raise UnsupportedLaw("the law's instruction list cannot be walked")
+    size, found = walked
     steps: list[_Step] = []
-    for k in range(f.n_instructions()):
-        op = int(f.instruction_id(k))
-        ins = [int(i) for i in f.instruction_input(k)]
-        outs = [int(i) for i in f.instruction_output(k)]
-        if op == ca.OP_INPUT:
-            steps.append((op, outs[0], 0, 0, 0.0))
-        elif op == ca.OP_OUTPUT:
-            steps.append((op, 0, ins[0], 0, 0.0))
-        elif op == ca.OP_CONST:
-            steps.append((op, outs[0], 0, 0, float(f.instruction_constant(k))))
-        elif op == ca.OP_ASSIGN or op in _UNARY:
-            steps.append((op, outs[0], ins[0], 0, 0.0))
-        elif op in _BINARY:
-            steps.append((op, outs[0], ins[0], ins[1], 0.0))
-        else:
+    for ins in found:
+        op = ins.op
+        first = ins.inputs[0] if ins.inputs else 0
+        second = ins.inputs[1] if len(ins.inputs) > 1 else first
+        if op not in (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_ASSIGN, *_UNARY, *_BINARY):
             raise UnsupportedLaw(f"no interval extension of CasADi operation {op}")
-    return _Program(max(1, int(f.sz_w())), tuple(steps))
+        steps.append((op, ins.output, first, second, ins.constant))
+    return _Program(max(1, size), tuple(steps))
 
 
 def _law_program(law: MotionLaw) -> _Program:
     cache = law._cache
     if "enclosure" not in cache:
-        cache["enclosure"] = _program(law._scalar_function(0))
+        cache["enclosure"] = _program(law.scalar_function(0))
     program: _Program = cache["enclosure"]
     return program
 

@@ -1,7 +1,8 @@
 """One rule for motion laws: a law is plannable when it is proven well behaved on [0, T].
 
 :func:`check_law` judges the function over the whole horizon with the interval machinery of
-:mod:`solvers.enclosure`, not at sample times, so a singular point is found wherever it falls:
+:mod:`solvers.motion.enclosure`, not at sample times, so a singular point is found wherever
+it falls:
 
 * the position is defined and finite, with |p(t)| <= ``MAX_POSITION`` (m): larger values
   would overflow, or ruin the scaling of, the squared distances in the NLP;
@@ -23,8 +24,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.enclosure import enclose
-from solvers.motion import MotionLaw, MotionLawError
+from solvers.motion.enclosure import enclose
+from solvers.motion.errors import MotionLawError, excerpt
+from solvers.motion.law import MotionLaw
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -38,10 +40,6 @@ MIN_WIDTH = 1e-12
 _INITIAL_BOXES = 64
 _SPLIT = 4
 _MAX_LIVE = 50_000
-
-
-def _excerpt(text: str, limit: int = 60) -> str:
-    return repr(text if len(text) <= limit else text[: limit - 3] + "...")
 
 
 def _hint(source: str, velocity: bool) -> str:
@@ -151,13 +149,13 @@ def check_law(law: MotionLaw, horizon: float) -> None:
                     law, float(0.5 * (lo[i] + hi[i])), bool(jump[i]), size[i], speed[i]
                 )
             if verdict is not None:
-                raise MotionLawError(f"motion law {_excerpt(law.source)} {verdict}")
+                raise MotionLawError(f"motion law {excerpt(law.source)} {verdict}")
             break  # only the earliest; the others are split below
         bad = ~good
         if np.count_nonzero(bad) * _SPLIT > _MAX_LIVE:
             t = float(lo[bad].min())
             raise MotionLawError(
-                f"motion law {_excerpt(law.source)} cannot be proven finite and continuous on "
+                f"motion law {excerpt(law.source)} cannot be proven finite and continuous on "
                 f"[0, {horizon:g}] s (too irregular to bound from t = {t:.6g} s on)"
             )
         frac = np.arange(_SPLIT + 1) / _SPLIT
