@@ -43,11 +43,10 @@ CLEARANCE_RTOL = 1e-6
 #: settle a box once its bound is within this fraction of the clearance of the smallest
 #: distance found (or within 1 % of the distance between that and the threshold, if larger).
 GAP_RTOL = 1e-7
-#: most live boxes in one round, and distance evaluations in all, of one check.
+#: most live boxes in one round, and box evaluations in all, of one check: the work budget
+#: (deterministic: the same plan gets the same verdict on any machine, under any load).
 MAX_BOXES = 400_000
-MAX_EVALUATIONS = 8_000_000
-#: default wall-time budget of one check (s).
-DEFAULT_TIME = 5.0
+MAX_EVALUATIONS = 6_000_000
 _SPLIT = 4
 
 
@@ -83,6 +82,27 @@ class ClearanceReport:
     def shortfall(self) -> float:
         """How far the distance reached falls short of the clearance (m, > 0 when it does)."""
         return self.required - self.min_distance
+
+    def failure(self) -> str | None:
+        """What is wrong, in true figures (None when the clearance is proven)."""
+        if self.satisfied:
+            return None
+        if not math.isfinite(self.min_distance):
+            return f"obstacle {self.name!r}: the path is not finite, no distance can be bounded"
+        if self.min_distance < self.required * (1 - CLEARANCE_RTOL):
+            return (
+                f"obstacle {self.name!r}: the distance reaches {self.min_distance:.6g} m at "
+                f"t = {self.at_time:.6g} s, {self.shortfall:.3g} m short of the clearance "
+                f"{self.required:g} m"
+            )
+        where = ", ".join(f"{a:.6g}-{b:.6g} s" for a, b in self.dips[:3])
+        budget = "" if self.proven else " within the verification budget"
+        return (
+            f"obstacle {self.name!r}: the clearance {self.required:g} m could not be "
+            f"proven{budget}: the distance found is {self.min_distance:.6g} m (t = "
+            f"{self.at_time:.6g} s) but the proven lower bound is {self.lower_bound:.6g} m"
+            + (f" (unresolved near {where})" if where else "")
+        )
 
 
 @dataclass
@@ -208,7 +228,7 @@ def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
 
 
 def check_clearance(
-    states: PiecewisePolynomial, ob: Obstacle, time_limit: float = DEFAULT_TIME
+    states: PiecewisePolynomial, ob: Obstacle, time_limit: float = math.inf
 ) -> ClearanceReport:
     """Rigorous continuous-time minimum distance between the planned path and one obstacle.
 
@@ -216,8 +236,8 @@ def check_clearance(
     ----------
     states : the plan's state interpolant (rows 0 and 1 are x and y, m).
     ob : the obstacle.
-    time_limit : wall-time budget (s); past it the bound found so far is reported (valid, but
-        ``proven`` false).
+    time_limit : wall-time budget (s), besides the work budget; past either, the bound found
+        so far is reported (valid, but ``proven`` false).
     """
     a = ob.clearance
     threshold = a * (1 - CLEARANCE_RTOL)

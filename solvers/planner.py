@@ -26,7 +26,13 @@ from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, s
 from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
 from solvers.energy import Energy, energy
 from solvers.problem import Problem
-from solvers.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
+from solvers.verify import (
+    CLEARANCE_RTOL,
+    ClearanceReport,
+    ResimulationReport,
+    check_clearance,
+    resimulate,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -342,13 +348,18 @@ def _refine(breaks: FloatArray, times: list[float], window: float, split: int) -
     return np.concatenate(pieces)
 
 
+#: At most this many dip windows get new constraint points in one refinement.
+MAX_DIP_WINDOWS = 8
+
+
 def _refine_dips(breaks: FloatArray, dips: list[tuple[float, float]]) -> FloatArray:
     """Constraint points where the clearance check found a dip: 9 breaks evenly over every
     window [a, b] widened by its width on both sides, so an event shorter than the mesh
     spacing (a fast pass, a pulse) is seen by the next solve."""
     t0, tf = float(breaks[0]), float(breaks[-1])
     points = [breaks]
-    for a, b in dips:
+    widest = sorted(dips, key=lambda d: d[1] - d[0], reverse=True)[:MAX_DIP_WINDOWS]
+    for a, b in widest:
         w = max(b - a, 1e-9 * (tf - t0))
         points.append(np.clip(np.linspace(a - w, b + w, 9), t0, tf))
     merged = np.unique(np.concatenate(points))
@@ -710,19 +721,19 @@ def _verify_and_refine(
         reports, resim = _verify(problem, current.trajectory, current.breaks, options.samples)
         verify_time += time.perf_counter() - t_verify
         violated = [r for r in reports if not r.satisfied]
+        # a clear path whose clearance could not be proven gains nothing from a finer mesh
+        unprovable = [r for r in violated if r.shortfall <= CLEARANCE_RTOL * r.required]
         drift = not (resim.max_position_gap <= options.dynamics_tolerance)
         history.append(
             {
                 "intervals": int(current.breaks.size - 1),
                 "objective": current.outcome.objective,
-                "worst_shortfall": max(
-                    (r.required - r.min_distance for r in violated), default=0.0
-                ),
+                "worst_shortfall": max((max(r.shortfall, 0.0) for r in violated), default=0.0),
                 "dynamics_max_position_gap": resim.max_position_gap,
             }
         )
         verified = not (violated or drift)
-        if verified or refinements >= options.max_refinements or remaining() <= 0:
+        if verified or unprovable or refinements >= options.max_refinements or remaining() <= 0:
             break
         refinements += 1
         # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the
@@ -859,14 +870,7 @@ def assess(
     limit_excess = _limit_excess(problem, traj, breaks)
     problems: list[str] = []
     if status == "optimal":
-        for r in reports:
-            if not r.satisfied:
-                problems.append(
-                    f"obstacle {r.name!r}: distance {r.min_distance:.6g} m "
-                    f"at t = {r.at_time:.4g} s "
-                    f"is short of the clearance {r.required:g} m by "
-                    f"{r.required - r.min_distance:.3g} m"
-                )
+        problems.extend(f for f in (r.failure() for r in reports) if f is not None)
         if not (resim.max_position_gap <= options.dynamics_tolerance):
             problems.append(
                 f"re-simulated controls drift {resim.max_position_gap:.3g} m from the plan "
