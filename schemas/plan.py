@@ -104,12 +104,15 @@ class Options(_Strict):
     dynamics_tolerance: Positive = Field(
         default=0.01, description="largest re-simulated position gap (m) of an optimal plan"
     )
-    reuse_solutions: bool = Field(
+    reuse_solutions: bool | Literal["scenario"] = Field(
         default=True,
-        description="collocation: start first from the worker's earlier solutions of the same "
-        "NLP structure and scenario (horizon, limits, obstacles; start and goal may differ), "
-        "one per homotopy class, as warm primal-dual starts; the usual guesses follow for the "
-        "sides of the obstacles those do not cover",
+        description="collocation: true: a request this worker planned before (same problem "
+        "and options) is confirmed from the verified plan it ended with instead of searched "
+        "again; the plan never depends on the worker's history. \"scenario\": also start "
+        "from the worker's earlier solutions of the same scenario (horizon, limits, "
+        "obstacles; start and goal may differ), one per homotopy class, warm: faster "
+        "replanning, but the plan may depend on the worker's history "
+        "(solver.history_dependent). false: neither",
     )
     screening: bool = Field(
         default=True,

@@ -41,7 +41,7 @@ _Pair = tuple[FloatArray, FloatArray]
 #: relative tolerance of the clearance test: satisfied means d >= a (1 - CLEARANCE_RTOL).
 CLEARANCE_RTOL = 1e-6
 #: settle a box once its bound is within this fraction of the clearance of the smallest
-#: distance found (or within 1 % of the distance between that and the threshold, if larger).
+#: distance found (or within 1e-5 of the distance between that and the threshold, if larger).
 GAP_RTOL = 1e-7
 #: most live boxes in one round, and box evaluations in all, of one check: the work budget
 #: (deterministic: the same plan gets the same verdict on any machine, under any load).
@@ -261,7 +261,7 @@ def check_clearance(
         if d_mid[i] < best:
             best, best_t = float(d_mid[i]), float(mid[i])
             best_width = float(boxes.hi[i] - boxes.lo[i])
-        gap = max(GAP_RTOL * a, 0.01 * abs(best - threshold))
+        gap = max(GAP_RTOL * a, 1e-5 * abs(best - threshold))
         tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
         done = (lb >= best - gap) | tiny
         settled_lo.append(boxes.lo[done])

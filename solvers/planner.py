@@ -17,7 +17,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,9 +50,11 @@ class PlanOptions:
     max_starts : cap on the initial guesses tried.
     max_refinements : cap on verify -> refine -> re-solve rounds.
     dynamics_tolerance : largest re-simulated position gap (m) a plan may have to be optimal.
-    reuse_solutions : start first from this process's earlier solutions of the same NLP
-        structure (one per homotopy class, with their clearance margins), warm (primal-dual);
-        the usual guesses follow for the classes those do not cover.
+    reuse_solutions : True: an exact repeat of a problem this process planned before is
+        confirmed from its verified plan (see :func:`plan_collocation`); "scenario": also start
+        from this process's earlier solutions of the same NLP structure and scenario (one per
+        homotopy class, with their clearance margins), warm (primal-dual), before the usual
+        guesses (history-dependent); False: neither.
     screening : solve the guesses on a coarse mesh first (a fifth of ``nodes``, when
         ``nodes`` >= 50) and only the homotopy classes within SCREEN_MARGIN of the best coarse
         objective on the full mesh, from their coarse solutions.
@@ -65,7 +67,7 @@ class PlanOptions:
     max_starts: int = 8
     max_refinements: int = 4
     dynamics_tolerance: float = 1e-2
-    reuse_solutions: bool = False
+    reuse_solutions: bool | Literal["scenario"] = False
     screening: bool = True
 
 
@@ -397,8 +399,40 @@ def plan_collocation(
 ) -> PlanResult:
     """Plan by collocation with multi-start; verify; refine where verification fails.
 
+    With ``options.reuse_solutions`` true (the default), a problem this process has planned
+    before with the same options (an exact repeat) is confirmed from the verified plan it
+    ended with (a warm start on its final mesh, then verification), not searched again; any
+    other problem is searched from the guesses alone. So the plan chosen for a request never
+    depends on what the process solved before: a repeat only gets there faster. With
+    ``"scenario"`` the search also starts from remembered solutions of other start and goal
+    states of the same scenario (a replanning loop): faster, but the plan may then depend on
+    the process's history, and ``solver.history_dependent`` says so.
+
     ``progress``, when given, is called with a small dict (phase, starts done, IPOPT
     iterations so far) after every IPOPT run."""
+    if options.reuse_solutions is not True:
+        result = _search(problem, options, progress)
+        result.solver["history_dependent"] = options.reuse_solutions == "scenario"
+        return result
+    key = repeat_key(problem, options)
+    item = REPEATS.get(key)
+    if item is not None:
+        confirmed = _confirm(problem, options, item)
+        if confirmed is not None:
+            return confirmed
+    result = _search(problem, replace(options, reuse_solutions=False), progress)
+    result.solver["history_dependent"] = False
+    if result.status == "optimal" and result.nlp is not None and result.structure is not None:
+        margins = np.array(
+            [result.solver["clearance_margins"][ob.name] for ob in problem.obstacles], float
+        )
+        guess = str(result.solver.get("chosen_start", ""))
+        REPEATS.put(key, _Repeat(result.trajectory.states.breaks, result.nlp, margins, guess))
+    return result
+
+
+def _search(problem: Problem, options: PlanOptions, progress: Progress | None = None) -> PlanResult:
+    """The multi-start search of :func:`plan_collocation` (memory only in "scenario" mode)."""
     t_start = time.perf_counter()
     T = problem.horizon
 
@@ -430,7 +464,7 @@ def plan_collocation(
     # the class each converged start ended in, by (label, mesh intervals)
     classes: dict[tuple[str, int], tuple[int, ...]] = {}
     key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
-    reuse = options.reuse_solutions
+    reuse = options.reuse_solutions == "scenario"
     destinations: dict[tuple[MemoryKey, str], tuple[int, ...]] = {}
     scenario = scenario_key(problem)
 
@@ -943,3 +977,137 @@ def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> flo
     rel = np.abs(dense[bounded]) / hi[bounded, None] - 1.0
     worst = float(np.max(rel))
     return worst if worst > 1e-6 else 0.0
+
+
+# ---------------------------------------------------------------------------- exact repeats
+@dataclass(frozen=True)
+class _Repeat:
+    """The verified plan a problem ended with: its mesh, NLP solution and clearance margins."""
+
+    breaks: FloatArray
+    outcome: NlpOutcome
+    margins: FloatArray
+    guess: str
+
+    @property
+    def nbytes(self) -> int:
+        o = self.outcome
+        return int(self.breaks.nbytes + o.w.nbytes + o.lam_x.nbytes + o.lam_g.nbytes)
+
+
+def repeat_key(problem: Problem, options: PlanOptions) -> Hashable:
+    """Everything that decides a collocation plan: the problem and the search options (not
+    the output samples or the time budget, which do not change a plan that finished)."""
+    return (
+        problem.vehicle,
+        scenario_key(problem),
+        problem.start,
+        problem.goal,
+        options.nodes,
+        options.scheme,
+        options.max_starts,
+        options.max_refinements,
+        options.dynamics_tolerance,
+        options.screening,
+    )
+
+
+class RepeatMemory:
+    """Per process, the final verified plan of recent problems (LRU, bounded in bytes)."""
+
+    def __init__(self, max_bytes: int = 64 * 2**20) -> None:
+        self._data: OrderedDict[Hashable, _Repeat] = OrderedDict()
+        self._bytes = 0
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
+
+    def get(self, key: Hashable) -> _Repeat | None:
+        with self._lock:
+            item = self._data.get(key)
+            if item is not None:
+                self._data.move_to_end(key)
+            return item
+
+    def put(self, key: Hashable, item: _Repeat) -> None:
+        with self._lock:
+            old = self._data.pop(key, None)
+            self._bytes -= 0 if old is None else old.nbytes
+            self._data[key] = item
+            self._bytes += item.nbytes
+            while self._bytes > self.max_bytes and len(self._data) > 1:
+                _, dropped = self._data.popitem(last=False)
+                self._bytes -= dropped.nbytes
+
+    def clear(self) -> None:
+        with self._lock:
+            self._data.clear()
+            self._bytes = 0
+
+
+#: The process's exact-repeat memory (PlanOptions.reuse_solutions true).
+REPEATS = RepeatMemory()
+
+
+def _confirm(problem: Problem, options: PlanOptions, item: _Repeat) -> PlanResult | None:
+    """Re-solve a repeated problem warm from its verified plan (same mesh, margins) and verify
+    it; None when that does not end verified (the caller then searches afresh)."""
+    t_start = time.perf_counter()
+
+    def remaining() -> float:
+        return options.max_wall_time - (time.perf_counter() - t_start)
+
+    def settings() -> IpoptSettings:
+        left = remaining()
+        budget = max((b for b in _BUDGET_LADDER if b <= left), default=_BUDGET_LADDER[0])
+        return IpoptSettings(max_wall_time=budget)
+
+    def zero(t: FloatArray) -> FloatArray:
+        return np.zeros((3, np.size(t)))
+
+    solved = _solve_on_mesh(
+        problem, options.scheme, item.breaks, zero, zero, item.margins, settings(),
+        item.outcome, same_problem=True,
+    )  # fmt: skip
+    key, outcome, traj = solved
+    if not outcome.converged:
+        return None
+    candidate = _Candidate(item.guess, outcome, key, item.breaks, traj, item.margins)
+    checked = _verify_and_refine(
+        problem, replace(options, max_refinements=0), candidate, remaining, settings
+    )
+    if not checked.verified:
+        return None
+    attempt = {
+        "guess": f"repeat:{item.guess}",
+        "intervals": int(item.breaks.size - 1),
+        "status": outcome.return_status,
+        "objective": outcome.objective,
+        "iterations": outcome.iterations,
+        "wall_time": outcome.wall_time,
+    }
+    solver: dict[str, Any] = {
+        "backend": "ipopt",
+        "linear_solver": "mumps",
+        "scheme": options.scheme,
+        "repeat": True,
+        "history_dependent": False,
+        "starts_tried": 1,
+        "starts_skipped": [],
+        "starts_converged": 1,
+        "starts": [attempt],
+        "verify_time": checked.verify_time,
+        "mesh_refinements": 0,
+        "refinement_history": checked.history,
+        "clearance_margins": {
+            ob.name: float(m) for ob, m in zip(problem.obstacles, item.margins, strict=True)
+        },
+        "chosen_start": item.guess,
+    }
+    return assess(
+        problem, options, "optimal", "", traj, item.breaks, solver, list(checked.warnings),
+        t_start, outcome, (checked.reports, checked.resim), key,
+    )  # fmt: skip

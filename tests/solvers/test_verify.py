@@ -160,7 +160,7 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
     """With reuse, a second plan of the same structure starts from the first one's solutions
     (one per homotopy class, warm): few iterations, and the same plan as a fresh solve."""
     MEMORY.clear()
-    opts = PlanOptions(nodes=60, reuse_solutions=True)
+    opts = PlanOptions(nodes=60, reuse_solutions="scenario")
     first = plan_collocation(case1(), opts)
     assert first.status == "optimal", first.message
     again = plan_collocation(case1(), opts)
@@ -294,7 +294,7 @@ def test_memory_is_not_shared_between_scenarios() -> None:
     the second plan starts from its own guesses, not from the first one's solutions, and
     ends where a plan without reuse ends."""
     MEMORY.clear()
-    opts = PlanOptions(nodes=60, reuse_solutions=True)
+    opts = PlanOptions(nodes=60, reuse_solutions="scenario")
     other = dataclasses.replace(case1(), obstacles=(obstacle("rock", "5", "3", 1.5),))
     assert plan_collocation(other, opts).status == "optimal"
     res = plan_collocation(case1(), opts)
