@@ -574,8 +574,8 @@ def _slope(op: int, a: _Pair, da: _Pair, b: _Pair, db: _Pair, r: _Pair) -> _Pair
     if op == ca.OP_FABS:
         flipped = _iv(_neg, *da)
         both = _hull(da, flipped)
-        lo = np.where(a[0] >= 0, da[0], np.where(a[1] <= 0, flipped[0], both[0]))
-        hi = np.where(a[0] >= 0, da[1], np.where(a[1] <= 0, flipped[1], both[1]))
+        lo = np.where(a[0] > 0, da[0], np.where(a[1] < 0, flipped[0], both[0]))
+        hi = np.where(a[0] > 0, da[1], np.where(a[1] < 0, flipped[1], both[1]))
         return lo, hi
     if op in (ca.OP_POW, ca.OP_CONSTPOW):
         return _power_slope(a, da, b, db, r)

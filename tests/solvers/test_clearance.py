@@ -17,7 +17,7 @@ import flint
 import mpmath
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from solvers.clearance import CLEARANCE_RTOL, check_clearance
@@ -116,6 +116,7 @@ def test_numpy_elementary_functions_are_within_the_assumed_ulps(name: str) -> No
     st.floats(0, 10),
     st.floats(-9, 0).map(lambda e: 10.0**e),
 )
+@example("2 + 1*max(0, 1 - 10*abs(t - 0.5))", 0.5, 0.1)  # a box starting at the kink of abs
 def test_enclosure_contains_every_sample(source: str, t0: float, width: float) -> None:
     law = compile_law(source)
     t1 = min(10.0, t0 + width)
