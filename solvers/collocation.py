@@ -22,6 +22,15 @@ end); its derivative equals h f at the Radau points; the cost uses the Radau qua
 
 Obstacle constraints (x - x_obs)^2 + (y - y_obs)^2 >= a^2 hold at every node and collocation
 point; between them the verifier checks them in continuous time (:mod:`solvers.verify`).
+
+Actuator limits hold on the whole control interpolant, not only at the points: each interval's
+control is a quadratic, and by the convex-hull property of its Bernstein form it stays within
+[-b, b] when its three Bernstein coefficients do. Those are linear in the control values, so
+they are linear constraint rows (always present, bounded by +-inf for an unbounded input, since
+the structure does not include the limits). Hermite-Simpson: the end coefficients are the node
+controls (variable bounds), the middle one B1 = 2 u_m - (u_k + u_k+1) / 2 is a row. Radau: the
+quadratic through the 3 Radau points is extrapolated to the interval start, so B0 = p(0) and
+B1 = p(0) + p'(0) / 2 are rows (B2 is the control at the interval end).
 """
 
 from __future__ import annotations
@@ -43,6 +52,10 @@ FloatArray = NDArray[np.float64]
 Scheme = Literal["hermite-simpson", "radau"]
 SCHEMES: tuple[Scheme, ...] = ("hermite-simpson", "radau")
 RADAU_DEGREE = 3
+#: The control bounds and the Bernstein rows are held this fraction inside the limits: IPOPT
+#: relaxes every bound by its bound_relax_factor (1e-8, relative) and (since 3.14) does not
+#: project the solution back, so a control at the limit itself ends up to 1e-8 beyond it.
+LIMIT_MARGIN = 5e-8
 
 
 @dataclass(frozen=True)
@@ -121,7 +134,9 @@ class Transcription:
         pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
         centres, g_obs = self._obstacle_constraints(pos, self.n_points)
         self.n_dyn = int(g_mid.numel() + g_def.numel())
-        self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs)
+        g_lim = 2 * Um - 0.5 * (U[:, :n] + U[:, 1:])  # the middle Bernstein coefficients
+        self.n_limit_rows = n
+        self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
         self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
         self._sizes = {
@@ -158,7 +173,13 @@ class Transcription:
         self.n_points = d * n + 1
         centres, g_obs = self._obstacle_constraints(Z[0:2, :], self.n_points)
         self.n_dyn = int(g_def.numel())
-        self.g = ca.vertcat(ca.vec(g_def), g_obs)
+        # Bernstein coefficients B0 = a0, B1 = a0 + a1 / 2 of the control quadratic (monomial
+        # coefficients a = values @ Ac); B2 is the control at the interval end
+        Ac = lagrange_to_monomial(tau[1:])
+        to_bernstein = ca.DM(Ac @ np.array([[1.0, 1.0], [0.0, 0.5], [0.0, 0.0]]))
+        g_lim = ca.horzcat(*[U[:, d * k : d * k + d] @ to_bernstein for k in range(n)])
+        self.n_limit_rows = 2 * n
+        self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
         self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
@@ -199,8 +220,13 @@ class Transcription:
         return np.concatenate([np.diff(breaks), block.T.ravel()])
 
     def bounds(self, problem: Problem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """lbx, ubx, lbg, ubg: boundary states and actuator limits, defects, clearances."""
+        """lbx, ubx, lbg, ubg: boundary states and actuator limits (at the control points), then
+        the rows: defects, clearances, and the limits on the controls' Bernstein coefficients.
+
+        The rows are ordered [defects (n_dyn), clearances (n_obstacles * n_points), limits
+        (3 * n_limit_rows)]."""
         lo_u, hi_u = problem.input_bounds()
+        lo_u, hi_u = lo_u * (1 - LIMIT_MARGIN), hi_u * (1 - LIMIT_MARGIN)
         inf = np.inf
         lo: dict[str, FloatArray] = {}
         hi: dict[str, FloatArray] = {}
@@ -217,8 +243,20 @@ class Transcription:
             arr[first][:, -1] = problem.goal
         m = self.key.n_obstacles
         clear = np.array([ob.clearance**2 for ob in problem.obstacles])
-        lbg = np.concatenate([np.zeros(self.n_dyn), np.repeat(clear, self.n_points)])
-        ubg = np.concatenate([np.zeros(self.n_dyn), np.full(m * self.n_points, inf)])
+        lbg = np.concatenate(
+            [
+                np.zeros(self.n_dyn),
+                np.repeat(clear, self.n_points),
+                np.tile(lo_u, self.n_limit_rows),
+            ]
+        )
+        ubg = np.concatenate(
+            [
+                np.zeros(self.n_dyn),
+                np.full(m * self.n_points, inf),
+                np.tile(hi_u, self.n_limit_rows),
+            ]
+        )
         return self._join(lo), self._join(hi), lbg, ubg
 
     def initial_guess(

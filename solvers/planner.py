@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, solve_nlp
 from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
 from solvers.energy import Energy, energy
+from solvers.limits import check_limits, limit_problems, relative_excess
 from solvers.problem import Problem
 from solvers.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
 
@@ -312,7 +313,8 @@ def _solve_on_mesh(
         extra = np.repeat(
             (np.array([ob.clearance for ob in problem.obstacles]) + margins) ** 2, tr.n_points
         )
-        lbg = np.concatenate([lbg[: tr.n_dyn], extra])
+        lbg = lbg.copy()
+        lbg[tr.n_dyn : tr.n_dyn + extra.size] = extra
     p = tr.parameters(problem, breaks)
     if warm is not None and warm.w.size == tr.n_w:
         outcome = solve_nlp(
@@ -827,7 +829,8 @@ def assess(
 ) -> PlanResult:
     """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
     diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
-    only if the clearance, re-simulation and boundary checks pass.
+    only if the clearance, re-simulation, boundary and actuator-limit checks pass (the
+    limits proven on the returned control interpolant, :mod:`solvers.limits`).
 
     ``breaks`` are the times where the interpolant's pieces join (the mesh, or the shooting
     grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
@@ -839,7 +842,9 @@ def assess(
     figures = energy(traj.states, traj.controls)
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
     goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
-    limit_excess = _limit_excess(problem, traj, breaks)
+    _, limits = problem.input_bounds()
+    limit_reports = check_limits(traj.controls, limits)
+    limit_excess = relative_excess(limit_reports)
     problems: list[str] = []
     if status == "optimal":
         for r in reports:
@@ -857,6 +862,7 @@ def assess(
             )
         if max(start_err, goal_err) > 1e-6:
             problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
+        problems.extend(limit_problems(limit_reports))
         if problems:
             status = (
                 "time_limit"
@@ -869,11 +875,8 @@ def assess(
                 f"locally optimal plan verified: clearance holds in continuous time, "
                 f"re-simulated controls stay within {resim.max_position_gap:.2g} m"
             )
-    if limit_excess > 0.0:
-        warnings.append(
-            f"the control interpolant exceeds a limit by up to {100 * limit_excess:.3g} % "
-            "between grid points (the limits hold at every collocation or grid point)"
-        )
+    elif limit_excess > 0.0:
+        warnings.extend(limit_problems(limit_reports))
     if outcome is not None:
         solver.update(
             {
@@ -910,15 +913,3 @@ def _verify(
     """Continuous-time clearance of every obstacle and the re-simulation of the controls."""
     reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
     return reports, resimulate(problem, traj.states, traj.controls, samples)
-
-
-def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> float:
-    """Largest relative excess of the control interpolant over a limit, 0 when within."""
-    _, hi = problem.input_bounds()
-    bounded = np.isfinite(hi)
-    if not np.any(bounded):
-        return 0.0
-    dense = traj.controls(np.linspace(breaks[0], breaks[-1], 20 * (breaks.size - 1) + 1))
-    rel = np.abs(dense[bounded]) / hi[bounded, None] - 1.0
-    worst = float(np.max(rel))
-    return worst if worst > 1e-6 else 0.0
