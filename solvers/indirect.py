@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 from solvers.collocation import Trajectory, transcription
 from solvers.interpolant import PiecewisePolynomial
+from solvers.limits import fit_within
 from solvers.motion import compile_law, t_symbol
 from solvers.planner import Guess, PlanOptions, PlanResult, Progress, assess
 from solvers.problem import Problem
@@ -649,9 +650,13 @@ def _hermite_trajectory(
     rate = ca.Function("rate", [zs, zd, bs], [ca.jtimes(control(zs, bs), zs, zd)])
     tau_dot = np.asarray(rate.map(m)(z, z_dot, bb))
     h = np.diff(grid)
+    # the samples are within the limits (clipped), a cubic between them may overshoot where
+    # a control saturates: those pieces get smaller end slopes (solvers.limits.fit_within)
+    _, hi = sh.problem.input_bounds()
+    controls = fit_within(PiecewisePolynomial(grid, _hermite(tau, tau_dot, h)), hi)
     return Trajectory(
         PiecewisePolynomial(grid, _hermite(z[:N_STATES], z_dot[:N_STATES], h)),
-        PiecewisePolynomial(grid, _hermite(tau, tau_dot, h)),
+        controls,
         objective,
     )
 

@@ -35,6 +35,9 @@ FloatArray = NDArray[np.float64]
 LIMIT_RTOL = 1e-6
 #: The branch and bound brackets an exceeding peak to within this fraction of the limit.
 PEAK_RTOL = 1e-9
+#: :func:`fit_within` proves its pieces within b (1 + FIT_RTOL) (a few ulps above b are the
+#: rounding of a piece that touches the limit).
+FIT_RTOL = 1e-12
 _MAX_LEVELS = 60
 _MAX_BOXES = 200_000
 INPUT_NAMES = ("X", "Y", "Z")
@@ -266,7 +269,7 @@ def fit_within(controls: PiecewisePolynomial, limits: FloatArray) -> PiecewisePo
 
     For cubic Hermite pieces this scales both end slopes by one factor alpha in [0, 1]: the piece
     becomes H + alpha (p - H), with the largest alpha (bisection, 30 steps) for which
-    :func:`peak_bounds` proves max |.| <= b (1 + PEAK_RTOL). |H + alpha (p - H)| is convex in
+    :func:`peak_bounds` proves max |.| <= b (1 + FIT_RTOL). |H + alpha (p - H)| is convex in
     alpha, so the admissible alphas are an interval [0, alpha*]. The end values (and so
     continuity) are kept; a piece whose end values are themselves beyond the limit is left as it
     is (the check reports it).
@@ -288,7 +291,7 @@ def fit_within(controls: PiecewisePolynomial, limits: FloatArray) -> PiecewisePo
     for i, b in enumerate(np.asarray(limits, dtype=float)):
         if not np.isfinite(b):
             continue
-        target = b * (1 + PEAK_RTOL)
+        target = b * (1 + FIT_RTOL)
         upper, _, _ = peak_bounds(c[:, i, :], target, PEAK_RTOL * b)
         over = np.flatnonzero(upper > target)
         if over.size == 0:

@@ -697,6 +697,7 @@ def _verify_and_refine(
         verify_time += time.perf_counter() - t_verify
         violated = [r for r in reports if not r.satisfied]
         drift = not (resim.max_position_gap <= options.dynamics_tolerance)
+        limits = check_limits(current.trajectory.controls, problem.input_bounds()[1])
         history.append(
             {
                 "intervals": int(current.breaks.size - 1),
@@ -705,10 +706,15 @@ def _verify_and_refine(
                     (r.required - r.min_distance for r in violated), default=0.0
                 ),
                 "dynamics_max_position_gap": resim.max_position_gap,
+                "control_limit_excess": relative_excess(limits),
             }
         )
-        verified = not (violated or drift)
+        verified = not (violated or drift) and all(r.satisfied for r in limits)
         if verified or refinements >= options.max_refinements or remaining() <= 0:
+            break
+        if not (violated or drift):
+            # only a limit fails: the NLP bounds every control piece's Bernstein coefficients,
+            # so only IPOPT's tolerance can leave one beyond, and a re-solve would not change it
             break
         refinements += 1
         # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the

@@ -62,6 +62,30 @@ def test_case1_over_http(base_url: str) -> None:
     assert max(abs(x) for x in plan["controls"]["X"]) <= 700 * (1 + 1e-6)
 
 
+def test_limits_hold_between_collocation_points_over_http(base_url: str) -> None:
+    """Issue 13: with an obstacle circling the goal the control quadratics used to overshoot
+    |X| <= 700 by 25 % between the points while the plan said optimal."""
+    body = example("case1")
+    body["method"] = "collocation"
+    body["obstacles"] = [
+        {
+            "name": "c",
+            "x": "10 + 2.5*cos(20*t + 0.3)",
+            "y": "10 + 2.5*sin(20*t + 0.3)",
+            "clearance": 1,
+        }
+    ]
+    body["options"].update({"samples": 4001})
+    resp = _post(base_url, body)
+    assert resp.status_code == 200, resp.text
+    plan = resp.json()
+    assert plan["status"] == "optimal", plan["message"]
+    assert plan["solver"]["control_limit_excess"] == 0.0
+    peak = max(abs(x) for x in plan["controls"]["X"])
+    assert 700 * (1 - 1e-3) <= peak <= 700
+    assert not any("limit" in w for w in plan["warnings"])
+
+
 def test_screening_and_reuse_options_over_http(base_url: str) -> None:
     """Without reuse and without screening, every start is a guess on the full mesh; with
     screening (the default) the guesses run on a fifth of the mesh first, and the plan is the
