@@ -26,8 +26,8 @@ point; between them the verifier checks them in continuous time (:mod:`solvers.v
 Actuator limits hold on the whole control interpolant, not only at the points: each interval's
 control is a quadratic, and by the convex-hull property of its Bernstein form it stays within
 [-b, b] when its three Bernstein coefficients do. Those are linear in the control values, so
-they are linear constraint rows (always present, bounded by +-inf for an unbounded input, since
-the structure does not include the limits). Hermite-Simpson: the end coefficients are the node
+they are linear constraint rows, for the inputs the structure marks as limited (the limits
+themselves are bounds). Hermite-Simpson: the end coefficients are the node
 controls (variable bounds), the middle one B1 = 2 u_m - (u_k + u_k+1) / 2 is a row. Radau: the
 quadratic through the 3 Radau points is extrapolated to the interval start, so B0 = p(0) and
 B1 = p(0) + p'(0) / 2 are rows (B2 is the control at the interval end).
@@ -60,12 +60,26 @@ LIMIT_MARGIN = 5e-8
 
 @dataclass(frozen=True)
 class StructureKey:
-    """What fixes the shape of the NLP; everything else is a parameter or a bound."""
+    """What fixes the shape of the NLP; everything else is a parameter or a bound.
+
+    ``limited`` says which inputs (X, Y, Z) have Bernstein-coefficient rows; the limits
+    themselves are bounds. Rows for an unbounded input, even with infinite bounds, change
+    IPOPT's path (case 2, without limits, ended in another local optimum), so an NLP without
+    limits has none.
+    """
 
     vehicle: VehicleParams
     n_obstacles: int
     intervals: int
     scheme: Scheme
+    limited: tuple[bool, bool, bool] = (False, False, False)
+
+    @classmethod
+    def of(cls, problem: Problem, intervals: int, scheme: Scheme) -> StructureKey:
+        """The structure of ``problem`` on a mesh of ``intervals`` intervals."""
+        bx, by, bz = problem.limits
+        limited = (bx is not None, by is not None, bz is not None)
+        return cls(problem.vehicle, len(problem.obstacles), intervals, scheme, limited)
 
 
 @dataclass(frozen=True)
@@ -96,6 +110,7 @@ class Transcription:
         if n < 2:
             raise ValueError(f"intervals: expected >= 2, got {n}")
         self.f = dynamics(key.vehicle)
+        self._limited = [i for i, on in enumerate(key.limited) if on]
         if key.scheme == "hermite-simpson":
             self._build_hermite_simpson(n)
         elif key.scheme == "radau":
@@ -134,7 +149,8 @@ class Transcription:
         pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
         centres, g_obs = self._obstacle_constraints(pos, self.n_points)
         self.n_dyn = int(g_mid.numel() + g_def.numel())
-        g_lim = 2 * Um - 0.5 * (U[:, :n] + U[:, 1:])  # the middle Bernstein coefficients
+        rows = self._limited
+        g_lim = 2 * Um[rows, :] - 0.5 * (U[rows, :n] + U[rows, 1:])  # middle Bernstein coeffs
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
@@ -177,7 +193,8 @@ class Transcription:
         # coefficients a = values @ Ac); B2 is the control at the interval end
         Ac = lagrange_to_monomial(tau[1:])
         to_bernstein = ca.DM(Ac @ np.array([[1.0, 1.0], [0.0, 0.5], [0.0, 0.0]]))
-        g_lim = ca.horzcat(*[U[:, d * k : d * k + d] @ to_bernstein for k in range(n)])
+        rows = self._limited
+        g_lim = ca.horzcat(*[U[rows, d * k : d * k + d] @ to_bernstein for k in range(n)])
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
@@ -224,9 +241,20 @@ class Transcription:
         the rows: defects, clearances, and the limits on the controls' Bernstein coefficients.
 
         The rows are ordered [defects (n_dyn), clearances (n_obstacles * n_points), limits
-        (3 * n_limit_rows)]."""
+        (one per limited input and Bernstein coefficient: n_limited * n_limit_rows)]."""
         lo_u, hi_u = problem.input_bounds()
         lo_u, hi_u = lo_u * (1 - LIMIT_MARGIN), hi_u * (1 - LIMIT_MARGIN)
+        missing = [
+            name
+            for name, b, on in zip("XYZ", hi_u, self.key.limited, strict=True)
+            if np.isfinite(b) and not on
+        ]
+        if missing:
+            raise ValueError(
+                f"limits: the NLP structure has no limit rows for {', '.join(missing)}; "
+                "build its key with StructureKey.of(problem, ...)"
+            )
+        rows = self._limited
         inf = np.inf
         lo: dict[str, FloatArray] = {}
         hi: dict[str, FloatArray] = {}
@@ -247,14 +275,14 @@ class Transcription:
             [
                 np.zeros(self.n_dyn),
                 np.repeat(clear, self.n_points),
-                np.tile(lo_u, self.n_limit_rows),
+                np.tile(lo_u[rows], self.n_limit_rows),
             ]
         )
         ubg = np.concatenate(
             [
                 np.zeros(self.n_dyn),
                 np.full(m * self.n_points, inf),
-                np.tile(hi_u, self.n_limit_rows),
+                np.tile(hi_u[rows], self.n_limit_rows),
             ]
         )
         return self._join(lo), self._join(hi), lbg, ubg

@@ -306,7 +306,7 @@ def _solve_on_mesh(
 ) -> tuple[StructureKey, NlpOutcome, Trajectory]:
     """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
     solution of this same structure) from that primal-dual point."""
-    key = StructureKey(problem.vehicle, len(problem.obstacles), breaks.size - 1, scheme)
+    key = StructureKey.of(problem, breaks.size - 1, scheme)
     tr = transcription(key)
     lbx, ubx, lbg, ubg = tr.bounds(problem)
     if margins.size:
@@ -404,7 +404,7 @@ def plan_collocation(
     skipped: list[dict[str, Any]] = []
     # the class each converged start ended in, by (label, mesh intervals)
     classes: dict[tuple[str, int], tuple[int, ...]] = {}
-    key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+    key0 = StructureKey.of(problem, options.nodes, options.scheme)
     reuse = options.reuse_solutions
     destinations: dict[tuple[MemoryKey, str], tuple[int, ...]] = {}
     scenario = scenario_key(problem)
@@ -584,7 +584,7 @@ def plan_collocation(
     if not candidates:
         status = "time_limit" if timed_out else _status_of_failures(failures)
         # report the least-infeasible iterate, clearly not optimal
-        key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+        key = StructureKey.of(problem, options.nodes, options.scheme)
         n_w = transcription(key).n_w
         fine = [o for o in failures if o.w.size == n_w] or failures
         best = min(fine, key=lambda o: o.constraint_violation)

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from solvers import indirect
+from solvers.collocation import Scheme
 from solvers.indirect import indirect_plan
 from solvers.interpolant import PiecewisePolynomial
 from solvers.limits import (
@@ -200,9 +201,9 @@ def _dense_excess(plan: PlanResult, limits: np.ndarray, per_interval: int = 200)
 
 
 @pytest.mark.parametrize("scheme", ["hermite-simpson", "radau"])
-def test_circling_obstacle_plan_holds_its_limits_between_points(scheme: str) -> None:
+def test_circling_obstacle_plan_holds_its_limits_between_points(scheme: Scheme) -> None:
     problem = circling()
-    plan = plan_collocation(problem, PlanOptions(scheme=scheme))  # type: ignore[arg-type]
+    plan = plan_collocation(problem, PlanOptions(scheme=scheme))
     assert plan.status == "optimal", plan.message
     assert plan.solver["control_limit_excess"] == 0.0
     limits = problem.input_bounds()[1]
@@ -266,3 +267,41 @@ def test_indirect_controls_are_fitted_within_their_limits(monkeypatch: pytest.Mo
     assert _dense_excess(raw, limits) > LIMIT_RTOL
     gap_fitted = fitted.solver["dynamics_max_position_gap"]
     assert gap_fitted == pytest.approx(raw.solver["dynamics_max_position_gap"], rel=0.05)
+
+
+@pytest.mark.parametrize("scheme", ["hermite-simpson", "radau"])
+def test_limit_rows_are_the_bernstein_coefficients_of_the_returned_controls(scheme: Scheme) -> None:
+    """At a random NLP point the limit rows equal the Bernstein coefficients of the very
+    control pieces trajectory() returns (Hermite-Simpson: the middle one; Radau: the first two),
+    for the limited inputs only; without limits there are no rows."""
+    import casadi as ca
+
+    from solvers.collocation import LIMIT_MARGIN, StructureKey, transcription
+
+    problem = dataclasses.replace(case1(), limits=(700.0, None, 30.0))
+    key = StructureKey.of(problem, 7, scheme)
+    assert key.limited == (True, False, True)
+    tr = transcription(key)
+    rng = np.random.default_rng(1)
+    w = rng.normal(size=tr.n_w) * 100
+    breaks = np.sort(np.concatenate([[0.0, 10.0], rng.uniform(0.5, 9.5, size=6)]))
+    p = tr.parameters(problem, breaks)
+    g = np.asarray(ca.Function("g", [tr.w, tr.p], [tr.g])(w, p)).ravel()
+    per = 1 if scheme == "hermite-simpson" else 2
+    rows = g[g.size - 2 * per * 7 :].reshape(7, per, 2)  # (interval, coefficient, input)
+    controls = tr.trajectory(w, breaks).controls
+    for col, i in enumerate((0, 2)):
+        lo, _ = bernstein(controls.coeffs[:, i, :])
+        expected = lo[:, 1:2] if scheme == "hermite-simpson" else lo[:, 0:2]
+        np.testing.assert_allclose(rows[:, :, col], expected, rtol=1e-12, atol=1e-9)
+    _, _, lbg, ubg = tr.bounds(problem)
+    assert lbg.size == ubg.size == g.size
+    inner = 1 - LIMIT_MARGIN
+    tail = ubg[g.size - 2 * per * 7 :].reshape(7, per, 2)
+    np.testing.assert_array_equal(tail, np.broadcast_to([700 * inner, 30 * inner], tail.shape))
+    np.testing.assert_array_equal(lbg[g.size - 2 * per * 7 :], -ubg[g.size - 2 * per * 7 :])
+    unlimited = dataclasses.replace(problem, limits=(None, None, None))
+    free = transcription(StructureKey.of(unlimited, 7, scheme))
+    assert free.n_g == g.size - 2 * per * 7
+    with pytest.raises(ValueError, match="no limit rows for X, Z"):
+        free.bounds(problem)
