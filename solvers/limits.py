@@ -244,7 +244,9 @@ def limit_problems(reports: list[LimitReport]) -> list[str]:
     for r in reports:
         if r.satisfied:
             continue
-        if r.proven:
+        if not np.isfinite(r.excess):
+            problems.append(f"control {r.name} is not finite (limit {r.limit:g} {r.unit})")
+        elif r.proven:
             problems.append(
                 f"control {r.name} exceeds its limit {r.limit:g} {r.unit} by up to "
                 f"{r.excess:.4g} {r.unit} ({100 * r.excess / r.limit:.3g} %) "
