@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, solve_nlp
 from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
 from solvers.energy import Energy, energy
+from solvers.limits import check_limits, limit_problems, relative_excess
 from solvers.problem import Problem
 from solvers.verify import (
     CLEARANCE_RTOL,
@@ -313,14 +314,15 @@ def _solve_on_mesh(
 ) -> tuple[StructureKey, NlpOutcome, Trajectory]:
     """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
     solution of this same structure) from that primal-dual point."""
-    key = StructureKey(problem.vehicle, len(problem.obstacles), breaks.size - 1, scheme)
+    key = StructureKey.of(problem, breaks.size - 1, scheme)
     tr = transcription(key)
     lbx, ubx, lbg, ubg = tr.bounds(problem)
     if margins.size:
         extra = np.repeat(
             (np.array([ob.clearance for ob in problem.obstacles]) + margins) ** 2, tr.n_points
         )
-        lbg = np.concatenate([lbg[: tr.n_dyn], extra])
+        lbg = lbg.copy()
+        lbg[tr.n_dyn : tr.n_dyn + extra.size] = extra
     p = tr.parameters(problem, breaks)
     if warm is not None and warm.w.size == tr.n_w:
         outcome = solve_nlp(
@@ -463,7 +465,7 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
     skipped: list[dict[str, Any]] = []
     # the class each converged start ended in, by (label, mesh intervals)
     classes: dict[tuple[str, int], tuple[int, ...]] = {}
-    key0 = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+    key0 = StructureKey.of(problem, options.nodes, options.scheme)
     reuse = options.reuse_solutions == "scenario"
     destinations: dict[tuple[MemoryKey, str], tuple[int, ...]] = {}
     scenario = scenario_key(problem)
@@ -643,7 +645,7 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
     if not candidates:
         status = "time_limit" if timed_out else _status_of_failures(failures)
         # report the least-infeasible iterate, clearly not optimal
-        key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
+        key = StructureKey.of(problem, options.nodes, options.scheme)
         n_w = transcription(key).n_w
         fine = [o for o in failures if o.w.size == n_w] or failures
         best = min(fine, key=lambda o: o.constraint_violation)
@@ -758,16 +760,22 @@ def _verify_and_refine(
         # a clear path whose clearance could not be proven gains nothing from a finer mesh
         unprovable = [r for r in violated if r.shortfall <= CLEARANCE_RTOL * r.required]
         drift = not (resim.max_position_gap <= options.dynamics_tolerance)
+        limits = check_limits(current.trajectory.controls, problem.input_bounds()[1])
         history.append(
             {
                 "intervals": int(current.breaks.size - 1),
                 "objective": current.outcome.objective,
                 "worst_shortfall": max((max(r.shortfall, 0.0) for r in violated), default=0.0),
                 "dynamics_max_position_gap": resim.max_position_gap,
+                "control_limit_excess": relative_excess(limits),
             }
         )
-        verified = not (violated or drift)
+        verified = not (violated or drift) and all(r.satisfied for r in limits)
         if verified or unprovable or refinements >= options.max_refinements or remaining() <= 0:
+            break
+        if not (violated or drift):
+            # only a limit fails: the NLP bounds every control piece's Bernstein coefficients,
+            # so only IPOPT's tolerance can leave one beyond, and a re-solve would not change it
             break
         refinements += 1
         # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the
@@ -889,7 +897,8 @@ def assess(
 ) -> PlanResult:
     """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
     diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
-    only if the clearance, re-simulation and boundary checks pass.
+    only if the clearance, re-simulation, boundary and actuator-limit checks pass (the
+    limits proven on the returned control interpolant, :mod:`solvers.limits`).
 
     ``breaks`` are the times where the interpolant's pieces join (the mesh, or the shooting
     grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
@@ -901,7 +910,9 @@ def assess(
     figures = energy(traj.states, traj.controls)
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
     goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
-    limit_excess = _limit_excess(problem, traj, breaks)
+    _, limits = problem.input_bounds()
+    limit_reports = check_limits(traj.controls, limits)
+    limit_excess = relative_excess(limit_reports)
     problems: list[str] = []
     if status == "optimal":
         problems.extend(f for f in (r.failure() for r in reports) if f is not None)
@@ -912,6 +923,7 @@ def assess(
             )
         if max(start_err, goal_err) > 1e-6:
             problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
+        problems.extend(limit_problems(limit_reports))
         if problems:
             status = (
                 "time_limit"
@@ -924,11 +936,8 @@ def assess(
                 f"locally optimal plan verified: clearance holds in continuous time, "
                 f"re-simulated controls stay within {resim.max_position_gap:.2g} m"
             )
-    if limit_excess > 0.0:
-        warnings.append(
-            f"the control interpolant exceeds a limit by up to {100 * limit_excess:.3g} % "
-            "between grid points (the limits hold at every collocation or grid point)"
-        )
+    elif limit_excess > 0.0:
+        warnings.extend(limit_problems(limit_reports))
     if outcome is not None:
         solver.update(
             {
@@ -965,18 +974,6 @@ def _verify(
     """Continuous-time clearance of every obstacle and the re-simulation of the controls."""
     reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
     return reports, resimulate(problem, traj.states, traj.controls, samples)
-
-
-def _limit_excess(problem: Problem, traj: Trajectory, breaks: FloatArray) -> float:
-    """Largest relative excess of the control interpolant over a limit, 0 when within."""
-    _, hi = problem.input_bounds()
-    bounded = np.isfinite(hi)
-    if not np.any(bounded):
-        return 0.0
-    dense = traj.controls(np.linspace(breaks[0], breaks[-1], 20 * (breaks.size - 1) + 1))
-    rel = np.abs(dense[bounded]) / hi[bounded, None] - 1.0
-    worst = float(np.max(rel))
-    return worst if worst > 1e-6 else 0.0
 
 
 # ---------------------------------------------------------------------------- exact repeats
