@@ -118,40 +118,40 @@ class _Boxes:
         return _Boxes(edges[:, :-1].ravel(), edges[:, 1:].ravel(), np.repeat(self.piece, parts))
 
 
-def _horner(coeffs: FloatArray, s: _Pair) -> _Pair:
-    """Interval Horner: coeffs shape (m, deg + 1), lowest power first; s bounds shape (m,)."""
-    lo = coeffs[:, -1].copy()
-    hi = lo.copy()
-    for j in range(coeffs.shape[1] - 2, -1, -1):
+def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
+    """Interval Horner: coefficient bounds shape (m, deg + 1), lowest power first; s bounds
+    shape (m,)."""
+    lo, hi = lo_c[:, -1].copy(), hi_c[:, -1].copy()
+    for j in range(lo_c.shape[1] - 2, -1, -1):
         lo, hi, _, _ = _mul(lo, hi, *s)
-        lo, hi, _, _ = _add(lo, hi, coeffs[:, j], coeffs[:, j])
+        lo, hi, _, _ = _add(lo, hi, lo_c[:, j], hi_c[:, j])
     return lo, hi
 
 
 def _path_bounds(
     path: PiecewisePolynomial, boxes: _Boxes, derivative: bool
 ) -> tuple[list[_Pair], list[_Pair]]:
-    """Bounds of each position component over the boxes, and of its time derivative."""
+    """Bounds of each position component over the boxes, and of its time derivative (all
+    components in one vectorised pass)."""
     k = boxes.piece
     t0 = path.breaks[k]
     h = path.breaks[k + 1] - t0
     s_lo, _, _, _ = _div(*_sub(boxes.lo, boxes.lo, t0, t0)[:2], h, h)
     _, s_hi, _, _ = _div(*_sub(boxes.hi, boxes.hi, t0, t0)[:2], h, h)
-    s = (s_lo, s_hi)
-    values, slopes = [], []
-    deg = path.degree
-    powers = np.arange(1, deg + 1, dtype=float)
-    for i in range(path.dim):
-        c = path.coeffs[k, i, :]
-        values.append(_horner(c, s))
-        if derivative and deg >= 1:
-            dc = c[:, 1:] * powers  # j c_j: exact for j = 1, 2; bounded below otherwise
-            lo_c = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
-            hi_c = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
-            lo1, hi1 = _horner(lo_c, s)
-            lo2, hi2 = _horner(hi_c, s)
-            lo_d, hi_d, _, _ = _div(np.minimum(lo1, lo2), np.maximum(hi1, hi2), h, h)
-            slopes.append((lo_d, hi_d))
+    dim, m = path.dim, k.size
+    s = (np.tile(s_lo, dim), np.tile(s_hi, dim))
+    c = path.coeffs[k].transpose(1, 0, 2).reshape(dim * m, -1)  # component-major rows
+    lo, hi = _horner(c, c, s)
+    values = [(lo[i * m : (i + 1) * m], hi[i * m : (i + 1) * m]) for i in range(dim)]
+    slopes: list[_Pair] = []
+    if derivative and path.degree >= 1:
+        powers = np.arange(1, path.degree + 1, dtype=float)
+        dc = c[:, 1:] * powers  # j c_j: exact for j = 1, 2; one ulp outward otherwise
+        lo_c = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
+        hi_c = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
+        hh = np.tile(h, dim)
+        lo_d, hi_d, _, _ = _div(*_horner(lo_c, hi_c, s), hh, hh)
+        slopes = [(lo_d[i * m : (i + 1) * m], hi_d[i * m : (i + 1) * m]) for i in range(dim)]
     return values, slopes
 
 

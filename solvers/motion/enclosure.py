@@ -7,8 +7,8 @@ value of the law, as a function of real t, at every t of each interval: a proof,
 
 Rounding
 --------
-* ``+ -``: the rounding error is computed exactly (Knuth's TwoSum) and the bound moved one ulp
-  outward only where the sum is inexact, so exact results (``t - 5`` at ``t = 5``) stay exact.
+* ``+ -``: IEEE 754 rounds them correctly, so one ulp outward is enough; a zero sum is exact
+  and stays 0 (so ``sqrt(t - 5)`` at ``t = 5`` is defined).
 * ``* /``, ``sqrt``: IEEE 754 rounds them correctly, so one ulp outward (``np.nextafter``) is
   enough; a product or quotient with an exact zero operand is exact.
 * ``exp log sin cos tan atan2`` and non-integer powers: libm's results are within a few ulps
@@ -91,13 +91,12 @@ def _up(x: FloatArray) -> FloatArray:
 
 
 def _sum_bounds(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Rounded a + b and its exact error sign (TwoSum): lower and upper bounds of a + b."""
+    """Lower and upper bounds of the exact a + b: the rounded sum one ulp outward, except a
+    zero sum, which is exact (with gradual underflow a + b rounds to 0 only if a = -b), so
+    ``t - 5`` at ``t = 5`` stays exactly 0 for sqrt and log."""
     s = a + b
-    bb = s - a
-    err = (a - (s - bb)) + (b - bb)
-    finite = np.isfinite(s)
-    err = np.where(finite, err, 0.0)
-    return np.where(err < 0, _down(s), s), np.where(err > 0, _up(s), s)
+    exact = s == 0
+    return np.where(exact, s, _down(s)), np.where(exact, s, _up(s))
 
 
 def _widen_libm(
