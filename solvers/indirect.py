@@ -53,10 +53,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.budget import Budget
 from solvers.collocation import Trajectory, transcription
-from solvers.interpolant import PiecewisePolynomial
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.motion import compile_law, t_symbol
-from solvers.planner import Guess, PlanOptions, PlanResult, Progress, assess
+from solvers.planner import Guess, PlanOptions, PlanResult, Progress, assess, straight_line
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
 from solvers.verify import CLEARANCE_RTOL, check_clearance
@@ -68,6 +69,9 @@ UNBOUNDED = 1e30
 #: Newton stops when max |residual| (scaled) falls below this.
 NEWTON_ABSTOL = 1e-9
 NEWTON_MAX_ITER = 40
+#: CasADi's Newton runs one iteration per call (it keeps no state between iterations, so the
+#: iterates are those of one run): the budget is asked before every iteration.
+NEWTON_STEP = 1
 #: Number of tightening steps of the bound continuation.
 CONTINUATION_STEPS = 6
 #: Times a failed continuation step may be halved before giving up.
@@ -96,7 +100,8 @@ class IndirectOptions:
     eps_start, eps_final : relative barrier weight at the first and last continuation stage.
     eps_factor : ratio between stages (< 1).
     samples : output samples over [0, T], both ends included.
-    max_wall_time : seconds; no new Newton stage starts after that.
+    max_wall_time : seconds (when no ``budget`` is given to the solve); no Newton iteration
+        starts after that, nor one expected to end after it.
     backoffs : rounds of clearance back-off after the continuation (0: none, the solution of
         the barrier problem at the nominal clearances, as a learned costate model needs).
     """
@@ -331,7 +336,7 @@ def _split_params(p: Any, m: int) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
 def _newton(vehicle: VehicleParams, laws: Laws, segments: int, substeps: int) -> ca.Function:
     opts: dict[str, Any] = {
         "abstol": NEWTON_ABSTOL,
-        "max_iter": NEWTON_MAX_ITER,
+        "max_iter": NEWTON_STEP,
         "line_search": True,
         "error_on_fail": False,
         "show_eval_warnings": False,
@@ -395,12 +400,27 @@ class _Shooting:
             [pr.start_array, pr.goal_array, [pr.horizon], b, [scale], weight, self.a2]
         )
 
-    def newton(self, w0: FloatArray, p: FloatArray) -> _Attempt:
+    def newton(self, w0: FloatArray, p: FloatArray, budget: Budget) -> _Attempt:
+        """Newton from w0, up to NEWTON_MAX_ITER iterations; none starts once the budget
+        would be spent before it ends (as long as the last one took)."""
         solver = _newton(self.problem.vehicle, self.laws, self.K, self.substeps)
-        w = np.asarray(solver(w0, p)).ravel()
-        stats = solver.stats()
-        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
-        return _Attempt(w, ok, int(stats.get("iter_count", 0)))
+        w, total, step = w0, 0, 0.0
+        while total < NEWTON_MAX_ITER:
+            if total and not budget.allows(step):
+                budget.cut("indirect: Newton", iterations=total)
+                return _Attempt(w, False, total)
+            t0 = time.perf_counter()
+            w = np.asarray(solver(w, p)).ravel()
+            step = time.perf_counter() - t0
+            stats = solver.stats()
+            total += int(stats.get("iter_count", 0))
+            if not np.all(np.isfinite(w)):
+                return _Attempt(w, False, total)
+            if stats.get("success", False):
+                return _Attempt(w, True, total)
+            if stats.get("return_status") != "max_iteration_reached":
+                return _Attempt(w, False, total)  # the line search failed
+        return _Attempt(w, False, total)
 
     def pack(self, x: FloatArray, lam: FloatArray, scale: float) -> FloatArray:
         """Unknowns from states and costates at the segment starts, shape (6, K) each."""
@@ -462,6 +482,7 @@ def solve_indirect(
     *,
     guess: InitialGuess | None = None,
     progress: Progress | None = None,
+    budget: Budget | None = None,
 ) -> IndirectResult:
     """Solve the Pontryagin BVP by multiple shooting, warm-started from a collocation plan.
 
@@ -475,9 +496,12 @@ def solve_indirect(
     options : discretisation and continuation settings.
     guess : states and costates at the segment starts and the barrier's reference objective
         (e.g. from a learned costate model); when given, ``plan`` is not used.
+    budget : the clock (default: ``options.max_wall_time`` from now); no continuation stage,
+        back-off round or Newton iteration starts once it is spent.
     """
     opts = options or IndirectOptions()
     t_start = time.perf_counter()
+    budget = budget if budget is not None else Budget(opts.max_wall_time)
     sh = _Shooting(problem, opts)
     T = problem.horizon
     seg = sh.seg_t[:-1]
@@ -509,15 +533,16 @@ def solve_indirect(
     iterations = 0
 
     def out_of_time() -> bool:
-        return time.perf_counter() - t_start > opts.max_wall_time
+        return budget.expired()
 
     def stage(w0: FloatArray, eps: float, b: FloatArray) -> _Attempt:
         nonlocal iterations
         if out_of_time():
+            budget.cut(f"indirect: continuation stage eps {eps:.3g}")
             return _Attempt(w0, False, 0)
         weight = _barrier_weight(eps, j_ref, T)
         p = sh.params(b, scale, weight)
-        attempt = sh.newton(w0, p)
+        attempt = sh.newton(w0, p, budget)
         iterations += attempt.iterations
         entry: dict[str, Any] = {
             "eps": eps,
@@ -570,7 +595,7 @@ def solve_indirect(
         attempt = stage(w, eps, sh.b)
         if not attempt.success:
             label += ", then bound continuation"
-            attempt = _bound_continuation(sh, w, scale)
+            attempt = _bound_continuation(sh, w, scale, budget)
             iterations += attempt.iterations
         if attempt.success:
             w = attempt.w
@@ -584,6 +609,9 @@ def solve_indirect(
         # grid resolves the contact only so far): back the clearance off by what is missing
         # and re-solve, as the collocation does.
         for _ in range(opts.backoffs):
+            if out_of_time():
+                budget.cut("indirect: clearance back-off")
+                break
             traj = _hermite_trajectory(sh, sh.starts(w, scale), weight, 0.0)
             reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
             short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
@@ -650,25 +678,17 @@ def _hermite_trajectory(
     tau_dot = np.asarray(rate.map(m)(z, z_dot, bb))
     h = np.diff(grid)
     return Trajectory(
-        PiecewisePolynomial(grid, _hermite(z[:N_STATES], z_dot[:N_STATES], h)),
-        PiecewisePolynomial(grid, _hermite(tau, tau_dot, h)),
+        PiecewisePolynomial(grid, hermite_pieces(z[:N_STATES], z_dot[:N_STATES], h)),
+        PiecewisePolynomial(grid, hermite_pieces(tau, tau_dot, h)),
         objective,
     )
 
 
-def _hermite(y: FloatArray, dy: FloatArray, h: FloatArray) -> FloatArray:
-    """Monomial coefficients in s of the cubic Hermite pieces, shape (N, dim, 4)."""
-    y0, y1 = y[:, :-1], y[:, 1:]
-    m0, m1 = dy[:, :-1] * h, dy[:, 1:] * h
-    c = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=2)
-    return np.transpose(c, (1, 0, 2))
-
-
-def _bound_continuation(sh: _Shooting, w0: FloatArray, scale: float) -> _Attempt:
+def _bound_continuation(sh: _Shooting, w0: FloatArray, scale: float, budget: Budget) -> _Attempt:
     """Solve without bounds, then tighten them geometrically to b, re-solving each time."""
     b = sh.b
     free = np.full(N_INPUTS, UNBOUNDED)
-    attempt = sh.newton(w0, sh.params(free, scale, _NO_BARRIER))
+    attempt = sh.newton(w0, sh.params(free, scale, _NO_BARRIER), budget)
     total = attempt.iterations
     if not attempt.success or np.all(b >= UNBOUNDED):
         return _Attempt(attempt.w, attempt.success, total)
@@ -684,7 +704,10 @@ def _bound_continuation(sh: _Shooting, w0: FloatArray, scale: float) -> _Attempt
     while s < 1.0:
         s_next = min(1.0, s + ds)
         bs = np.where(b < UNBOUNDED, start_b ** (1 - s_next) * b**s_next, UNBOUNDED)
-        attempt = sh.newton(w, sh.params(bs, scale, _NO_BARRIER))
+        if budget.expired():
+            budget.cut("indirect: bound continuation")
+            return _Attempt(w, False, total)
+        attempt = sh.newton(w, sh.params(bs, scale, _NO_BARRIER), budget)
         total += attempt.iterations
         if attempt.success:
             w, s = attempt.w, s_next
@@ -703,11 +726,16 @@ def indirect_plan(
     *,
     guess: InitialGuess | None = None,
     progress: Progress | None = None,
+    budget: Budget | None = None,
 ) -> tuple[PlanResult, IndirectResult]:
     """Solve indirectly and verify the result like any plan (clearance, re-simulation);
-    ``guess``, when given, is the initial guess instead of ``collocation``."""
+    ``guess``, when given, is the initial guess instead of ``collocation``. ``budget`` is the
+    clock (default: the options' max_wall_time from now)."""
     t_start = time.perf_counter()
-    res = solve_indirect(problem, collocation, options, guess=guess, progress=progress)
+    budget = budget if budget is not None else Budget((options or IndirectOptions()).max_wall_time)
+    res = solve_indirect(
+        problem, collocation, options, guess=guess, progress=progress, budget=budget
+    )
     solver: dict[str, Any] = {
         "backend": "newton (casadi rootfinder, line search)",
         "bvp": "multiple shooting, fixed-step RK4",
@@ -735,18 +763,15 @@ def indirect_plan(
             trajectory = collocation.trajectory
             shown = "the collocation plan it started from"
         else:
-            trajectory = _straight_line(problem)
+            trajectory = straight_line(problem)
             shown = "the straight-line initial guess (not a solution)"
         message = (
             f"Newton diverged after {res.iterations} iterations: the state-costate system "
             f"cannot be integrated from any iterate; shown is {shown}"
         )
     else:
-        status = (
-            "time_limit"
-            if res.solve_time > (options or IndirectOptions()).max_wall_time
-            else ("not_converged")
-        )
+        cut = any(c["stage"].startswith("indirect") for c in budget.cuts)
+        status = "time_limit" if cut or budget.expired() else "not_converged"
         message = (
             f"Newton did not converge (residual {res.residual_norm:.3g} after "
             f"{res.iterations} iterations); the last iterate is shown"
@@ -761,6 +786,7 @@ def indirect_plan(
         solver,
         [],
         t_start,
+        budget=budget,
     )
     return plan, res
 
@@ -768,20 +794,4 @@ def indirect_plan(
 def _finite(traj: Trajectory) -> bool:
     return bool(
         np.all(np.isfinite(traj.states.coeffs)) and np.all(np.isfinite(traj.controls.coeffs))
-    )
-
-
-def _straight_line(problem: Problem) -> Trajectory:
-    """The straight-line guess as a (cubic Hermite) trajectory with zero controls."""
-    grid = np.linspace(0.0, problem.horizon, 101)
-    guess = Guess("straight")
-    x = guess.states(problem, grid)
-    eps = 1e-4 * problem.horizon
-    dx = (guess.states(problem, grid + eps) - guess.states(problem, grid - eps)) / (2 * eps)
-    h = np.diff(grid)
-    zero = np.zeros((N_INPUTS, grid.size))
-    return Trajectory(
-        PiecewisePolynomial(grid, _hermite(x, dx, h)),
-        PiecewisePolynomial(grid, _hermite(zero, zero, h)),
-        0.0,
     )

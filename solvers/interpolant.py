@@ -108,3 +108,12 @@ def lagrange_to_monomial(points: FloatArray) -> FloatArray:
     polynomial through ``points`` (shape (m,)) in s: coeffs[j] = sum_i values[i] * A[i, j]."""
     vander = np.vander(np.asarray(points, dtype=float), increasing=True)  # V[i, j] = p_i**j
     return np.linalg.inv(vander).T
+
+
+def hermite_pieces(y: FloatArray, dy: FloatArray, h: FloatArray) -> FloatArray:
+    """Monomial coefficients in s of the cubic Hermite pieces through values ``y`` (dim, N+1)
+    with time derivatives ``dy`` (dim, N+1) at breaks spaced ``h`` (N,): shape (N, dim, 4)."""
+    y0, y1 = y[:, :-1], y[:, 1:]
+    m0, m1 = dy[:, :-1] * h, dy[:, 1:] * h
+    c = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=2)
+    return np.transpose(c, (1, 0, 2))

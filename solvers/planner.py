@@ -22,9 +22,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, solve_nlp
+from solvers.backend import (
+    INFEASIBLE,
+    TIME_LIMIT,
+    IpoptSettings,
+    NlpOutcome,
+    build_estimate,
+    solve_nlp,
+)
+from solvers.budget import Budget
 from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
 from solvers.energy import Energy, energy
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.problem import Problem
 from solvers.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
 
@@ -40,7 +49,9 @@ class PlanOptions:
     nodes : mesh intervals N of the initial, uniform mesh.
     scheme : "hermite-simpson" or "radau" (Legendre-Gauss-Radau, degree 3).
     samples : uniformly spaced output samples over [0, T], both ends included.
-    max_wall_time : seconds for the whole plan (each IPOPT run gets what is left).
+    max_wall_time : seconds for the whole plan (each IPOPT run gets what is left; a run whose
+        NLP would take longer to build than is left is not started). The planner's
+        ``budget`` argument, when given, is the clock instead.
     max_starts : cap on the initial guesses tried.
     max_refinements : cap on verify -> refine -> re-solve rounds.
     dynamics_tolerance : largest re-simulated position gap (m) a plan may have to be optimal.
@@ -93,7 +104,9 @@ class PlanResult:
     structure: StructureKey | None = None
 
 
-_BUDGET_LADDER = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0, 120.0, 300.0, 600.0)
+#: An IPOPT run whose solver must be built first starts only if the expected build takes at
+#: most this share of the time left (the rest is for the solve and the verification).
+BUILD_SHARE = 0.8
 
 
 # ---------------------------------------------------------------------------- initial guesses
@@ -135,6 +148,23 @@ class Guess:
         u = c * dp[0] + sn * dp[1]
         v = -sn * dp[0] + c * dp[1]
         return np.vstack([p, u, v, dp[2]])
+
+
+def straight_line(problem: Problem) -> Trajectory:
+    """The straight-line guess as a (cubic Hermite) trajectory with zero controls, on 100
+    pieces: what is shown when no solver ran (not a solution)."""
+    grid = np.linspace(0.0, problem.horizon, 101)
+    guess = Guess("straight")
+    x = guess.states(problem, grid)
+    eps = 1e-4 * problem.horizon
+    dx = (guess.states(problem, grid + eps) - guess.states(problem, grid - eps)) / (2 * eps)
+    h = np.diff(grid)
+    zero = np.zeros((3, grid.size))
+    return Trajectory(
+        PiecewisePolynomial(grid, hermite_pieces(x, dx, h)),
+        PiecewisePolynomial(grid, hermite_pieces(zero, zero, h)),
+        0.0,
+    )
 
 
 def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
@@ -299,14 +329,40 @@ def _solve_on_mesh(
     states_fn: Any,
     controls_fn: Any,
     margins: FloatArray,
-    settings: IpoptSettings,
+    budget: Budget,
+    stage: str,
     warm: NlpOutcome | None = None,
     same_problem: bool = False,
-) -> tuple[StructureKey, NlpOutcome, Trajectory]:
-    """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
-    solution of this same structure) from that primal-dual point."""
+) -> tuple[StructureKey, NlpOutcome, Trajectory] | None:
+    """One IPOPT run on the mesh ``breaks``, for at most what is left of ``budget``; from the
+    guess callables, or with ``warm`` (a solution of this same structure) from that
+    primal-dual point. None (and the cut recorded as ``stage``) when it cannot start in time:
+    the time is up, or the NLP's solver is not built and would take too long to build."""
     key = StructureKey(problem.vehicle, len(problem.obstacles), breaks.size - 1, scheme)
+    settings = IpoptSettings(
+        max_wall_time=budget.remaining(),
+        warm_start=warm is not None,
+        same_problem=warm is not None and same_problem,
+    )
+    if budget.expired():
+        budget.cut(stage, intervals=key.intervals, why="the time was up")
+        return None
+    build = build_estimate(key, settings)
+    if build > BUILD_SHARE * budget.remaining():
+        budget.cut(
+            stage,
+            intervals=key.intervals,
+            why=f"building its NLP takes about {build:.2g} s, {budget.remaining():.2g} s were left",
+        )
+        return None
     tr = transcription(key)
+    is_warm = warm is not None and warm.w.size == tr.n_w
+    settings = replace(
+        settings,
+        max_wall_time=budget.remaining(),
+        warm_start=is_warm,
+        same_problem=settings.same_problem and is_warm,
+    )
     lbx, ubx, lbg, ubg = tr.bounds(problem)
     if margins.size:
         extra = np.repeat(
@@ -314,10 +370,10 @@ def _solve_on_mesh(
         )
         lbg = np.concatenate([lbg[: tr.n_dyn], extra])
     p = tr.parameters(problem, breaks)
-    if warm is not None and warm.w.size == tr.n_w:
+    if warm is not None and is_warm:
         outcome = solve_nlp(
             key,
-            replace(settings, warm_start=True, same_problem=same_problem),
+            settings,
             warm.w,
             p,
             (lbx, ubx, lbg, ubg),
@@ -366,24 +422,22 @@ Progress = Callable[[dict[str, Any]], None]
 
 
 def plan_collocation(
-    problem: Problem, options: PlanOptions, progress: Progress | None = None
+    problem: Problem,
+    options: PlanOptions,
+    progress: Progress | None = None,
+    budget: Budget | None = None,
 ) -> PlanResult:
     """Plan by collocation with multi-start; verify; refine where verification fails.
 
     ``progress``, when given, is called with a small dict (phase, starts done, IPOPT
-    iterations so far) after every IPOPT run."""
+    iterations so far) after every IPOPT run. ``budget`` is the plan's clock (default:
+    ``options.max_wall_time`` from now); every IPOPT run gets at most what is left of it, and
+    one that cannot start in time is not started. Out of time, the plan is ``time_limit``:
+    the best verified solution so far (on the screening mesh, if the full one was not
+    reached), else the least-infeasible iterate, else the straight-line guess."""
     t_start = time.perf_counter()
+    budget = budget if budget is not None else Budget(options.max_wall_time)
     T = problem.horizon
-
-    def remaining() -> float:
-        return options.max_wall_time - (time.perf_counter() - t_start)
-
-    def settings() -> IpoptSettings:
-        # IPOPT solvers are cached per option set, so the budget of a run is the largest step
-        # of a fixed ladder that fits in what is left (the first step if nothing fits).
-        left = remaining()
-        budget = max((b for b in _BUDGET_LADDER if b <= left), default=_BUDGET_LADDER[0])
-        return IpoptSettings(max_wall_time=budget)
 
     breaks = np.linspace(0.0, T, options.nodes + 1)
     no_margin = np.zeros(len(problem.obstacles))
@@ -394,8 +448,8 @@ def plan_collocation(
 
     candidates: list[_Candidate] = []
     failures: list[NlpOutcome] = []
+    failed_on: list[tuple[StructureKey, FloatArray]] = []  # the structure and mesh of each
     attempts: list[dict[str, Any]] = []
-    timed_out = False
     # A detour whose path passes every obstacle on the same sides as a solution already found
     # (the same homotopy class) would, as a rule, converge to that solution again: skip it.
     found: dict[tuple[int, ...], str] = {}
@@ -416,13 +470,15 @@ def plan_collocation(
     def record(
         label: str,
         mesh: FloatArray,
-        solved: tuple[StructureKey, NlpOutcome, Trajectory],
+        solved: tuple[StructureKey, NlpOutcome, Trajectory] | None,
         margins: FloatArray,
         into: list[_Candidate],
         **extra: Any,
     ) -> tuple[int, ...] | None:
         """Report one IPOPT run as an attempt; a converged one becomes a candidate and its
         homotopy class is recorded (returned; None when it did not converge)."""
+        if solved is None:
+            return None
         key, outcome, traj = solved
         attempt: dict[str, Any] = {
             "guess": label,
@@ -436,6 +492,7 @@ def plan_collocation(
         attempts.append(attempt)
         if not outcome.converged:
             failures.append(outcome)
+            failed_on.append((key, mesh))
             return None
         into.append(_Candidate(label, outcome, key, mesh, traj, margins))
         cls = homotopy_class(problem, traj.states)
@@ -445,13 +502,10 @@ def plan_collocation(
         return cls
 
     def run_remembered(mesh: FloatArray, items: list[_Remembered], into: list[_Candidate]) -> None:
-        nonlocal timed_out
         for item in items:
             if item.homotopy in found:
                 continue
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
+            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
             solved = _solve_on_mesh(
                 problem,
                 options.scheme,
@@ -459,22 +513,20 @@ def plan_collocation(
                 zero_controls,
                 zero_controls,
                 item.margins,
-                settings(),
+                budget,
+                f"start {label}",
                 _moved_to(problem, item, mesh_key(mesh), mesh),
                 item.start == problem.start and item.goal == problem.goal,
             )
-            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
+            if solved is None:
+                break
             record(label, mesh, solved, item.margins, into, clearance_margins=item.margins.tolist())
 
     remembered = MEMORY.get((key0, scenario)) if reuse else []
     run_remembered(breaks, remembered, candidates)
 
     def run_guesses(mesh: FloatArray, into: list[_Candidate]) -> None:
-        nonlocal timed_out
         for guess in starts:
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
 
             def guess_path(t: FloatArray, g: Guess = guess) -> FloatArray:
                 return g.path(problem, t)
@@ -490,8 +542,17 @@ def plan_collocation(
                     skipped.append({"guess": guess.label, "same_class_as": same})
                     continue
             solved = _solve_on_mesh(
-                problem, options.scheme, mesh, guess_states, zero_controls, no_margin, settings()
+                problem,
+                options.scheme,
+                mesh,
+                guess_states,
+                zero_controls,
+                no_margin,
+                budget,
+                f"start {guess.label} ({mesh.size - 1} intervals)",
             )
+            if solved is None:
+                break
             cls = record(guess.label, mesh, solved, no_margin, into)
             if cls is not None:
                 destinations[(memory_key(mesh), guess.label)] = cls
@@ -533,9 +594,6 @@ def plan_collocation(
                 continue
             kept[cls] = c
         for c in kept.values():
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
             solved = _solve_on_mesh(
                 problem,
                 options.scheme,
@@ -543,8 +601,11 @@ def plan_collocation(
                 c.trajectory.states,
                 c.trajectory.controls,
                 no_margin,
-                settings(),
+                budget,
+                f"start {c.guess} on the full mesh ({options.nodes} intervals)",
             )
+            if solved is None:
+                break
             record(
                 c.guess,
                 breaks,
@@ -553,9 +614,10 @@ def plan_collocation(
                 candidates,
                 **{"from": f"coarse solution ({screen} intervals)"},
             )
-    if screen and not candidates and not timed_out:
+    if screen and not candidates and not budget.ran_out:
         # nothing came through the screening: the guesses on the full mesh
         failures.clear()
+        failed_on.clear()
         found.clear()
         skipped.clear()
         run_guesses(breaks, candidates)
@@ -579,31 +641,12 @@ def plan_collocation(
     }
     warnings: list[str] = []
 
+    on_coarse = not candidates and bool(coarse)
+    if on_coarse:  # out of time before the full mesh: the screening solutions compete
+        candidates = sorted(coarse, key=lambda c: c.outcome.objective)
     if not candidates:
-        status = "time_limit" if timed_out else _status_of_failures(failures)
-        # report the least-infeasible iterate, clearly not optimal
-        key = StructureKey(problem.vehicle, len(problem.obstacles), options.nodes, options.scheme)
-        n_w = transcription(key).n_w
-        fine = [o for o in failures if o.w.size == n_w] or failures
-        best = min(fine, key=lambda o: o.constraint_violation)
-        if best.w.size != n_w:  # only coarse iterates (out of time): read on their own mesh
-            breaks = np.linspace(0.0, T, screen + 1)
-            key = replace(key, intervals=screen)
-        traj = transcription(key).trajectory(best.w, breaks)
-        return assess(
-            problem,
-            options,
-            status,
-            f"no start converged (IPOPT: {best.return_status}); the iterate shown violates "
-            f"constraints by up to {best.constraint_violation:.3g}",
-            traj,
-            breaks,
-            solver,
-            warnings,
-            t_start,
-            best,
-            None,
-            key,
+        return _no_candidate(
+            problem, options, budget, failures, failed_on, solver, warnings, t_start
         )
 
     # Verify the candidates from the best objective down; refine and re-solve where a check
@@ -612,11 +655,12 @@ def plan_collocation(
     verify_time = 0.0
     outcome_of: list[_Verified] = []
     for candidate in candidates[:MAX_VERIFIED_CANDIDATES]:
-        if outcome_of and remaining() <= 0:
+        if outcome_of and budget.expired():
+            budget.cut(f"verification of start {candidate.guess}")
             break
         if progress is not None:
             progress({"phase": "collocation: verify and refine", "candidate": candidate.guess})
-        checked = _verify_and_refine(problem, options, candidate, remaining, settings)
+        checked = _verify_and_refine(problem, options, candidate, budget)
         verify_time += checked.verify_time
         outcome_of.append(checked)
         if checked.verified:
@@ -641,7 +685,14 @@ def plan_collocation(
         ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
     }
     solver["chosen_start"] = current.guess
-    return assess(
+    if budget.ran_out and not on_coarse:
+        warnings.append(
+            "the time ran out before every start was tried or refined: "
+            + "; ".join(c["stage"] for c in budget.cuts)
+            if budget.cuts
+            else "the time ran out"
+        )
+    result = assess(
         problem,
         options,
         "optimal",
@@ -654,6 +705,67 @@ def plan_collocation(
         current.outcome,
         (chosen.reports, chosen.resim),
         current.key,
+        budget,
+    )
+    if on_coarse:
+        verdict = "verified" if result.status == "optimal" else "not verified"
+        result.status = "time_limit"
+        result.message = (
+            f"the time ran out before the {options.nodes}-interval mesh was solved; shown is the "
+            f"best solution on the {screen}-interval screening mesh ({verdict}): " + result.message
+        )
+    return result
+
+
+def _no_candidate(
+    problem: Problem,
+    options: PlanOptions,
+    budget: Budget,
+    failures: list[NlpOutcome],
+    failed_on: list[tuple[StructureKey, FloatArray]],
+    solver: dict[str, Any],
+    warnings: list[str],
+    t_start: float,
+) -> PlanResult:
+    """No start converged: the least-infeasible iterate (from the full mesh when there is
+    one there), clearly not optimal; no start ran at all (out of time): the straight line."""
+    if not failures:
+        traj = straight_line(problem)
+        return assess(
+            problem,
+            options,
+            "time_limit",
+            "no plan could be produced within max_wall_time "
+            f"({options.max_wall_time:g} s): no IPOPT run could start in time; shown is the "
+            "straight-line initial guess (not a solution)",
+            traj,
+            traj.states.breaks,
+            solver,
+            warnings,
+            t_start,
+            budget=budget,
+        )
+    status = "time_limit" if budget.ran_out else _status_of_failures(failures)
+    fine = [i for i, (k, _) in enumerate(failed_on) if k.intervals == options.nodes]
+    best_i = min(fine or range(len(failures)), key=lambda i: failures[i].constraint_violation)
+    best = failures[best_i]
+    key, breaks = failed_on[best_i]
+    traj = transcription(key).trajectory(best.w, breaks)
+    return assess(
+        problem,
+        options,
+        status,
+        f"no start converged (IPOPT: {best.return_status}); the iterate shown violates "
+        f"constraints by up to {best.constraint_violation:.3g}",
+        traj,
+        breaks,
+        solver,
+        warnings,
+        t_start,
+        best,
+        None,
+        key,
+        budget,
     )
 
 
@@ -681,8 +793,7 @@ def _verify_and_refine(
     problem: Problem,
     options: PlanOptions,
     current: _Candidate,
-    remaining: Callable[[], float],
-    settings: Callable[[], IpoptSettings],
+    budget: Budget,
 ) -> _Verified:
     """Verify a candidate; where a check fails refine the mesh and re-solve, up to the cap."""
     refinements = 0
@@ -706,7 +817,10 @@ def _verify_and_refine(
             }
         )
         verified = not (violated or drift)
-        if verified or refinements >= options.max_refinements or remaining() <= 0:
+        if verified or refinements >= options.max_refinements:
+            break
+        if budget.expired():
+            budget.cut(f"mesh refinement {refinements + 1} of start {current.guess}")
             break
         refinements += 1
         # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the
@@ -738,16 +852,23 @@ def _verify_and_refine(
             new_breaks = _refine_where(current.breaks, new_breaks, local)
         prev = current.trajectory
         same_mesh = new_breaks is current.breaks
-        key, outcome, traj = _solve_on_mesh(
+        solved = _solve_on_mesh(
             problem,
             options.scheme,
             new_breaks,
             prev.states,
             prev.controls,
             margins,
-            settings(),
+            budget,
+            f"mesh refinement {refinements} of start {current.guess}",
             current.outcome if same_mesh else None,
         )
+        if solved is None:
+            warnings.append(
+                f"mesh refinement {refinements} was not solved: {budget.cuts[-1]['why']}"
+            )
+            break
+        key, outcome, traj = solved
         if not outcome.converged:
             warnings.append(
                 f"re-solve after mesh refinement {refinements} did not converge "
@@ -824,6 +945,7 @@ def assess(
     outcome: NlpOutcome | None = None,
     verified: tuple[list[ClearanceReport], ResimulationReport] | None = None,
     key: StructureKey | None = None,
+    budget: Budget | None = None,
 ) -> PlanResult:
     """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
     diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
@@ -831,7 +953,9 @@ def assess(
 
     ``breaks`` are the times where the interpolant's pieces join (the mesh, or the shooting
     grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
-    there is one.
+    there is one. A plan that fails verification is ``time_limit`` when ``budget`` ran out
+    (without a budget: when more than max_wall_time passed since ``t_start``), else
+    ``not_converged``.
     """
     t_verify = time.perf_counter()
     reports, resim = verified or _verify(problem, traj, breaks, options.samples)
@@ -858,11 +982,12 @@ def assess(
         if max(start_err, goal_err) > 1e-6:
             problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
         if problems:
-            status = (
-                "time_limit"
-                if time.perf_counter() - t_start > options.max_wall_time
-                else ("not_converged")
+            ran_out = (
+                budget.ran_out
+                if budget is not None
+                else time.perf_counter() - t_start > options.max_wall_time
             )
+            status = "time_limit" if ran_out else "not_converged"
             message = "the plan failed verification: " + "; ".join(problems)
         else:
             message = (
@@ -899,6 +1024,8 @@ def assess(
             "total_time": time.perf_counter() - t_start,
         }
     )
+    if budget is not None:
+        solver["budget"] = budget.report()
     return PlanResult(
         status, message, traj, figures, reports, resim, solver, warnings, outcome, key
     )

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.budget import Budget
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, scenario_hash
 from solvers.indirect import (
@@ -248,12 +249,14 @@ def polish(
     plan_options: PlanOptions,
     fwd: IcsForward,
     max_wall_time: float = 30.0,
+    budget: Budget | None = None,
 ) -> tuple[PlanResult, IndirectResult]:
-    """Newton from the integrated prediction (the multiple-shooting guess), then verified."""
+    """Newton from the integrated prediction (the multiple-shooting guess), then verified;
+    within ``budget`` (default: ``max_wall_time`` from now)."""
     disc = Discretisation.from_dict(model.meta["discretisation"])
     guess = InitialGuess(fwd.starts[:N_STATES], fwd.starts[N_STATES:], disc.j_ref, "ics prediction")
     opts = disc.options(plan_options.samples, max_wall_time=max_wall_time)
-    return indirect_plan(problem, None, plan_options, opts, guess=guess)
+    return indirect_plan(problem, None, plan_options, opts, guess=guess, budget=budget)
 
 
 def ics_plan(
@@ -261,6 +264,7 @@ def ics_plan(
     problem: Problem,
     plan_options: PlanOptions,
     polished: bool = False,
+    budget: Budget | None = None,
 ) -> tuple[PlanResult | None, IcsForward | None, str | None]:
     """The ICS plan of a problem, or (None, ..., reason) when the model cannot answer it.
 
@@ -277,7 +281,7 @@ def ics_plan(
         return None, fwd, "the integrated prediction is not finite"
     if not polished:
         return forward_trajectory_plan(model, problem, plan_options, fwd), fwd, None
-    plan, res = polish(model, problem, plan_options, fwd, plan_options.max_wall_time)
+    plan, res = polish(model, problem, plan_options, fwd, plan_options.max_wall_time, budget)
     plan.solver["ics"] = ics_figures(model, fwd)
     plan.solver["terminal_error"] = float(np.hypot(*(res.states[:2, -1] - problem.goal_array[:2])))
     return plan, fwd, None
