@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from solvers.budget import MAX_SECONDS
 from solvers.motion import compile_law
 
 # strict: a JSON true or "2" is not a number here
@@ -19,6 +20,8 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 
 MAX_OBSTACLES = 16
+#: Largest options.max_wall_time (s).
+MAX_WALL_TIME = MAX_SECONDS
 MAX_TRACKING_STEPS = 200_000
 
 
@@ -88,8 +91,13 @@ class Options(_Strict):
     samples: Annotated[int, Field(ge=2, le=20001)] = Field(
         default=201, description="uniform output samples over [0, T], both ends included"
     )
-    max_wall_time: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = Field(
-        default=30.0, description="seconds for the whole solve"
+    max_wall_time: Annotated[
+        float, Field(gt=0, le=MAX_WALL_TIME, allow_inf_nan=False, strict=True)
+    ] = Field(
+        default=30.0,
+        description=f"seconds for the whole plan, from the request's arrival (at most "
+        f"{MAX_WALL_TIME:g}); past it the answer is time_limit with the best verified plan "
+        "so far, within 1.5 x max_wall_time + 0.5 s",
     )
     scheme: Literal["hermite-simpson", "radau"] = Field(
         default="hermite-simpson",
@@ -315,7 +323,10 @@ class PlanResponse(BaseModel):
     method: Method
     trajectory: Trajectory
     controls: Controls
-    energy: EnergyOut
+    energy: EnergyOut | None = Field(
+        description="null only when no plan was produced (the time_limit answer of the "
+        "service's backstop, with empty trajectory and controls)"
+    )
     clearance: list[ClearanceOut]
     cross_check: CrossCheck | None = None
     costates: Costates | None = None

@@ -21,6 +21,7 @@ import numpy as np
 from schemas.ics import SEGMENTS, IcsModelRequest
 from schemas.plan import PlanRequest
 from service.config import get_settings
+from solvers.budget import Budget
 from solvers.ics.data import Executor, TrainSettings, train
 from solvers.ics.model import IcsModel, load_model
 from solvers.ics.scenario import GoalRegion
@@ -253,21 +254,24 @@ def check_ics_request(req: PlanRequest) -> None:
     load_ready(get_settings().data_dir, model_id)
 
 
-def run_ics(req: PlanRequest, problem: Problem, options: PlanOptions) -> dict[str, Any]:
+def run_ics(
+    req: PlanRequest, problem: Problem, options: PlanOptions, budget: Budget | None = None
+) -> dict[str, Any]:
     """POST /plan with method ics, in a worker: the ICS answer, or the indirect method's with
     a warning when the model cannot answer (goal outside its domain, another scenario) or
-    the polish fails."""
+    the polish fails; both within ``budget`` (default: max_wall_time from now)."""
+    budget = budget if budget is not None else Budget(options.max_wall_time)
     from service.planning import attach_tracking, json_safe, run_plan, to_response
 
     assert req.options.ics_model is not None  # checked by build_problem
     model = load_ready(get_settings().data_dir, req.options.ics_model)
-    plan, fwd, reason = ics_plan(model, problem, options, req.options.polish)
+    plan, fwd, reason = ics_plan(model, problem, options, req.options.polish, budget)
     if plan is not None and req.options.polish and plan.status != "optimal":
         reason = f"the polished solve is {plan.status} ({plan.message})"
         plan = None
     if plan is None:
         fallback = req.model_copy(update={"method": "indirect"})
-        out = run_plan(fallback.model_dump(mode="json"))
+        out = run_plan(fallback.model_dump(mode="json"), budget=budget)
         out["warnings"].insert(
             0,
             f"ICS model {req.options.ics_model} not used: {reason}; planned by the indirect "
@@ -281,7 +285,8 @@ def run_ics(req: PlanRequest, problem: Problem, options: PlanOptions) -> dict[st
     response = to_response(req, plan)
     response.solver["ics"]["used"] = True
     response.solver["ics"]["polish"] = req.options.polish
-    attach_tracking(response, req, problem, plan)
+    attach_tracking(response, req, problem, plan, budget)
+    response.solver["budget"] = budget.report()
     response.solver = json_safe(response.solver)
     result: dict[str, Any] = json_safe(response.model_dump(mode="json"))
     return result

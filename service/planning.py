@@ -6,6 +6,7 @@ dicts) so it crosses the process boundary cheaply.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -13,15 +14,18 @@ from scipy.interpolate import CubicSpline
 
 from schemas.plan import (
     AVAILABLE_METHODS,
+    Controls,
     Costates,
     CrossCheck,
     PlanRequest,
     PlanResponse,
     TrackingIn,
     TrackingOut,
+    Trajectory,
     VehicleIn,
 )
 from schemas.track import TrackRequest
+from solvers.budget import Budget
 from solvers.indirect import IndirectOptions, indirect_plan
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law
@@ -146,19 +150,43 @@ def run_tracking(
     return TrackingOut.model_validate(block)
 
 
+#: Seconds per controller step of a tracking simulation (measured: about 42 us on a 2-core
+#: machine, with the simulator's build); updated by every simulation.
+_TRACK_STEP_SECONDS = [6e-5]
+
+
 def attach_tracking(
-    response: PlanResponse, req: PlanRequest, problem: Problem, plan: PlanResult
+    response: PlanResponse,
+    req: PlanRequest,
+    problem: Problem,
+    plan: PlanResult,
+    budget: Budget | None = None,
 ) -> None:
-    """Simulate the request's tracking block (if any) on the returned plan."""
-    if req.tracking is not None:
-        response.tracking = run_tracking(
-            req.tracking,
-            plan.trajectory.states,
-            problem.start,
-            problem.vehicle,
-            problem.limits,
-            plan.energy.objective,
+    """Simulate the request's tracking block (if any) on the returned plan; not when the
+    simulation is expected to take longer than what is left of ``budget`` (then a warning
+    says so, and the budget records the cut; the plan's status is the plan's)."""
+    if req.tracking is None:
+        return
+    steps = max(1, int(np.ceil(req.horizon / req.tracking.dt)))
+    expected = steps * _TRACK_STEP_SECONDS[0]
+    if budget is not None and not budget.allows(expected):
+        budget.cut("tracking", steps=steps, expected=round(expected, 3))
+        response.warnings.append(
+            f"tracking was not simulated: its {steps} steps take about {expected:.2g} s and "
+            f"{budget.remaining():.2g} s of max_wall_time were left"
         )
+        return
+    t0 = time.perf_counter()
+    response.tracking = run_tracking(
+        req.tracking,
+        plan.trajectory.states,
+        problem.start,
+        problem.vehicle,
+        problem.limits,
+        plan.energy.objective,
+    )
+    per_step = (time.perf_counter() - t0) / steps
+    _TRACK_STEP_SECONDS[0] = 0.5 * _TRACK_STEP_SECONDS[0] + 0.5 * per_step
 
 
 def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
@@ -204,8 +232,8 @@ def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
     )
 
 
-def indirect_options(req: PlanRequest, spent: float = 0.0) -> IndirectOptions:
-    """The indirect method's settings; ``spent`` seconds of max_wall_time are already used."""
+def indirect_options(req: PlanRequest) -> IndirectOptions:
+    """The indirect method's settings (its clock is the plan's budget, passed separately)."""
     o = req.options
     return IndirectOptions(
         segments=o.segments,
@@ -213,7 +241,7 @@ def indirect_options(req: PlanRequest, spent: float = 0.0) -> IndirectOptions:
         eps_final=o.barrier_final,
         eps_start=max(o.barrier_final, IndirectOptions.eps_start),
         samples=o.samples,
-        max_wall_time=max(0.1 * o.max_wall_time, o.max_wall_time - spent),
+        max_wall_time=o.max_wall_time,
     )
 
 
@@ -233,58 +261,124 @@ def cross_check(
     }
 
 
-def run_plan(payload: dict[str, Any], progress: Progress | None = None) -> dict[str, Any]:
-    """Validate, plan and answer; runs in a worker process. Raises ProblemError for bad input."""
+def run_plan(
+    payload: dict[str, Any],
+    progress: Progress | None = None,
+    received_at: float | None = None,
+    budget: Budget | None = None,
+) -> dict[str, Any]:
+    """Validate, plan and answer; runs in a worker process. Raises ProblemError for bad input.
+
+    The plan's clock is ``budget``, else ``options.max_wall_time`` from ``received_at`` (epoch
+    seconds when the request arrived, so the wait for a worker counts; default: now)."""
     req = PlanRequest.model_validate(payload)
+    if budget is None:
+        budget = Budget(req.options.max_wall_time, since=received_at)
     problem = build_problem(req)
     options = plan_options(req)
     if req.method == "ics":
         from service.ics import run_ics
 
-        return run_ics(req, problem, options)
-    result = plan_collocation(problem, options, progress)
+        return run_ics(req, problem, options, budget)
+    result = plan_collocation(problem, options, progress, budget)
     if req.method == "collocation" or (req.method == "both" and result.status != "optimal"):
         response = to_response(req, result)
         if req.method == "both":
             response.warnings.append(
                 f"no indirect cross-check: the collocation plan is {result.status}"
             )
+    elif budget.expired():
+        response = _without_indirect(req, result, budget)
     else:
-        # a collocation plan that failed is no warm start: start the indirect method cold
-        use_warm = req.options.warm_start == "collocation" and result.status == "optimal"
-        warm = result if use_warm else None
-        spent = float(result.solver.get("total_time", 0.0))
-        indirect, solution = indirect_plan(
-            problem, warm, options, indirect_options(req, spent), progress=progress
-        )
-        # sampled at the same options.samples uniform times as the trajectory
-        costates: dict[str, Any] = {"t": solution.times.tolist()}
-        costates.update({name: solution.costates[i].tolist() for i, name in enumerate(STATE_NAMES)})
-        if req.method == "indirect":
-            indirect.solver["collocation_warm_start"] = {
-                "status": result.status,
-                "objective": result.energy.objective,
-                "used": warm is not None,
-            }
-            response = to_response(req, indirect)
-        else:
-            response = to_response(req, result)
-            response.solver["indirect"] = {
-                "status": indirect.status,
-                "message": indirect.message,
-                **indirect.solver,
-            }
-            if indirect.status == "optimal":
-                response.cross_check = CrossCheck.model_validate(cross_check(req, result, indirect))
-            if indirect.status != "optimal":
-                response.warnings.append(
-                    f"the indirect cross-check is {indirect.status}: {indirect.message}"
-                )
-        if np.all(np.isfinite(solution.costates)):
-            response.costates = Costates.model_validate(costates)
-    attach_tracking(response, req, problem, result)
+        response = _with_indirect(req, problem, options, result, budget, progress)
+    attach_tracking(response, req, problem, result, budget)
+    response.solver["budget"] = budget.report()
     response.solver = json_safe(response.solver)  # before pydantic turns NaN into null
     return json_safe(response.model_dump(mode="json"))
+
+
+def _without_indirect(req: PlanRequest, result: PlanResult, budget: Budget) -> PlanResponse:
+    """Methods indirect and both when the collocation spent the whole budget: the collocation
+    plan (for indirect: ``time_limit``, it is not the method's answer)."""
+    budget.cut("indirect method")
+    response = to_response(req, result)
+    why = f"the indirect method did not start: max_wall_time ({budget.seconds:g} s) was spent"
+    response.solver["indirect"] = {"status": "time_limit", "message": why}
+    if req.method == "both":
+        response.warnings.append(f"no indirect cross-check: {why}")
+    else:
+        response.status = "time_limit"
+        response.message = (
+            f"{why} by its collocation warm start; shown is that collocation plan "
+            f"({result.status}: {result.message})"
+        )
+    return response
+
+
+def _with_indirect(
+    req: PlanRequest,
+    problem: Problem,
+    options: PlanOptions,
+    result: PlanResult,
+    budget: Budget,
+    progress: Progress | None,
+) -> PlanResponse:
+    """Methods indirect and both: the indirect solve from the collocation plan, and for both
+    the cross-check of the two."""
+    # a collocation plan that failed is no warm start: start the indirect method cold
+    use_warm = req.options.warm_start == "collocation" and result.status == "optimal"
+    warm = result if use_warm else None
+    indirect, solution = indirect_plan(
+        problem, warm, options, indirect_options(req), progress=progress, budget=budget
+    )
+    # sampled at the same options.samples uniform times as the trajectory
+    costates: dict[str, Any] = {"t": solution.times.tolist()}
+    costates.update({name: solution.costates[i].tolist() for i, name in enumerate(STATE_NAMES)})
+    if req.method == "indirect":
+        indirect.solver["collocation_warm_start"] = {
+            "status": result.status,
+            "objective": result.energy.objective,
+            "used": warm is not None,
+        }
+        response = to_response(req, indirect)
+    else:
+        response = to_response(req, result)
+        response.solver["indirect"] = {
+            "status": indirect.status,
+            "message": indirect.message,
+            **indirect.solver,
+        }
+        if indirect.status == "optimal":
+            response.cross_check = CrossCheck.model_validate(cross_check(req, result, indirect))
+        if indirect.status != "optimal":
+            response.warnings.append(
+                f"the indirect cross-check is {indirect.status}: {indirect.message}"
+            )
+    if np.all(np.isfinite(solution.costates)):
+        response.costates = Costates.model_validate(costates)
+    return response
+
+
+def no_plan_response(req: PlanRequest, waited: float) -> dict[str, Any]:
+    """The ``time_limit`` answer when no plan came from the worker within ``waited`` s: empty
+    trajectory and controls, no energy figures, no clearance reports."""
+    empty: dict[str, list[float]] = {"t": []}
+    message = (
+        f"no plan could be produced in time: none came within {waited:.3g} s "
+        f"(1.5 x max_wall_time {req.options.max_wall_time:g} s + 0.3 s)"
+    )
+    response = PlanResponse(
+        status="time_limit",
+        message=message,
+        method=req.method,
+        trajectory=Trajectory.model_validate({**empty, **{n: [] for n in STATE_NAMES}}),
+        controls=Controls.model_validate({**empty, **{n: [] for n in INPUT_NAMES}}),
+        energy=None,
+        clearance=[],
+        solver={"backstop": {"waited": waited, "max_wall_time": req.options.max_wall_time}},
+        warnings=[message],
+    )
+    return dict(response.model_dump(mode="json"))
 
 
 def spline_reference(req: TrackRequest) -> PiecewisePolynomial:

@@ -5,6 +5,11 @@ builds stay in its own caches, so a worker gets faster as it sees the same struc
 Admission is bounded: at most ``workers + queue_size`` requests are in flight; the next one is
 refused with 503 and Retry-After rather than queued without end.
 
+:meth:`WorkerPool.run_within` waits for a task at most a given time (POST /plan's backstop):
+past it the caller gets :class:`Overdue` at once, and the task is withdrawn if no worker has
+taken it yet, else left to end in its worker (a plan holds its own budget), unread; its slot
+stays taken until then.
+
 :meth:`WorkerPool.run_limited` is the same with a hard time limit and cancellation, for the
 job runner: a process pool cannot stop one task, so a task that overruns (or is cancelled
 while it runs) costs the pool its processes: they are killed and a fresh set replaces them.
@@ -15,6 +20,7 @@ that its caller can retry it, or with ServiceBusy in :meth:`WorkerPool.run` (as 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import ctypes
 import multiprocessing as mp
 import os
@@ -88,6 +94,14 @@ class WorkerTimeout(Exception):
         self.limit = limit
 
 
+class Overdue(Exception):
+    """A task had not ended within the time its caller would wait (it was not stopped)."""
+
+    def __init__(self, limit: float) -> None:
+        super().__init__(f"the task had not ended after {limit:g} s")
+        self.limit = limit
+
+
 class WorkerLost(Exception):
     """The worker process running a task died. ``deliberate``: it was killed by the pool
     itself (another task's timeout or cancellation, or shutdown), not by the task."""
@@ -139,6 +153,43 @@ class WorkerPool:
         finally:
             self.in_flight -= 1
 
+    async def run_within(self, limit: float, fn: Callable[..., T], *args: Any) -> T:
+        """Run fn(*args) in a worker and wait at most ``limit`` seconds for it.
+
+        ServiceBusy when the pool and its queue are full, or when a worker died. Past the
+        limit, :class:`Overdue`: the task is withdrawn if it has not been handed to a worker,
+        else it runs to its end, unread, and keeps its slot (``in_flight``) until then."""
+        if self.in_flight >= self.capacity:
+            raise ServiceBusy(self.retry_after)
+        executor = self._executor
+        try:
+            future = executor.submit(fn, *args)
+        except BrokenProcessPool as exc:
+            self._replace(executor)
+            raise ServiceBusy(self.retry_after) from exc
+        self.in_flight += 1
+        loop = asyncio.get_running_loop()
+
+        def release(_: object) -> None:
+            self.in_flight -= 1
+
+        def ended(_: object) -> None:  # in the executor's thread
+            with contextlib.suppress(RuntimeError):  # the loop is closed: nothing to count
+                loop.call_soon_threadsafe(release, None)
+
+        future.add_done_callback(ended)
+        waiting = asyncio.wrap_future(future)
+        done, _ = await asyncio.wait({waiting}, timeout=limit)
+        if not done:
+            future.cancel()  # only succeeds if no worker has it yet
+            waiting.add_done_callback(_discard)
+            raise Overdue(limit)
+        try:
+            return waiting.result()
+        except BrokenProcessPool as exc:
+            self._replace(executor)
+            raise ServiceBusy(self.retry_after) from exc
+
     async def run_limited(self, limit: float, fn: Callable[..., T], *args: Any) -> T:
         """Run fn(*args) in a worker for at most ``limit`` seconds.
 
@@ -184,6 +235,12 @@ class WorkerPool:
 
     def shutdown(self) -> None:
         self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _discard(future: asyncio.Future[Any]) -> None:
+    """Retrieve an unread task's outcome (so that asyncio does not log it as lost)."""
+    if not future.cancelled():
+        future.exception()
 
 
 def _kill(executor: ProcessPoolExecutor) -> None:

@@ -1,7 +1,13 @@
-"""POST /plan: schema -> worker (problem, collocation, verification) -> schema."""
+"""POST /plan: schema -> worker (problem, collocation, verification) -> schema.
+
+The plan holds its own budget (options.max_wall_time, counted from the request's arrival); as a
+backstop, a worker that has not answered within :func:`backstop_seconds` gets a ``time_limit``
+answer without a plan sent for it (the solve is not stopped: see ``WorkerPool.run_within``).
+"""
 
 from __future__ import annotations
 
+import time
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
@@ -11,8 +17,8 @@ from schemas.plan import PlanRequest, PlanResponse, TrackingOut
 from schemas.track import TrackRequest
 from service.config import Settings
 from service.limits import app_settings, check_limits
-from service.planning import build_problem, run_plan, run_track
-from service.workers import WorkerPool
+from service.planning import build_problem, no_plan_response, run_plan, run_track
+from service.workers import Overdue, WorkerPool
 
 router = APIRouter(tags=["plan"])
 
@@ -21,6 +27,16 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
     413: {"description": "request body too large"},
     503: {"description": "all workers busy; see Retry-After"},
 }
+
+
+#: The backstop: the route answers ``time_limit`` itself after BACKSTOP_FACTOR x max_wall_time
+#: + BACKSTOP_EXTRA seconds (the plan's own budget ends it well before, as a rule).
+BACKSTOP_FACTOR = 1.5
+BACKSTOP_EXTRA = 0.3
+
+
+def backstop_seconds(max_wall_time: float) -> float:
+    return BACKSTOP_FACTOR * max_wall_time + BACKSTOP_EXTRA
 
 
 def get_pool(request: Request) -> WorkerPool:
@@ -35,10 +51,19 @@ async def plan(
     settings: Annotated[Settings, Depends(app_settings)],
 ) -> Any:
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
+    received, t0 = time.time(), time.monotonic()
     check_limits(req, settings)
     build_problem(req)  # reject what cannot be planned before taking a worker
+    limit = backstop_seconds(req.options.max_wall_time)
+    payload = req.model_dump(mode="json")
+    try:
+        body = await pool.run_within(
+            limit - (time.monotonic() - t0), run_plan, payload, None, received
+        )
+    except Overdue:
+        body = no_plan_response(req, limit)
     # the worker built the body from PlanResponse and made it JSON-safe: send it as it is
-    return JSONResponse(await pool.run(run_plan, req.model_dump(mode="json")))
+    return JSONResponse(body)
 
 
 @router.post("/track", response_model=TrackingOut, responses=_ERRORS, tags=["track"])

@@ -183,6 +183,10 @@ async function plan() {
       return;
     }
     const result = await resp.json();
+    if (!result.trajectory.t.length) {  // the service's backstop: no plan came in time
+      showError({ title: `No plan (${result.status})`, detail: result.message });
+      return;
+    }
     const T = Number(body.horizon);
     const obstacles = await obstaclePaths(body.obstacles || [], T);
     if (!obstacles) return;
