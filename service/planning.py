@@ -26,7 +26,7 @@ from schemas.plan import (
 )
 from schemas.track import TrackRequest
 from solvers.budget import Budget
-from solvers.indirect import IndirectOptions, indirect_plan
+from solvers.indirect import IndirectOptions, indirect_plan, start_estimate
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law
 from solvers.planner import PlanOptions, PlanResult, Progress, plan_collocation
@@ -287,8 +287,8 @@ def run_plan(
             response.warnings.append(
                 f"no indirect cross-check: the collocation plan is {result.status}"
             )
-    elif budget.expired():
-        response = _without_indirect(req, result, budget)
+    elif not budget.allows(start := start_estimate(problem, indirect_options(req))):
+        response = _without_indirect(req, result, budget, start)
     else:
         response = _with_indirect(req, problem, options, result, budget, progress)
     attach_tracking(response, req, problem, result, budget)
@@ -297,12 +297,19 @@ def run_plan(
     return json_safe(response.model_dump(mode="json"))
 
 
-def _without_indirect(req: PlanRequest, result: PlanResult, budget: Budget) -> PlanResponse:
-    """Methods indirect and both when the collocation spent the whole budget: the collocation
+def _without_indirect(
+    req: PlanRequest, result: PlanResult, budget: Budget, needed: float
+) -> PlanResponse:
+    """Methods indirect and both when what is left of the budget is not enough for the
+    indirect method's first Newton iteration (``needed`` s, with its build): the collocation
     plan (for indirect: ``time_limit``, it is not the method's answer)."""
-    budget.cut("indirect method")
+    left = budget.remaining()
+    budget.cut("indirect method", needed=round(needed, 3))
     response = to_response(req, result)
-    why = f"the indirect method did not start: max_wall_time ({budget.seconds:g} s) was spent"
+    why = (
+        f"the indirect method did not start: of max_wall_time ({budget.seconds:g} s), "
+        f"{left:.2g} s were left, its first Newton iteration needs about {needed:.2g} s"
+    )
     response.solver["indirect"] = {"status": "time_limit", "message": why}
     if req.method == "both":
         response.warnings.append(f"no indirect cross-check: {why}")

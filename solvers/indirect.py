@@ -332,6 +332,27 @@ def _split_params(p: Any, m: int) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
     return p[0:6], p[6:12], p[12], p[13:16], p[16], p[17:19], p[19 : 19 + m]
 
 
+#: Building the Newton solver of K segments x S RK4 substeps (measured on a 2-core machine:
+#: 0.43 s for 40 x 12, 2.1 s for 200 x 50, 12.7 s for 1000 x 200): about
+#: NEWTON_BUILD_SECONDS x (K S / 480)^0.6; its first iteration about NEWTON_ITER_SECONDS x K^2 S
+#: (measured 0.04 s, 9 s and 265 s), until one has been timed (_ITER_SECONDS).
+NEWTON_BUILD_SECONDS = 0.5
+NEWTON_ITER_SECONDS = 5e-6
+_ITER_SECONDS: dict[tuple[int, int], float] = {}
+_BUILT: set[tuple[VehicleParams, Laws, int, int]] = set()
+
+
+def start_estimate(problem: Problem, options: IndirectOptions) -> float:
+    """Expected seconds before the indirect method's first Newton iteration ends (building
+    its functions for this vehicle and these obstacle laws, if not built yet, and the
+    iteration): what a budget must allow for the method to be worth starting."""
+    K, S = options.segments, options.substeps
+    laws: Laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    built = (problem.vehicle, laws, K, S) in _BUILT
+    build = 0.0 if built else NEWTON_BUILD_SECONDS * (K * S / 480) ** 0.6
+    return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * K * S)
+
+
 @lru_cache(maxsize=16)
 def _newton(vehicle: VehicleParams, laws: Laws, segments: int, substeps: int) -> ca.Function:
     opts: dict[str, Any] = {
@@ -341,12 +362,14 @@ def _newton(vehicle: VehicleParams, laws: Laws, segments: int, substeps: int) ->
         "error_on_fail": False,
         "show_eval_warnings": False,
     }
-    return ca.rootfinder(
+    solver = ca.rootfinder(
         f"indirect_newton_{segments}_{substeps}",
         "newton",
         shooting_residual(vehicle, laws, segments, substeps),
         opts,
     )
+    _BUILT.add((vehicle, laws, segments, substeps))
+    return solver
 
 
 # ---------------------------------------------------------------------------- warm start
@@ -412,6 +435,7 @@ class _Shooting:
             t0 = time.perf_counter()
             w = np.asarray(solver(w, p)).ravel()
             step = time.perf_counter() - t0
+            _ITER_SECONDS[(self.K, self.substeps)] = step
             stats = solver.stats()
             total += int(stats.get("iter_count", 0))
             if not np.all(np.isfinite(w)):

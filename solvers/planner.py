@@ -28,6 +28,7 @@ from solvers.backend import (
     IpoptSettings,
     NlpOutcome,
     build_estimate,
+    ipopt_solver,
     solve_nlp,
 )
 from solvers.budget import Budget
@@ -357,12 +358,12 @@ def _solve_on_mesh(
         return None
     tr = transcription(key)
     is_warm = warm is not None and warm.w.size == tr.n_w
-    settings = replace(
-        settings,
-        max_wall_time=budget.remaining(),
-        warm_start=is_warm,
-        same_problem=settings.same_problem and is_warm,
-    )
+    settings = replace(settings, warm_start=is_warm, same_problem=settings.same_problem and is_warm)
+    ipopt_solver(key, settings)  # built (or found) first: the run gets what is left after it
+    if budget.expired():
+        budget.cut(stage, intervals=key.intervals, why="the time was up once its NLP was built")
+        return None
+    settings = replace(settings, max_wall_time=budget.remaining())
     lbx, ubx, lbg, ubg = tr.bounds(problem)
     if margins.size:
         extra = np.repeat(
