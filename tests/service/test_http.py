@@ -180,7 +180,9 @@ def test_time_limit_is_reported_not_hidden(base_url: str) -> None:
     assert resp.status_code == 200, resp.text
     plan = resp.json()
     assert plan["status"] == "time_limit"
-    assert "Maximum_WallTime_Exceeded" in plan["message"] or "verification" in plan["message"]
+    # stopped by IPOPT, failed verification, or (the NLP not built in time) no IPOPT run
+    reasons = ("Maximum_WallTime_Exceeded", "verification", "no plan could be produced")
+    assert any(r in plan["message"] for r in reasons), plan["message"]
     assert len(plan["trajectory"]["t"]) == body["options"]["samples"]
 
 

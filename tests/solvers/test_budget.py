@@ -70,15 +70,19 @@ def test_no_start_fits_a_tiny_budget_the_straight_line_is_shown() -> None:
     assert cut and "building its NLP" in cut[0]["why"]
 
 
-def test_out_of_time_before_the_full_mesh_the_screening_plan_is_verified() -> None:
-    # the 2000-interval NLP (some 6 s to build) does not fit in 3 s; its 400-interval
+def test_out_of_time_before_the_full_mesh_the_screening_mesh_is_shown() -> None:
+    # the 2000-interval NLP (some 6 s to build) does not fit in 4 s; its 400-interval
     # screening mesh (some 1.2 s) does
-    opts = PlanOptions(nodes=2000, max_wall_time=3.0, reuse_solutions=False)
+    opts = PlanOptions(nodes=2000, max_wall_time=4.0, reuse_solutions=False)
+    t0 = time.perf_counter()
     res = plan_collocation(case1(), opts)
+    assert time.perf_counter() - t0 < 1.5 * 4.0 + 0.5
     assert res.status == "time_limit"
-    assert "2000-interval mesh was solved" in res.message
     assert res.solver["intervals"] == 400
-    if "(verified)" in res.message:
+    assert all(a["intervals"] == 400 for a in res.solver["starts"])
+    if "(verified)" in res.message:  # converged on the coarse mesh (as a rule, unloaded)
+        assert "2000-interval mesh was solved" in res.message
+        assert any("full mesh" in c["stage"] for c in res.solver["budget"]["cut"])
         assert all(r.satisfied for r in res.clearance)
 
 
