@@ -22,9 +22,19 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.backend import INFEASIBLE, TIME_LIMIT, IpoptSettings, NlpOutcome, solve_nlp
+from solvers.backend import (
+    INFEASIBLE,
+    TIME_LIMIT,
+    IpoptSettings,
+    NlpOutcome,
+    build_estimate,
+    ipopt_solver,
+    solve_nlp,
+)
+from solvers.budget import Budget
 from solvers.collocation import Scheme, StructureKey, Trajectory, transcription
 from solvers.energy import Energy, energy
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import check_limits, limit_problems, relative_excess
 from solvers.problem import Problem
 from solvers.verify import (
@@ -47,7 +57,9 @@ class PlanOptions:
     nodes : mesh intervals N of the initial, uniform mesh.
     scheme : "hermite-simpson" or "radau" (Legendre-Gauss-Radau, degree 3).
     samples : uniformly spaced output samples over [0, T], both ends included.
-    max_wall_time : seconds for the whole plan (each IPOPT run gets what is left).
+    max_wall_time : seconds for the whole plan (each IPOPT run gets what is left; a run whose
+        NLP would take longer to build than is left is not started). The planner's
+        ``budget`` argument, when given, is the clock instead.
     max_starts : cap on the initial guesses tried.
     max_refinements : cap on verify -> refine -> re-solve rounds.
     dynamics_tolerance : largest re-simulated position gap (m) a plan may have to be optimal.
@@ -102,7 +114,9 @@ class PlanResult:
     structure: StructureKey | None = None
 
 
-_BUDGET_LADDER = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0, 120.0, 300.0, 600.0)
+#: An IPOPT run whose solver must be built first starts only if the expected build takes at
+#: most this share of the time left (the rest is for the solve and the verification).
+BUILD_SHARE = 0.8
 
 
 # ---------------------------------------------------------------------------- initial guesses
@@ -144,6 +158,23 @@ class Guess:
         u = c * dp[0] + sn * dp[1]
         v = -sn * dp[0] + c * dp[1]
         return np.vstack([p, u, v, dp[2]])
+
+
+def straight_line(problem: Problem) -> Trajectory:
+    """The straight-line guess as a (cubic Hermite) trajectory with zero controls, on 100
+    pieces: what is shown when no solver ran (not a solution)."""
+    grid = np.linspace(0.0, problem.horizon, 101)
+    guess = Guess("straight")
+    x = guess.states(problem, grid)
+    eps = 1e-4 * problem.horizon
+    dx = (guess.states(problem, grid + eps) - guess.states(problem, grid - eps)) / (2 * eps)
+    h = np.diff(grid)
+    zero = np.zeros((3, grid.size))
+    return Trajectory(
+        PiecewisePolynomial(grid, hermite_pieces(x, dx, h)),
+        PiecewisePolynomial(grid, hermite_pieces(zero, zero, h)),
+        0.0,
+    )
 
 
 def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
@@ -308,14 +339,40 @@ def _solve_on_mesh(
     states_fn: Any,
     controls_fn: Any,
     margins: FloatArray,
-    settings: IpoptSettings,
+    budget: Budget,
+    stage: str,
     warm: NlpOutcome | None = None,
     same_problem: bool = False,
-) -> tuple[StructureKey, NlpOutcome, Trajectory]:
-    """One IPOPT run on the mesh ``breaks``; from the guess callables, or with ``warm`` (a
-    solution of this same structure) from that primal-dual point."""
+) -> tuple[StructureKey, NlpOutcome, Trajectory] | None:
+    """One IPOPT run on the mesh ``breaks``, for at most what is left of ``budget``; from the
+    guess callables, or with ``warm`` (a solution of this same structure) from that
+    primal-dual point. None (and the cut recorded as ``stage``) when it cannot start in time:
+    the time is up, or the NLP's solver is not built and would take too long to build."""
     key = StructureKey.of(problem, breaks.size - 1, scheme)
+    settings = IpoptSettings(
+        max_wall_time=budget.remaining(),
+        warm_start=warm is not None,
+        same_problem=warm is not None and same_problem,
+    )
+    if budget.expired():
+        budget.cut(stage, intervals=key.intervals, why="the time was up")
+        return None
+    build = build_estimate(key, settings)
+    if build > BUILD_SHARE * budget.remaining():
+        budget.cut(
+            stage,
+            intervals=key.intervals,
+            why=f"building its NLP takes about {build:.2g} s, {budget.remaining():.2g} s were left",
+        )
+        return None
     tr = transcription(key)
+    is_warm = warm is not None and warm.w.size == tr.n_w
+    settings = replace(settings, warm_start=is_warm, same_problem=settings.same_problem and is_warm)
+    ipopt_solver(key, settings)  # built (or found) first: the run gets what is left after it
+    if budget.expired():
+        budget.cut(stage, intervals=key.intervals, why="the time was up once its NLP was built")
+        return None
+    settings = replace(settings, max_wall_time=budget.remaining())
     lbx, ubx, lbg, ubg = tr.bounds(problem)
     if margins.size:
         extra = np.repeat(
@@ -324,10 +381,10 @@ def _solve_on_mesh(
         lbg = lbg.copy()
         lbg[tr.n_dyn : tr.n_dyn + extra.size] = extra
     p = tr.parameters(problem, breaks)
-    if warm is not None and warm.w.size == tr.n_w:
+    if warm is not None and is_warm:
         outcome = solve_nlp(
             key,
-            replace(settings, warm_start=True, same_problem=same_problem),
+            settings,
             warm.w,
             p,
             (lbx, ubx, lbg, ubg),
@@ -397,7 +454,10 @@ Progress = Callable[[dict[str, Any]], None]
 
 
 def plan_collocation(
-    problem: Problem, options: PlanOptions, progress: Progress | None = None
+    problem: Problem,
+    options: PlanOptions,
+    progress: Progress | None = None,
+    budget: Budget | None = None,
 ) -> PlanResult:
     """Plan by collocation with multi-start; verify; refine where verification fails.
 
@@ -411,20 +471,30 @@ def plan_collocation(
     the process's history, and ``solver.history_dependent`` says so.
 
     ``progress``, when given, is called with a small dict (phase, starts done, IPOPT
-    iterations so far) after every IPOPT run."""
+    iterations so far) after every IPOPT run. ``budget`` is the plan's clock (default:
+    ``options.max_wall_time`` from now); every IPOPT run gets at most what is left of it, and
+    one that cannot start in time is not started. Out of time, the plan is ``time_limit``:
+    the best verified solution so far (on the screening mesh, if the full one was not
+    reached), else the least-infeasible iterate, else the straight-line guess."""
+    budget = budget if budget is not None else Budget(options.max_wall_time)
     if options.reuse_solutions is not True:
-        result = _search(problem, options, progress)
+        result = _search(problem, options, progress, budget)
         result.solver["history_dependent"] = options.reuse_solutions == "scenario"
         return result
     key = repeat_key(problem, options)
     item = REPEATS.get(key)
     if item is not None:
-        confirmed = _confirm(problem, options, item)
+        confirmed = _confirm(problem, options, item, budget)
         if confirmed is not None:
             return confirmed
-    result = _search(problem, replace(options, reuse_solutions=False), progress)
+    result = _search(problem, replace(options, reuse_solutions=False), progress, budget)
     result.solver["history_dependent"] = False
-    if result.status == "optimal" and result.nlp is not None and result.structure is not None:
+    if (
+        result.status == "optimal"
+        and result.nlp is not None
+        and result.structure is not None
+        and not budget.ran_out
+    ):
         margins = np.array(
             [result.solver["clearance_margins"][ob.name] for ob in problem.obstacles], float
         )
@@ -433,20 +503,12 @@ def plan_collocation(
     return result
 
 
-def _search(problem: Problem, options: PlanOptions, progress: Progress | None = None) -> PlanResult:
+def _search(
+    problem: Problem, options: PlanOptions, progress: Progress | None, budget: Budget
+) -> PlanResult:
     """The multi-start search of :func:`plan_collocation` (memory only in "scenario" mode)."""
     t_start = time.perf_counter()
     T = problem.horizon
-
-    def remaining() -> float:
-        return options.max_wall_time - (time.perf_counter() - t_start)
-
-    def settings() -> IpoptSettings:
-        # IPOPT solvers are cached per option set, so the budget of a run is the largest step
-        # of a fixed ladder that fits in what is left (the first step if nothing fits).
-        left = remaining()
-        budget = max((b for b in _BUDGET_LADDER if b <= left), default=_BUDGET_LADDER[0])
-        return IpoptSettings(max_wall_time=budget)
 
     breaks = np.linspace(0.0, T, options.nodes + 1)
     no_margin = np.zeros(len(problem.obstacles))
@@ -457,8 +519,8 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
 
     candidates: list[_Candidate] = []
     failures: list[NlpOutcome] = []
+    failed_on: list[tuple[StructureKey, FloatArray]] = []  # the structure and mesh of each
     attempts: list[dict[str, Any]] = []
-    timed_out = False
     # A detour whose path passes every obstacle on the same sides as a solution already found
     # (the same homotopy class) would, as a rule, converge to that solution again: skip it.
     found: dict[tuple[int, ...], str] = {}
@@ -479,13 +541,15 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
     def record(
         label: str,
         mesh: FloatArray,
-        solved: tuple[StructureKey, NlpOutcome, Trajectory],
+        solved: tuple[StructureKey, NlpOutcome, Trajectory] | None,
         margins: FloatArray,
         into: list[_Candidate],
         **extra: Any,
     ) -> tuple[int, ...] | None:
         """Report one IPOPT run as an attempt; a converged one becomes a candidate and its
         homotopy class is recorded (returned; None when it did not converge)."""
+        if solved is None:
+            return None
         key, outcome, traj = solved
         attempt: dict[str, Any] = {
             "guess": label,
@@ -499,6 +563,7 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
         attempts.append(attempt)
         if not outcome.converged:
             failures.append(outcome)
+            failed_on.append((key, mesh))
             return None
         into.append(_Candidate(label, outcome, key, mesh, traj, margins))
         cls = homotopy_class(problem, traj.states)
@@ -508,13 +573,10 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
         return cls
 
     def run_remembered(mesh: FloatArray, items: list[_Remembered], into: list[_Candidate]) -> None:
-        nonlocal timed_out
         for item in items:
             if item.homotopy in found:
                 continue
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
+            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
             solved = _solve_on_mesh(
                 problem,
                 options.scheme,
@@ -522,22 +584,20 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
                 zero_controls,
                 zero_controls,
                 item.margins,
-                settings(),
+                budget,
+                f"start {label}",
                 _moved_to(problem, item, mesh_key(mesh), mesh),
                 item.start == problem.start and item.goal == problem.goal,
             )
-            label = "remembered:" + ",".join(str(c) for c in item.homotopy)
+            if solved is None:
+                break
             record(label, mesh, solved, item.margins, into, clearance_margins=item.margins.tolist())
 
     remembered = MEMORY.get((key0, scenario)) if reuse else []
     run_remembered(breaks, remembered, candidates)
 
     def run_guesses(mesh: FloatArray, into: list[_Candidate]) -> None:
-        nonlocal timed_out
         for guess in starts:
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
 
             def guess_path(t: FloatArray, g: Guess = guess) -> FloatArray:
                 return g.path(problem, t)
@@ -553,8 +613,17 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
                     skipped.append({"guess": guess.label, "same_class_as": same})
                     continue
             solved = _solve_on_mesh(
-                problem, options.scheme, mesh, guess_states, zero_controls, no_margin, settings()
+                problem,
+                options.scheme,
+                mesh,
+                guess_states,
+                zero_controls,
+                no_margin,
+                budget,
+                f"start {guess.label} ({mesh.size - 1} intervals)",
             )
+            if solved is None:
+                break
             cls = record(guess.label, mesh, solved, no_margin, into)
             if cls is not None:
                 destinations[(memory_key(mesh), guess.label)] = cls
@@ -596,9 +665,6 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
                 continue
             kept[cls] = c
         for c in kept.values():
-            if attempts and remaining() <= 0:
-                timed_out = True
-                break
             solved = _solve_on_mesh(
                 problem,
                 options.scheme,
@@ -606,8 +672,11 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
                 c.trajectory.states,
                 c.trajectory.controls,
                 no_margin,
-                settings(),
+                budget,
+                f"start {c.guess} on the full mesh ({options.nodes} intervals)",
             )
+            if solved is None:
+                break
             record(
                 c.guess,
                 breaks,
@@ -616,9 +685,10 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
                 candidates,
                 **{"from": f"coarse solution ({screen} intervals)"},
             )
-    if screen and not candidates and not timed_out:
+    if screen and not candidates and not budget.ran_out:
         # nothing came through the screening: the guesses on the full mesh
         failures.clear()
+        failed_on.clear()
         found.clear()
         skipped.clear()
         run_guesses(breaks, candidates)
@@ -642,31 +712,12 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
     }
     warnings: list[str] = []
 
+    on_coarse = not candidates and bool(coarse)
+    if on_coarse:  # out of time before the full mesh: the screening solutions compete
+        candidates = sorted(coarse, key=lambda c: c.outcome.objective)
     if not candidates:
-        status = "time_limit" if timed_out else _status_of_failures(failures)
-        # report the least-infeasible iterate, clearly not optimal
-        key = StructureKey.of(problem, options.nodes, options.scheme)
-        n_w = transcription(key).n_w
-        fine = [o for o in failures if o.w.size == n_w] or failures
-        best = min(fine, key=lambda o: o.constraint_violation)
-        if best.w.size != n_w:  # only coarse iterates (out of time): read on their own mesh
-            breaks = np.linspace(0.0, T, screen + 1)
-            key = replace(key, intervals=screen)
-        traj = transcription(key).trajectory(best.w, breaks)
-        return assess(
-            problem,
-            options,
-            status,
-            f"no start converged (IPOPT: {best.return_status}); the iterate shown violates "
-            f"constraints by up to {best.constraint_violation:.3g}",
-            traj,
-            breaks,
-            solver,
-            warnings,
-            t_start,
-            best,
-            None,
-            key,
+        return _no_candidate(
+            problem, options, budget, failures, failed_on, solver, warnings, t_start
         )
 
     # Verify the candidates from the best objective down; refine and re-solve where a check
@@ -675,11 +726,12 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
     verify_time = 0.0
     outcome_of: list[_Verified] = []
     for candidate in candidates[:MAX_VERIFIED_CANDIDATES]:
-        if outcome_of and remaining() <= 0:
+        if outcome_of and budget.expired():
+            budget.cut(f"verification of start {candidate.guess}")
             break
         if progress is not None:
             progress({"phase": "collocation: verify and refine", "candidate": candidate.guess})
-        checked = _verify_and_refine(problem, options, candidate, remaining, settings)
+        checked = _verify_and_refine(problem, options, candidate, budget)
         verify_time += checked.verify_time
         outcome_of.append(checked)
         if checked.verified:
@@ -704,7 +756,14 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
         ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
     }
     solver["chosen_start"] = current.guess
-    return assess(
+    if budget.ran_out and not on_coarse:
+        warnings.append(
+            "the time ran out before every start was tried or refined: "
+            + "; ".join(c["stage"] for c in budget.cuts)
+            if budget.cuts
+            else "the time ran out"
+        )
+    result = assess(
         problem,
         options,
         "optimal",
@@ -717,6 +776,67 @@ def _search(problem: Problem, options: PlanOptions, progress: Progress | None = 
         current.outcome,
         (chosen.reports, chosen.resim),
         current.key,
+        budget,
+    )
+    if on_coarse:
+        verdict = "verified" if result.status == "optimal" else "not verified"
+        result.status = "time_limit"
+        result.message = (
+            f"the time ran out before the {options.nodes}-interval mesh was solved; shown is the "
+            f"best solution on the {screen}-interval screening mesh ({verdict}): " + result.message
+        )
+    return result
+
+
+def _no_candidate(
+    problem: Problem,
+    options: PlanOptions,
+    budget: Budget,
+    failures: list[NlpOutcome],
+    failed_on: list[tuple[StructureKey, FloatArray]],
+    solver: dict[str, Any],
+    warnings: list[str],
+    t_start: float,
+) -> PlanResult:
+    """No start converged: the least-infeasible iterate (from the full mesh when there is
+    one there), clearly not optimal; no start ran at all (out of time): the straight line."""
+    if not failures:
+        traj = straight_line(problem)
+        return assess(
+            problem,
+            options,
+            "time_limit",
+            "no plan could be produced within max_wall_time "
+            f"({options.max_wall_time:g} s): no IPOPT run could start in time; shown is the "
+            "straight-line initial guess (not a solution)",
+            traj,
+            traj.states.breaks,
+            solver,
+            warnings,
+            t_start,
+            budget=budget,
+        )
+    status = "time_limit" if budget.ran_out else _status_of_failures(failures)
+    fine = [i for i, (k, _) in enumerate(failed_on) if k.intervals == options.nodes]
+    best_i = min(fine or range(len(failures)), key=lambda i: failures[i].constraint_violation)
+    best = failures[best_i]
+    key, breaks = failed_on[best_i]
+    traj = transcription(key).trajectory(best.w, breaks)
+    return assess(
+        problem,
+        options,
+        status,
+        f"no start converged (IPOPT: {best.return_status}); the iterate shown violates "
+        f"constraints by up to {best.constraint_violation:.3g}",
+        traj,
+        breaks,
+        solver,
+        warnings,
+        t_start,
+        best,
+        None,
+        key,
+        budget,
     )
 
 
@@ -744,8 +864,7 @@ def _verify_and_refine(
     problem: Problem,
     options: PlanOptions,
     current: _Candidate,
-    remaining: Callable[[], float],
-    settings: Callable[[], IpoptSettings],
+    budget: Budget,
 ) -> _Verified:
     """Verify a candidate; where a check fails refine the mesh and re-solve, up to the cap."""
     refinements = 0
@@ -754,7 +873,9 @@ def _verify_and_refine(
     verify_time = 0.0
     while True:
         t_verify = time.perf_counter()
-        reports, resim = _verify(problem, current.trajectory, current.breaks, options.samples)
+        reports, resim = _verify(
+            problem, current.trajectory, current.breaks, options.samples, budget
+        )
         verify_time += time.perf_counter() - t_verify
         violated = [r for r in reports if not r.satisfied]
         # a clear path whose clearance could not be proven gains nothing from a finer mesh
@@ -771,11 +892,14 @@ def _verify_and_refine(
             }
         )
         verified = not (violated or drift) and all(r.satisfied for r in limits)
-        if verified or unprovable or refinements >= options.max_refinements or remaining() <= 0:
+        if verified or unprovable or refinements >= options.max_refinements:
             break
         if not (violated or drift):
             # only a limit fails: the NLP bounds every control piece's Bernstein coefficients,
             # so only IPOPT's tolerance can leave one beyond, and a re-solve would not change it
+            break
+        if budget.expired():
+            budget.cut(f"mesh refinement {refinements + 1} of start {current.guess}")
             break
         refinements += 1
         # Clearance: a small dip between constraint points (at most BACKOFF_ONLY of the
@@ -808,16 +932,23 @@ def _verify_and_refine(
             new_breaks = _refine_where(current.breaks, new_breaks, local)
         prev = current.trajectory
         same_mesh = new_breaks is current.breaks
-        key, outcome, traj = _solve_on_mesh(
+        solved = _solve_on_mesh(
             problem,
             options.scheme,
             new_breaks,
             prev.states,
             prev.controls,
             margins,
-            settings(),
+            budget,
+            f"mesh refinement {refinements} of start {current.guess}",
             current.outcome if same_mesh else None,
         )
+        if solved is None:
+            warnings.append(
+                f"mesh refinement {refinements} was not solved: {budget.cuts[-1]['why']}"
+            )
+            break
+        key, outcome, traj = solved
         if not outcome.converged:
             warnings.append(
                 f"re-solve after mesh refinement {refinements} did not converge "
@@ -894,6 +1025,7 @@ def assess(
     outcome: NlpOutcome | None = None,
     verified: tuple[list[ClearanceReport], ResimulationReport] | None = None,
     key: StructureKey | None = None,
+    budget: Budget | None = None,
 ) -> PlanResult:
     """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
     diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
@@ -902,10 +1034,12 @@ def assess(
 
     ``breaks`` are the times where the interpolant's pieces join (the mesh, or the shooting
     grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
-    there is one.
+    there is one. A plan that fails verification is ``time_limit`` when ``budget`` ran out
+    (without a budget: when more than max_wall_time passed since ``t_start``), else
+    ``not_converged``.
     """
     t_verify = time.perf_counter()
-    reports, resim = verified or _verify(problem, traj, breaks, options.samples)
+    reports, resim = verified or _verify(problem, traj, breaks, options.samples, budget)
     verify_time = solver.get("verify_time", 0.0) + time.perf_counter() - t_verify
     figures = energy(traj.states, traj.controls)
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
@@ -925,11 +1059,12 @@ def assess(
             problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
         problems.extend(limit_problems(limit_reports))
         if problems:
-            status = (
-                "time_limit"
-                if time.perf_counter() - t_start > options.max_wall_time
-                else ("not_converged")
+            ran_out = (
+                budget.ran_out
+                if budget is not None
+                else time.perf_counter() - t_start > options.max_wall_time
             )
+            status = "time_limit" if ran_out else "not_converged"
             message = "the plan failed verification: " + "; ".join(problems)
         else:
             message = (
@@ -963,17 +1098,32 @@ def assess(
             "total_time": time.perf_counter() - t_start,
         }
     )
+    if budget is not None:
+        solver["budget"] = budget.report()
     return PlanResult(
         status, message, traj, figures, reports, resim, solver, warnings, outcome, key
     )
 
 
 def _verify(
-    problem: Problem, traj: Trajectory, breaks: FloatArray, samples: int
+    problem: Problem,
+    traj: Trajectory,
+    breaks: FloatArray,
+    samples: int,
+    budget: Budget | None = None,
 ) -> tuple[list[ClearanceReport], ResimulationReport]:
-    """Continuous-time clearance of every obstacle and the re-simulation of the controls."""
-    reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
+    """Continuous-time clearance of every obstacle and the re-simulation of the controls. The
+    clearance proofs get what is left of ``budget`` (at least VERIFY_FLOOR s each): a proof
+    cut short is valid but does not certify."""
+    reports = []
+    for ob in problem.obstacles:
+        limit = math.inf if budget is None else max(budget.remaining(), VERIFY_FLOOR)
+        reports.append(check_clearance(traj.states, ob, time_limit=limit))
     return reports, resimulate(problem, traj.states, traj.controls, samples)
+
+
+#: Least time (s) a clearance proof gets even when the budget is spent (an easy one takes ms).
+VERIFY_FLOOR = 0.1
 
 
 # ---------------------------------------------------------------------------- exact repeats
@@ -1049,33 +1199,27 @@ class RepeatMemory:
 REPEATS = RepeatMemory()
 
 
-def _confirm(problem: Problem, options: PlanOptions, item: _Repeat) -> PlanResult | None:
+def _confirm(
+    problem: Problem, options: PlanOptions, item: _Repeat, budget: Budget
+) -> PlanResult | None:
     """Re-solve a repeated problem warm from its verified plan (same mesh, margins) and verify
     it; None when that does not end verified (the caller then searches afresh)."""
     t_start = time.perf_counter()
-
-    def remaining() -> float:
-        return options.max_wall_time - (time.perf_counter() - t_start)
-
-    def settings() -> IpoptSettings:
-        left = remaining()
-        budget = max((b for b in _BUDGET_LADDER if b <= left), default=_BUDGET_LADDER[0])
-        return IpoptSettings(max_wall_time=budget)
 
     def zero(t: FloatArray) -> FloatArray:
         return np.zeros((3, np.size(t)))
 
     solved = _solve_on_mesh(
-        problem, options.scheme, item.breaks, zero, zero, item.margins, settings(),
-        item.outcome, same_problem=True,
+        problem, options.scheme, item.breaks, zero, zero, item.margins, budget,
+        "confirmation of a repeated request", item.outcome, same_problem=True,
     )  # fmt: skip
+    if solved is None:
+        return None
     key, outcome, traj = solved
     if not outcome.converged:
         return None
     candidate = _Candidate(item.guess, outcome, key, item.breaks, traj, item.margins)
-    checked = _verify_and_refine(
-        problem, replace(options, max_refinements=0), candidate, remaining, settings
-    )
+    checked = _verify_and_refine(problem, replace(options, max_refinements=0), candidate, budget)
     if not checked.verified:
         return None
     attempt = {
@@ -1106,5 +1250,5 @@ def _confirm(problem: Problem, options: PlanOptions, item: _Repeat) -> PlanResul
     }
     return assess(
         problem, options, "optimal", "", traj, item.breaks, solver, list(checked.warnings),
-        t_start, outcome, (checked.reports, checked.resim), key,
+        t_start, outcome, (checked.reports, checked.resim), key, budget,
     )  # fmt: skip
