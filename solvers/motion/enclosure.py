@@ -284,14 +284,19 @@ def _is_integer(x: FloatArray) -> BoolArray:
 
 
 def _power(alo: FloatArray, ahi: FloatArray, plo: FloatArray, phi: FloatArray) -> _Result:
-    """x ** p for a constant exponent (plo == phi); a varying exponent by exp(p log x)."""
+    """x ** p for a constant exponent p (the grammar's exponents are constants). An exponent
+    known only within [plo, phi] (p - 1 in a derivative, rounded outward) gives the hull of
+    both ends: for every x > 0, x ** q is monotone in q."""
     varying = plo != phi
     if np.any(varying):
-        llo, lhi, bad, _ = _log(alo, ahi)
-        mlo, mhi, _, _ = _mul(llo, lhi, plo, phi)
-        elo, ehi, _, _ = _exp(mlo, mhi)
-        bad_all = bad if bad is not None else np.zeros(alo.shape, dtype=bool)
-        return elo, ehi, bad_all, None
+        lo1, hi1, bad1, _ = _power(alo, ahi, plo, plo)
+        lo2, hi2, bad2, _ = _power(alo, ahi, phi, phi)
+        bad = (bad1 | bad2) if bad1 is not None and bad2 is not None else None
+        bad = bad if bad is None else bad | (varying & (alo < 0))
+        lo, hi = np.minimum(lo1, lo2), np.maximum(hi1, hi2)
+        if bad is not None:
+            lo, hi = np.where(bad, -_INF, lo), np.where(bad, _INF, hi)
+        return lo, hi, bad, None
     p = plo
     integer = _is_integer(p)
     with np.errstate(all="ignore"):
@@ -596,19 +601,10 @@ def _slope(op: int, a: _Pair, da: _Pair, b: _Pair, db: _Pair, r: _Pair) -> _Pair
 
 
 def _power_slope(a: _Pair, da: _Pair, b: _Pair, db: _Pair, r: _Pair) -> _Pair:
-    """d(a^b): p a^(p - 1) a' for a constant exponent p, r (b' log a + b a' / a) otherwise."""
-    constant = b[0] == b[1]
+    """d(a^p) = p a^(p - 1) a' for the constant exponent p (db is 0)."""
     one = np.ones_like(a[0])
     pm1 = _iv(_sub, *b, one, one)
-    const_part = _iv(_mul, *_iv(_mul, *b, *_iv(_power, *a, *pm1)), *da)
-    if np.all(constant):
-        return const_part
-    log_a = _iv(_log, *a)
-    inner = _iv(_add, *_iv(_mul, *db, *log_a), *_iv(_mul, *b, *_iv(_div, *da, *a)))
-    general = _iv(_mul, *r, *inner)
-    return np.where(constant, const_part[0], general[0]), np.where(
-        constant, const_part[1], general[1]
-    )
+    return _iv(_mul, *_iv(_mul, *b, *_iv(_power, *a, *pm1)), *da)
 
 
 def _run(

@@ -42,7 +42,7 @@ def test_budget_rejects_what_is_not_a_positive_finite_number(seconds: float) -> 
 
 def test_ipopt_stops_at_the_deadline_and_one_solver_serves_every_budget() -> None:
     problem = case1()
-    key = StructureKey(problem.vehicle, 1, 600, "hermite-simpson")
+    key = StructureKey.of(problem, 600, "hermite-simpson")
     tr = transcription(key)
     breaks = np.linspace(0.0, problem.horizon, 601)
     bounds = tr.bounds(problem)

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from solvers import indirect
 from solvers.collocation import Scheme
 from solvers.indirect import indirect_plan
-from solvers.interpolant import PiecewisePolynomial
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import (
     FIT_RTOL,
     LIMIT_RTOL,
@@ -165,7 +165,7 @@ def test_fit_within_keeps_end_values_and_stays_within(
     dy = b * np.array(rates[: y.shape[1]])[None, :]
     grid = np.linspace(0.0, 1.0, y.shape[1])
     h = np.diff(grid)
-    pp = PiecewisePolynomial(grid, indirect._hermite(y, dy, h))
+    pp = PiecewisePolynomial(grid, hermite_pieces(y, dy, h))
     fitted = fit_within(pp, np.array([b]))
     s = np.linspace(0.0, 1.0, 401)
     dense = np.polynomial.polynomial.polyval(s, fitted.coeffs[:, 0, :].T)
