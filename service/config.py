@@ -28,6 +28,14 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1_048_576, ge=1024, description="larger bodies get 413")
     retry_after: int = Field(default=2, ge=1, description="Retry-After seconds of a 503")
     warm_up: bool = Field(default=True, description="solve a small problem in each worker at start")
+    worker_max_rss_mb: float = Field(
+        default=1024,
+        ge=0,
+        allow_inf_nan=False,
+        description="resident memory (MB) past which a solver worker is replaced after its task "
+        "(its result is delivered, nothing in flight fails; the replacement warms up when "
+        "WARM_UP is on); 0: no limit",
+    )
     data_dir: str = Field(
         default="./var", description="where the job store lives (relative to the working dir)"
     )

@@ -84,7 +84,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        pool = WorkerPool(cfg.workers, cfg.queue_size, cfg.retry_after)
+        pool = WorkerPool(
+            cfg.workers,
+            cfg.queue_size,
+            cfg.retry_after,
+            max_rss_mb=cfg.worker_max_rss_mb,
+            warm_replacements=cfg.warm_up,
+        )
         app.state.pool = pool
         if cfg.warm_up:
             await pool.warm_up()
@@ -129,7 +135,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:
-        """200 with status ok once the service can plan."""
+        """200 with status ok once the service can plan; ``memory``: the workers' resident
+        memory (MB) after their last task, the limit and how many were recycled past it."""
         pool: WorkerPool | None = getattr(app.state, "pool", None)
         return {
             "status": "ok" if app.state.ready else "starting",
@@ -137,6 +144,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "workers": pool.workers if pool else 0,
             "in_flight": pool.in_flight if pool else 0,
             "methods": list(AVAILABLE_METHODS),
+            "memory": pool.memory() if pool else None,
         }
 
     def openapi() -> dict[str, Any]:

@@ -10,6 +10,11 @@ job runner: a process pool cannot stop one task, so a task that overruns (or is 
 while it runs) costs the pool its processes: they are killed and a fresh set replaces them.
 Whatever else was running in them fails with :class:`WorkerLost` (``deliberate`` set), so
 that its caller can retry it, or with ServiceBusy in :meth:`WorkerPool.run` (as for a crash).
+
+Memory is bounded per process: with ``max_rss_mb`` set, a worker whose resident memory is past
+it after a task delivers that task's result and is replaced (service.recycling), without
+failing anything in flight; :meth:`WorkerPool.memory` reports each worker's RSS at its last
+task, the limit and how many workers were recycled (GET /health).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from service.errors import ServiceBusy
+from service.recycling import RecyclingExecutor, WorkerReport
 
 T = TypeVar("T")
 
@@ -99,26 +105,81 @@ class WorkerLost(Exception):
 
 
 class WorkerPool:
-    """A bounded process pool for solves."""
+    """A bounded process pool for solves.
 
-    def __init__(self, workers: int, queue_size: int, retry_after: int) -> None:
+    ``max_rss_mb``: a worker past this resident memory (MB) after a task is replaced (0: no
+    limit); ``warm_replacements``: a replacement runs the warm-up before its first task (when
+    no task is waiting for it)."""
+
+    def __init__(
+        self,
+        workers: int,
+        queue_size: int,
+        retry_after: int,
+        max_rss_mb: float = 0,
+        warm_replacements: bool = False,
+    ) -> None:
         self.workers = workers
         self.capacity = workers + queue_size
         self.retry_after = retry_after
         self.in_flight = 0
-        self._executor = self._new_executor()
+        self.max_rss_mb = max_rss_mb
+        self._warm_replacements = warm_replacements
+        self._reports: dict[int, WorkerReport] = {}  # the last report of each worker (by pid)
+        self._last_recycled: WorkerReport | None = None
+        self._recycled_before = 0  # by the executors since replaced
+        self._executor: RecyclingExecutor = self._new_executor()
         # executors this pool killed on purpose (their tasks' failures are not the tasks' own)
         self._killed: weakref.WeakSet[ProcessPoolExecutor] = weakref.WeakSet()
 
-    def _new_executor(self) -> ProcessPoolExecutor:
+    def _new_executor(self) -> RecyclingExecutor:
         for var in _THREAD_VARS:  # inherited by spawned children before their imports
             os.environ.setdefault(var, "1")
-        return ProcessPoolExecutor(
+        return RecyclingExecutor(
             max_workers=self.workers,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
             initargs=(os.getpid(),),
+            max_rss_mb=self.max_rss_mb,
+            warm_up=_warm_up if self._warm_replacements else None,
         )
+
+    def _unwrap(self, report: Any) -> Any:
+        """Record a worker's report (without its value) and return the value."""
+        if not isinstance(report, WorkerReport):
+            raise TypeError(f"a worker answered {type(report).__name__}, not a WorkerReport")
+        record = WorkerReport(None, report.pid, report.rss_mb, report.tasks, report.retiring)
+        if report.retiring:
+            self._reports.pop(report.pid, None)
+            self._last_recycled = record
+        else:
+            self._reports[report.pid] = record
+        return report.value
+
+    def memory(self) -> dict[str, Any]:
+        """The memory figures of GET /health: the limit (MB, 0: none), how many workers were
+        recycled past it, the RSS (MB) of the last one at its last task, and each live worker's
+        pid, RSS (MB) after its last task (None before its first) and task count."""
+        live = sorted(dict(getattr(self._executor, "_processes", None) or {}))
+        for pid in [pid for pid in self._reports if pid not in live]:
+            del self._reports[pid]  # gone with a replaced executor
+        workers = []
+        for pid in live:
+            report = self._reports.get(pid)
+            workers.append(
+                {
+                    "pid": pid,
+                    "rss_mb": round(report.rss_mb, 1) if report else None,
+                    "tasks": report.tasks if report else 0,
+                }
+            )
+        last = self._last_recycled
+        return {
+            "max_rss_mb": self.max_rss_mb,
+            "recycled": self._recycled_before + self._executor.recycled,
+            "last_recycled_rss_mb": round(last.rss_mb, 1) if last else None,
+            "workers": workers,
+        }
 
     async def warm_up(self) -> None:
         await asyncio.gather(*(self.run(_warm_up) for _ in range(self.workers)))
@@ -131,7 +192,7 @@ class WorkerPool:
         executor = self._executor
         try:
             loop = asyncio.get_running_loop()
-            return await loop.run_in_executor(executor, fn, *args)
+            return self._unwrap(await loop.run_in_executor(executor, fn, *args))
         except BrokenProcessPool as exc:
             # a worker died (killed, out of memory): start a fresh pool, ask the client to retry
             self._replace(executor)
@@ -158,7 +219,7 @@ class WorkerPool:
                 self._replace(executor)
                 raise WorkerLost(deliberate) from exc
             try:
-                return await asyncio.wait_for(asyncio.wrap_future(future), limit)
+                return self._unwrap(await asyncio.wait_for(asyncio.wrap_future(future), limit))
             except TimeoutError:
                 if not future.cancel():
                     self._replace(executor)
@@ -174,10 +235,11 @@ class WorkerPool:
         finally:
             self.in_flight -= 1
 
-    def _replace(self, executor: ProcessPoolExecutor) -> None:
+    def _replace(self, executor: RecyclingExecutor) -> None:
         """Kill ``executor``'s processes and, if it is the current one, start a fresh set.
         Idempotent: replacing an executor already replaced only makes sure it is dead."""
         if executor is self._executor:
+            self._recycled_before += executor.recycled
             self._executor = self._new_executor()
         self._killed.add(executor)
         _kill(executor)
