@@ -13,7 +13,9 @@ from typing import Any
 
 import httpx
 import pytest
+from pydantic import ValidationError
 
+from service.config import Settings
 from service.recycling import rss_mb
 from service.workers import WorkerPool
 from tests.servers import Server
@@ -59,6 +61,16 @@ def test_rss_is_the_kernels_figure_and_follows_allocation() -> None:
     grown = rss_mb() - before
     assert 190 < grown < 215, grown
     del block
+
+
+def test_the_setting_reads_the_environment_and_refuses_a_negative_limit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("AUVPLAN_WORKER_MAX_RSS_MB", "512")
+    assert Settings().worker_max_rss_mb == 512
+    monkeypatch.setenv("AUVPLAN_WORKER_MAX_RSS_MB", "-1")
+    with pytest.raises(ValidationError, match="worker_max_rss_mb"):
+        Settings()
 
 
 @pytest.fixture
