@@ -90,10 +90,12 @@ async def _run(url: str, bodies: list[dict[str, Any]], concurrency: int) -> dict
     start = time.perf_counter()
     async with httpx.AsyncClient(timeout=300) as http:
         await asyncio.gather(*(client(http) for _ in range(concurrency)))
+        seconds = time.perf_counter() - start
+        await asyncio.sleep(2)  # a worker retired by the last answer is replaced by now
         health = (await http.get(url + "/health")).json()
     return {
         "statuses": statuses,
-        "seconds": time.perf_counter() - start,
+        "seconds": seconds,
         "peak": peak,
         "memory": health["memory"],
     }

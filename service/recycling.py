@@ -67,10 +67,13 @@ def _over(limit_mb: float, rss: float) -> bool:
     return limit_mb > 0 and rss > limit_mb
 
 
+_NOTHING = object()  # no call item taken (None is one: the executor's shutdown sentinel)
+
+
 def _warm_when_idle(call_queue: Any, warm_up: Callable[[], object]) -> Any:
-    """Run ``warm_up`` unless a task is already waiting; return that task (or None: none was
-    taken). A failed warm-up is logged, never fatal (an initializer that fails breaks the
-    pool)."""
+    """Run ``warm_up`` unless a call item (a task, or None: shut down) is already waiting;
+    return that item, or _NOTHING. A failed warm-up is logged, never fatal (an initializer
+    that fails breaks the pool)."""
     try:
         return call_queue.get(block=True, timeout=_IDLE_WAIT)
     except queue.Empty:
@@ -79,7 +82,7 @@ def _warm_when_idle(call_queue: Any, warm_up: Callable[[], object]) -> Any:
         warm_up()
     except Exception:
         log.exception("warm-up of a replacement worker failed")
-    return None
+    return _NOTHING
 
 
 def _worker(
@@ -98,12 +101,12 @@ def _worker(
         except BaseException:
             log.critical("Exception in initializer:", exc_info=True)
             return  # the parent sees the process stop and marks the pool broken
-    pending = _warm_when_idle(call_queue, warm_up) if warm_up is not None else None
+    pending = _warm_when_idle(call_queue, warm_up) if warm_up is not None else _NOTHING
     pid = os.getpid()
     tasks = 0
     while True:
-        call_item = pending if pending is not None else call_queue.get(block=True)
-        pending = None
+        call_item = pending if pending is not _NOTHING else call_queue.get(block=True)
+        pending = _NOTHING
         if call_item is None:  # shutdown: wake the executor's manager thread
             result_queue.put(pid)
             return

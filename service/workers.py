@@ -240,6 +240,7 @@ class WorkerPool:
         Idempotent: replacing an executor already replaced only makes sure it is dead."""
         if executor is self._executor:
             self._recycled_before += executor.recycled
+            self._reports.clear()  # its workers are gone
             self._executor = self._new_executor()
         self._killed.add(executor)
         _kill(executor)

@@ -40,6 +40,10 @@ def _fail_after_holding(mb: int) -> None:
 
 def _mark_warm() -> None:
     os.environ["AUVPLAN_TEST_WARMED"] = "yes"
+    marker = os.environ.get("AUVPLAN_TEST_WARM_MARKER")
+    if marker:
+        Path(marker + ".tmp").write_text(str(os.getpid()))
+        os.replace(marker + ".tmp", marker)
 
 
 def _warmed() -> str | None:
@@ -170,16 +174,29 @@ def test_a_failing_task_keeps_its_own_error_when_its_worker_retires(pool_of: Any
     _until(lambda: pool.memory()["recycled"] == 2)
 
 
-def test_an_idle_replacement_warms_up_first(pool_of: Any) -> None:
+def test_an_idle_replacement_warms_up_first(
+    pool_of: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    marker = tmp_path / "warmed"
+    monkeypatch.setenv("AUVPLAN_TEST_WARM_MARKER", str(marker))  # inherited by the workers
     pool = pool_of(1, 1)
     pool._executor._warm_up = _mark_warm  # (the service's own warm-up is a plan: slow here)
+    first = asyncio.run(pool.run(_warmed))  # the first worker is not a replacement
+    _until(marker.exists)  # its replacement, idle, warms up
+    assert pool.memory()["workers"][0]["pid"] == int(marker.read_text())
+    assert (first, asyncio.run(pool.run(_warmed))) == (None, "yes")
 
-    async def run() -> tuple[str | None, str | None]:
-        first = await pool.run(_warmed)  # the first worker: not a replacement
-        await asyncio.sleep(1.0)  # the replacement is idle: it warms up
-        return first, await pool.run(_warmed)
 
-    assert asyncio.run(run()) == (None, "yes")
+def test_a_replacement_warming_up_still_stops_at_shutdown(pool_of: Any) -> None:
+    """The shutdown sentinel can reach a replacement while it looks for a waiting task: it
+    stops (rather than warming up and waiting for tasks that never come)."""
+    pool = pool_of(1, 1)
+    pool._executor._warm_up = _mark_warm
+    asyncio.run(pool.run(_pid))  # the worker retires: a replacement starts
+    done = threading.Event()
+    stopper = threading.Thread(target=lambda: (pool.shutdown(), done.set()), daemon=True)
+    stopper.start()
+    assert done.wait(60), "shutdown hung"
 
 
 def test_a_replacement_with_a_task_waiting_serves_it_before_warming(pool_of: Any) -> None:
