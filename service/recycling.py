@@ -67,7 +67,7 @@ def _over(limit_mb: float, rss: float) -> bool:
     return limit_mb > 0 and rss > limit_mb
 
 
-_NOTHING = object()  # no call item taken (None is one: the executor's shutdown sentinel)
+_NOTHING: Any = object()  # no call item taken (None is one: the executor's shutdown sentinel)
 
 
 def _warm_when_idle(call_queue: Any, warm_up: Callable[[], object]) -> Any:
