@@ -246,7 +246,7 @@ class WorkerPool:
             waiting.add_done_callback(_discard)
             raise Overdue(limit)
         try:
-            return waiting.result()
+            return self._unwrap(waiting.result())
         except BrokenProcessPool as exc:
             self._replace(executor)
             raise ServiceBusy(self.retry_after) from exc

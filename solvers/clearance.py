@@ -32,7 +32,8 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
 from solvers.interpolant import PiecewisePolynomial
-from solvers.motion.enclosure import _add, _div, _mul, _sq, _sub, enclose
+from solvers.motion.enclosure import enclose
+from solvers.motion.intervals import add, div, mul, sq, sub
 from solvers.problem import Obstacle
 
 FloatArray = NDArray[np.float64]
@@ -123,8 +124,8 @@ def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
     shape (m,)."""
     lo, hi = lo_c[:, -1].copy(), hi_c[:, -1].copy()
     for j in range(lo_c.shape[1] - 2, -1, -1):
-        lo, hi, _, _ = _mul(lo, hi, *s)
-        lo, hi, _, _ = _add(lo, hi, lo_c[:, j], hi_c[:, j])
+        lo, hi, _, _ = mul(lo, hi, *s)
+        lo, hi, _, _ = add(lo, hi, lo_c[:, j], hi_c[:, j])
     return lo, hi
 
 
@@ -136,8 +137,8 @@ def _path_bounds(
     k = boxes.piece
     t0 = path.breaks[k]
     h = path.breaks[k + 1] - t0
-    s_lo, _, _, _ = _div(*_sub(boxes.lo, boxes.lo, t0, t0)[:2], h, h)
-    _, s_hi, _, _ = _div(*_sub(boxes.hi, boxes.hi, t0, t0)[:2], h, h)
+    s_lo, _, _, _ = div(*sub(boxes.lo, boxes.lo, t0, t0)[:2], h, h)
+    _, s_hi, _, _ = div(*sub(boxes.hi, boxes.hi, t0, t0)[:2], h, h)
     dim, m = path.dim, k.size
     s = (np.tile(s_lo, dim), np.tile(s_hi, dim))
     c = path.coeffs[k].transpose(1, 0, 2).reshape(dim * m, -1)  # component-major rows
@@ -150,7 +151,7 @@ def _path_bounds(
         lo_c = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
         hi_c = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
         hh = np.tile(h, dim)
-        lo_d, hi_d, _, _ = _div(*_horner(lo_c, hi_c, s), hh, hh)
+        lo_d, hi_d, _, _ = div(*_horner(lo_c, hi_c, s), hh, hh)
         slopes = [(lo_d[i * m : (i + 1) * m], hi_d[i * m : (i + 1) * m]) for i in range(dim)]
     return values, slopes
 
@@ -168,20 +169,20 @@ def _distance_bounds(
     (cx, cy), _ = _path_bounds(path, point, derivative=False)
     ecx = enclose(ob.x, mid, mid)
     ecy = enclose(ob.y, mid, mid)
-    gx = _sub(*px, ex.lo, ex.hi)[:2]
-    gy = _sub(*py, ey.lo, ey.hi)[:2]
-    natural = _add(*_sq(*gx)[:2], *_sq(*gy)[:2])[0]
+    gx = sub(*px, ex.lo, ex.hi)[:2]
+    gy = sub(*py, ey.lo, ey.hi)[:2]
+    natural = add(*sq(*gx)[:2], *sq(*gy)[:2])[0]
     # mean-value form about the midpoint: f(c) + f'([t]) * ([t] - c), f' = 2 (g . g')
-    gcx = _sub(*cx, ecx.lo, ecx.hi)[:2]
-    gcy = _sub(*cy, ecy.lo, ecy.hi)[:2]
-    fc = _add(*_sq(*gcx)[:2], *_sq(*gcy)[:2])[:2]
+    gcx = sub(*cx, ecx.lo, ecx.hi)[:2]
+    gcy = sub(*cy, ecy.lo, ecy.hi)[:2]
+    fc = add(*sq(*gcx)[:2], *sq(*gcy)[:2])[:2]
     assert ex.dlo is not None and ex.dhi is not None and ey.dlo is not None and ey.dhi is not None
-    dgx = _sub(*dpx, ex.dlo, ex.dhi)[:2]
-    dgy = _sub(*dpy, ey.dlo, ey.dhi)[:2]
-    slope = _add(*_mul(*gx, *dgx)[:2], *_mul(*gy, *dgy)[:2])[:2]
-    offset = (_sub(boxes.lo, boxes.lo, mid, mid)[0], _sub(boxes.hi, boxes.hi, mid, mid)[1])
-    change = _mul(*slope, *offset)[:2]
-    centred = _add(fc[0], fc[1], 2.0 * change[0], 2.0 * change[1])[0]
+    dgx = sub(*dpx, ex.dlo, ex.dhi)[:2]
+    dgy = sub(*dpy, ey.dlo, ey.dhi)[:2]
+    slope = add(*mul(*gx, *dgx)[:2], *mul(*gy, *dgy)[:2])[:2]
+    offset = (sub(boxes.lo, boxes.lo, mid, mid)[0], sub(boxes.hi, boxes.hi, mid, mid)[1])
+    change = mul(*slope, *offset)[:2]
+    centred = add(fc[0], fc[1], 2.0 * change[0], 2.0 * change[1])[0]
     smooth = ~(ex.jump | ey.jump | ex.undefined | ey.undefined)
     smooth &= np.isfinite(centred)
     f_lo = np.where(smooth, np.maximum(natural, centred), natural)

@@ -23,7 +23,8 @@ from hypothesis import strategies as st
 from solvers.clearance import CLEARANCE_RTOL, check_clearance
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law
-from solvers.motion.enclosure import LIBM_ULPS, enclose
+from solvers.motion.enclosure import enclose
+from solvers.motion.intervals import LIBM_ULPS
 from solvers.planner import PlanOptions, plan_collocation
 from solvers.problem import Problem
 from tests.problems import obstacle
