@@ -37,6 +37,7 @@ from solvers.energy import Energy, energy
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import check_limits, limit_problems, relative_excess
 from solvers.problem import Problem
+from solvers.swept import swept_disks
 from solvers.verify import (
     CLEARANCE_RTOL,
     ClearanceReport,
@@ -249,6 +250,7 @@ class _Candidate:
     breaks: FloatArray
     trajectory: Trajectory
     margins: FloatArray
+    swept: tuple[bool, ...] = ()  # per obstacle: swept keep-outs (solvers.swept) on
 
 
 @dataclass(frozen=True)
@@ -343,11 +345,14 @@ def _solve_on_mesh(
     stage: str,
     warm: NlpOutcome | None = None,
     same_problem: bool = False,
+    swept: tuple[bool, ...] = (),
 ) -> tuple[StructureKey, NlpOutcome, Trajectory] | None:
     """One IPOPT run on the mesh ``breaks``, for at most what is left of ``budget``; from the
     guess callables, or with ``warm`` (a solution of this same structure) from that
     primal-dual point. None (and the cut recorded as ``stage``) when it cannot start in time:
-    the time is up, or the NLP's solver is not built and would take too long to build."""
+    the time is up, or the NLP's solver is not built and would take too long to build. The
+    obstacles flagged in ``swept`` are constrained by their swept disks where they are fast
+    (:mod:`solvers.swept`)."""
     key = StructureKey.of(problem, breaks.size - 1, scheme)
     settings = IpoptSettings(
         max_wall_time=budget.remaining(),
@@ -374,13 +379,9 @@ def _solve_on_mesh(
         return None
     settings = replace(settings, max_wall_time=budget.remaining())
     lbx, ubx, lbg, ubg = tr.bounds(problem)
-    if margins.size:
-        extra = np.repeat(
-            (np.array([ob.clearance for ob in problem.obstacles]) + margins) ** 2, tr.n_points
-        )
-        lbg = lbg.copy()
-        lbg[tr.n_dyn : tr.n_dyn + extra.size] = extra
     p = tr.parameters(problem, breaks)
+    if margins.size:
+        lbg, p = _keep_outs(problem, tr, breaks, margins, swept, lbg, p)
     if warm is not None and is_warm:
         outcome = solve_nlp(
             key,
@@ -394,6 +395,34 @@ def _solve_on_mesh(
         w0 = tr.initial_guess(breaks, states_fn, controls_fn)
         outcome = solve_nlp(key, settings, w0, p, (lbx, ubx, lbg, ubg))
     return key, outcome, tr.trajectory(outcome.w, breaks)
+
+
+def _keep_outs(
+    problem: Problem,
+    tr: Any,
+    breaks: FloatArray,
+    margins: FloatArray,
+    swept: tuple[bool, ...],
+    lbg: FloatArray,
+    p: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """The clearance rows' bounds (a + margin + rho_i)^2 and the obstacle centres in the
+    parameters: the positions at the points, or the swept disks where flagged and fast."""
+    n_pts, m = tr.n_points, len(problem.obstacles)
+    radius = np.repeat(
+        (np.array([ob.clearance for ob in problem.obstacles]) + margins)[:, None], n_pts, axis=1
+    )
+    p = p.copy()
+    n_h = breaks.size - 1
+    for j, ob in enumerate(problem.obstacles):
+        if j < len(swept) and swept[j]:
+            centres, rho = swept_disks(ob, tr.point_times(breaks), problem.horizon)
+            p[n_h + 2 * j :: 2 * m] = centres[0]
+            p[n_h + 2 * j + 1 :: 2 * m] = centres[1]
+            radius[j] += rho
+    lbg = lbg.copy()
+    lbg[tr.n_dyn : tr.n_dyn + m * n_pts] = (radius**2).ravel()
+    return lbg, p
 
 
 def _refine(breaks: FloatArray, times: list[float], window: float, split: int) -> FloatArray:
@@ -499,7 +528,11 @@ def plan_collocation(
             [result.solver["clearance_margins"][ob.name] for ob in problem.obstacles], float
         )
         guess = str(result.solver.get("chosen_start", ""))
-        REPEATS.put(key, _Repeat(result.trajectory.states.breaks, result.nlp, margins, guess))
+        names = result.solver.get("swept_keep_outs", [])
+        swept = tuple(ob.name in names for ob in problem.obstacles)
+        REPEATS.put(
+            key, _Repeat(result.trajectory.states.breaks, result.nlp, margins, guess, swept)
+        )
     return result
 
 
@@ -756,6 +789,9 @@ def _search(
         ob.name: float(m) for ob, m in zip(problem.obstacles, current.margins, strict=True)
     }
     solver["chosen_start"] = current.guess
+    solver["swept_keep_outs"] = [
+        ob.name for ob, on in zip(problem.obstacles, current.swept, strict=False) if on
+    ]
     if budget.ran_out and not on_coarse:
         warnings.append(
             "the time ran out before every start was tried or refined: "
@@ -917,10 +953,22 @@ def _verify_and_refine(
                 if not r.satisfied:
                     margins[i] += 1.2 * max(r.required - r.min_distance, 1e-7 * r.required)
         new_breaks = current.breaks
-        if violated and not small:
+        # an obstacle seen violated in more windows than a refinement can serve is too fast
+        # for the constraint points (aliasing): from now on its swept disks are constrained
+        swept = list(current.swept or (False,) * len(reports))
+        aliased = [
+            i
+            for i, r in enumerate(reports)
+            if not r.satisfied and r.shortfall > 0 and len(r.dips) > MAX_DIP_WINDOWS
+            and not swept[i]
+        ]  # fmt: skip
+        for i in aliased:
+            swept[i] = True
+        to_refine = [r for i, r in enumerate(reports) if r in violated and i not in aliased]
+        if to_refine and not small:
             spacing = float(np.max(np.diff(new_breaks)))
-            new_breaks = _refine(new_breaks, [r.at_time for r in violated], 2 * spacing, 4)
-            new_breaks = _refine_dips(new_breaks, [w for r in violated for w in r.dips])
+            new_breaks = _refine(new_breaks, [r.at_time for r in to_refine], 2 * spacing, 4)
+            new_breaks = _refine_dips(new_breaks, [w for r in to_refine for w in r.dips])
         if drift:
             local = resimulate(
                 problem,
@@ -942,6 +990,7 @@ def _verify_and_refine(
             budget,
             f"mesh refinement {refinements} of start {current.guess}",
             current.outcome if same_mesh else None,
+            swept=tuple(swept),
         )
         if solved is None:
             warnings.append(
@@ -955,7 +1004,7 @@ def _verify_and_refine(
                 f"(IPOPT: {outcome.return_status})"
             )
             break
-        current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins)
+        current = _Candidate(current.guess, outcome, key, new_breaks, traj, margins, tuple(swept))
     return _Verified(current, reports, resim, verified, refinements, history, warnings, verify_time)
 
 
@@ -1135,6 +1184,7 @@ class _Repeat:
     outcome: NlpOutcome
     margins: FloatArray
     guess: str
+    swept: tuple[bool, ...] = ()
 
     @property
     def nbytes(self) -> int:
@@ -1212,13 +1262,14 @@ def _confirm(
     solved = _solve_on_mesh(
         problem, options.scheme, item.breaks, zero, zero, item.margins, budget,
         "confirmation of a repeated request", item.outcome, same_problem=True,
+        swept=item.swept,
     )  # fmt: skip
     if solved is None:
         return None
     key, outcome, traj = solved
     if not outcome.converged:
         return None
-    candidate = _Candidate(item.guess, outcome, key, item.breaks, traj, item.margins)
+    candidate = _Candidate(item.guess, outcome, key, item.breaks, traj, item.margins, item.swept)
     checked = _verify_and_refine(problem, replace(options, max_refinements=0), candidate, budget)
     if not checked.verified:
         return None
@@ -1247,6 +1298,9 @@ def _confirm(
             ob.name: float(m) for ob, m in zip(problem.obstacles, item.margins, strict=True)
         },
         "chosen_start": item.guess,
+        "swept_keep_outs": [
+            ob.name for ob, on in zip(problem.obstacles, item.swept, strict=False) if on
+        ],
     }
     return assess(
         problem, options, "optimal", "", traj, item.breaks, solver, list(checked.warnings),

@@ -87,14 +87,15 @@ def test_a_path_clear_of_a_spinning_obstacle_is_proven_clear() -> None:
     )
 
 
-def test_a_plan_around_a_spinning_obstacle_is_proven_or_says_why() -> None:
+def test_a_plan_around_a_spinning_obstacle_is_planned_and_proven() -> None:
+    """The constraint points see the spinning obstacle at arbitrary phases (aliasing): the
+    verifier finds the dips, the planner constrains the obstacle's swept disks instead, and
+    the plan is proven clear."""
     result, true_min = _plan_and_scan(_body([SPIN]))
     (rep,) = result.clearance
-    assert rep.lower_bound <= true_min + 1e-12
-    if result.status == "optimal":
-        assert rep.satisfied and true_min >= 1.0 * (1 - CLEARANCE_RTOL)
-    else:
-        assert rep.failure() is not None and rep.failure() in result.message  # type: ignore[operator]
+    assert result.status == "optimal", result.message
+    assert result.solver["swept_keep_outs"] == ["ob1"]
+    assert rep.satisfied and 1.0 * (1 - CLEARANCE_RTOL) <= rep.lower_bound <= true_min + 1e-12
 
 
 def test_overflowing_and_singular_laws_are_422_wherever_they_fall(base_url: str) -> None:

@@ -6,7 +6,8 @@
   box, for laws drawn from the grammar (pulses, ramps, spikes and fast rotations included);
   and the bounds agree with python-flint's arb balls;
 * the clearance bound: never above the minimum of a dense scan, for random paths and laws;
-* plans: an ``optimal`` plan has no shortfall in a dense scan, for generated obstacles.
+* plans: an ``optimal`` plan has no shortfall in a dense scan, for generated obstacles;
+* swept disks: each contains the obstacle's whole motion over its cell.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from solvers.motion.enclosure import enclose
 from solvers.motion.intervals import LIBM_ULPS
 from solvers.planner import PlanOptions, plan_collocation
 from solvers.problem import Problem
+from solvers.swept import SWEPT_RATIO, swept_disks
 from tests.problems import obstacle
 
 PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -253,3 +255,27 @@ def test_no_optimal_plan_has_a_shortfall(sx: str, sy: str, clearance: float) -> 
     assert rep.lower_bound <= scan + 1e-12
     if res.status == "optimal":
         assert scan >= clearance * (1 - CLEARANCE_RTOL), (sx, sy, clearance, rep, scan)
+
+
+# ----------------------------------------------------------------------------- swept disks
+
+
+@settings(max_examples=60, deadline=None)
+@given(_events, _events, st.floats(0.2, 3), st.integers(5, 60))
+def test_swept_disks_contain_the_obstacle_over_each_cell(
+    sx: str, sy: str, clearance: float, n: int
+) -> None:
+    ob = obstacle("ob", sx, sy, clearance)
+    times = np.sort(np.random.default_rng(n).uniform(0, 10, n))
+    centres, radii = swept_disks(ob, times, 10.0)
+    mids = 0.5 * (times[1:] + times[:-1])
+    lo, hi = np.concatenate([[0.0], mids]), np.concatenate([mids, [10.0]])
+    for i in range(n):
+        t = np.linspace(lo[i], hi[i], 2001)
+        o = ob.position(t)
+        if radii[i] == 0:  # a slow cell: the point's own position
+            np.testing.assert_array_equal(centres[:, i], ob.position(times[i : i + 1])[:, 0])
+        else:
+            assert radii[i] > SWEPT_RATIO * clearance
+            reach = np.hypot(o[0] - centres[0, i], o[1] - centres[1, i])
+            assert np.all(reach <= radii[i]), (sx, sy, i)
