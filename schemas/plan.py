@@ -268,10 +268,22 @@ class EnergyOut(BaseModel):
 class ClearanceOut(BaseModel):
     name: str
     required: float
-    min_distance: float = Field(description="minimum over continuous time on [0, T]")
+    min_distance: float = Field(
+        description="a distance the path reaches (at at_time): the minimum over continuous "
+        "time on [0, T], within 1e-5 of the margin above lower_bound"
+    )
     at_time: float
-    satisfied: bool
-    lower_bound: float = Field(description="certified lower bound of the distance on [0, T]")
+    satisfied: bool = Field(description="lower_bound >= required (1 - 1e-6): proven clear")
+    lower_bound: float = Field(
+        description="proven lower bound of the distance on [0, T] (interval arithmetic with "
+        "outward rounding over the returned interpolant and the motion law)"
+    )
+    proven: bool = Field(
+        default=True,
+        description="the bound's branch and bound finished within its budget; when false the "
+        "bound is valid but may be loose, and the plan is not optimal unless it still proves "
+        "the clearance",
+    )
 
 
 class CrossCheck(BaseModel):

@@ -223,6 +223,7 @@ def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
                     "at_time": r.at_time,
                     "satisfied": r.satisfied,
                     "lower_bound": r.lower_bound,
+                    "proven": r.proven,
                 }
                 for r in result.clearance
             ],

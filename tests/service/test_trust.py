@@ -98,6 +98,23 @@ def test_a_plan_around_a_spinning_obstacle_is_planned_and_proven() -> None:
     assert rep.satisfied and 1.0 * (1 - CLEARANCE_RTOL) <= rep.lower_bound <= true_min + 1e-12
 
 
+def test_clearance_reports_carry_the_proof_over_http(base_url: str) -> None:
+    body = _body([{"x": "2.1*t", "y": "11 - 2.1*t", "clearance": 4.0}], nodes=60, samples=41)
+    resp = httpx.post(base_url + "/plan", json=body, timeout=120)
+    assert resp.status_code == 200, resp.text[:300]
+    plan = resp.json()
+    (clear,) = plan["clearance"]
+    assert plan["status"] == "optimal" and clear["satisfied"] and clear["proven"]
+    assert 4.0 * (1 - CLEARANCE_RTOL) <= clear["lower_bound"] <= clear["min_distance"]
+    # the returned samples never come closer than the proven bound
+    t = np.array(plan["trajectory"]["t"])
+    d = np.hypot(
+        np.array(plan["trajectory"]["x"]) - 2.1 * t,
+        np.array(plan["trajectory"]["y"]) - (11 - 2.1 * t),
+    )
+    assert d.min() >= clear["lower_bound"] - 1e-9
+
+
 def test_overflowing_and_singular_laws_are_422_wherever_they_fall(base_url: str) -> None:
     body = _body([{"x": "5 + exp(100*t - 500)", "y": "5", "clearance": 1}])
     problem = assert_problem(httpx.post(base_url + "/plan", json=body, timeout=60), 422)
