@@ -57,16 +57,17 @@ def enclosures(n: int) -> None:
             out.append(10 + 2.5 * (20 * t + flint.arb(0.3)).cos())
         return out
 
-    def iv_all() -> list[object]:
+    m = min(n, 2000)  # mpmath is slow: timed on the first m boxes, scaled to n
+
+    def iv_some() -> list[object]:
         out = []
-        for a, b in zip(lo, hi, strict=True):
+        for a, b in zip(lo[:m], hi[:m], strict=True):
             t = mpmath.iv.mpf([a, b])
             out.append(10 + 2.5 * mpmath.iv.cos(20 * t + 0.3))
         return out
 
     arb = _timed(arb_all, 3)
-    m = min(n, 2000)
-    iv = _timed(lambda: iv_all()[:m], 1) * (n / m) if n > m else _timed(iv_all, 1)
+    iv = _timed(iv_some, 1) * (n / m)
     balls = arb_all()
     w_arb = float(np.median([2 * float(b.rad()) for b in balls]))
     print(f"enclosure of {LAW!r} over {n} boxes of [0, 10] s:")
