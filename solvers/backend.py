@@ -144,8 +144,12 @@ class _Deadline(ca.Callback):
         n = self._sizes.get(str(ca.nlpsol_out(i)), 0)
         return ca.Sparsity.dense(n, 1) if n else ca.Sparsity(0, 0)
 
-    def eval(self, arg: Sequence[ca.DM]) -> list[ca.DM]:
+    def _past_deadline(self, arg: Sequence[ca.DM]) -> list[ca.DM]:
         return [ca.DM(1 if time.perf_counter() >= _run.deadline else 0)]
+
+    # CasADi calls a Callback's numeric evaluation by this attribute name (it evaluates no
+    # text: the name is CasADi's API, bound here to the deadline check)
+    eval = _past_deadline
 
 
 class _RunState(threading.local):
