@@ -155,10 +155,11 @@ def machine_info() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- section 1
-def ours(problem: Any, nodes: int = 100, reuse: bool = False) -> tuple[float, PlanResult]:
-    """One plan in this process. ``reuse``: start from the process's earlier solutions of the
-    same structure (the service's default); without it every plan is solved from the guesses
-    (the compiled NLPs are cached either way)."""
+def ours(problem: Any, nodes: int = 100, reuse: bool | str = False) -> tuple[float, PlanResult]:
+    """One plan in this process. ``reuse`` is ``options.reuse_solutions``: True (the
+    service's default) confirms an exact repeat from its verified plan, "scenario" also starts
+    from the process's earlier solutions of the same scenario (a replanning loop, opt-in);
+    False solves every plan from the guesses (the compiled NLPs are cached either way)."""
     t0 = time.perf_counter()
     result = plan_collocation(problem, PlanOptions(nodes=nodes, reuse_solutions=reuse))
     return time.perf_counter() - t0, result
@@ -184,16 +185,17 @@ def replan_sequence(problem: Any, count: int, seed: int = 7) -> list[Any]:
 
 
 def section_replan(problem: Any, cfg: Config) -> dict[str, Any]:
-    """A replanning loop: perturbed problems solved in turn with reuse (ours, as the service
-    runs), from scratch (ours without reuse), and by the Opti peer built per request."""
+    """A replanning loop: perturbed problems solved in turn with the scenario memory (ours,
+    ``reuse_solutions: "scenario"``), from scratch (ours without reuse, which is also what the
+    default gives a new goal), and by the Opti peer built per request."""
     from solvers.planner import MEMORY
 
     seq = replan_sequence(problem, cfg.repeats)
     MEMORY.clear()
-    ours(problem, cfg.nodes, reuse=True)  # the loop's first plan fills the memory
+    ours(problem, cfg.nodes, reuse="scenario")  # the loop's first plan fills the memory
     reuse_t, fresh_t, opti_t, diffs, diffs_opti, statuses = [], [], [], [], [], []
     for prob in seq:
-        w, r = ours(prob, cfg.nodes, reuse=True)
+        w, r = ours(prob, cfg.nodes, reuse="scenario")
         wf, rf = ours(prob, cfg.nodes, reuse=False)
         po = peers.opti_plan(prob, cfg.nodes, "hermite-simpson")
         reuse_t.append(w)
@@ -440,13 +442,14 @@ def section_bvp(cfg: Config) -> dict[str, Any]:
 def http_bodies(mode: str, count: int) -> list[dict[str, Any]]:
     """Case 1 request bodies: "fresh" (reuse_solutions off: every request solved from the
     guesses), "repeat" (the same request, the service's defaults), "replan" (the goal moved
-    at random per request, the service's defaults)."""
+    at random per request, with ``reuse_solutions: "scenario"``)."""
     body = cases.request_body("case1", "collocation")
     if mode == "fresh":
         body["options"]["reuse_solutions"] = False
         return [body] * count
     if mode == "repeat":
         return [body] * count
+    body["options"]["reuse_solutions"] = "scenario"
     rng = np.random.default_rng(11)
     out = []
     for _ in range(count):
