@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from solvers.interpolant import PiecewisePolynomial
-from solvers.planner import MEMORY, PlanOptions, homotopy_class, plan_collocation
+from solvers.planner import MEMORY, REPEATS, PlanOptions, homotopy_class, plan_collocation
 from solvers.problem import Problem
 from solvers.vehicle import dynamics
 from solvers.verify import resimulate
@@ -302,3 +302,26 @@ def test_memory_is_not_shared_between_scenarios() -> None:
     fresh = plan_collocation(case1(), PlanOptions(nodes=60))
     assert res.energy.objective == pytest.approx(fresh.energy.objective, rel=1e-9)
     MEMORY.clear()
+
+
+def test_an_exact_repeat_is_confirmed_and_a_new_goal_searched_afresh() -> None:
+    """The default memory: the same problem again is confirmed from its verified plan (a few
+    IPOPT iterations, the same objective); a moved goal is searched from the guesses alone,
+    ending where a plan without any memory ends."""
+    REPEATS.clear()
+    opts = PlanOptions(nodes=60, reuse_solutions=True)
+    first = plan_collocation(case1(), opts)
+    again = plan_collocation(case1(), opts)
+    assert first.status == again.status == "optimal"
+    assert [a["guess"] for a in again.solver["starts"]] == [
+        f"repeat:{first.solver['chosen_start']}"
+    ]
+    assert again.solver["starts"][0]["iterations"] <= 5 and again.solver["repeat"]
+    assert again.energy.objective == pytest.approx(first.energy.objective, rel=1e-9)
+    moved = dataclasses.replace(case1(), goal=(10.4, 9.7, 0.0, 0.0, 0.0, 0.0))
+    warm = plan_collocation(moved, opts)
+    fresh = plan_collocation(moved, PlanOptions(nodes=60, reuse_solutions=False))
+    assert not any(a["guess"].startswith(("repeat", "remembered")) for a in warm.solver["starts"])
+    assert warm.energy.objective == fresh.energy.objective
+    assert not warm.solver["history_dependent"] and not fresh.solver["history_dependent"]
+    REPEATS.clear()
