@@ -116,7 +116,7 @@ class Options(_Strict):
         default=True,
         description="collocation: true: a request this worker planned before (same problem "
         "and options) is confirmed from the verified plan it ended with instead of searched "
-        "again; the plan never depends on the worker's history. \"scenario\": also start "
+        'again; the plan never depends on the worker\'s history. "scenario": also start '
         "from the worker's earlier solutions of the same scenario (horizon, limits, "
         "obstacles; start and goal may differ), one per homotopy class, warm: faster "
         "replanning, but the plan may depend on the worker's history "
