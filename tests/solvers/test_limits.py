@@ -52,6 +52,13 @@ def _exact_peak(a: np.ndarray) -> Fraction:
     v = np.abs(np.polynomial.polynomial.polyval(grid, a))
     inner = np.flatnonzero((v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])) + 1
     starts = [float(grid[i]) for i in inner]
+    # a maximum closer to an end than the scan's spacing has no inner scan maximum: start
+    # from the critical points themselves too (real roots of p' in [0, 1])
+    if d.size > 1 and np.any(d[1:] != 0):
+        roots = np.polynomial.polynomial.polyroots(d)
+        starts += [
+            float(r.real) for r in roots if abs(r.imag) < 1e-9 and -1e-9 <= r.real <= 1 + 1e-9
+        ]
     points = [Fraction(0), Fraction(1)]
     for s0 in starts:
         s = min(max(s0, 0.0), 1.0)
