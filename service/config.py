@@ -99,6 +99,27 @@ class Settings(BaseSettings):
         description="longest motion-law text in characters (the parser's own bound is 500)",
     )
 
+    # Access (service.auth): API keys, the per-key request rate, anonymous service.
+    api_keys_file: str | None = Field(
+        default=None,
+        description="file of API keys, one '<key-id> <sha256 of the key, hex>' a line: with "
+        "it every endpoint but /health, /docs, /openapi.json and the page needs "
+        "'Authorization: Bearer <key>'; without it the service is anonymous",
+    )
+    allow_anonymous: bool = Field(
+        default=False,
+        description="serve without API keys on a non-loopback address (refused otherwise)",
+    )
+    rate_limit: float = Field(
+        default=10.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="requests per second one API key may make on average (429 beyond); 0: none",
+    )
+    rate_burst: int = Field(
+        default=20, ge=1, description="requests one API key may make at once (the bucket's size)"
+    )
+
 
 @lru_cache
 def get_settings() -> Settings:

@@ -1,6 +1,7 @@
 """Learned costate models in the service: the model store and what the workers run.
 
-Files (in ``<data_dir>/ics/``): ``<id>.status.json`` (status, times, the request, the error),
+Files (in ``<data_dir>/ics/``): ``<id>.status.json`` (status, times, the request, the error,
+the owner: the id of the API key that created the model, ``""`` for the anonymous service),
 and once trained ``<id>.npz`` (weights) and ``<id>.json`` (the report). A model found
 ``training`` when the service starts was interrupted (the service stopped or died while it
 trained): it is marked failed, with that reason.
@@ -71,10 +72,11 @@ class IcsStore:
                 status.update({"status": "failed", "error": INTERRUPTED, "finished_at": _now()})
                 _write_json(path, status)
 
-    def create(self, request: dict[str, Any]) -> dict[str, Any]:
+    def create(self, request: dict[str, Any], owner: str = "") -> dict[str, Any]:
         model_id = uuid.uuid4().hex
         status = {
             "id": model_id,
+            "owner": owner,
             "status": "training",
             "created_at": _now(),
             "finished_at": None,
@@ -84,12 +86,11 @@ class IcsStore:
         _write_json(self._status_path(model_id), status)
         return status
 
-    def status(self, model_id: str) -> dict[str, Any] | None:
-        if not _ID.match(model_id):
-            return None
-        try:
-            data: dict[str, Any] = json.loads(self._status_path(model_id).read_text())
-        except (OSError, ValueError):
+    def status(self, model_id: str, owner: str | None = None) -> dict[str, Any] | None:
+        """The model's status record; None if there is none or (``owner`` given) it is
+        another owner's."""
+        data = _read_status(self.root, model_id)
+        if data is None or (owner is not None and model_owner(data) != owner):
             return None
         return data
 
@@ -127,17 +128,18 @@ class IcsStore:
             "report": report,
         }
 
-    def all(self) -> list[dict[str, Any]]:
+    def all(self, owner: str | None = None) -> list[dict[str, Any]]:
+        """The models (``owner``'s, when given), newest first."""
         items = []
         for path in self.root.glob("*.status.json"):
-            status = self.status(path.name.split(".")[0])
+            status = self.status(path.name.split(".")[0], owner)
             if status is not None:
                 items.append(status)
         items.sort(key=lambda s: s["created_at"], reverse=True)
         return items
 
-    def delete(self, model_id: str) -> bool:
-        if self.status(model_id) is None:
+    def delete(self, model_id: str, owner: str | None = None) -> bool:
+        if self.status(model_id, owner) is None:
             return False
         self._status_path(model_id).unlink(missing_ok=True)
         self._remove_files(model_id)
@@ -232,6 +234,22 @@ def load_ready(data_dir: str | Path, model_id: str) -> IcsModel:
     return model
 
 
+def model_owner(status: dict[str, Any]) -> str:
+    """The owner of a status record (a model made before owners were kept: anonymous)."""
+    return str(status.get("owner") or "")
+
+
+def check_model_owner(req: PlanRequest, owner: str, data_dir: str | Path) -> None:
+    """A plan with method ics may use only the caller's own models: another owner's model is
+    refused as one that does not exist (ProblemError at options.ics_model, 422)."""
+    model_id = req.options.ics_model
+    if req.method != "ics" or not model_id:
+        return
+    status = _read_status(ics_dir(data_dir), model_id)
+    if status is not None and model_owner(status) != owner:
+        raise ProblemError(("options", "ics_model"), f"no ICS model with id {model_id!r}")
+
+
 def _read_status(root: Path, model_id: str) -> dict[str, Any] | None:
     if not _ID.match(model_id):
         return None
@@ -296,6 +314,7 @@ __all__ = [
     "INTERRUPTED",
     "IcsStore",
     "check_ics_request",
+    "check_model_owner",
     "load_ready",
     "run_ics",
     "train_job",

@@ -6,14 +6,14 @@ from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from swagger_ui_bundle import swagger_ui_path
 
 from schemas.plan import AVAILABLE_METHODS
-from service import errors
+from service import auth, errors
 from service.config import Settings, get_settings
 from service.ics import IcsStore
 from service.jobs import JobService
@@ -84,6 +84,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.access = auth.Access.from_settings(cfg)  # refuses a bad keys file
         pool = WorkerPool(
             cfg.workers,
             cfg.queue_size,
@@ -126,12 +127,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ready = False
     app.state.settings = cfg  # read by routes (service.limits.app_settings)
     errors.install(app)
-    app.include_router(plan.router)
-    app.include_router(plot.router)
-    app.include_router(pages.router)
+    auth.install(app)
+    keyed = [Depends(auth.caller)]  # 401 without a valid API key, 429 over its rate
+    app.include_router(plan.router, dependencies=keyed)
+    app.include_router(plot.router, dependencies=keyed)
+    app.include_router(pages.router)  # the page and its assets are public
     app.mount("/static", pages.static_files(), name="static")
-    app.include_router(jobs.router)
-    app.include_router(ics.router)
+    app.include_router(jobs.router, dependencies=keyed)
+    app.include_router(ics.router, dependencies=keyed)
 
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:
@@ -150,7 +153,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def openapi() -> dict[str, Any]:
         """The schema, with the problem+json error bodies the handlers really send."""
         if app.openapi_schema is None:
-            app.openapi_schema = errors.document_problems(FastAPI.openapi(app))
+            schema = errors.document_problems(FastAPI.openapi(app))
+            if cfg.api_keys_file:
+                schema = auth.document_access(schema)
+            app.openapi_schema = schema
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

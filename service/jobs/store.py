@@ -10,10 +10,14 @@
 * Schema migrations are append-only: ``MIGRATIONS[i]`` takes the schema from version ``i`` to
   ``i + 1``, in one transaction with ``PRAGMA user_version`` (which is transactional), so a
   crash mid-migration leaves the old version. A file of a newer version is refused.
-* Idempotency: ``idempotency_key`` is UNIQUE; a submit with a known key returns that job if the
-  request hash matches and raises :class:`IdempotencyConflict` if not. The check and the
-  insert are one IMMEDIATE transaction and the constraint is the last word, so concurrent
-  identical submits make exactly one job. Keys do not expire.
+* Ownership: ``owner`` is the id of the API key that submitted the job (``""`` when the
+  service serves anonymously). Reads, pages and cancels take the caller's owner and see only
+  that owner's jobs; the runner's own reads take none.
+* Idempotency: ``(owner, idempotency_key)`` is UNIQUE (each API key has its own keys); a
+  submit with a known key returns that job if the request hash matches and raises
+  :class:`IdempotencyConflict` if not. The check and the insert are one IMMEDIATE transaction
+  and the constraint is the last word, so concurrent identical submits make exactly one job.
+  Keys do not expire.
 
 The methods are blocking (short transactions); the service calls them through
 ``asyncio.to_thread``. One connection, guarded by a lock, is shared by those threads.
@@ -65,11 +69,43 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "ALTER TABLE jobs ADD COLUMN progress TEXT",
         "ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0",
     ),
+    # 2 -> 3: the owner (an API key's id), and idempotency keys per owner. SQLite cannot drop
+    # a column's UNIQUE, so the table is rebuilt; rowids are kept (the queue is by rowid) and
+    # the jobs there were are the anonymous owner's.
+    (
+        """
+        CREATE TABLE jobs_v3 (
+            id TEXT PRIMARY KEY,
+            owner TEXT NOT NULL DEFAULT '',
+            status TEXT NOT NULL
+                CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
+            request TEXT NOT NULL,
+            idempotency_key TEXT,
+            request_hash TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            started_at TEXT,
+            finished_at TEXT,
+            result TEXT,
+            error TEXT,
+            progress TEXT,
+            attempts INTEGER NOT NULL DEFAULT 0,
+            UNIQUE (owner, idempotency_key)
+        )
+        """,
+        "INSERT INTO jobs_v3 (rowid, id, owner, status, request, idempotency_key, request_hash, "
+        "created_at, started_at, finished_at, result, error, progress, attempts) "
+        "SELECT rowid, id, '', status, request, idempotency_key, request_hash, created_at, "
+        "started_at, finished_at, result, error, progress, attempts FROM jobs ORDER BY rowid",
+        "DROP TABLE jobs",
+        "ALTER TABLE jobs_v3 RENAME TO jobs",
+        "CREATE INDEX jobs_status ON jobs (status)",
+        "CREATE INDEX jobs_owner ON jobs (owner, created_at)",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
 _COLUMNS = (
-    "id, status, request, idempotency_key, request_hash, created_at, started_at, "
+    "id, owner, status, request, idempotency_key, request_hash, created_at, started_at, "
     "finished_at, result, error, progress, attempts"
 )
 
@@ -100,6 +136,7 @@ class Job:
     id: str
     status: Status
     request: dict[str, Any]
+    owner: str
     idempotency_key: str | None
     request_hash: str
     created_at: str
@@ -138,6 +175,7 @@ def _job(row: sqlite3.Row) -> Job:
         id=row["id"],
         status=row["status"],
         request=_loads(row["request"]),
+        owner=row["owner"],
         idempotency_key=row["idempotency_key"],
         request_hash=row["request_hash"],
         created_at=row["created_at"],
@@ -213,23 +251,30 @@ class JobStore:
                 raise
             self._conn.execute("COMMIT")
 
-    def _get(self, conn: sqlite3.Connection, job_id: str) -> Job | None:
+    def _get(self, conn: sqlite3.Connection, job_id: str, owner: str | None = None) -> Job | None:
         row = conn.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return None if row is None else _job(row)
+        if row is None or (owner is not None and row["owner"] != owner):
+            return None
+        return _job(row)
 
     # -- submitting and reading
 
     def submit(
-        self, request: dict[str, Any], key: str | None = None, max_queued: int | None = None
+        self,
+        request: dict[str, Any],
+        key: str | None = None,
+        max_queued: int | None = None,
+        owner: str = "",
     ) -> tuple[Job, bool]:
-        """Queue a job, committed when this returns; (job, True) if new. With a known ``key``:
-        (that job, False) when the request is the same, else IdempotencyConflict. QueueFull
-        when ``max_queued`` jobs are queued already (a replay is answered even then)."""
+        """Queue a job of ``owner``, committed when this returns; (job, True) if new. With a
+        ``key`` this owner used before: (that job, False) when the request is the same, else
+        IdempotencyConflict. QueueFull when ``max_queued`` jobs are queued already (a replay
+        is answered even then)."""
         digest = request_hash(request)
         try:
             with self._write() as conn:
                 if key is not None:
-                    found = self._by_key(conn, key)
+                    found = self._by_key(conn, owner, key)
                     if found is not None:
                         return self._replay(found, key, digest), False
                 if max_queued is not None:
@@ -240,16 +285,24 @@ class JobStore:
                         raise QueueFull(int(queued))
                 job_id = uuid.uuid4().hex
                 conn.execute(
-                    "INSERT INTO jobs (id, status, request, idempotency_key, request_hash, "
-                    "created_at, progress) VALUES (?, 'queued', ?, ?, ?, ?, ?)",
-                    (job_id, canonical(request), key, digest, now(), _dumps({"phase": "queued"})),
+                    "INSERT INTO jobs (id, owner, status, request, idempotency_key, "
+                    "request_hash, created_at, progress) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
+                    (
+                        job_id,
+                        owner,
+                        canonical(request),
+                        key,
+                        digest,
+                        now(),
+                        _dumps({"phase": "queued"}),
+                    ),
                 )
                 job = self._get(conn, job_id)
         except sqlite3.IntegrityError:
             # the UNIQUE key: another writer inserted the same key first (cannot happen under
             # IMMEDIATE, but the constraint, not the code path, is what guarantees one job)
             with self._lock:
-                found = self._by_key(self._conn, key) if key is not None else None
+                found = self._by_key(self._conn, owner, key) if key is not None else None
             if found is None or key is None:
                 raise
             return self._replay(found, key, digest), False
@@ -257,10 +310,10 @@ class JobStore:
         return job, True
 
     def submit_many(
-        self, requests: list[dict[str, Any]], max_queued: int | None = None
+        self, requests: list[dict[str, Any]], max_queued: int | None = None, owner: str = ""
     ) -> list[Job]:
-        """Queue several jobs in one transaction: all are committed when this returns, or
-        none (QueueFull when they would take the queue past ``max_queued``)."""
+        """Queue several jobs of ``owner`` in one transaction: all are committed when this
+        returns, or none (QueueFull when they would take the queue past ``max_queued``)."""
         with self._write() as conn:
             if max_queued is not None:
                 queued = conn.execute(
@@ -272,10 +325,11 @@ class JobStore:
             for request in requests:
                 job_id = uuid.uuid4().hex
                 conn.execute(
-                    "INSERT INTO jobs (id, status, request, idempotency_key, request_hash, "
-                    "created_at, progress) VALUES (?, 'queued', ?, NULL, ?, ?, ?)",
+                    "INSERT INTO jobs (id, owner, status, request, idempotency_key, "
+                    "request_hash, created_at, progress) VALUES (?, ?, 'queued', ?, NULL, ?, ?, ?)",
                     (
                         job_id,
+                        owner,
                         canonical(request),
                         request_hash(request),
                         now(),
@@ -286,9 +340,9 @@ class JobStore:
             jobs = [self._get(conn, job_id) for job_id in ids]
         return [job for job in jobs if job is not None]
 
-    def _by_key(self, conn: sqlite3.Connection, key: str) -> Job | None:
+    def _by_key(self, conn: sqlite3.Connection, owner: str, key: str) -> Job | None:
         row = conn.execute(
-            f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = ?", (key,)
+            f"SELECT {_COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?", (owner, key)
         ).fetchone()
         return None if row is None else _job(row)
 
@@ -298,19 +352,22 @@ class JobStore:
             raise IdempotencyConflict(key, found.id)
         return found
 
-    def get(self, job_id: str) -> Job | None:
+    def get(self, job_id: str, owner: str | None = None) -> Job | None:
+        """The job ``job_id``; None if there is none, or it is not ``owner``'s (when given)."""
         with self._lock:
-            return self._get(self._conn, job_id)
+            return self._get(self._conn, job_id, owner)
 
-    def page(self, limit: int = 20, offset: int = 0) -> tuple[list[Job], int]:
-        """A page of jobs, newest first, and the total count."""
+    def page(self, limit: int = 20, offset: int = 0, owner: str = "") -> tuple[list[Job], int]:
+        """A page of ``owner``'s jobs, newest first, and their total count."""
         with self._lock:
             rows = self._conn.execute(
-                f"SELECT {_COLUMNS} FROM jobs ORDER BY created_at DESC, rowid DESC "
-                "LIMIT ? OFFSET ?",
-                (limit, offset),
+                f"SELECT {_COLUMNS} FROM jobs WHERE owner = ? "
+                "ORDER BY created_at DESC, rowid DESC LIMIT ? OFFSET ?",
+                (owner, limit, offset),
             ).fetchall()
-            total = self._conn.execute("SELECT count(*) FROM jobs").fetchone()[0]
+            total = self._conn.execute(
+                "SELECT count(*) FROM jobs WHERE owner = ?", (owner,)
+            ).fetchone()[0]
         return [_job(r) for r in rows], int(total)
 
     def count(self, status: Status) -> int:
@@ -384,11 +441,12 @@ class JobStore:
             )
             return cur.rowcount == 1
 
-    def cancel(self, job_id: str) -> tuple[Job | None, Status | None]:
-        """Cancel a queued or running job: (the job as it is now, its status before or None
-        if it was not cancelled now: unknown, or it had ended already)."""
+    def cancel(self, job_id: str, owner: str | None = None) -> tuple[Job | None, Status | None]:
+        """Cancel a queued or running job (of ``owner``, when given): (the job as it is now,
+        its status before or None if it was not cancelled now: unknown, another owner's, or
+        it had ended already)."""
         with self._write() as conn:
-            job = self._get(conn, job_id)
+            job = self._get(conn, job_id, owner)
             if job is None or job.status not in ACTIVE:
                 return job, None
             conn.execute(

@@ -13,6 +13,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 
 from schemas.ics import IcsModelCreated, IcsModelList, IcsModelOut, IcsModelRequest
+from service.auth import Caller
 from service.errors import ServiceBusy, problem_response
 from service.ics import IcsStore, scenario_problem, train_job
 from service.routes.plan import get_pool
@@ -96,12 +97,12 @@ async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict
     response_model=IcsModelCreated,
     responses={422: {"description": "a scenario or region that cannot be planned"}},
 )
-async def create_model(req: IcsModelRequest, store: Store, pool: Pool) -> Any:
+async def create_model(req: IcsModelRequest, store: Store, pool: Pool, owner: Caller) -> Any:
     """Train a model for the scenario and goal region; 202 with its id (poll GET
     /ics/models/{id} until ``ready`` or ``failed``)."""
     scenario_problem(req)  # 422 now, not a failed model later
     payload = req.model_dump(mode="json")
-    status = await asyncio.to_thread(store.create, payload)
+    status = await asyncio.to_thread(store.create, payload, owner)
     task = asyncio.create_task(_train(store, pool, status["id"], payload))
     _tasks.add(task)
     task.add_done_callback(_tasks.discard)
@@ -113,18 +114,18 @@ async def create_model(req: IcsModelRequest, store: Store, pool: Pool) -> Any:
 
 
 @router.get("/ics/models", response_model=IcsModelList)
-async def list_models(store: Store) -> Any:
-    """All models, newest first (with their reports once ready)."""
-    items = await asyncio.to_thread(store.all)
+async def list_models(store: Store, owner: Caller) -> Any:
+    """The caller's models, newest first (with their reports once ready)."""
+    items = await asyncio.to_thread(store.all, owner)
     return {"items": [store.describe(s) for s in items]}
 
 
 @router.get(
     "/ics/models/{model_id}", response_model=IcsModelOut, responses={404: {"description": "none"}}
 )
-async def get_model(model_id: str, store: Store) -> Any:
-    """A model's status and, once ready, its training report."""
-    status = await asyncio.to_thread(store.status, model_id)
+async def get_model(model_id: str, store: Store, owner: Caller) -> Any:
+    """A model's status and, once ready, its training report (another API key's: 404)."""
+    status = await asyncio.to_thread(store.status, model_id, owner)
     if status is None:
         return _not_found(model_id)
     return store.describe(status)
@@ -137,8 +138,8 @@ async def get_model(model_id: str, store: Store) -> Any:
     response_model=None,
     responses={404: {"description": "none"}},
 )
-async def delete_model(model_id: str, store: Store) -> Response:
+async def delete_model(model_id: str, store: Store, owner: Caller) -> Response:
     """Delete a model (a training one is dropped when its training ends)."""
-    if not await asyncio.to_thread(store.delete, model_id):
+    if not await asyncio.to_thread(store.delete, model_id, owner):
         return _not_found(model_id)
     return Response(status_code=204)

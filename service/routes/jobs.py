@@ -14,8 +14,10 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, Field
 
 from schemas.plan import PlanRequest
+from service.auth import Caller
 from service.config import Settings
 from service.errors import ServiceBusy, problem_response
+from service.ics import check_model_owner
 from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
 from service.limits import app_settings, check_limits
 from service.planning import build_problem
@@ -124,6 +126,7 @@ async def submit_job(
     req: PlanRequest,
     jobs: Jobs,
     settings: Annotated[Settings, Depends(app_settings)],
+    owner: Caller,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -137,14 +140,19 @@ async def submit_job(
     """Queue a /plan request as a job; 202 with its id and ``Location: /jobs/{id}``.
 
     The job is committed before the answer. With an ``Idempotency-Key`` already used: the
-    same body answers 200 with that job, a different body 422."""
+    same body answers 200 with that job, a different body 422 (each API key has its own)."""
     check_limits(req, settings)
+    check_model_owner(req, owner, settings.data_dir)
     build_problem(req)  # reject what cannot be planned now, not in the job
     if not jobs.runner.accepting:
         raise ServiceBusy(jobs.runner.retry_after)
     try:
         job, created = await asyncio.to_thread(
-            jobs.store.submit, req.model_dump(mode="json"), idempotency_key, jobs.max_queued
+            jobs.store.submit,
+            req.model_dump(mode="json"),
+            idempotency_key,
+            jobs.max_queued,
+            owner,
         )
     except QueueFull as exc:
         raise ServiceBusy(jobs.runner.retry_after) from exc
@@ -176,19 +184,21 @@ async def submit_job(
 @router.get("/jobs", response_model=JobPage)
 async def list_jobs(
     jobs: Jobs,
+    owner: Caller,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> Any:
-    """The jobs, newest first, a page at a time (without their results)."""
-    page, total = await asyncio.to_thread(jobs.store.page, limit, offset)
+    """The caller's jobs, newest first, a page at a time (without their results)."""
+    page, total = await asyncio.to_thread(jobs.store.page, limit, offset, owner)
     items = [_summary(jobs, job) for job in page]
     return {"items": items, "total": total, "limit": limit, "offset": offset}
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=_PROBLEMS)
-async def get_job(job_id: str, jobs: Jobs) -> Any:
-    """A job: its status, its result once done, its error (problem details) if failed."""
-    job = await asyncio.to_thread(jobs.store.get, job_id)
+async def get_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
+    """A job: its status, its result once done, its error (problem details) if failed.
+    Another API key's job is 404, as one that does not exist."""
+    job = await asyncio.to_thread(jobs.store.get, job_id, owner)
     if job is None:
         return _not_found(job_id)
     return _full(jobs, job)
@@ -199,10 +209,10 @@ async def get_job(job_id: str, jobs: Jobs) -> Any:
     response_model=JobOut,
     responses={**_PROBLEMS, 409: {"description": "the job has ended (done or failed)"}},
 )
-async def cancel_job(job_id: str, jobs: Jobs) -> Any:
+async def cancel_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
     """Cancel a queued or running job (a running one's worker is stopped); 200 with the job.
     Cancelling a cancelled job again is a no-op; a job that has ended answers 409."""
-    job, before = await asyncio.to_thread(jobs.store.cancel, job_id)
+    job, before = await asyncio.to_thread(jobs.store.cancel, job_id, owner)
     if job is None:
         return _not_found(job_id)
     if before is None and job.status != "cancelled":
@@ -242,12 +252,16 @@ class BatchCreated(BaseModel):
     },
 )
 async def submit_batch(
-    batch: BatchRequest, jobs: Jobs, settings: Annotated[Settings, Depends(app_settings)]
+    batch: BatchRequest,
+    jobs: Jobs,
+    settings: Annotated[Settings, Depends(app_settings)],
+    owner: Caller,
 ) -> Any:
     """Queue many plan requests at once (all or none); poll each job at /jobs/{id}."""
     for i, req in enumerate(batch.requests):
         try:
             check_limits(req, settings)
+            check_model_owner(req, owner, settings.data_dir)
             build_problem(req)
         except ProblemError as exc:
             exc.loc = ("requests", i, *exc.loc)  # the same error (and type), at its request
@@ -256,7 +270,7 @@ async def submit_batch(
         raise ServiceBusy(jobs.runner.retry_after)
     payloads = [req.model_dump(mode="json") for req in batch.requests]
     try:
-        created = await asyncio.to_thread(jobs.store.submit_many, payloads, jobs.max_queued)
+        created = await asyncio.to_thread(jobs.store.submit_many, payloads, jobs.max_queued, owner)
     except QueueFull as exc:
         raise ServiceBusy(jobs.runner.retry_after) from exc
     jobs.runner.notify()
@@ -277,11 +291,12 @@ async def submit_batch(
 async def plot_job(
     job_id: str,
     jobs: Jobs,
+    owner: Caller,
     pool: Annotated[WorkerPool, Depends(get_pool)],
     fmt: Annotated[Literal["png", "svg"], Query(alias="format")] = "png",
 ) -> Any:
     """A finished job's plan drawn (as POST /plot draws a plan), rendered in a worker."""
-    job = await asyncio.to_thread(jobs.store.get, job_id)
+    job = await asyncio.to_thread(jobs.store.get, job_id, owner)
     if job is None:
         return _not_found(job_id)
     if job.status != "done" or job.result is None:

@@ -15,7 +15,9 @@ from fastapi.responses import JSONResponse
 
 from schemas.plan import PlanRequest, PlanResponse, TrackingOut
 from schemas.track import TrackRequest
+from service.auth import Caller
 from service.config import Settings
+from service.ics import check_model_owner
 from service.limits import app_settings, check_limits
 from service.planning import build_problem, no_plan_response, run_plan, run_track
 from service.workers import Overdue, WorkerPool
@@ -49,10 +51,12 @@ async def plan(
     req: PlanRequest,
     pool: Annotated[WorkerPool, Depends(get_pool)],
     settings: Annotated[Settings, Depends(app_settings)],
+    owner: Caller,
 ) -> Any:
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
     received, t0 = time.time(), time.monotonic()
     check_limits(req, settings)
+    check_model_owner(req, owner, settings.data_dir)
     build_problem(req)  # reject what cannot be planned before taking a worker
     limit = backstop_seconds(req.options.max_wall_time)
     payload = req.model_dump(mode="json")

@@ -13,7 +13,9 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from schemas.plan import MAX_OBSTACLES, PlanRequest
+from service.auth import Caller
 from service.config import Settings
+from service.ics import check_model_owner
 from service.limits import LimitExceeded, app_settings, check_limits, check_obstacles
 from service.planning import build_problem
 from service.plot_worker import run_plot
@@ -90,12 +92,14 @@ async def plot(
     req: PlanRequest,
     pool: Annotated[WorkerPool, Depends(get_pool)],
     settings: Annotated[Settings, Depends(app_settings)],
+    owner: Caller,
     format: Annotated[
         Literal["png", "svg"], Query(description="image format: png (default) or svg")
     ] = "png",
 ) -> Response:
     """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker)."""
     check_limits(req, settings)
+    check_model_owner(req, owner, settings.data_dir)
     build_problem(req)  # reject what cannot be planned before taking a worker
     image = await pool.run(run_plot, req.model_dump(mode="json"), format)
     return Response(
