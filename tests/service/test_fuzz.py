@@ -14,9 +14,12 @@ deterministically, a bounded number per operation, and every response is checked
   the schema cannot say that a motion law must parse, that the start must be outside every
   keep-out circle or that a reference's times must increase, so schema-valid input the
   service cannot plan is a 422 by contract (API.md);
+* ``ignored_auth``: the service runs with an API key file and every request carries a key;
+  for each operation that declares the bearer scheme the check sends the request again
+  without the key and with a wrong one, and both must be refused (401);
 * ``unsupported_method``, ``missing_required_header``, ``allow_header_conformance``,
-  ``use_after_free``, ``ensure_resource_availability``, ``ignored_auth``: as built in
-  (most have nothing to act on in this API: there is no auth and no required header);
+  ``use_after_free``, ``ensure_resource_availability``: as built in (most have nothing to act
+  on in this API: there is no required header);
 * plus a check of our own: no error body carries a traceback or a file path.
 
 Not run: the stateful phase (it chains operations through links the schema does not
@@ -30,7 +33,11 @@ built elsewhere) is left out.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import re
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -47,6 +54,7 @@ from schemathesis.core.failures import Failure  # noqa: E402
 from schemathesis.schemas import BaseSchema  # noqa: E402
 
 from tests.conftest import ROOT  # noqa: E402
+from tests.servers import Server  # noqa: E402
 
 MAX_EXAMPLES = 25
 
@@ -89,11 +97,54 @@ def _labels() -> list[str]:
     return labels
 
 
+#: The fuzzer's API key (its SHA-256 is in the server's keys file).
+FUZZ_KEY = "fuzz-0c4e7a19d2b6-key"
+
+
 @pytest.fixture(scope="module")
-def api_schema(base_url: str) -> BaseSchema:
-    """The schema as the running service serves it."""
-    config = SchemathesisConfig.from_str(CONFIG)
-    return schemathesis.openapi.from_url(base_url + "/openapi.json", config=config, timeout=30)
+def keyed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, str]]]:
+    """A server with API keys (no rate limit) and the headers of the fuzzer's key; or the one
+    at AUVPLAN_BASE_URL, with AUVPLAN_API_KEY as the key if it has keys."""
+    external = os.environ.get("AUVPLAN_BASE_URL")
+    if external:
+        key = os.environ.get("AUVPLAN_API_KEY")
+        yield external.rstrip("/"), ({"Authorization": f"Bearer {key}"} if key else {})
+        return
+    root: Path = tmp_path_factory.mktemp("fuzz")
+    keys = root / "keys.txt"
+    keys.write_text(f"fuzz {hashlib.sha256(FUZZ_KEY.encode()).hexdigest()}\n")
+    server = Server(
+        root / "data",
+        root / "uvicorn.log",
+        AUVPLAN_QUEUE_SIZE="1",
+        AUVPLAN_API_KEYS_FILE=str(keys),
+        AUVPLAN_RATE_LIMIT="0",
+    )
+    server.env.pop("AUVPLAN_WARM_UP")  # the default: warm the worker up, as in production
+    try:
+        yield server.start().url, {"Authorization": f"Bearer {FUZZ_KEY}"}
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def base(keyed: tuple[str, dict[str, str]]) -> str:
+    return keyed[0]
+
+
+@pytest.fixture(scope="module")
+def headers(keyed: tuple[str, dict[str, str]]) -> dict[str, str]:
+    return keyed[1]
+
+
+@pytest.fixture(scope="module")
+def api_schema(base: str, headers: dict[str, str]) -> BaseSchema:
+    """The schema as the running service serves it (with the key as its bearer scheme's
+    credentials: schemathesis sends it, and leaves it out where a case is about that)."""
+    key = headers.get("Authorization", "").removeprefix("Bearer ")
+    auth = f'\n[auth.openapi.bearerAuth]\nbearer = "{key}"\n' if key else ""
+    config = SchemathesisConfig.from_str(CONFIG + auth)
+    return schemathesis.openapi.from_url(base + "/openapi.json", config=config, timeout=30)
 
 
 def _cheap_plan(body: dict[str, Any]) -> None:
@@ -165,7 +216,7 @@ def no_internals_in_errors(ctx: Any, response: Any, case: Case) -> bool | None:
     return None
 
 
-def _cancel_created(base_url: str, case: Case, response: Any) -> None:
+def _cancel_created(base_url: str, headers: dict[str, str], case: Case, response: Any) -> None:
     """Cancel the jobs a case created (so that the one worker stays free)."""
     if case.method.upper() != "POST" or response.status_code not in (200, 202):
         return
@@ -181,13 +232,13 @@ def _cancel_created(base_url: str, case: Case, response: Any) -> None:
         return
     for job_id in ids:
         if isinstance(job_id, str):
-            httpx.delete(f"{base_url}/jobs/{job_id}", timeout=30)
+            httpx.delete(f"{base_url}/jobs/{job_id}", headers=headers, timeout=30)
 
 
 @pytest.mark.parametrize("mode", [GenerationMode.POSITIVE, GenerationMode.NEGATIVE])
 @pytest.mark.parametrize("label", _labels())
 def test_api_conforms(
-    api_schema: BaseSchema, base_url: str, label: str, mode: GenerationMode
+    api_schema: BaseSchema, base: str, headers: dict[str, str], label: str, mode: GenerationMode
 ) -> None:
     operation = api_schema.find_operation_by_label(label)
     if operation is None:
@@ -207,7 +258,7 @@ def test_api_conforms(
         try:
             case.validate_response(response, additional_checks=[no_internals_in_errors])
         finally:
-            _cancel_created(base_url, case, response)
+            _cancel_created(base, headers, case, response)
 
     try:
         check()
