@@ -23,6 +23,11 @@ RUN pip install --no-cache-dir -c constraints.txt . \
     && mkdir -p /home/auvplan/var \
     && chown 10001 /home/auvplan/var
 
+# Bound to 0.0.0.0, the service refuses to start without API keys: mount a keys file
+# (`<key-id> <sha256 of the key>` lines) and name it, e.g.
+#   docker run -v "$PWD/keys.txt:/run/secrets/auvplan-keys:ro" \
+#     -e AUVPLAN_API_KEYS_FILE=/run/secrets/auvplan-keys -p 8000:8000 auvplan
+# or say AUVPLAN_ALLOW_ANONYMOUS=true to serve anyone who can reach the port.
 USER 10001
 EXPOSE 8000
 HEALTHCHECK --interval=15s --timeout=5s --start-period=30s --retries=3 \

@@ -29,6 +29,26 @@ const state = {
 
 // ------------------------------------------------------------------ small helpers
 
+// fetch with the API key of this tab (a service with keys answers 401 without one: the
+// page asks for it once and keeps it in sessionStorage, for this tab only)
+async function api(url, options = {}) {
+  const send = () => {
+    const key = sessionStorage.getItem("auvplanKey");
+    const headers = { ...(options.headers || {}) };
+    if (key) headers.Authorization = "Bearer " + key;
+    return fetch(url, { ...options, headers });
+  };
+  let resp = await send();
+  if (resp.status === 401) {
+    const key = window.prompt("This service needs an API key:");
+    if (key) {
+      sessionStorage.setItem("auvplanKey", key.trim());
+      resp = await send();
+    }
+  }
+  return resp;
+}
+
 function el(name, attrs, parent) {
   const node = document.createElementNS(SVGNS, name);
   for (const [k, v] of Object.entries(attrs || {})) node.setAttribute(k, String(v));
@@ -108,7 +128,7 @@ async function problemOf(resp) {
 // ------------------------------------------------------------------ scenario editor
 
 async function loadExamples() {
-  const resp = await fetch("/examples");
+  const resp = await api("/examples");
   if (!resp.ok) {
     showError(await problemOf(resp));
     return;
@@ -126,7 +146,7 @@ async function loadExamples() {
 
 async function loadExample(name) {
   clearError();
-  const resp = await fetch("/examples/" + encodeURIComponent(name));
+  const resp = await api("/examples/" + encodeURIComponent(name));
   if (!resp.ok) {
     showError(await problemOf(resp));
     return;
@@ -173,7 +193,7 @@ async function plan() {
     $("busy").textContent = `planning... ${((performance.now() - started) / 1000).toFixed(1)} s`;
   }, 100);
   try {
-    const resp = await fetch("/plan", {
+    const resp = await api("/plan", {
       method: "POST",
       headers: { "content-type": "application/json" },
       body: JSON.stringify(body),
@@ -219,7 +239,7 @@ async function obstaclePaths(obstacles, T) {
   const n = 4 * quarters + 1;
   const times = Array.from({ length: n }, (_, i) => (T * i) / (n - 1));
   const laws = obstacles.map((o) => ({ name: o.name, x: o.x, y: o.y, clearance: o.clearance }));
-  const resp = await fetch("/obstacles", {
+  const resp = await api("/obstacles", {
     method: "POST",
     headers: { "content-type": "application/json" },
     body: JSON.stringify({ obstacles: laws, times }),
@@ -236,7 +256,7 @@ async function picture() {
   clearError();
   $("picture").disabled = true;
   try {
-    const resp = await fetch("/plot?format=png", {
+    const resp = await api("/plot?format=png", {
       method: "POST",
       headers: { "content-type": "application/json" },
       body: JSON.stringify(state.request),
