@@ -36,7 +36,7 @@ from typing import Annotated, Any
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from service.config import Settings
+from service.config import Settings, get_settings
 from service.errors import PROBLEM_JSON, problem_response
 
 log = logging.getLogger(__name__)
@@ -206,15 +206,24 @@ class Access:
         self._buckets: dict[str, TokenBucket] = {}
 
     @classmethod
+    def load(cls, settings: Settings) -> Access:
+        """The keys of the keys file, or anonymous without one."""
+        if not settings.api_keys_file:
+            return cls(None)
+        keys = load_keys(settings.api_keys_file)
+        return cls(keys, settings.rate_limit, settings.rate_burst)
+
+    @classmethod
     def from_settings(cls, settings: Settings) -> Access:
-        """Load the keys file (or check that anonymous service is allowed where it binds)."""
+        """At start-up: :meth:`load`, and without keys check that anonymous service is
+        allowed where the server binds (AccessConfigError if not)."""
         if not settings.api_keys_file:
             check_anonymous(settings)
             log.warning("no %s: serving anonymously", KEYS_SETTING)
-            return cls(None)
-        keys = load_keys(settings.api_keys_file)
-        log.info("%d API keys: %s", len(keys), ", ".join(sorted(keys)))
-        return cls(keys, settings.rate_limit, settings.rate_burst)
+        access = cls.load(settings)
+        if access.keys is not None:
+            log.info("%d API keys: %s", len(access.keys), ", ".join(sorted(access.keys)))
+        return access
 
     @property
     def enabled(self) -> bool:
@@ -253,8 +262,9 @@ class Access:
 
 def get_access(request: Request) -> Access:
     access: Access | None = getattr(request.app.state, "access", None)
-    if access is None:  # the app was not started through its lifespan
-        raise RuntimeError("the service's access settings are not loaded")
+    if access is None:  # an app not started through its lifespan (in-process tests)
+        settings: Settings | None = getattr(request.app.state, "settings", None)
+        access = request.app.state.access = Access.load(settings or get_settings())
     return access
 
 
