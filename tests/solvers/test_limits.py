@@ -54,10 +54,17 @@ def _exact_peak(a: np.ndarray) -> Fraction:
     starts = [float(grid[i]) for i in inner]
     # a maximum closer to an end than the scan's spacing has no inner scan maximum: start
     # from the critical points themselves too (real roots of p' in [0, 1])
-    if d.size > 1 and np.any(d[1:] != 0):
-        roots = np.polynomial.polynomial.polyroots(d)
+    trimmed = np.polynomial.polynomial.polytrim(d)
+    if trimmed.size > 1:
+        with np.errstate(all="ignore"):
+            try:
+                roots = np.polynomial.polynomial.polyroots(trimmed)
+            except np.linalg.LinAlgError:  # a leading coefficient far below the others
+                roots = np.array([])
         starts += [
-            float(r.real) for r in roots if abs(r.imag) < 1e-9 and -1e-9 <= r.real <= 1 + 1e-9
+            float(r.real)
+            for r in roots
+            if np.isfinite(r) and abs(r.imag) < 1e-9 and -1e-9 <= r.real <= 1 + 1e-9
         ]
     points = [Fraction(0), Fraction(1)]
     for s0 in starts:
