@@ -9,18 +9,23 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint docker-test audit reproduce bench clean
+.PHONY: venv serve test lint typecheck pytest docker-lint docker-test container-test audit reproduce bench clean
 
-$(BIN)/.installed: pyproject.toml constraints.txt
+# The runtime dependencies only (what `make serve` needs), then the development tools on top.
+$(BIN)/.runtime: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade "pip==26.3"
+	$(BIN)/pip install --quiet -c constraints.txt -e .
+	touch $@
+
+$(BIN)/.installed: $(BIN)/.runtime
 	$(BIN)/pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $@
 
 venv: $(BIN)/.installed
 
-serve: venv
+serve: $(BIN)/.runtime
 	$(BIN)/uvicorn service.main:app --host $(AUVPLAN_HOST) --port $(AUVPLAN_PORT)
 
 lint: venv
@@ -50,11 +55,15 @@ $(BENCH_BIN)/.installed: pyproject.toml constraints.txt bench/requirements.txt
 bench: venv $(BENCH_BIN)/.installed
 	$(BENCH_BIN)/python bench/run.py $(BENCH_ARGS)
 
-# The integration suite against the service in a container (where a Docker engine exists)
+# The integration suite against the service in containers (docker-compose.yml: the API, a Dask
+# scheduler and a Dask worker), torn down afterwards also on failure. container-test: podman
+# (installed with apt-get where missing; the base image built locally where no registry serves
+# it). docker-test: docker compose v2, docker-compose v1 or podman-compose, whichever works.
+container-test: venv
+	bash scripts/containers/test.sh podman
+
 docker-test: venv
-	docker compose up --build --detach --wait auvplan
-	AUVPLAN_BASE_URL=http://127.0.0.1:8000 $(BIN)/pytest tests/service/test_http.py \
-		tests/service/test_plot.py; status=$$?; docker compose down; exit $$status
+	bash scripts/containers/test.sh auto
 
 # Known vulnerabilities in the pinned dependencies (needs PyPI's JSON API or OSV reachable)
 audit: venv

@@ -1,15 +1,34 @@
-# The service in a container, for the integration suite: `make docker-test` (needs a Docker
-# engine) builds it, waits for its HEALTHCHECK and runs tests/service against it over HTTP.
+# The service in containers, for the integration suite: the API, a Dask scheduler and a Dask
+# worker (all from the one image). `make container-test` (podman) and `make docker-test` (docker
+# compose v2, docker-compose v1 or podman-compose) build it, wait for /health and run the suite
+# against it over HTTP: scripts/containers/test.sh. The API is published on loopback only.
 services:
   auvplan:
     build: .
     image: auvplan:latest
     ports:
-      - "127.0.0.1:8000:8000"
+      - "127.0.0.1:${AUVPLAN_PUBLISH_PORT:-8000}:8000"
     environment:
       AUVPLAN_WORKERS: "2"
       AUVPLAN_DATA_DIR: /home/auvplan/var
+      AUVPLAN_DASK_SCHEDULER: tcp://dask-scheduler:8786
     volumes:
       - auvplan-data:/home/auvplan/var
+    depends_on:
+      - dask-scheduler
+      - dask-worker
+  dask-scheduler:
+    image: auvplan:latest
+    command: ["dask", "scheduler", "--port", "8786", "--no-dashboard"]
+    healthcheck:
+      test: ["NONE"]  # the image's check is the API's
+  dask-worker:
+    image: auvplan:latest
+    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--name", "dask-worker",
+              "--nworkers", "1", "--nthreads", "1", "--no-dashboard"]
+    healthcheck:
+      test: ["NONE"]
+    depends_on:
+      - dask-scheduler
 volumes:
   auvplan-data:

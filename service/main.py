@@ -136,8 +136,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:
         """200 with status ok once the service can plan; ``memory``: the workers' resident
-        memory (MB) after their last task, the limit and how many were recycled past it."""
+        memory (MB) after their last task, the limit and how many were recycled past it;
+        ``jobs_backend``: where jobs run (``local``: the worker pool, ``dask``: a cluster)."""
         pool: WorkerPool | None = getattr(app.state, "pool", None)
+        jobs_service = getattr(app.state, "jobs", None)
         return {
             "status": "ok" if app.state.ready else "starting",
             "version": VERSION,
@@ -145,6 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "in_flight": pool.in_flight if pool else 0,
             "methods": list(AVAILABLE_METHODS),
             "memory": pool.memory() if pool else None,
+            "jobs_backend": jobs_service.runner.backend.name if jobs_service else None,
         }
 
     def openapi() -> dict[str, Any]:

@@ -467,6 +467,11 @@ def test_plot_of_unfinished_job_is_409(base_url: str) -> None:
 
 def test_progress_while_running(base_url: str) -> None:
     """A running job reports the planner's phase and its IPOPT iterations so far."""
+    if httpx.get(f"{base_url}/health", timeout=10).json()["jobs_backend"] != "local":
+        pytest.skip(
+            "progress is reported by the local backend only (a Dask worker may not "
+            "see the job store)"
+        )
     body = quick(nodes=400)
     body["method"] = "both"
     job_id = accepted(base_url, body)

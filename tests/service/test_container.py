@@ -1,0 +1,145 @@
+"""The service as docker-compose.yml runs it (scripts/containers/test.sh sets the variables):
+the image's own HEALTHCHECK, a job run on the Dask worker container, and the API container
+killed (SIGKILL) with a job acknowledged, started again on the same data volume, the job
+finishing. Skipped unless AUVPLAN_BASE_URL, AUVPLAN_CONTAINER_ENGINE and
+AUVPLAN_COMPOSE_PROJECT name the containers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.problems import example
+
+ENGINE = os.environ.get("AUVPLAN_CONTAINER_ENGINE", "")
+PROJECT = os.environ.get("AUVPLAN_COMPOSE_PROJECT", "")
+pytestmark = pytest.mark.skipif(
+    not (ENGINE and PROJECT and os.environ.get("AUVPLAN_BASE_URL")),
+    reason="needs the service in containers (make container-test)",
+)
+
+# Run inside the API container: which workers the scheduler has, and the job keys each one's
+# state machine has seen (the service submits each job as a task keyed 'auvplan-job-...').
+WORKER_KEYS = """
+import json
+from distributed import Client
+with Client("tcp://dask-scheduler:8786", timeout=30) as c:
+    names = {a: w["name"] for a, w in c.scheduler_info()["workers"].items()}
+    keys = c.run(lambda dask_worker: sorted({str(e[0]) for e in dask_worker.state.log
+                                             if str(e[0]).startswith("auvplan-job-")}))
+print(json.dumps({names[a]: k for a, k in keys.items()}))
+"""
+
+
+def engine(*args: str, timeout: float = 120) -> str:
+    out = subprocess.run(
+        [ENGINE, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
+    assert out.returncode == 0, f"{ENGINE} {' '.join(args)}: {out.stderr[-2000:]}"
+    return out.stdout
+
+
+def container(service: str) -> str:
+    """The id of the compose service's container."""
+    ids = engine(
+        "ps",
+        "-aq",
+        "--filter",
+        f"label=com.docker.compose.project={PROJECT}",
+        "--filter",
+        f"label=com.docker.compose.service={service}",
+    ).split()
+    assert len(ids) == 1, f"{service}: containers {ids}"
+    return ids[0]
+
+
+def health_status(cid: str) -> str:
+    return engine("inspect", "--format", "{{.State.Health.Status}}", cid).strip()
+
+
+def wait_healthy(url: str, timeout: float = 240) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if httpx.get(url + "/health", timeout=3).json()["status"] == "ok":
+                return
+        except (httpx.HTTPError, ValueError):
+            pass
+        assert time.monotonic() < deadline, "the API did not come back"
+        time.sleep(0.5)
+
+
+def wait_done(url: str, job_id: str, timeout: float = 300) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while True:
+        job: dict[str, Any] = httpx.get(f"{url}/jobs/{job_id}", timeout=10).json()
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job
+        assert time.monotonic() < deadline, f"job {job_id} still {job['status']}"
+        time.sleep(0.5)
+
+
+def quick() -> dict[str, Any]:
+    body = example("case1")
+    body["method"] = "collocation"
+    body["options"] = {**body["options"], "nodes": 30, "samples": 51}
+    return body
+
+
+def worker_keys() -> dict[str, list[str]]:
+    keys: dict[str, list[str]] = json.loads(
+        engine("exec", container("auvplan"), "python", "-c", WORKER_KEYS)
+    )
+    return keys
+
+
+def test_healthy_by_the_images_own_healthcheck() -> None:
+    cid = container("auvplan")
+    check = json.loads(engine("inspect", "--format", "{{json .Config.Healthcheck}}", cid))
+    assert "/health" in " ".join(check["Test"]), check  # the Dockerfile's, not the compose file's
+    if ENGINE == "podman":
+        # podman runs the checks from systemd timers; without systemd, run the image's check
+        engine("healthcheck", "run", cid)
+    deadline = time.monotonic() + 120
+    while health_status(cid) != "healthy":
+        assert time.monotonic() < deadline, health_status(cid)
+        time.sleep(1)
+
+
+def test_a_job_runs_on_the_dask_worker_container(base_url: str) -> None:
+    before = worker_keys()
+    assert list(before) == ["dask-worker"], before  # the worker container is the only worker
+    resp = httpx.post(f"{base_url}/jobs", json=quick(), timeout=30)
+    assert resp.status_code == 202, resp.text
+    job = wait_done(base_url, resp.json()["id"])
+    assert job["status"] == "done", job
+    assert job["result"]["status"] == "optimal", job["result"]["status"]
+    after = worker_keys()
+    assert len(set(after["dask-worker"]) - set(before["dask-worker"])) == 1, (before, after)
+
+
+def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
+    base_url: str,
+) -> None:
+    cid = container("auvplan")
+    body = example("case1")
+    body["options"] = {**body["options"], "nodes": 400, "samples": 51}
+    resp = httpx.post(f"{base_url}/jobs", json=body, timeout=30)
+    assert resp.status_code == 202, resp.text
+    job_id = resp.json()["id"]
+    engine("kill", "--signal", "KILL", cid)
+    assert engine("inspect", "--format", "{{.State.Running}}", cid).strip() == "false"
+    with pytest.raises(httpx.HTTPError):
+        httpx.get(base_url + "/health", timeout=3)
+    engine("start", cid)  # the same container: the same data volume
+    wait_healthy(base_url)
+    job = wait_done(base_url, job_id)
+    assert job["status"] == "done", job
+    assert job["result"]["status"] in ("optimal", "acceptable"), job["result"]["status"]
+    assert container("auvplan") == cid
