@@ -38,7 +38,14 @@ typecheck: venv
 docker-lint: venv
 	$(BIN)/hadolint Dockerfile
 
-pytest: venv
+# The generator of the generated-client test, in a venv of its own (it pins an older httpx)
+CLIENT_BIN := .venv-client/bin
+$(CLIENT_BIN)/.installed: tests/tools/openapi-client-requirements.txt
+	$(PYTHON) -m venv .venv-client
+	$(CLIENT_BIN)/pip install --quiet -r tests/tools/openapi-client-requirements.txt
+	touch $@
+
+pytest: venv $(CLIENT_BIN)/.installed
 	$(BIN)/pytest
 
 test: lint typecheck docker-lint pytest
@@ -59,10 +66,10 @@ bench: venv $(BENCH_BIN)/.installed
 # scheduler and a Dask worker), torn down afterwards also on failure. container-test: podman
 # (installed with apt-get where missing; the base image built locally where no registry serves
 # it). docker-test: docker compose v2, docker-compose v1 or podman-compose, whichever works.
-container-test: venv
+container-test: venv $(CLIENT_BIN)/.installed
 	bash scripts/containers/test.sh podman
 
-docker-test: venv
+docker-test: venv $(CLIENT_BIN)/.installed
 	bash scripts/containers/test.sh auto
 
 # Known vulnerabilities in the pinned dependencies (needs PyPI's JSON API or OSV reachable)
@@ -74,4 +81,4 @@ reproduce: venv
 	$(BIN)/python scripts/reproduce_paper.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .venv-client .pytest_cache .mypy_cache .ruff_cache

@@ -17,6 +17,7 @@ from service import errors
 from service.config import Settings, get_settings
 from service.ics import IcsStore
 from service.jobs import JobService
+from service.openapi import for_clients
 from service.routes import ics, jobs, pages, plan, plot
 from service.workers import WorkerPool
 
@@ -151,9 +152,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         }
 
     def openapi() -> dict[str, Any]:
-        """The schema, with the problem+json error bodies the handlers really send."""
+        """The schema, with the problem+json error bodies the handlers really send, as
+        generated clients and the docs page need it (service.openapi)."""
         if app.openapi_schema is None:
-            app.openapi_schema = errors.document_problems(FastAPI.openapi(app))
+            app.openapi_schema = for_clients(errors.document_problems(FastAPI.openapi(app)))
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

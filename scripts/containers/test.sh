@@ -20,11 +20,14 @@ IMAGE=auvplan:latest
 die() { echo "container-test: $*" >&2; exit 1; }
 declare -a STEPS=()
 step_start=0
-begin() { step_start=$(date +%s.%N); echo "== $1"; }
-took() { STEPS+=("$(printf '%-9s %6.1f s' "$1" "$(echo "$(date +%s.%N) - $step_start" | bc)")"); }
+begin() { step_start=$(date +%s%N); echo "== $1"; }
+took() {
+  local d=$((($(date +%s%N) - step_start) / 100000000))
+  STEPS+=("$(printf '%-9s %5d.%d s' "$1" $((d / 10)) $((d % 10)))")
+}
 
 install_podman() {
-  local pkgs="podman runc fuse-overlayfs slirp4netns uidmap containernetworking-plugins catatonit podman-compose debootstrap bc"
+  local pkgs="podman runc fuse-overlayfs slirp4netns uidmap containernetworking-plugins catatonit podman-compose debootstrap"
   local missing=""
   for p in $pkgs; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
   [ -z "$missing" ] && return 0
@@ -53,7 +56,6 @@ case "$MODE" in
     ;;
   *) die "usage: $0 podman|auto" ;;
 esac
-command -v bc >/dev/null || die "need bc"
 if [ "$ENGINE" = podman ] && [ -z "${CONTAINERS_CONF:-}" ] && [ "$(id -u)" = 0 ]; then
   export CONTAINERS_CONF=$PWD/scripts/containers/containers.conf
 fi
