@@ -1,8 +1,8 @@
 """The OpenAPI document as generated clients and the docs page need it, made from FastAPI's:
 working request examples (the paper's case 1 for plans), images as binary strings with only
 the image types listed, a job's ``result`` typed as the /plan response and its ``error`` as the
-problem document, the 202s' ``Location`` header, and one tag per operation (the docs page lists
-an operation under each of its tags)."""
+problem document, the ``Location`` header of a 202 that made one resource, and one tag per
+operation (the docs page lists an operation under each of its tags)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from typing import Any
 EXAMPLES_DIR = Path(__file__).resolve().parent.parent / "examples"
 _REF = "#/components/schemas/"
 _BINARY = {"type": "string", "format": "binary"}
+_LOCATED = ("/jobs", "/ics/models")  # 202s with a Location header (a batch has many jobs)
 
 # The diagnostics of a solve: the keys every solve reports are typed, the rest vary by method.
 SOLVER_SCHEMA: dict[str, Any] = {
@@ -96,7 +97,7 @@ def _fix_operation(method: str, path: str, op: dict[str, Any], examples: dict[An
         images = [t for t in content if t.startswith("image/")]
         if images:
             response["content"] = {t: {"schema": dict(_BINARY)} for t in images}
-        if code == "202":
+        if code == "202" and path in _LOCATED:
             response.setdefault("headers", {})["Location"] = {
                 "description": "where to follow the created resource (GET it to poll)",
                 "required": True,

@@ -110,3 +110,22 @@ def test_a_generated_client_plans_runs_a_job_and_draws(base_url: str, tmp_path: 
     assert out["job_result_type"] == "PlanResponse", out
     assert out["job_energy"] == pytest.approx(out["plan_energy"], rel=1e-3)
     assert out["job_plot"] == PNG and out["plot"] == PNG, out
+
+
+def test_every_documented_example_answers_2xx(base_url: str) -> None:
+    """What the docs page's "Try it out" sends by default is each operation's example."""
+    document = httpx.get(base_url + "/openapi.json", timeout=30).json()
+    tried = []
+    for path, operations in document["paths"].items():
+        for method, op in operations.items():
+            body = op.get("requestBody", {}).get("content", {}).get("application/json", {})
+            if "example" not in body:
+                continue
+            resp = httpx.request(method, base_url + path, json=body["example"], timeout=300)
+            assert resp.status_code in (200, 202), (path, resp.text[:2000])
+            if "Location" in op["responses"].get("202", {}).get("headers", {}):
+                assert resp.headers["location"].startswith(path + "/"), path
+            tried.append(path)
+    assert sorted(tried) == sorted(
+        ["/plan", "/plot", "/jobs", "/batch", "/track", "/obstacles", "/ics/models"]
+    )
