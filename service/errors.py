@@ -10,6 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from service.validation import readable
 from solvers.problem import ProblemError
 
 PROBLEM_JSON = "application/problem+json"
@@ -130,21 +131,23 @@ def install(app: FastAPI) -> None:
     """Register the handlers that turn every error into problem+json."""
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        status, found, hint = readable(exc.errors(), request.headers.get("content-type", ""))
         errors = [
             {
                 "loc": _loc(e.get("loc", ())),
                 "msg": _clean(str(e.get("msg", ""))),
                 "type": str(e.get("type", "")),
             }
-            for e in exc.errors()
+            for e in found
         ]
         detail = "; ".join(f"{e['loc']}: {e['msg']}" for e in errors[:5])
         if len(errors) > 5:
             detail += f"; and {len(errors) - 5} more"
-        return problem_response(
-            422, detail, type_="/problems/invalid-request", extra={"errors": errors}
-        )
+        if hint:
+            detail += f"; {hint}"
+        type_ = "/problems/invalid-json" if status == 400 else "/problems/invalid-request"
+        return problem_response(status, detail, type_=type_, extra={"errors": errors})
 
     @app.exception_handler(ProblemError)
     async def _problem(_: Request, exc: ProblemError) -> JSONResponse:

@@ -6,6 +6,7 @@ dicts) so it crosses the process boundary cheaply.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -228,9 +229,23 @@ def to_response(req: PlanRequest, result: PlanResult) -> PlanResponse:
                 for r in result.clearance
             ],
             "solver": result.solver,
-            "warnings": result.warnings,
+            "warnings": [*heading_warnings(req), *result.warnings],
         }
     )
+
+
+def heading_warnings(req: PlanRequest) -> list[str]:
+    """A warning for each start or goal heading beyond one turn (|psi| > 2 pi rad): most
+    likely degrees where radians are meant (such a heading is planned as given)."""
+    out = []
+    for key in ("start", "goal"):
+        psi = getattr(getattr(req, key, None), "psi", None)
+        if isinstance(psi, int | float) and abs(psi) > 2 * math.pi:
+            out.append(
+                f"{key}.psi = {psi:g} rad is more than a full turn: headings are in radians "
+                f"(if {psi:g} was meant in degrees, it is {math.radians(psi):.4g} rad)"
+            )
+    return out
 
 
 def indirect_options(req: PlanRequest) -> IndirectOptions:

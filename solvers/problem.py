@@ -127,7 +127,7 @@ def check_problem(problem: Problem) -> None:
             if dist < ob.clearance:
                 raise ProblemError(
                     (key,),
-                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside obstacle {ob.name!r}'s "
-                    f"keep-out at t = {t:g} s: distance {dist:.6g} m < clearance "
+                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside the keep-out of obstacle "
+                    f"{ob.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
                     f"{ob.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )

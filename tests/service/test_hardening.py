@@ -236,7 +236,7 @@ DEEP_LAW = "sin(" * 40 + "t" + ")" * 40
 HOSTILE: list[tuple[str, str, str, Any, dict[str, str], int]] = [
     # (name, method, path, body (bytes, or JSON-able), headers, expected status)
     ("empty body", "POST", "/plan", b"", JSON, 422),
-    ("truncated JSON", "POST", "/plan", b'{"start": {', JSON, 422),
+    ("truncated JSON", "POST", "/plan", b'{"start": {', JSON, 400),
     ("JSON null", "POST", "/plan", b"null", JSON, 422),
     ("JSON array", "POST", "/plan", b"[]", JSON, 422),
     ("JSON string", "POST", "/plan", b'"plan"', JSON, 422),
