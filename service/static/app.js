@@ -157,6 +157,18 @@ function readRequest() {
 
 // ------------------------------------------------------------------ planning
 
+// A failed request leaves no plan on screen: the last one is not this request's answer.
+function forgetPlan() {
+  pause();
+  state.plan = null;
+  state.request = null;
+  $("scene").replaceChildren();
+  $("inputs").replaceChildren();
+  $("summary").replaceChildren(html("p", "no plan: the last request failed (see the error)"));
+  $("readout").textContent = "";
+  for (const id of ["play", "slider", "picture"]) $(id).disabled = true;
+}
+
 async function plan() {
   clearError();
   let body;
@@ -179,11 +191,13 @@ async function plan() {
       body: JSON.stringify(body),
     });
     if (!resp.ok) {
+      forgetPlan();
       showError(await problemOf(resp));
       return;
     }
     const result = await resp.json();
     if (!result.trajectory.t.length) {  // the service's backstop: no plan came in time
+      forgetPlan();
       showError({ title: `No plan (${result.status})`, detail: result.message });
       return;
     }
@@ -205,6 +219,7 @@ async function plan() {
     setTime(0);
     $("busy").textContent = `planned in ${((performance.now() - started) / 1000).toFixed(1)} s`;
   } catch (e) {
+    forgetPlan();
     showError({ title: "Request failed", detail: String(e) });
   } finally {
     clearInterval(timer);

@@ -200,8 +200,39 @@ def test_page_in_browser(base_url: str, tmp_path: Path) -> None:
             assert "ob1" in page.inner_text("#readout")
             shot = tmp_path / "page.png"
             page.screenshot(path=str(shot), full_page=True)
+            seen = list(errors)
+            # a request that fails leaves no plan on screen, still marked optimal
+            page.fill("#nodes", "3")
+            page.click("#plan")
+            page.wait_for_function("document.querySelector('#error').innerText.includes('422')")
+            assert "optimal" not in page.inner_text("#summary")
+            assert page.query_selector("#vehicle-path") is None
+            assert page.is_disabled("#play")
         finally:
             browser.close()
     data = shot.read_bytes()
     assert data.startswith(PNG_MAGIC) and len(data) > 10_000
-    assert not errors, errors
+    assert not seen, seen
+
+
+def test_docs_page_try_it_out_answers_200(base_url: str) -> None:
+    """The docs page's "Try it out" of POST /plan, executed as it is filled, answers 200."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} is not installed")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(base_url + "/docs")
+            op = page.locator("#operations-plan-plan_plan_post")
+            op.locator(".opblock-summary").first.click()
+            op.locator(".try-out__btn").click()
+            body = op.locator("textarea.body-param__text").input_value()
+            assert '"2.1*t"' in body  # the paper's case 1, not placeholders
+            op.locator(".execute").click()
+            status = op.locator(".live-responses-table tr.response .response-col_status").first
+            status.wait_for(timeout=120_000)
+            assert status.inner_text().strip().startswith("200"), status.inner_text()
+        finally:
+            browser.close()
