@@ -137,11 +137,11 @@ def test_nan_token_is_422(base_url: str) -> None:
     assert "goal.x" in problem["detail"] and "horizon" in problem["detail"]
 
 
-def test_malformed_json_is_422(base_url: str) -> None:
+def test_malformed_json_is_400(base_url: str) -> None:
     resp = httpx.post(
         base_url + "/plan", content="{", headers={"content-type": "application/json"}, timeout=30
     )
-    assert_problem(resp, 422)
+    assert "not valid JSON at character 1" in assert_problem(resp, 400)["detail"]
 
 
 def test_start_inside_keep_out(base_url: str) -> None:
