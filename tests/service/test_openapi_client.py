@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import httpx
@@ -116,6 +117,7 @@ def test_every_documented_example_answers_2xx(base_url: str) -> None:
     """What the docs page's "Try it out" sends by default is each operation's example."""
     document = httpx.get(base_url + "/openapi.json", timeout=30).json()
     tried = []
+    pending: list[str] = []
     for path, operations in document["paths"].items():
         for method, op in operations.items():
             body = op.get("requestBody", {}).get("content", {}).get("application/json", {})
@@ -125,7 +127,21 @@ def test_every_documented_example_answers_2xx(base_url: str) -> None:
             assert resp.status_code in (200, 202), (path, resp.text[:2000])
             if "Location" in op["responses"].get("202", {}).get("headers", {}):
                 assert resp.headers["location"].startswith(path + "/"), path
+                pending.append(resp.headers["location"])
+            if path == "/batch":
+                pending.extend(f"/jobs/{job['id']}" for job in resp.json()["jobs"])
             tried.append(path)
     assert sorted(tried) == sorted(
         ["/plan", "/plot", "/jobs", "/batch", "/track", "/obstacles", "/ics/models"]
     )
+    # what was queued ends (and leaves the server idle for the tests after this one)
+    deadline = time.monotonic() + 600
+    for location in pending:
+        while (status := httpx.get(base_url + location, timeout=30).json()["status"]) in (
+            "queued",
+            "running",
+            "training",
+        ):
+            assert time.monotonic() < deadline, (location, status)
+            time.sleep(0.5)
+        assert status in ("done", "ready"), (location, status)
