@@ -17,6 +17,7 @@ from service import auth, errors
 from service.config import Settings, get_settings
 from service.ics import IcsStore
 from service.jobs import JobService
+from service.openapi import for_clients
 from service.routes import ics, jobs, pages, plan, plot
 from service.workers import WorkerPool
 
@@ -139,8 +140,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:
         """200 with status ok once the service can plan; ``memory``: the workers' resident
-        memory (MB) after their last task, the limit and how many were recycled past it."""
+        memory (MB) after their last task, the limit and how many were recycled past it;
+        ``jobs_backend``: where jobs run (``local``: the worker pool, ``dask``: a cluster)."""
         pool: WorkerPool | None = getattr(app.state, "pool", None)
+        jobs_service = getattr(app.state, "jobs", None)
         return {
             "status": "ok" if app.state.ready else "starting",
             "version": VERSION,
@@ -148,12 +151,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "in_flight": pool.in_flight if pool else 0,
             "methods": list(AVAILABLE_METHODS),
             "memory": pool.memory() if pool else None,
+            "jobs_backend": jobs_service.runner.backend.name if jobs_service else None,
         }
 
     def openapi() -> dict[str, Any]:
-        """The schema, with the problem+json error bodies the handlers really send."""
+        """The schema, with the problem+json error bodies the handlers really send, as
+        generated clients and the docs page need it (service.openapi)."""
         if app.openapi_schema is None:
-            schema = errors.document_problems(FastAPI.openapi(app))
+            schema = for_clients(errors.document_problems(FastAPI.openapi(app)))
             if cfg.api_keys_file:
                 schema = auth.document_access(schema)
             app.openapi_schema = schema
