@@ -313,6 +313,21 @@ function computeView() {
       }
     }
   }
+  // the keep-out circles drawn at the marked times fit in the view too (not clipped)
+  for (const o of obs) {
+    const n = o.x.length;
+    if (!o.clearance || !n) continue;
+    for (const f of MARK_FRACTIONS) {
+      const i = Math.round(f * (n - 1));
+      const [x, y] = [o.x[i], o.y[i]];
+      if (x >= ox0 && x <= ox1 && y >= oy0 && y <= oy1) {
+        x0 = Math.min(x0, x - o.clearance);
+        x1 = Math.max(x1, x + o.clearance);
+        y0 = Math.min(y0, y - o.clearance);
+        y1 = Math.max(y1, y + o.clearance);
+      }
+    }
+  }
   const s = Math.min((W - 2 * MARGIN) / (x1 - x0), (H - 2 * MARGIN) / (y1 - y0));
   const cx = (x0 + x1) / 2;
   const cy = (y0 + y1) / 2;
@@ -322,6 +337,14 @@ function computeView() {
     y: (y) => H / 2 - (y - cy) * s,
     world: { x0: cx - W / 2 / s, x1: cx + W / 2 / s, y0: cy - H / 2 / s, y1: cy + H / 2 / s },
   };
+}
+
+// Whether a label at (x, y) keeps clear of the labels placed so far (about a label's size in
+// px); if so it is recorded as placed.
+function freeSpot(placed, x, y) {
+  if (placed.some(([px, py]) => Math.abs(px - x) < 44 && Math.abs(py - y) < 13)) return false;
+  placed.push([x, y]);
+  return true;
 }
 
 function pathData(xs, ys, v) {
@@ -373,6 +396,11 @@ function drawScene() {
 
   // obstacle paths, and keep-out circles at the marked times
   const marks = MARK_FRACTIONS.map((f) => f * T);
+  // time labels: the vehicle's come first; an obstacle's that would overlap one is left out
+  const placed = MARK_FRACTIONS.map((f) => [
+    v.x(sampleAt(traj.x, T, f * T)) + 7,
+    v.y(sampleAt(traj.y, T, f * T)) - 7,
+  ]);
   obs.forEach((o, k) => {
     const color = COLORS[k % COLORS.length];
     el("path", { d: pathData(o.x, o.y, v), class: "obstacle-path", fill: "none", stroke: color,
@@ -388,8 +416,10 @@ function drawScene() {
           "stroke-dasharray": "5 4", "stroke-width": 1 }, svg);
       }
       marker(isStatic ? "circle" : MARK_SHAPES[j], cx, cy, 4.5, { fill: "#fff", stroke: color, "stroke-width": 1.6 }, svg);
-      el("text", { x: cx + 6, y: cy + 14, fill: color, "font-size": 11 }, svg).textContent =
-        isStatic ? `${o.name} (static)` : `${fmt(marks[j], 3)} s`;
+      if (freeSpot(placed, cx + 6, cy + 14)) {
+        el("text", { x: cx + 6, y: cy + 14, fill: color, "font-size": 11 }, svg).textContent =
+          isStatic ? `${o.name} (static)` : `${fmt(marks[j], 3)} s`;
+      }
     });
   });
 
