@@ -26,15 +26,15 @@ _QUIET = ("--log-level", "warning")
 
 
 @contextlib.contextmanager
-def server(workers: int, **env_extra: str) -> Iterator[str]:
+def server(workers: int, port: int | None = None, **env_extra: str) -> Iterator[str]:
     """A uvicorn subprocess with ``workers`` solver workers (and any other AUVPLAN_ or
-    environment variables given); yields its base URL once /health says ok. Stopped (its
-    process group) on exit."""
+    environment variables given) on ``port`` (default: a free one); yields its base URL once
+    /health says ok. Stopped (its process group) on exit."""
     import httpx
 
     python = ROOT / ".venv" / "bin" / "python"
     exe = str(python) if python.exists() else sys.executable
-    port = free_port()
+    port = port or free_port()
     with tempfile.TemporaryDirectory(prefix="auvplan-bench-") as tmp:
         env = dict(os.environ)
         env.update(

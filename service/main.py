@@ -15,7 +15,7 @@ from swagger_ui_bundle import swagger_ui_path
 from schemas.plan import AVAILABLE_METHODS
 from service import auth, errors
 from service.config import Settings, get_settings
-from service.ics import IcsStore
+from service.ics_store import IcsStore
 from service.jobs import JobService
 from service.openapi import for_clients
 from service.routes import ics, jobs, pages, plan, plot

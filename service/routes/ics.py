@@ -15,7 +15,8 @@ from fastapi.responses import JSONResponse, Response
 from schemas.ics import IcsModelCreated, IcsModelList, IcsModelOut, IcsModelRequest
 from service.auth import Caller
 from service.errors import ServiceBusy, problem_response
-from service.ics import IcsStore, scenario_problem, train_job
+from service.ics import scenario_problem, train_job
+from service.ics_store import IcsStore
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.ics.data import Executor

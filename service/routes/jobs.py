@@ -17,11 +17,11 @@ from schemas.plan import PlanRequest
 from service.auth import Caller
 from service.config import Settings
 from service.errors import ServiceBusy, problem_response
-from service.ics import check_model_owner
+from service.ics_store import check_model_owner
 from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
 from service.limits import app_settings, check_limits
-from service.planning import build_problem
 from service.plotting import MEDIA_TYPES, render_plan
+from service.problems import build_problem
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.problem import ProblemError

@@ -11,15 +11,17 @@ import time
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 
 from schemas.plan import PlanRequest, PlanResponse, TrackingOut
 from schemas.track import TrackRequest
 from service.auth import Caller
 from service.config import Settings
-from service.ics import check_model_owner
+from service.ics_store import check_model_owner
 from service.limits import app_settings, check_limits
-from service.planning import build_problem, no_plan_response, run_plan, run_track
+from service.planning import answer_plan, build_problem
+from service.responses import no_plan_body, to_json
+from service.tracking import run_track
 from service.workers import Overdue, WorkerPool
 
 router = APIRouter(tags=["plan"])
@@ -59,15 +61,15 @@ async def plan(
     check_model_owner(req, owner, settings.data_dir)
     build_problem(req)  # reject what cannot be planned before taking a worker
     limit = backstop_seconds(req.options.max_wall_time)
-    payload = req.model_dump(mode="json")
     try:
+        # the validated request itself crosses to the worker (pickled: not validated again)
         body = await pool.run_within(
-            limit - (time.monotonic() - t0), run_plan, payload, None, received
+            limit - (time.monotonic() - t0), answer_plan, req, None, received
         )
     except Overdue:
-        body = no_plan_response(req, limit)
-    # the worker built the body from PlanResponse and made it JSON-safe: send it as it is
-    return JSONResponse(body)
+        body = to_json(no_plan_body(req, limit))
+    # the worker built the body with PlanResponse's fields and serialised it: send it as it is
+    return Response(body, media_type="application/json")
 
 
 @router.post("/track", response_model=TrackingOut, responses=_ERRORS, tags=["track"])

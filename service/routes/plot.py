@@ -15,11 +15,11 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from schemas.plan import MAX_OBSTACLES, PlanRequest
 from service.auth import Caller
 from service.config import Settings
-from service.ics import check_model_owner
+from service.ics_store import check_model_owner
 from service.limits import LimitExceeded, app_settings, check_limits, check_obstacles
-from service.planning import build_problem
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES
+from service.problems import build_problem
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.motion import compile_law

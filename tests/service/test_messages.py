@@ -10,7 +10,7 @@ import math
 import httpx
 
 from schemas.plan import PlanRequest
-from service.planning import heading_warnings
+from service.responses import heading_warnings
 from tests.problems import assert_problem, example
 
 

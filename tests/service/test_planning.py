@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.track import TrackRequest
-from service.planning import spline_reference
+from service.tracking import spline_reference
 
 
 def test_spline_reference_reproduces_a_cubic_exactly() -> None:

@@ -1,0 +1,92 @@
+"""A validated /plan request as the solvers' inputs: the Problem, the planner's and the
+indirect method's options."""
+
+from __future__ import annotations
+
+from schemas.plan import AVAILABLE_METHODS, PlanRequest, VehicleIn
+from service.ics_store import check_ics_request
+from solvers.indirect import IndirectOptions
+from solvers.motion import compile_law
+from solvers.planner import PlanOptions
+from solvers.problem import Obstacle, Problem, ProblemError, check_problem
+from solvers.vehicle import NEROV, VehicleParams
+
+
+class MethodNotAvailable(ProblemError):
+    """A method the service does not offer (yet)."""
+
+
+def vehicle_params(vehicle: str | VehicleIn) -> VehicleParams:
+    if isinstance(vehicle, VehicleIn):
+        return VehicleParams(
+            mass=vehicle.mass,
+            coriolis=vehicle.coriolis,
+            linear_damping=vehicle.linear_damping,
+            quadratic_damping=vehicle.quadratic_damping,
+        )
+    return NEROV
+
+
+def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
+    """The solver-side problem of a validated request; raises ProblemError if unplannable.
+
+    ``check=False`` skips the proofs that the problem can be planned (the motion laws well
+    behaved on [0, T], the boundary states clear, a ready ICS model): for a request whose
+    problem was built with them moments before (POST /plan checks in the route, then the
+    worker builds it again without)."""
+    if req.method not in AVAILABLE_METHODS:
+        raise MethodNotAvailable(
+            ("method",),
+            f"method {req.method!r} is not available yet; available: "
+            + ", ".join(repr(m) for m in AVAILABLE_METHODS),
+        )
+    obstacles = tuple(
+        Obstacle(
+            name=ob.name or f"ob{i + 1}",
+            x=compile_law(ob.x),
+            y=compile_law(ob.y),
+            clearance=ob.clearance,
+        )
+        for i, ob in enumerate(req.obstacles)
+    )
+    if check and req.method == "ics":
+        check_ics_request(req)
+    problem = Problem(
+        start=req.start.as_tuple(),
+        goal=req.goal.as_tuple(),
+        horizon=req.horizon,
+        obstacles=obstacles,
+        limits=(req.limits.X, req.limits.Y, req.limits.Z),
+        vehicle=vehicle_params(req.vehicle),
+    )
+    if check:
+        check_problem(problem)
+    return problem
+
+
+def plan_options(req: PlanRequest) -> PlanOptions:
+    o = req.options
+    return PlanOptions(
+        nodes=o.nodes,
+        scheme=o.scheme,
+        samples=o.samples,
+        max_wall_time=o.max_wall_time,
+        max_starts=o.max_starts,
+        max_refinements=o.max_refinements,
+        dynamics_tolerance=o.dynamics_tolerance,
+        reuse_solutions=o.reuse_solutions,
+        screening=o.screening,
+    )
+
+
+def indirect_options(req: PlanRequest) -> IndirectOptions:
+    """The indirect method's settings (its clock is the plan's budget, passed separately)."""
+    o = req.options
+    return IndirectOptions(
+        segments=o.segments,
+        substeps=o.substeps,
+        eps_final=o.barrier_final,
+        eps_start=max(o.barrier_final, IndirectOptions.eps_start),
+        samples=o.samples,
+        max_wall_time=o.max_wall_time,
+    )

@@ -1,0 +1,136 @@
+"""Response bodies of POST /plan, built once as plain JSON data and serialised once.
+
+The bodies have exactly the fields, order and types of :class:`schemas.plan.PlanResponse`
+(the OpenAPI document's schema; ``tests/service/test_responses.py`` validates them against
+it): the service builds them itself from the solvers' results, so they are not validated
+again by pydantic on the way out. Numbers are coerced to the schema's types here (``float``
+where the schema says number, ``bool`` for booleans), numpy arrays become lists of floats.
+:func:`to_json` makes the bytes a worker sends back (pydantic-core's serialiser, in the worker,
+so the event loop only passes them on).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic_core import to_json as _core_to_json
+
+from schemas.plan import PlanRequest
+from solvers.planner import PlanResult
+from solvers.vehicle import INPUT_NAMES, STATE_NAMES
+
+Body = dict[str, Any]
+
+
+def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
+    """The response body of a plan: its trajectory and controls sampled at
+    ``options.samples`` uniform times on [0, T], energy figures, clearance reports, the
+    solver's diagnostics and the warnings (the request's heading warnings first).
+    ``cross_check``, ``costates`` and ``tracking`` are null; callers fill them in."""
+    t = np.linspace(0.0, req.horizon, req.options.samples)
+    xs = result.trajectory.states(t)
+    us = result.trajectory.controls(t)
+    times = t.tolist()
+    e = result.energy
+    return {
+        "status": result.status,
+        "message": result.message,
+        "method": req.method,
+        "trajectory": series(times, STATE_NAMES, xs),
+        "controls": series(times, INPUT_NAMES, us),
+        "energy": {
+            "objective": float(e.objective),
+            "paper_work": float(e.paper_work),
+            "mechanical_work": float(e.mechanical_work),
+            "positive_work": float(e.positive_work),
+        },
+        "clearance": [
+            {
+                "name": str(r.name),
+                "required": float(r.required),
+                "min_distance": float(r.min_distance),
+                "at_time": float(r.at_time),
+                "satisfied": bool(r.satisfied),
+                "lower_bound": float(r.lower_bound),
+                "proven": bool(r.proven),
+            }
+            for r in result.clearance
+        ],
+        "cross_check": None,
+        "costates": None,
+        "solver": result.solver,
+        "tracking": None,
+        "warnings": [*heading_warnings(req), *result.warnings],
+    }
+
+
+def series(times: list[float], names: tuple[str, ...], values: np.ndarray) -> Body:
+    """``{"t": times, name_i: values[i]}``: rows of ``values`` (len(names), len(times)) as
+    lists of floats."""
+    block: Body = {"t": times}
+    rows = np.asarray(values, dtype=float).tolist()
+    block.update(zip(names, rows, strict=True))
+    return block
+
+
+def no_plan_body(req: PlanRequest, waited: float) -> Body:
+    """The ``time_limit`` answer when no plan came from the worker within ``waited`` s: empty
+    trajectory and controls, no energy figures, no clearance reports."""
+    message = (
+        f"no plan could be produced in time: none came within {waited:.3g} s "
+        f"(1.5 x max_wall_time {req.options.max_wall_time:g} s + 0.3 s)"
+    )
+    return {
+        "status": "time_limit",
+        "message": message,
+        "method": req.method,
+        "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
+        "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
+        "energy": None,
+        "clearance": [],
+        "cross_check": None,
+        "costates": None,
+        "solver": {"backstop": {"waited": waited, "max_wall_time": req.options.max_wall_time}},
+        "tracking": None,
+        "warnings": [message],
+    }
+
+
+def heading_warnings(req: PlanRequest) -> list[str]:
+    """A warning for each start or goal heading beyond one turn (|psi| > 2 pi rad): most
+    likely degrees where radians are meant (such a heading is planned as given)."""
+    out = []
+    for key in ("start", "goal"):
+        psi = getattr(getattr(req, key, None), "psi", None)
+        if isinstance(psi, int | float) and abs(psi) > 2 * math.pi:
+            out.append(
+                f"{key}.psi = {psi:g} rad is more than a full turn: headings are in radians "
+                f"(if {psi:g} was meant in degrees, it is {math.radians(psi):.4g} rad)"
+            )
+    return out
+
+
+def json_safe(value: Any) -> Any:
+    """The same data without NaN or infinity (JSON has no such numbers). They can only arise
+    in the diagnostics of a solve that failed, which its status and message say: such a
+    diagnostic is left out; anywhere else it would become null (the planners never return
+    non-finite trajectories, controls or figures)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {
+            k: json_safe(v)
+            for k, v in value.items()
+            if not (isinstance(v, float) and not math.isfinite(v))
+        }
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def to_json(body: Body) -> bytes:
+    """The body as compact UTF-8 JSON (a non-finite number that escaped :func:`json_safe`
+    becomes null, as JSON has none)."""
+    return _core_to_json(body, inf_nan_mode="null")

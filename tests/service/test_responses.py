@@ -1,0 +1,126 @@
+"""The /plan answer as the service builds it: once, without pydantic on the way out, so it
+must be exactly what the schema says; and the request validated once (in the route)."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from typing import Any
+
+import httpx
+import jsonschema_rs
+import pytest
+
+from schemas.plan import PlanRequest, PlanResponse
+from service import planning, problems
+from service.responses import json_safe, no_plan_body, to_json
+
+SMALL: dict[str, Any] = {
+    "start": {"x": 0, "y": 0},
+    "goal": {"x": 4, "y": 3},
+    "horizon": 6,
+    "obstacles": [{"name": "rock", "x": "2 + 0.1*t", "y": 1, "clearance": 1}],
+    "limits": {"X": 700},
+    "options": {"nodes": 20, "samples": 11, "max_starts": 1},
+}
+
+
+def _strictly_equal(a: Any, b: Any, where: str = "body") -> None:
+    """Equal values of equal JSON types (4 and 4.0 differ), dicts in the same key order."""
+    assert type(a) is type(b), (where, a, b)
+    if isinstance(a, dict):
+        assert list(a) == list(b), (where, list(a), list(b))
+        for k in a:
+            _strictly_equal(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _strictly_equal(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, (where, a, b)
+
+
+def _as_pydantic_would(body: dict[str, Any]) -> dict[str, Any]:
+    """The body through PlanResponse and back, as the service answered before it skipped
+    that step (its JSON types: a float field holds a float)."""
+    out: dict[str, Any] = json.loads(json.dumps(PlanResponse.model_validate(body).model_dump()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def response_schema(base_url: str) -> jsonschema_rs.Validator:
+    document = httpx.get(base_url + "/openapi.json", timeout=10).json()
+    schema = {
+        "$ref": "#/components/schemas/PlanResponse",
+        "components": document["components"],
+    }
+    return jsonschema_rs.Draft202012Validator(schema)
+
+
+@pytest.mark.parametrize("method", ["collocation", "both"])
+def test_plan_answer_is_what_the_schema_says(
+    base_url: str, response_schema: jsonschema_rs.Validator, method: str
+) -> None:
+    body = {**SMALL, "method": method, "tracking": {"dt": 0.05}}
+    resp = httpx.post(base_url + "/plan", json=body, timeout=120)
+    assert resp.status_code == 200, resp.text
+    assert resp.headers["content-type"] == "application/json"
+    data = resp.json()
+    errors = [e.message for e in response_schema.iter_errors(data)]
+    assert not errors, errors[:5]
+    assert data["status"] == "optimal", data["message"]
+    _strictly_equal(data, _as_pydantic_would(data))
+    assert (data["cross_check"] is None) == (method == "collocation")
+    assert data["tracking"] is not None and data["tracking"]["reference"] == "smooth"
+
+
+def test_no_plan_answer_is_what_the_schema_says(
+    response_schema: jsonschema_rs.Validator,
+) -> None:
+    req = PlanRequest.model_validate(SMALL)
+    data = json.loads(to_json(no_plan_body(req, 12.3)))
+    assert not list(response_schema.iter_errors(data))
+    _strictly_equal(data, _as_pydantic_would(data))
+    assert data["status"] == "time_limit" and data["energy"] is None
+
+
+def test_json_is_compact_utf8_and_has_no_non_finite_numbers() -> None:
+    raw = to_json({"a": [1.5, float("nan")], "b": "ü", "c": float("inf")})
+    assert raw == '{"a":[1.5,null],"b":"ü","c":null}'.encode()
+    assert json_safe({"kept": 1.0, "dropped": float("nan"), "list": [float("inf")]}) == {
+        "kept": 1.0,
+        "list": [None],
+    }
+
+
+def test_the_worker_neither_validates_nor_checks_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """POST /plan validates the request and proves it plannable in the route; the worker
+    gets the validated model (pickled) and answers without doing either again."""
+    req = PlanRequest.model_validate({**SMALL, "method": "collocation"})
+    crossed = pickle.loads(pickle.dumps(req))
+    assert crossed == req and crossed.obstacles[0].name == "rock"
+    checks: list[object] = []
+    real_check = problems.check_problem
+    monkeypatch.setattr(problems, "check_problem", lambda p: checks.append(p) or real_check(p))
+
+    def refuse(*_: Any, **__: Any) -> Any:
+        raise AssertionError("validated again")
+
+    monkeypatch.setattr(PlanRequest, "model_validate", refuse)
+    monkeypatch.setattr(PlanRequest, "model_validate_json", refuse)
+    data = json.loads(planning.answer_plan(crossed))
+    assert checks == []
+    assert data["status"] == "optimal" and len(data["trajectory"]["t"]) == 11
+    # a stored job's payload is validated and checked, as before
+    monkeypatch.undo()
+    monkeypatch.setattr(problems, "check_problem", lambda p: checks.append(p) or real_check(p))
+    again = planning.run_plan(req.model_dump(mode="json"))
+    assert len(checks) == 1
+    assert again["energy"] == pytest.approx(data["energy"], rel=1e-6)
+
+
+def test_an_invalid_request_still_names_the_field(base_url: str) -> None:
+    body = {**SMALL, "options": {**SMALL["options"], "nodes": "many"}}
+    resp = httpx.post(base_url + "/plan", json=body, timeout=30)
+    assert resp.status_code == 422
+    assert resp.json()["errors"][0]["loc"] == "options.nodes"
