@@ -9,7 +9,7 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: venv serve test lint typecheck pytest docker-lint docker-test container-test audit reproduce bench clean
+.PHONY: venv serve test lint typecheck pytest docker-lint docker-test container-test audit reproduce bench bench-speed clean
 
 # The runtime dependencies only (what `make serve` needs), then the development tools on top.
 $(BIN)/.runtime: pyproject.toml constraints.txt
@@ -61,6 +61,10 @@ $(BENCH_BIN)/.installed: pyproject.toml constraints.txt bench/requirements.txt
 
 bench: venv $(BENCH_BIN)/.installed
 	$(BENCH_BIN)/python bench/run.py $(BENCH_ARGS)
+
+# The speed of a request over HTTP against its baselines (bench/speed.py; the project's venv)
+bench-speed: venv
+	$(BIN)/python bench/speed.py $(BENCH_ARGS)
 
 # The integration suite against the service in containers (docker-compose.yml: the API, a Dask
 # scheduler and a Dask worker), torn down afterwards also on failure. container-test: podman
