@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -39,6 +40,7 @@ def _quadrature(breaks: np.ndarray, subdivisions: int) -> tuple[np.ndarray, np.n
     return t, weights
 
 
+@lru_cache(maxsize=4)
 def _local_nodes(subdivisions: int) -> tuple[FloatArray, FloatArray]:
     """The quadrature nodes of :func:`_quadrature` in every interval's local coordinate s
     (the same for every interval), shape (subdivisions * _GAUSS_POINTS,), and their weights
@@ -46,7 +48,9 @@ def _local_nodes(subdivisions: int) -> tuple[FloatArray, FloatArray]:
     x, w = np.polynomial.legendre.leggauss(_GAUSS_POINTS)
     frac = np.arange(subdivisions) / subdivisions
     s = (frac[:, None] + 0.5 * (x[None, :] + 1) / subdivisions).ravel()
-    return s, np.tile(0.5 * w / subdivisions, subdivisions)
+    weights = np.tile(0.5 * w / subdivisions, subdivisions)
+    s.flags.writeable = weights.flags.writeable = False  # shared by every call
+    return s, weights
 
 
 def _at_nodes(pp: PiecewisePolynomial, s: FloatArray, derivative: int = 0) -> FloatArray:

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
+from solvers.collocation import Trajectory
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, scenario_hash
 from solvers.indirect import (
@@ -19,14 +20,16 @@ from solvers.indirect import (
     IndirectResult,
     InitialGuess,
     _barrier_weight,
-    _hermite_trajectory,
     _Shooting,
+    costate_system,
     indirect_plan,
     rk4_stepper,
 )
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
+from solvers.limits import fit_within
 from solvers.planner import PlanOptions, PlanResult, assess
 from solvers.problem import Problem
-from solvers.vehicle import N_STATES, VehicleParams
+from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams
 
 FloatArray = NDArray[np.float64]
 N_Z = 2 * N_STATES
@@ -174,6 +177,78 @@ def ics_forward(model: IcsModel, problem: Problem) -> IcsForward:
     )
 
 
+@lru_cache(maxsize=16)
+def substep_integrator(
+    vehicle: VehicleParams, laws: Laws, segments: int, substeps: int
+) -> ca.Function:
+    """Every RK4 step of every shooting segment, each segment from its own start, in one call.
+
+    Returns
+    -------
+    Function ``(z0[12 x K], t0[1 x K S], dt[1 x K S], b[3 x K S], w[2 x K S], a2[m x K S]) ->
+    (z[12 x K S], energy[1 x K S], barrier[1 x K S])``: z after each of the S = ``substeps``
+    steps of segment k in columns k S ... k S + S - 1 (the steps ics_forward takes).
+    """
+    return rk4_stepper(vehicle, laws, 1).mapaccum("ics_substeps", substeps).map(segments)
+
+
+@lru_cache(maxsize=16)
+def control_rate(vehicle: VehicleParams, laws: Laws) -> ca.Function:
+    """``(z[12], z_dot[12], b[3]) -> d tau / dt``: the optimal control's time derivative
+    along z_dot (zero on a saturated arc)."""
+    _, control, _ = costate_system(vehicle, laws)
+    zs = ca.SX.sym("z", N_Z)
+    zd = ca.SX.sym("zd", N_Z)
+    bs = ca.SX.sym("b", N_INPUTS)
+    return ca.Function("rate", [zs, zd, bs], [ca.jtimes(control(zs, bs), zs, zd)])
+
+
+def substep_trajectory(
+    problem: Problem, disc: Discretisation, fwd: IcsForward, weight: FloatArray
+) -> Trajectory:
+    """The integrated prediction as piecewise cubic Hermite polynomials on the RK4 grid
+    (K segments x S steps): z at every step of the one integration (a segment's first point
+    its predicted start, so the knots' gaps stay visible), the state and control slopes from
+    the vector field, the control pieces kept within the limits (solvers.limits.fit_within)."""
+    K, S, T = disc.segments, disc.substeps, problem.horizon
+    laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    b, _, a2 = _fixed_inputs(problem, disc)
+    n = K * S
+    h = T / n
+    fn = substep_integrator(problem.vehicle, laws, K, S)
+    steps, _, _ = fn(
+        fwd.starts,
+        (np.arange(n) * h)[None, :],
+        np.full((1, n), h),
+        np.repeat(b[:, None], n, axis=1),
+        np.repeat(weight[:, None], n, axis=1),
+        np.repeat(a2[:, None], n, axis=1),
+    )
+    steps = np.asarray(steps)
+    z = np.hstack([fwd.starts[:, :1], steps])
+    z[:, S:n:S] = fwd.starts[:, 1:]  # each segment from its own start
+    grid = np.linspace(0.0, T, n + 1)
+    F, control, _ = costate_system(problem.vehicle, laws)
+    m = grid.size
+    bb = np.repeat(b[:, None], m, axis=1)
+    z_dot = np.asarray(
+        F.map(m)(
+            z,
+            grid[None, :],
+            bb,
+            np.repeat(weight[:, None], m, axis=1),
+            np.repeat(a2[:, None], m, axis=1),
+        )
+    )
+    tau = np.asarray(control.map(m)(z, bb))
+    tau_dot = np.asarray(control_rate(problem.vehicle, laws).map(m)(z, z_dot, bb))
+    dt = np.diff(grid)
+    _, hi = problem.input_bounds()
+    controls = fit_within(PiecewisePolynomial(grid, hermite_pieces(tau, tau_dot, dt)), hi)
+    states = PiecewisePolynomial(grid, hermite_pieces(z[:N_STATES], z_dot[:N_STATES], dt))
+    return Trajectory(states, controls, fwd.objective)
+
+
 def _fixed_inputs(problem: Problem, disc: Discretisation) -> tuple[FloatArray, ...]:
     sh = _Shooting(problem, disc.options())
     return sh.b, _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon), sh.a2
@@ -207,9 +282,8 @@ def forward_trajectory_plan(
     """The integrated prediction as a plan (status approximate), with the usual checks."""
     t_start = time.perf_counter()
     disc = Discretisation.from_dict(model.meta["discretisation"])
-    sh = _Shooting(problem, disc.options(plan_options.samples))
     weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
-    traj = _hermite_trajectory(sh, fwd.starts, weight, fwd.objective)
+    traj = substep_trajectory(problem, disc, fwd, weight)
     solver = {
         "backend": "ics (learned knot costates, one fixed-step RK4 pass)",
         "terminal_error": fwd.terminal_error,

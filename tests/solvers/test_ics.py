@@ -144,3 +144,30 @@ def test_the_papers_forward_sampling_fails_loudly_here() -> None:
     st = replace(SETTINGS, samples=6, mode="forward")
     with pytest.raises(ValueError, match="diverged"):
         train(scenario(), REGION, st)
+
+
+def test_the_approximate_trajectory_is_the_one_integration(trained: tuple[IcsModel, Path]) -> None:
+    """The returned states are the RK4 steps ics_forward takes: each segment's end is its
+    integrated end, each segment's start the predicted one; between them the pieces agree
+    with integrating every grid time from its segment's start (the indirect method's
+    interpolant) to RK4 accuracy, and the control pieces stay within the limits."""
+    from solvers.ics.use import Discretisation, substep_trajectory
+    from solvers.indirect import _barrier_weight, _hermite_trajectory, _Shooting
+
+    model, _ = trained
+    problem = replace(with_goal(scenario(), *HELD_OUT[0]), limits=(300.0, None, None))
+    fwd = ics_forward(model, problem)
+    disc = Discretisation.from_dict(model.meta["discretisation"])
+    weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
+    traj = substep_trajectory(problem, disc, fwd, weight)
+    K, S = disc.segments, disc.substeps
+    assert traj.states.breaks.size == K * S + 1
+    seg_t = np.arange(K) * problem.horizon / K
+    np.testing.assert_allclose(traj.states(seg_t), fwd.starts[:6], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.states(problem.horizon), fwd.final_state, rtol=0, atol=1e-9)
+    oracle = _hermite_trajectory(
+        _Shooting(problem, disc.options()), fwd.starts, weight, fwd.objective
+    )
+    t = np.linspace(0.0, problem.horizon, 1001)
+    assert np.max(np.abs(traj.states(t)[:2] - oracle.states(t)[:2])) < 1e-4
+    assert np.max(np.abs(traj.controls(t)[0])) <= 300.0 * (1 + 1e-6)  # X, the one limited
