@@ -201,7 +201,8 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
 def test_solution_memory_is_bounded() -> None:
     from solvers.backend import NlpOutcome
     from solvers.collocation import StructureKey
-    from solvers.planner import SolutionMemory, _Remembered
+    from solvers.search.memory import Remembered as _Remembered
+    from solvers.search.memory import SolutionMemory
 
     mem = SolutionMemory(structures=2, classes=2)
     vehicle = case1().vehicle
