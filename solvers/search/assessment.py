@@ -20,7 +20,7 @@ from solvers.backend import NlpOutcome
 from solvers.budget import Budget
 from solvers.collocation import StructureKey, Trajectory
 from solvers.energy import energy
-from solvers.limits import check_limits, limit_problems, relative_excess
+from solvers.limits import LimitReport, check_limits, limit_problems, relative_excess
 from solvers.problem import Problem
 from solvers.search.options import PlanOptions, PlanResult
 from solvers.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
@@ -84,17 +84,8 @@ def assess(
     _, limits = problem.input_bounds()
     limit_reports = check_limits(traj.controls, limits)
     limit_excess = relative_excess(limit_reports)
-    problems: list[str] = []
     if status == "optimal":
-        problems.extend(f for f in (r.failure() for r in reports) if f is not None)
-        if not (resim.max_position_gap <= options.dynamics_tolerance):
-            problems.append(
-                f"re-simulated controls drift {resim.max_position_gap:.3g} m from the plan "
-                f"(tolerance {options.dynamics_tolerance:g} m)"
-            )
-        if max(start_err, goal_err) > 1e-6:
-            problems.append(f"boundary states missed by {max(start_err, goal_err):.3g}")
-        problems.extend(limit_problems(limit_reports))
+        problems = failed_checks(options, reports, resim, max(start_err, goal_err), limit_reports)
         if problems:
             ran_out = (
                 budget.ran_out
@@ -110,25 +101,11 @@ def assess(
             )
     elif limit_excess > 0.0:
         warnings.extend(limit_problems(limit_reports))
-    if outcome is not None:
-        solver.update(
-            {
-                "status_ipopt": outcome.return_status,
-                "iterations": outcome.iterations,
-                "nlp_objective": outcome.objective,
-                "constraint_violation": outcome.constraint_violation,
-                "intervals": int(breaks.size - 1),
-                "mesh": breaks.tolist() if breaks.size <= 2001 else None,
-            }
-        )
+    solver.update(nlp_figures(outcome, breaks))
     solver.update(
         {
             "boundary_error": max(start_err, goal_err),
-            "dynamics_max_position_gap": resim.max_position_gap,
-            "dynamics_max_heading_gap": resim.max_heading_gap,
-            "dynamics_max_velocity_gap": resim.max_velocity_gap,
-            "dynamics_final_state_error": resim.final_state_error,
-            "integrator": resim.integrator,
+            **resimulation_figures(resim),
             "control_limit_excess": limit_excess,
             "verify_time": verify_time,
             "solve_time": time.perf_counter() - t_start - verify_time,
@@ -140,3 +117,51 @@ def assess(
     return PlanResult(
         status, message, traj, figures, reports, resim, solver, warnings, outcome, key
     )
+
+
+def failed_checks(
+    options: PlanOptions,
+    reports: list[ClearanceReport],
+    resim: ResimulationReport,
+    boundary_error: float,
+    limit_reports: list[LimitReport],
+) -> list[str]:
+    """What keeps a plan from being ``optimal``, in true figures (empty when nothing does):
+    an unproven clearance, drift of the re-simulated controls beyond
+    ``options.dynamics_tolerance``, boundary states missed by more than 1e-6, a limit
+    exceeded."""
+    problems = [f for f in (r.failure() for r in reports) if f is not None]
+    if not (resim.max_position_gap <= options.dynamics_tolerance):
+        problems.append(
+            f"re-simulated controls drift {resim.max_position_gap:.3g} m from the plan "
+            f"(tolerance {options.dynamics_tolerance:g} m)"
+        )
+    if boundary_error > 1e-6:
+        problems.append(f"boundary states missed by {boundary_error:.3g}")
+    problems.extend(limit_problems(limit_reports))
+    return problems
+
+
+def nlp_figures(outcome: NlpOutcome | None, breaks: FloatArray) -> dict[str, Any]:
+    """The ``solver`` entries of the collocation NLP a plan came from (none without one)."""
+    if outcome is None:
+        return {}
+    return {
+        "status_ipopt": outcome.return_status,
+        "iterations": outcome.iterations,
+        "nlp_objective": outcome.objective,
+        "constraint_violation": outcome.constraint_violation,
+        "intervals": int(breaks.size - 1),
+        "mesh": breaks.tolist() if breaks.size <= 2001 else None,
+    }
+
+
+def resimulation_figures(resim: ResimulationReport) -> dict[str, Any]:
+    """The ``solver`` entries of the re-simulation."""
+    return {
+        "dynamics_max_position_gap": resim.max_position_gap,
+        "dynamics_max_heading_gap": resim.max_heading_gap,
+        "dynamics_max_velocity_gap": resim.max_velocity_gap,
+        "dynamics_final_state_error": resim.final_state_error,
+        "integrator": resim.integrator,
+    }

@@ -99,16 +99,7 @@ def solve_on_mesh(
         warm_start=warm is not None,
         same_problem=warm is not None and same_problem,
     )
-    if budget.expired():
-        budget.cut(stage, intervals=key.intervals, why="the time was up")
-        return None
-    build = build_estimate(key, settings)
-    if build > BUILD_SHARE * budget.remaining():
-        budget.cut(
-            stage,
-            intervals=key.intervals,
-            why=f"building its NLP takes about {build:.2g} s, {budget.remaining():.2g} s were left",
-        )
+    if not can_start(key, settings, budget, stage):
         return None
     tr = transcription(key)
     is_warm = warm is not None and warm.w.size == tr.n_w
@@ -135,6 +126,24 @@ def solve_on_mesh(
         w0 = tr.initial_guess(breaks, states_fn, controls_fn)
         outcome = solve_nlp(key, settings, w0, p, (lbx, ubx, lbg, ubg))
     return key, outcome, tr.trajectory(outcome.w, breaks)
+
+
+def can_start(key: StructureKey, settings: IpoptSettings, budget: Budget, stage: str) -> bool:
+    """Whether an IPOPT run of ``key`` may start: the time is not up, and its solver is built
+    or would take at most BUILD_SHARE of what is left to build; if not, the cut is recorded
+    as ``stage``."""
+    if budget.expired():
+        budget.cut(stage, intervals=key.intervals, why="the time was up")
+        return False
+    build = build_estimate(key, settings)
+    if build > BUILD_SHARE * budget.remaining():
+        budget.cut(
+            stage,
+            intervals=key.intervals,
+            why=f"building its NLP takes about {build:.2g} s, {budget.remaining():.2g} s were left",
+        )
+        return False
+    return True
 
 
 def keep_outs(
