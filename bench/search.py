@@ -29,14 +29,35 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import solvers.search.solve
 from bench.cases import example
 from solvers.planner import PlanOptions, plan_collocation
 from solvers.problem import Problem, ProblemError
 from tests.problems import case1, obstacle, rest_to_rest
 
 Planner = Callable[..., Any]
+#: IPOPT runs and iterations of every solve_nlp call (the planner's and the baseline's).
+COUNT = {"runs": 0, "iterations": 0}
+_solve_nlp = solvers.search.solve.solve_nlp
+
+
+def counted_solve_nlp(*args: Any, **kwargs: Any) -> Any:
+    outcome = _solve_nlp(*args, **kwargs)
+    COUNT["runs"] += 1
+    COUNT["iterations"] += outcome.iterations
+    return outcome
+
+
+solvers.search.solve.solve_nlp = counted_solve_nlp  # type: ignore[assignment]
 #: Row entries not compared with an earlier run (the objective is compared to 1e-9 relative).
-NOT_COMPARED = ("objective", "cpu_median", "baseline_cpu_median", "baseline")
+NOT_COMPARED = (
+    "objective",
+    "cpu_median",
+    "baseline_cpu_median",
+    "baseline",
+    "all_runs",
+    "all_iterations",
+)
 
 
 def _fast_crossing() -> Problem:
@@ -80,6 +101,14 @@ def cases() -> list[tuple[str, Callable[[], Problem], PlanOptions]]:
     ]  # fmt: skip
 
 
+def counted(planner: Planner, problem: Problem, options: PlanOptions) -> dict[str, Any]:
+    """The row of one plan, with every IPOPT run and iteration it made (refinements too)."""
+    COUNT.update(runs=0, iterations=0)
+    r = row(planner(problem, options))
+    r["all_runs"], r["all_iterations"] = COUNT["runs"], COUNT["iterations"]
+    return r
+
+
 def row(res: Any) -> dict[str, Any]:
     """The figures of one plan that must not change under a behaviour-preserving rework."""
     s = res.solver
@@ -114,6 +143,9 @@ def load_baseline(path: str) -> Planner:
     module = importlib.util.module_from_spec(spec)
     sys.modules["baseline_planner"] = module
     spec.loader.exec_module(module)
+    for name in ("solve_nlp",):  # a planner.py copy (the search package's module otherwise)
+        if hasattr(module, name):
+            setattr(module, name, counted_solve_nlp)
     planner: Planner = module.plan_collocation
     return planner
 
@@ -139,11 +171,10 @@ def main() -> None:
             rows[name] = {"status": "422", "message": str(exc)[:80]}
             print(f"{name:28s} 422 {str(exc)[:70]}")
             continue
-        res = plan_collocation(problem, options)
-        r = row(res)
+        r = counted(plan_collocation, problem, options)
         times, base = [], []
         if baseline is not None:
-            r["baseline"] = row(baseline(problem, options))
+            r["baseline"] = counted(baseline, problem, options)
         for _ in range(args.repeats):
             times.append(cpu(plan_collocation, problem, options))
             if baseline is not None:
@@ -155,11 +186,15 @@ def main() -> None:
         line = (
             f"{name:28s} {r['status']:13s} {r['objective']:.10e} starts {r['starts_tried']}"
             f"/{r['starts_converged']} skip {r['starts_skipped']} out {r['screened_out']}"
-            f" runs {r['ipopt_runs']} it {r['ipopt_iterations']} ref {r['mesh_refinements']}"
+            f" runs {r['all_runs']} it {r['all_iterations']} ref {r['mesh_refinements']}"
             f" cpu {1e3 * r['cpu_median']:.1f} ms"
         )
         if base:
-            line += f" (baseline {1e3 * r['baseline_cpu_median']:.1f} ms)"
+            b = r["baseline"]
+            line += (
+                f" (baseline: runs {b['all_runs']} it {b['all_iterations']}"
+                f" cpu {1e3 * r['baseline_cpu_median']:.1f} ms)"
+            )
         print(line, flush=True)
         if name in old and "objective" in old[name]:
             o = old[name]

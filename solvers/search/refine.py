@@ -166,18 +166,20 @@ def resolve(
     else from its interpolants): the new candidate, or a warning saying why there is none."""
     same_mesh = step.breaks is current.breaks
     prev = current.trajectory
-    solved = solve_on_mesh(
-        problem,
-        options.scheme,
-        step.breaks,
-        prev.states,
-        prev.controls,
-        step.margins,
-        budget,
-        f"mesh refinement {round_} of start {current.guess}",
-        current.outcome if same_mesh else None,
-        swept=step.swept,
-    )
+    # Only the margins moved (by at most 1.2 % of a clearance, on the same mesh): the solution
+    # is all but optimal already, and the confirming barrier (monotone from mu 1e-9) gets there
+    # in fewer iterations than the adaptive one (case 1: 3 against 5). Should it not converge,
+    # the adaptive warm start runs as before.
+    only_margins = same_mesh and (current.swept or (False,) * len(step.swept)) == step.swept
+    solved = None
+    for confirming in (True, False) if only_margins else (False,):
+        solved = solve_on_mesh(
+            problem, options.scheme, step.breaks, prev.states, prev.controls, step.margins,
+            budget, f"mesh refinement {round_} of start {current.guess}",
+            current.outcome if same_mesh else None, same_problem=confirming, swept=step.swept,
+        )  # fmt: skip
+        if solved is None or solved[1].converged:
+            break
     if solved is None:
         return f"mesh refinement {round_} was not solved: {budget.cuts[-1]['why']}"
     key, outcome, traj = solved
