@@ -55,6 +55,9 @@ class IpoptSettings:
         barrier parameter, so a nearby problem converges in a few iterations.
     same_problem : with ``warm_start``, the point solves this very problem already (a
         repeated request): a monotone barrier from mu_init 1e-9, which only confirms it.
+    ipopt_options : IPOPT options set over this module's defaults (:data:`LINEAR_SOLVER_OPTIONS`
+        and the warm-start options), as (name, value) pairs; for comparisons and benchmarks
+        (``AS_SHIPPED`` restores IPOPT's own MUMPS defaults).
     """
 
     max_wall_time: float = 30.0
@@ -62,6 +65,7 @@ class IpoptSettings:
     tol: float = 1e-8
     warm_start: bool = False
     same_problem: bool = False
+    ipopt_options: tuple[tuple[str, str | int | float], ...] = ()
 
 
 #: IPOPT options of a warm start. Measured on replanning loops (10 goals moved by up to
@@ -81,6 +85,26 @@ SAME_PROBLEM_OPTIONS: dict[str, Any] = {
     "mu_init": 1e-9,
     "mu_strategy": "monotone",
 }
+
+
+#: IPOPT's MUMPS options. Where a full-mesh run's time goes (case 1, 100 intervals, 1797
+#: variables, 9 iterations, about 40 ms; profiled with perf): MUMPS and the BLAS under it 57 %
+#: (numeric LDL^T factorisations; the symbolic analysis of the KKT matrix, repeated by IPOPT at
+#: every run, about 4 ms of it), IPOPT's own vector work 12 %, CasADi's NLP function
+#: evaluations 14 %, malloc 8 %, the iteration callback 5 %. MUMPS' maximum-transversal
+#: permutation (MC64, ``mumps_permuting_scaling`` 7 by default) is computed in every analysis
+#: and buys nothing on these KKT matrices: without it the runs follow the same iterates (the
+#: objectives agree to 1e-13 relative on case 1, 2 and the ICS case) in 0.75-0.97 of the CPU
+#: time, the warm-started ones gain most (bench/nlp.py). Turning off MUMPS' own scaling too
+#: (``mumps_scaling`` 0) was as quick on case 1 but took 165 iterations instead of 124 on a
+#: case-2 screening run (1.6 x the time), so the scaling stays.
+LINEAR_SOLVER_OPTIONS: dict[str, Any] = {"mumps_permuting_scaling": 0}
+#: IPOPT's MUMPS settings as shipped (the options before :data:`LINEAR_SOLVER_OPTIONS`), for
+#: ``IpoptSettings.ipopt_options`` when comparing against them.
+AS_SHIPPED: tuple[tuple[str, str | int | float], ...] = (
+    ("mumps_permuting_scaling", 7),
+    ("mumps_scaling", 77),
+)
 
 
 @dataclass(frozen=True)
@@ -173,6 +197,29 @@ def solver_ready(key: StructureKey, settings: IpoptSettings) -> bool:
     return (key, _identity(settings)) in _solvers
 
 
+def nlpsol_options(settings: IpoptSettings) -> dict[str, Any]:
+    """The options of :func:`ca.nlpsol` for ``settings`` (all but the iteration callback)."""
+    return {
+        "print_time": False,
+        "error_on_fail": False,
+        "ipopt": {
+            "print_level": 0,
+            "sb": "yes",
+            "max_wall_time": IPOPT_WALL_CAP,
+            "max_iter": int(settings.max_iter),
+            "tol": float(settings.tol),
+            "mu_strategy": "adaptive",
+            **LINEAR_SOLVER_OPTIONS,
+            **(
+                (SAME_PROBLEM_OPTIONS if settings.same_problem else WARM_START_OPTIONS)
+                if settings.warm_start
+                else {}
+            ),
+            **dict(settings.ipopt_options),
+        },
+    }
+
+
 def ipopt_solver(key: StructureKey, settings: IpoptSettings) -> ca.Function:
     """An IPOPT solver for one NLP structure, created once per process (bounded LRU)."""
     ident = (key, _identity(settings))
@@ -183,23 +230,7 @@ def ipopt_solver(key: StructureKey, settings: IpoptSettings) -> ca.Function:
             return hit[0]
     t0 = time.perf_counter()
     tr = transcription(key)
-    opts: dict[str, Any] = {
-        "print_time": False,
-        "error_on_fail": False,
-        "ipopt": {
-            "print_level": 0,
-            "sb": "yes",
-            "max_wall_time": IPOPT_WALL_CAP,
-            "max_iter": int(settings.max_iter),
-            "tol": float(settings.tol),
-            "mu_strategy": "adaptive",
-            **(
-                (SAME_PROBLEM_OPTIONS if settings.same_problem else WARM_START_OPTIONS)
-                if settings.warm_start
-                else {}
-            ),
-        },
-    }
+    opts = nlpsol_options(settings)
     name = "colloc_" + key.scheme.replace("-", "_") + f"_{key.intervals}"
     callback = _Deadline(name + "_deadline", tr.n_w, tr.n_g, tr.n_p)
     opts["iteration_callback"] = callback
