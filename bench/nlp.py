@@ -13,10 +13,12 @@ timing), the ratio is to IPOPT as shipped in the same run.
 
 Alternatives (see solvers/backend.py for what was adopted and why):
 
-* ``as shipped``: IPOPT with MUMPS' default scaling and permutation (the baseline);
-* ``adopted``: :func:`solvers.backend.solve_nlp` as it is now (MC64 permutation off);
-* ``no callback`` / ``callback 1 in 2``: the deadline callback left out, or called at every
-  second iteration only (what the callback costs);
+* ``as shipped``: IPOPT with MUMPS' default scaling and permutation, the deadline callback at
+  every iteration (the back end before; the baseline);
+* ``adopted``: :func:`solvers.backend.solve_nlp` as it is now (MC64 permutation off, the
+  deadline callback at every second iteration on meshes of up to 200 intervals);
+* ``MC64 off only``: the callback at every iteration; ``no callback``: none at all (what the
+  callback costs);
 * ``MUMPS scaling off``, ``mu_oracle loqo``, ``monotone mu``, ``SPRAL``: other IPOPT options;
 * ``lifted duals``: the full-mesh run from the coarse solution's multipliers, interpolated
   onto the full mesh, warm (monotone barrier from 1e-6) -- only on the full-mesh fresh run;
@@ -57,6 +59,7 @@ from solvers import backend  # noqa: E402
 from solvers.backend import AS_SHIPPED, IpoptSettings, solve_nlp  # noqa: E402
 from solvers.collocation import StructureKey, Transcription, transcription  # noqa: E402
 from solvers.planner import PlanOptions, plan_collocation  # noqa: E402
+from solvers.problem import Problem  # noqa: E402
 
 Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -76,9 +79,10 @@ class Solve:
 
 
 # -------------------------------------------------------------------------- recording
-def record(name: str) -> list[Solve]:
-    """The solve_nlp calls of a fresh plan of ``name`` and of the same request repeated."""
+def _recorded(plans: list[tuple[Problem, PlanOptions]]) -> tuple[list[Solve], list[int]]:
+    """Every solve_nlp call of the plans, in turn; and the index of each plan's first call."""
     calls: list[Solve] = []
+    firsts: list[int] = []
 
     def spy(
         key: StructureKey,
@@ -103,28 +107,71 @@ def record(name: str) -> list[Solve]:
     for m in patched:
         m.solve_nlp = spy  # type: ignore[attr-defined]
     try:
-        problem = cases.example(name)
-        plan_collocation(problem, PlanOptions(reuse_solutions=True))
-        fresh = len(calls)
-        plan_collocation(problem, PlanOptions(reuse_solutions=True))
+        for problem, options in plans:
+            firsts.append(len(calls))
+            plan_collocation(problem, options)
     finally:
         for m in patched:
             m.solve_nlp = solve_nlp  # type: ignore[attr-defined]
+    return calls, firsts
+
+
+def _label(c: Solve, suffix: str = "") -> str:
+    mesh = "coarse" if c.key.intervals < 50 else "full"
+    kind = (
+        "repeat, warm same problem"
+        if c.settings.same_problem
+        else "warm"
+        if c.settings.warm_start
+        else "fresh"
+    )
+    return f"{mesh} {c.key.intervals}, {kind}{suffix}"
+
+
+def record(name: str) -> list[Solve]:
+    """The solve_nlp calls of a fresh plan of ``name``, then of the same request repeated
+    (only its warm confirmation: the rest repeats the first plan)."""
+    problem = cases.example(name)
+    options = PlanOptions(reuse_solutions=True)
+    calls, firsts = _recorded([(problem, options), (problem, options)])
+    kept = [c for i, c in enumerate(calls) if i < firsts[1] or c.settings.same_problem]
     seen: dict[str, int] = {}
-    for i, c in enumerate(calls):
-        mesh = "coarse" if c.key.intervals < 50 else "full"
-        kind = (
-            "repeat, warm same problem"
-            if c.settings.same_problem
-            else "warm"
-            if c.settings.warm_start
-            else "fresh"
-        )
-        base = f"{mesh} {c.key.intervals}, {kind}" + (" (2nd plan)" if i >= fresh else "")
+    for c in kept:
+        base = _label(c)
         seen[base] = seen.get(base, 0) + 1
         c.label = base + (f" #{seen[base]}" if seen[base] > 1 else "")
-    # the second plan repeats the first one's fresh solves only when it was no repeat
-    return [c for i, c in enumerate(calls) if i < fresh or c.settings.same_problem]
+    return kept
+
+
+#: replanning: the goal of each request moves by up to this much (m) in x and y (as in
+#: bench/run.py's replanning loop).
+REPLAN_JITTER = 0.5
+
+
+def record_replanning(name: str, count: int, seed: int = 7) -> list[Solve]:
+    """The warm-started solves of a replanning loop (``reuse_solutions: "scenario"``): the
+    goal of case ``name`` moved at random ``count`` times, planned in turn after the case."""
+    from solvers.planner import MEMORY
+
+    problem = cases.example(name)
+    rng = np.random.default_rng(seed)
+    plans = [(problem, PlanOptions(reuse_solutions="scenario"))]
+    for _ in range(count):
+        goal = list(problem.goal)
+        goal[0] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        goal[1] += float(rng.uniform(-REPLAN_JITTER, REPLAN_JITTER))
+        plans.append((replace(problem, goal=tuple(goal)), PlanOptions(reuse_solutions="scenario")))
+    MEMORY.clear()
+    try:
+        calls, firsts = _recorded(plans)
+    finally:
+        MEMORY.clear()
+    kept = []
+    for i, c in enumerate(calls):
+        if i >= firsts[1] and c.settings.warm_start and c.multipliers is not None:
+            c.label = _label(c, f", replanning from a remembered solution #{len(kept) + 1}")
+            kept.append(c)
+    return kept
 
 
 # -------------------------------------------------------------------------- alternatives
@@ -143,14 +190,17 @@ def _via_backend(c: Solve, options: tuple[tuple[str, Any], ...] | None) -> Runne
     return run
 
 
-def _own_solver(c: Solve, step: int | None) -> Runner:
-    """IPOPT with the adopted options, the deadline callback every ``step`` iterations (None:
-    no callback)."""
+def _own_solver(
+    c: Solve, step: int | None, options: tuple[tuple[str, Any], ...] | None = None
+) -> Runner:
+    """IPOPT with the back end's options (``options`` set over them), the deadline callback
+    every ``step`` iterations (None: no callback), a deadline 60 s ahead as solve_nlp sets."""
     tr = transcription(c.key)
-    opts = backend.nlpsol_options(c.settings)
+    settings = c.settings if options is None else replace(c.settings, ipopt_options=options)
+    opts = backend.nlpsol_options(settings)
     keep: list[Any] = []
     if step is not None:
-        cb = backend._Deadline(f"bench_cb_{id(c)}_{step}", tr.n_w, tr.n_g, tr.n_p)
+        cb = backend._Deadline(f"bench_cb_{id(c)}_{step}_{id(options)}", tr.n_w, tr.n_g, tr.n_p)
         keep.append(cb)
         opts = {**opts, "iteration_callback": cb, "iteration_callback_step": step}
     solver = ca.nlpsol("bench", "ipopt", tr.nlp, opts)
@@ -165,7 +215,11 @@ def _nlpsol_runner(solver: ca.Function, c: Solve, keep: list[Any]) -> Runner:
 
     def run() -> tuple[float, int, str]:
         assert keep is not None  # the callback object lives as long as the runner
-        sol = solver(x0=c.w0, p=c.p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **duals)
+        backend._run.deadline = time.perf_counter() + 60.0
+        try:
+            sol = solver(x0=c.w0, p=c.p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **duals)
+        finally:
+            backend._run.deadline = float("inf")
         st = solver.stats()
         return float(sol["f"]), int(st.get("iter_count", -1)), str(st.get("return_status"))
 
@@ -343,10 +397,10 @@ def _stagewise(c: Solve, solver_name: str) -> Runner:
 def alternatives(c: Solve, coarse: Solve | None, horizon: float, every: bool) -> dict[str, Runner]:
     """The runners of one recorded solve, the baseline first."""
     alts: dict[str, Runner] = {
-        "as shipped": _via_backend(c, AS_SHIPPED),
+        "as shipped": _own_solver(c, 1, AS_SHIPPED),
         "adopted": _via_backend(c, None),
+        "MC64 off only": _own_solver(c, 1),
         "no callback": _own_solver(c, None),
-        "callback 1 in 2": _own_solver(c, 2),
         "MUMPS scaling off": _via_backend(c, (("mumps_scaling", 0),)),
         "mu_oracle loqo": _via_backend(c, (("mu_oracle", "loqo"),)),
         "monotone mu": _via_backend(c, (("mu_strategy", "monotone"),)),
@@ -386,14 +440,17 @@ def main() -> None:
     ap.add_argument("--case", default="case1")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--all", action="store_true", help="also sqpmethod+HPIPM and jit (slow)")
+    ap.add_argument("--replans", type=int, default=4, help="goal moves of the replanning loop")
     args = ap.parse_args()
     print(f"casadi {ca.__version__}, solvers from {Path(solvers.__file__).parent}")
     print("load at start:", _uptime())
-    recorded = record(args.case)
+    plan = record(args.case)
+    replanning = record_replanning(args.case, args.replans)
     horizon = cases.example(args.case).horizon
-    coarse_runs = [c for c in recorded if c.key.intervals < 50 and not c.settings.warm_start]
-    totals: dict[str, float] = {}
-    for c in recorded:
+    coarse_runs = [c for c in plan if c.key.intervals < 50 and not c.settings.warm_start]
+    totals: dict[str, dict[str, list[float]]] = {"plan": {}, "replanning": {}}
+    for c in plan + replanning:
+        group = totals["plan" if c in plan else "replanning"]
         coarse = None
         if c.key.intervals >= 50 and not c.settings.warm_start and coarse_runs:
             coarse = min(coarse_runs, key=lambda s: abs(s.objective - c.objective))
@@ -406,12 +463,18 @@ def main() -> None:
             rel = (f - base_f) / abs(base_f)
             flag = "" if status in ("Solve_Succeeded", "0") else f"  {status}"
             print(f"  {name:20s} {t * 1e3:8.2f} {t / base_t:6.2f} {it:5d}  {rel:+.1e}{flag}")
-            totals[name] = totals.get(name, 0.0) + t
-    print("\nsum over the plan's solves (alternatives run on every solve):")
-    for name in ("as shipped", "adopted", "no callback", "callback 1 in 2"):
-        t = totals[name]
-        print(f"  {name:20s} {t * 1e3:8.2f} ms  {t / totals['as shipped']:.2f}")
-    print("load at end:", _uptime())
+            group.setdefault(name, []).append(t)
+    for title, group in totals.items():
+        runs = len(group.get("as shipped", []))
+        if not runs:
+            continue
+        what = "a fresh plan and its repeat" if title == "plan" else "the replanning loop"
+        print(f"\nsum over the {runs} solves of {what} (alternatives run on every one):")
+        base = sum(group["as shipped"])
+        for name, ts in group.items():
+            if len(ts) == runs:
+                print(f"  {name:20s} {sum(ts) * 1e3:8.2f} ms  {sum(ts) / base:.2f}")
+    print("\nload at end:", _uptime())
 
 
 if __name__ == "__main__":

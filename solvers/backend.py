@@ -6,7 +6,8 @@ passes numbers (start vector, parameters, bounds).
 
 The wall time of a run is not one of those options: IPOPT's own ``max_wall_time`` is fixed when
 a solver is created, so every solver carries an iteration callback that stops IPOPT once the
-run's deadline (set by :func:`solve_nlp` from ``IpoptSettings.max_wall_time``) has passed. One
+run's deadline (set by :func:`solve_nlp` from ``IpoptSettings.max_wall_time``) has passed
+(checked at every iteration, or every second one on small meshes: :func:`callback_step`). One
 solver per structure and warm-start mode serves every budget. Creating a solver for a new
 structure takes seconds for large meshes and cannot be interrupted: :func:`build_estimate`
 predicts it (from the builds this process has done) so that a planner does not start one that
@@ -143,6 +144,21 @@ IPOPT_WALL_CAP = 3600.0
 SOLVER_CACHE_SIZE = 16
 
 
+#: The deadline callback is called at every ``CALLBACK_STEP``-th iteration on meshes of up to
+#: ``CALLBACK_STEP_INTERVALS`` intervals (every iteration on larger ones). A call costs
+#: 0.1-0.2 ms (CasADi hands it the iterate; the Python call itself), 5-15 % of a run on
+#: 20-100 intervals, where an iteration takes 1-4 ms: every second one halves that (case 1,
+#: bench/nlp.py: a fresh plan's solves and a replanning loop's 4-6 % quicker) and lets a run
+#: overrun its deadline by one iteration more, a few ms there.
+CALLBACK_STEP = 2
+CALLBACK_STEP_INTERVALS = 200
+
+
+def callback_step(key: StructureKey) -> int:
+    """Iterations between two deadline checks of the solver of ``key``."""
+    return CALLBACK_STEP if key.intervals <= CALLBACK_STEP_INTERVALS else 1
+
+
 class _Deadline(ca.Callback):
     """IPOPT's iteration callback: returns 1 (stop) once the calling thread's deadline has
     passed. Its inputs are nlpsol's outputs (x, f, g, lam_x, lam_g, lam_p); none is read."""
@@ -234,6 +250,7 @@ def ipopt_solver(key: StructureKey, settings: IpoptSettings) -> ca.Function:
     name = "colloc_" + key.scheme.replace("-", "_") + f"_{key.intervals}"
     callback = _Deadline(name + "_deadline", tr.n_w, tr.n_g, tr.n_p)
     opts["iteration_callback"] = callback
+    opts["iteration_callback_step"] = callback_step(key)
     solver = ca.nlpsol(name, "ipopt", tr.nlp, opts)
     _learn_build(key, time.perf_counter() - t0)
     with _solvers_lock:

@@ -97,3 +97,24 @@ def test_indirect_newton_stops_when_the_budget_is_spent() -> None:
     assert elapsed < 1.5  # one Newton iteration of case 1 is some 40 ms
     full, _ = indirect_plan(problem, colloc, PlanOptions(), IndirectOptions())
     assert full.status == "optimal"
+
+
+@pytest.mark.parametrize("intervals", [100, 600])
+def test_a_spent_deadline_stops_ipopt_at_its_first_check(intervals: int) -> None:
+    # the callback runs at iteration 0 whatever its step (every second iteration on small
+    # meshes, every one on large): a run with no time left does no iteration
+    problem = case1()
+    key = StructureKey.of(problem, intervals, "hermite-simpson")
+    assert backend.callback_step(key) == (2 if intervals <= 200 else 1)
+    tr = transcription(key)
+    breaks = np.linspace(0.0, problem.horizon, intervals + 1)
+    w0 = np.zeros(tr.n_w)
+    out = solve_nlp(
+        key,
+        IpoptSettings(max_wall_time=0.0),
+        w0,
+        tr.parameters(problem, breaks),
+        tr.bounds(problem),
+    )
+    assert out.return_status == "Maximum_WallTime_Exceeded"
+    assert out.iterations == 0
