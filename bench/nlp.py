@@ -15,10 +15,10 @@ Alternatives (see solvers/backend.py for what was adopted and why):
 
 * ``as shipped``: IPOPT with MUMPS' default scaling and permutation, the deadline callback at
   every iteration (the back end before; the baseline);
-* ``adopted``: :func:`solvers.backend.solve_nlp` as it is now (MC64 permutation off, the
-  deadline callback at every second iteration on meshes of up to 200 intervals);
-* ``MC64 off only``: the callback at every iteration; ``no callback``: none at all (what the
-  callback costs);
+* ``adopted``: :func:`solvers.backend.solve_nlp` as it is now (MC64 permutation off);
+* ``MC64 off only``: the same through an nlpsol of its own (what the bench's own runner costs);
+  ``no callback``: without the deadline callback; ``callback 1 in 2``: the callback at every
+  second iteration only (``iteration_callback_step``; what the callback costs);
 * ``MUMPS scaling off``, ``mu_oracle loqo``, ``monotone mu``, ``SPRAL``: other IPOPT options;
 * ``lifted duals``: the full-mesh run from the coarse solution's multipliers, interpolated
   onto the full mesh, warm (monotone barrier from 1e-6) -- only on the full-mesh fresh run;
@@ -401,6 +401,7 @@ def alternatives(c: Solve, coarse: Solve | None, horizon: float, every: bool) ->
         "adopted": _via_backend(c, None),
         "MC64 off only": _own_solver(c, 1),
         "no callback": _own_solver(c, None),
+        "callback 1 in 2": _own_solver(c, 2),
         "MUMPS scaling off": _via_backend(c, (("mumps_scaling", 0),)),
         "mu_oracle loqo": _via_backend(c, (("mu_oracle", "loqo"),)),
         "monotone mu": _via_backend(c, (("mu_strategy", "monotone"),)),

@@ -6,8 +6,7 @@ passes numbers (start vector, parameters, bounds).
 
 The wall time of a run is not one of those options: IPOPT's own ``max_wall_time`` is fixed when
 a solver is created, so every solver carries an iteration callback that stops IPOPT once the
-run's deadline (set by :func:`solve_nlp` from ``IpoptSettings.max_wall_time``) has passed
-(checked at every iteration, or every second one on small meshes: :func:`callback_step`). One
+run's deadline (set by :func:`solve_nlp` from ``IpoptSettings.max_wall_time``) has passed. One
 solver per structure and warm-start mode serves every budget. Creating a solver for a new
 structure takes seconds for large meshes and cannot be interrupted: :func:`build_estimate`
 predicts it (from the builds this process has done) so that a planner does not start one that
@@ -95,8 +94,9 @@ SAME_PROBLEM_OPTIONS: dict[str, Any] = {
 #: evaluations 14 %, malloc 8 %, the iteration callback 5 %. MUMPS' maximum-transversal
 #: permutation (MC64, ``mumps_permuting_scaling`` 7 by default) is computed in every analysis
 #: and buys nothing on these KKT matrices: without it the runs follow the same iterates (the
-#: objectives agree to 1e-13 relative on case 1, 2 and the ICS case) in 0.75-0.97 of the CPU
-#: time, the warm-started ones gain most (bench/nlp.py). Turning off MUMPS' own scaling too
+#: objectives agree to 1e-13 relative on cases 1, 2, 3 and the ICS case) in 0.60-0.96 of the
+#: CPU time per solve, the warm-started ones gaining most; 0.88 of a fresh case-1 plan's IPOPT
+#: time, 0.81 of a replanning loop's (bench/nlp.py). Turning off MUMPS' own scaling too
 #: (``mumps_scaling`` 0) was as quick on case 1 but took 165 iterations instead of 124 on a
 #: case-2 screening run (1.6 x the time), so the scaling stays.
 LINEAR_SOLVER_OPTIONS: dict[str, Any] = {"mumps_permuting_scaling": 0}
@@ -142,21 +142,6 @@ class NlpOutcome:
 IPOPT_WALL_CAP = 3600.0
 #: Solvers kept per process (LRU).
 SOLVER_CACHE_SIZE = 16
-
-
-#: The deadline callback is called at every ``CALLBACK_STEP``-th iteration on meshes of up to
-#: ``CALLBACK_STEP_INTERVALS`` intervals (every iteration on larger ones). A call costs
-#: 0.1-0.2 ms (CasADi hands it the iterate; the Python call itself), 5-15 % of a run on
-#: 20-100 intervals, where an iteration takes 1-4 ms: every second one halves that (case 1,
-#: bench/nlp.py: a fresh plan's solves and a replanning loop's 4-6 % quicker) and lets a run
-#: overrun its deadline by one iteration more, a few ms there.
-CALLBACK_STEP = 2
-CALLBACK_STEP_INTERVALS = 200
-
-
-def callback_step(key: StructureKey) -> int:
-    """Iterations between two deadline checks of the solver of ``key``."""
-    return CALLBACK_STEP if key.intervals <= CALLBACK_STEP_INTERVALS else 1
 
 
 class _Deadline(ca.Callback):
@@ -250,7 +235,6 @@ def ipopt_solver(key: StructureKey, settings: IpoptSettings) -> ca.Function:
     name = "colloc_" + key.scheme.replace("-", "_") + f"_{key.intervals}"
     callback = _Deadline(name + "_deadline", tr.n_w, tr.n_g, tr.n_p)
     opts["iteration_callback"] = callback
-    opts["iteration_callback_step"] = callback_step(key)
     solver = ca.nlpsol(name, "ipopt", tr.nlp, opts)
     _learn_build(key, time.perf_counter() - t0)
     with _solvers_lock:

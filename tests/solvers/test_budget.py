@@ -99,13 +99,11 @@ def test_indirect_newton_stops_when_the_budget_is_spent() -> None:
     assert full.status == "optimal"
 
 
-@pytest.mark.parametrize("intervals", [100, 600])
+@pytest.mark.parametrize("intervals", [20, 100])
 def test_a_spent_deadline_stops_ipopt_at_its_first_check(intervals: int) -> None:
-    # the callback runs at iteration 0 whatever its step (every second iteration on small
-    # meshes, every one on large): a run with no time left does no iteration
+    # the deadline is checked from iteration 0 on: a run with no time left does no iteration
     problem = case1()
     key = StructureKey.of(problem, intervals, "hermite-simpson")
-    assert backend.callback_step(key) == (2 if intervals <= 200 else 1)
     tr = transcription(key)
     breaks = np.linspace(0.0, problem.horizon, intervals + 1)
     w0 = np.zeros(tr.n_w)
