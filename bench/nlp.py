@@ -19,7 +19,11 @@ Alternatives (see solvers/backend.py for what was adopted and why):
 * ``MC64 off only``: the same through an nlpsol of its own (what the bench's own runner costs);
   ``no callback``: without the deadline callback; ``callback 1 in 2``: the callback at every
   second iteration only (``iteration_callback_step``; what the callback costs);
-* ``MUMPS scaling off``, ``mu_oracle loqo``, ``monotone mu``, ``SPRAL``: other IPOPT options;
+* ``MUMPS scaling off``, ``mu_oracle loqo``, ``monotone mu``, ``no NLP scaling``, ``bound
+  mult mu-based``, ``SPRAL`` (IPOPT's other linear solver in the wheel; HSL's are not in it):
+  other IPOPT options (with ``--all`` also the limited-memory Hessian);
+* ``MX graph``: the NLP as an MX expression calling the SX functions (the transcription is SX,
+  so ``expand`` changes nothing);
 * ``lifted duals``: the full-mesh run from the coarse solution's multipliers, interpolated
   onto the full mesh, warm (monotone barrier from 1e-6) -- only on the full-mesh fresh run;
 * ``FATROP``: the same Hermite-Simpson NLP ordered stage-wise for FATROP's structure detection
@@ -226,6 +230,18 @@ def _nlpsol_runner(solver: ca.Function, c: Solve, keep: list[Any]) -> Runner:
     return run
 
 
+def _mx(c: Solve) -> Runner:
+    """The same NLP as an MX graph calling the SX functions (what ``expand`` would undo)."""
+    tr = transcription(c.key)
+    fg = ca.Function("bench_fg", [tr.w, tr.p], [tr.J, tr.g])
+    w, p = ca.MX.sym("w", tr.n_w), ca.MX.sym("p", tr.n_p)
+    cost, g = fg(w, p)
+    solver = ca.nlpsol(
+        "bench_mx", "ipopt", {"x": w, "p": p, "f": cost, "g": g}, backend.nlpsol_options(c.settings)
+    )
+    return _nlpsol_runner(solver, c, [])
+
+
 def _jit(c: Solve) -> Runner:
     tr = transcription(c.key)
     opts = {
@@ -405,8 +421,13 @@ def alternatives(c: Solve, coarse: Solve | None, horizon: float, every: bool) ->
         "MUMPS scaling off": _via_backend(c, (("mumps_scaling", 0),)),
         "mu_oracle loqo": _via_backend(c, (("mu_oracle", "loqo"),)),
         "monotone mu": _via_backend(c, (("mu_strategy", "monotone"),)),
+        "no NLP scaling": _via_backend(c, (("nlp_scaling_method", "none"),)),
+        "bound mult mu-based": _via_backend(c, (("bound_mult_init_method", "mu-based"),)),
         "SPRAL": _via_backend(c, (("linear_solver", "spral"),)),
+        "MX graph": _mx(c),
     }
+    if every:
+        alts["L-BFGS Hessian"] = _via_backend(c, (("hessian_approximation", "limited-memory"),))
     if coarse is not None:
         alts["lifted duals"] = _lifted(c, coarse, horizon)
     if c.key.scheme == "hermite-simpson":
