@@ -58,33 +58,38 @@ from solvers.collocation import Trajectory, transcription
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import fit_within
 from solvers.motion import compile_law, t_symbol
+from solvers.newton import newton
 from solvers.planner import Guess, PlanOptions, PlanResult, Progress, assess, straight_line
 from solvers.problem import Problem
-from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
+from solvers.shooting import (
+    N_Z,
+    UNBOUNDED,
+    Shooting,
+    built,
+    costate_field,
+    shooting_functions,
+)
+from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams
 from solvers.verify import CLEARANCE_RTOL, check_clearance
 
 FloatArray = NDArray[np.float64]
 
-#: Stand-in for an absent bound inside the CasADi functions (avoids inf arithmetic).
-UNBOUNDED = 1e30
 #: Newton stops when max |residual| (scaled) falls below this.
 NEWTON_ABSTOL = 1e-9
 NEWTON_MAX_ITER = 40
-#: CasADi's Newton runs one iteration per call (it keeps no state between iterations, so the
-#: iterates are those of one run): the budget is asked before every iteration.
-NEWTON_STEP = 1
+#: Iterations allowed to the first try at eps_final straight from a given guess (it takes 3-6
+#: on case 1; when it fails the full continuation runs).
+DIRECT_MAX_ITER = 12
 #: Number of tightening steps of the bound continuation.
 CONTINUATION_STEPS = 6
 #: Times a failed continuation step may be halved before giving up.
 CONTINUATION_HALVINGS = 5
-#: The barrier: influence up to c0 (d^2 = 2 a^2), quadratic below delta.
-BARRIER_C0 = 1.0
+#: The barrier's relaxation threshold delta per unit of eps.
 BARRIER_DELTA_PER_EPS = 1.0
 
 #: Rounds of clearance back-off after the continuation.
 MAX_BACKOFFS = 3
 
-N_Z = 2 * N_STATES
 FORMULATION = "relaxed log-barrier interior penalty with continuation in its weight"
 
 Laws = tuple[tuple[str, str], ...]
@@ -105,6 +110,8 @@ class IndirectOptions:
         starts after that, nor one expected to end after it.
     backoffs : rounds of clearance back-off after the continuation (0: none, the solution of
         the barrier problem at the nominal clearances, as a learned costate model needs).
+    direct : from a given guess (a collocation plan, a learned model) try eps_final at once
+        first, and run the continuation from eps_start only when that fails.
     """
 
     segments: int = 40
@@ -115,6 +122,7 @@ class IndirectOptions:
     samples: int = 201
     max_wall_time: float = 30.0
     backoffs: int = MAX_BACKOFFS
+    direct: bool = True
 
     def __post_init__(self) -> None:
         if self.backoffs < 0:
@@ -166,6 +174,7 @@ class IndirectResult:
     history : one entry per continuation stage (eps, objective, iterations, residual).
     solve_time : seconds.
     clearance_margins : shape (m,), how far each clearance was backed off (m).
+    codegen : the shooting functions ran compiled (C) at the end, not on CasADi's VM.
     """
 
     converged: bool
@@ -182,28 +191,17 @@ class IndirectResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     solve_time: float = 0.0
     clearance_margins: FloatArray = field(default_factory=lambda: np.zeros(0))
+    codegen: bool = False
 
 
 # ---------------------------------------------------------------------------- symbolic parts
-def _barrier(c: ca.SX, dl: ca.SX) -> ca.SX:
-    c0 = BARRIER_C0
-    inner = -ca.log(c / c0) + c / c0 - 1
-    b_dl = -ca.log(dl / c0) + dl / c0 - 1
-    slope = -1 / dl + 1 / c0
-    taylor = b_dl + slope * (c - dl) + 0.5 * (c - dl) ** 2 / dl**2
-    return ca.if_else(c >= c0, 0, ca.if_else(c >= dl, inner, taylor))
-
-
 @lru_cache(maxsize=16)
 def costate_system(
     vehicle: VehicleParams, laws: Laws = ()
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """The state-costate vector field and the optimal control law, derived from dynamics().
-
-    Parameters
-    ----------
-    vehicle : the model.
-    laws : the obstacles' motion laws as (x source, y source) pairs.
+    """The state-costate vector field and the optimal control law with the obstacles' motion
+    laws compiled in (the form of :func:`solvers.shooting.costate_field` with the centres
+    given as functions of t, for the ICS integrators and the peers).
 
     Returns
     -------
@@ -211,41 +209,24 @@ def costate_system(
     control : Function ``control(z[12], b[3]) -> tau[3]``, the Pontryagin minimiser of H.
     running : Function ``running(z[12], t, b[3], w, a2[m]) -> (tau'tau, w sum beta)``.
     """
-    f = dynamics(vehicle)
-    x = ca.SX.sym("x", N_STATES)
-    lam = ca.SX.sym("lam", N_STATES)
-    tau = ca.SX.sym("tau", N_INPUTS)
+    F_o, control, running_o = costate_field(vehicle, len(laws))
+    z = ca.SX.sym("z", N_Z)
     b = ca.SX.sym("b", N_INPUTS)
-    w_delta = ca.SX.sym("w", 2)  # barrier weight, relaxation threshold
-    w = w_delta[0]
+    w = ca.SX.sym("w", 2)
     a2 = ca.SX.sym("a2", len(laws))
     t = t_symbol()
-    penalty = ca.SX(0)
-    for j, (lx, ly) in enumerate(laws):
-        ox, oy = compile_law(lx).expr, compile_law(ly).expr
-        c = ((x[0] - ox) ** 2 + (x[1] - oy) ** 2 - a2[j]) / a2[j]
-        penalty = penalty + _barrier(c, w_delta[1])
-    x_dot = f(x, tau)
-    hamiltonian = ca.dot(tau, tau) + w * penalty + ca.dot(lam, x_dot)
-    lam_dot = -ca.gradient(hamiltonian, x)
-    # f is affine in tau: df/dtau does not depend on tau, take it at tau = 0
-    dfdtau = ca.substitute(ca.jacobian(x_dot, tau), tau, ca.SX.zeros(N_INPUTS))
-    tau_opt = ca.fmin(ca.fmax(-0.5 * dfdtau.T @ lam, -b), b)
-    z = ca.vertcat(x, lam)
-    z_dot = ca.substitute(ca.vertcat(x_dot, lam_dot), tau, tau_opt)
-    args = [z, t, b, w_delta, a2]
-    names = ["z", "t", "b", "w", "a2"]
-    F = ca.Function("F", args, [z_dot], names, ["z_dot"])
-    control = ca.Function("control", [z, b], [tau_opt], ["z", "b"], ["tau"])
-    running = ca.Function(
-        "running", args, [ca.dot(tau_opt, tau_opt), w * penalty], names, ["energy", "barrier"]
-    )
+    o = ca.vertcat(*[e for lx, ly in laws for e in (compile_law(lx).expr, compile_law(ly).expr)])
+    o = o if laws else ca.SX(0, 1)
+    args, names = [z, t, b, w, a2], ["z", "t", "b", "w", "a2"]
+    F = ca.Function("F", args, [F_o(z, b, w, a2, o)], names, ["z_dot"])
+    e, p = running_o(z, b, w, a2, o)
+    running = ca.Function("running", args, [e, p], names, ["energy", "barrier"])
     return F, control, running
 
 
 @lru_cache(maxsize=16)
 def rk4_stepper(vehicle: VehicleParams, laws: Laws, substeps: int) -> ca.Function:
-    """Fixed-step RK4 of F with the running costs as quadratures.
+    """Fixed-step RK4 of F with the running costs as quadratures, the laws compiled in.
 
     Returns
     -------
@@ -293,84 +274,31 @@ def _barrier_weight(eps: float, j_ref: float, horizon: float) -> FloatArray:
     return np.array([eps * j_ref / horizon, max(eps * BARRIER_DELTA_PER_EPS, 1e-12)])
 
 
-def _n_params(m: int) -> int:
-    return 6 + 6 + 1 + N_INPUTS + 1 + 2 + m  # start, goal, T, b, scale, (w, delta), a2
-
-
-@lru_cache(maxsize=16)
-def shooting_residual(
-    vehicle: VehicleParams, laws: Laws, segments: int, substeps: int
-) -> ca.Function:
-    """The multiple-shooting residual, costates scaled by a parameter.
-
-    Unknowns w = [lam(0) / s; z_1; ...; z_K-1] with z_k = [x; lam / s] at t_k = k T / K,
-    shape (6 + 12 (K - 1),); parameters p = [start (6); goal (6); T; b (3); s; w; a2 (m)].
-
-    Returns
-    -------
-    Function ``residual(w, p) -> r`` with r = [continuity (12 (K - 1)); x(T) - goal (6)],
-    the costate rows of the continuity divided by s as well.
-    """
-    K, m = segments, len(laws)
-    step = rk4_stepper(vehicle, laws, substeps).map(K)
-    unknowns = ca.MX.sym("w", N_STATES + N_Z * (K - 1))
-    p = ca.MX.sym("p", _n_params(m))
-    start, goal, T, b, s, wt, a2 = _split_params(p, m)
-    unscale = ca.vertcat(ca.DM.ones(N_STATES), s * ca.DM.ones(N_STATES))
-    first = ca.vertcat(start, unknowns[0:N_STATES])
-    Zs = ca.horzcat(first, ca.reshape(unknowns[N_STATES:], N_Z, K - 1))
-    Zu = Zs * ca.repmat(unscale, 1, K)
-    t0 = ca.DM(np.arange(K)).T * (T / K)
-    Ze, _, _ = step(
-        Zu, t0, ca.repmat(T / K, 1, K), ca.repmat(b, 1, K), ca.repmat(wt, 1, K), ca.repmat(a2, 1, K)
-    )
-    Ze_scaled = Ze / ca.repmat(unscale, 1, K)
-    r = ca.vertcat(ca.vec(Ze_scaled[:, : K - 1] - Zs[:, 1:]), Ze[0:N_STATES, K - 1] - goal)
-    return ca.Function("shooting", [unknowns, p], [r], ["w", "p"], ["r"])
-
-
-def _split_params(p: Any, m: int) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
-    return p[0:6], p[6:12], p[12], p[13:16], p[16], p[17:19], p[19 : 19 + m]
-
-
-#: Building the Newton solver of K segments x S RK4 substeps (measured on a 2-core machine:
-#: 0.43 s for 40 x 12, 2.1 s for 200 x 50, 12.7 s for 1000 x 200): about
-#: NEWTON_BUILD_SECONDS x (K S / 480)^0.6; its first iteration about NEWTON_ITER_SECONDS x K^2 S
-#: (measured 0.04 s, 9 s and 265 s), until one has been timed (_ITER_SECONDS).
+#: Building the shooting functions of S RK4 substeps (the Jacobian of one segment, mapped
+#: over K; measured 0.11 s for 40 x 12 on a 2-core machine): about NEWTON_BUILD_SECONDS x
+#: (K S / 480)^0.6 (an upper bound: the build grows with S only); its first iteration about
+#: NEWTON_ITER_SECONDS x K S (measured 0.02 s on the VM, 0.005 s compiled), until one has been
+#: timed (_ITER_SECONDS).
 NEWTON_BUILD_SECONDS = 0.5
-NEWTON_ITER_SECONDS = 5e-6
+NEWTON_ITER_SECONDS = 5e-5
 _ITER_SECONDS: dict[tuple[int, int], float] = {}
-_BUILT: set[tuple[VehicleParams, Laws, int, int]] = set()
 
 
 def start_estimate(problem: Problem, options: IndirectOptions) -> float:
     """Expected seconds before the indirect method's first Newton iteration ends (building
-    its functions for this vehicle and these obstacle laws, if not built yet, and the
+    its functions for this vehicle and this number of obstacles, if not built yet, and the
     iteration): what a budget must allow for the method to be worth starting."""
     K, S = options.segments, options.substeps
-    laws: Laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
-    built = (problem.vehicle, laws, K, S) in _BUILT
-    build = 0.0 if built else NEWTON_BUILD_SECONDS * (K * S / 480) ** 0.6
-    return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * K * S)
+    done = built(problem.vehicle, len(problem.obstacles), K, S)
+    build = 0.0 if done else NEWTON_BUILD_SECONDS * (K * S / 480) ** 0.6
+    return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * S)
 
 
-@lru_cache(maxsize=16)
-def _newton(vehicle: VehicleParams, laws: Laws, segments: int, substeps: int) -> ca.Function:
-    opts: dict[str, Any] = {
-        "abstol": NEWTON_ABSTOL,
-        "max_iter": NEWTON_STEP,
-        "line_search": True,
-        "error_on_fail": False,
-        "show_eval_warnings": False,
-    }
-    solver = ca.rootfinder(
-        f"indirect_newton_{segments}_{substeps}",
-        "newton",
-        shooting_residual(vehicle, laws, segments, substeps),
-        opts,
-    )
-    _BUILT.add((vehicle, laws, segments, substeps))
-    return solver
+def prepare(vehicle: VehicleParams, obstacles: int, options: IndirectOptions | None = None) -> bool:
+    """Build a structure's shooting functions and load (or compile, waiting) their C library:
+    for start-up and image builds. True when the compiled functions are in use."""
+    opts = options or IndirectOptions()
+    return shooting_functions(vehicle, obstacles, opts.segments, opts.substeps).prepare()
 
 
 # ---------------------------------------------------------------------------- warm start
@@ -395,6 +323,45 @@ def _interp_rows(t: FloatArray, tm: FloatArray, values: FloatArray) -> FloatArra
     return out
 
 
+@dataclass(frozen=True)
+class _Start:
+    """The initial guess: unknowns w, the barrier's reference objective, the costate scale."""
+
+    w: FloatArray
+    j_ref: float
+    scale: float
+    label: str
+    given: bool
+
+
+def _initial_guess(sh: Shooting, plan: PlanResult | None, guess: InitialGuess | None) -> _Start:
+    """From a given guess, the collocation plan's states and multipliers, or cold (the
+    straight line, zero costates, the barrier weight from the double integrator's energy)."""
+    problem, T = sh.problem, sh.problem.horizon
+    seg = sh.seg_t[:-1]
+    if guess is not None:
+        if guess.states.shape != (N_STATES, sh.K) or guess.costates.shape != (N_STATES, sh.K):
+            raise ValueError(f"expected a guess of shape (6, {sh.K}) at the segment starts")
+        x0, lam0, j_ref, label = guess.states, guess.costates, max(guess.j_ref, 1e-12), guess.label
+    elif plan is not None:
+        lam_t, lam_v = costates_from_plan(plan)
+        lam0 = _interp_rows(seg, lam_t, lam_v)
+        x0 = plan.trajectory.states(seg)
+        j_ref, label = max(plan.energy.objective, 1e-12), "collocation multipliers"
+    else:
+        x0 = Guess("straight").states(problem, seg)
+        lam0 = np.zeros((N_STATES, seg.size))
+        mass = float(np.mean(problem.vehicle.mass))
+        dist = float(np.hypot(*(problem.goal_array[:2] - problem.start_array[:2])))
+        j_ref = 12 * mass**2 * max(dist, 1.0) ** 2 / T**3
+        label = "cold (straight line, zero costates)"
+    given = plan is not None or guess is not None
+    # costates are of the order of 2 m |tau| (tau = -(1/2) M^-1 lam_nu)
+    typical = 2 * float(np.mean(problem.vehicle.mass)) * math.sqrt(j_ref / T)
+    scale = float(max(1.0, np.max(np.abs(lam0)) if given else typical))
+    return _Start(sh.pack(x0, lam0, scale), j_ref, scale, label, given)
+
+
 # ---------------------------------------------------------------------------- solving
 @dataclass
 class _Attempt:
@@ -403,101 +370,157 @@ class _Attempt:
     iterations: int
 
 
-class _Shooting:
-    """One structure's functions and the maps between unknowns and segment starts."""
+class _Shooting(Shooting):
+    """:class:`solvers.shooting.Shooting` on the grid of the given options."""
 
     def __init__(self, problem: Problem, options: IndirectOptions) -> None:
-        self.problem = problem
-        self.K = options.segments
-        self.substeps = options.substeps
-        self.laws: Laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
-        self.a = np.array([ob.clearance for ob in problem.obstacles])
-        self.a2 = self.a**2
-        _, hi = problem.input_bounds()
-        self.b = np.where(np.isfinite(hi), hi, UNBOUNDED)
-        self.seg_t = np.linspace(0.0, problem.horizon, self.K + 1)
-        self.step = rk4_stepper(problem.vehicle, self.laws, self.substeps)
+        super().__init__(problem, options.segments, options.substeps)
 
-    def params(self, b: FloatArray, scale: float, weight: FloatArray) -> FloatArray:
-        pr = self.problem
-        return np.concatenate(
-            [pr.start_array, pr.goal_array, [pr.horizon], b, [scale], weight, self.a2]
-        )
 
-    def newton(self, w0: FloatArray, p: FloatArray, budget: Budget) -> _Attempt:
-        """Newton from w0, up to NEWTON_MAX_ITER iterations; none starts once the budget
-        would be spent before it ends (as long as the last one took)."""
-        solver = _newton(self.problem.vehicle, self.laws, self.K, self.substeps)
-        w, total, step = w0, 0, 0.0
-        while total < NEWTON_MAX_ITER:
-            if total and not budget.allows(step):
-                budget.cut("indirect: Newton", iterations=total)
-                return _Attempt(w, False, total)
-            t0 = time.perf_counter()
-            w = np.asarray(solver(w, p)).ravel()
-            step = time.perf_counter() - t0
-            _ITER_SECONDS[(self.K, self.substeps)] = step
-            stats = solver.stats()
-            total += int(stats.get("iter_count", 0))
-            if not np.all(np.isfinite(w)):
-                return _Attempt(w, False, total)
-            if stats.get("success", False):
-                return _Attempt(w, True, total)
-            if stats.get("return_status") != "max_iteration_reached":
-                return _Attempt(w, False, total)  # the line search failed
-        return _Attempt(w, False, total)
+def _newton(
+    sh: Shooting,
+    w0: FloatArray,
+    b: FloatArray,
+    scale: float,
+    weight: FloatArray,
+    budget: Budget,
+    max_iter: int = NEWTON_MAX_ITER,
+) -> _Attempt:
+    """Newton from w0, up to max_iter iterations, under the budget."""
+    key = (sh.K, sh.substeps)
+    out = newton(
+        lambda w: sh.residual(w, b, scale, weight),
+        lambda w, r: sh.newton_step(w, r, b, scale, weight),
+        w0,
+        budget,
+        max_iter=max_iter,
+        abstol=NEWTON_ABSTOL,
+        first_step_seconds=0.0,
+    )
+    if out.step_seconds > 0:
+        _ITER_SECONDS[key] = out.step_seconds
+    return _Attempt(out.w, out.success, out.iterations)
 
-    def pack(self, x: FloatArray, lam: FloatArray, scale: float) -> FloatArray:
-        """Unknowns from states and costates at the segment starts, shape (6, K) each."""
-        Zs = np.vstack([x, lam / scale])
-        return np.concatenate([Zs[N_STATES:, 0], Zs[:, 1:].T.ravel()])
 
-    def starts(self, w: FloatArray, scale: float) -> FloatArray:
-        """Unscaled z at the segment starts, shape (12, K)."""
-        unscale = np.concatenate([np.ones(N_STATES), scale * np.ones(N_STATES)])
-        Zs = np.hstack(
-            [
-                np.concatenate([self.problem.start_array, w[:N_STATES]])[:, None],
-                w[N_STATES:].reshape(self.K - 1, N_Z).T,
-            ]
-        )
-        return Zs * unscale[:, None]
+class _Run:
+    """One solve's state: the grid, the guess's scales, the clock, the stages' history."""
 
-    def integrate(
-        self, starts: FloatArray, b: FloatArray, weight: FloatArray, times: FloatArray
-    ) -> FloatArray:
-        """z at arbitrary times (n,) in [0, T], from the segment starts, shape (12, n)."""
-        K, T = self.K, self.problem.horizon
-        k = np.minimum((times / (T / K)).astype(int), K - 1)
-        n = times.size
-        z, _, _ = self.step.map(n)(
-            starts[:, k],
-            self.seg_t[k][None, :],
-            (times - self.seg_t[k])[None, :],
-            np.repeat(b[:, None], n, axis=1),
-            np.repeat(weight[:, None], n, axis=1),
-            np.repeat(self.a2[:, None], n, axis=1),
-        )
-        return np.asarray(z)
+    def __init__(
+        self, sh: Shooting, start: _Start, budget: Budget, progress: Progress | None
+    ) -> None:
+        self.sh, self.start, self.budget, self.progress = sh, start, budget, progress
+        self.history: list[dict[str, Any]] = []
+        self.iterations = 0
 
-    def costs(self, starts: FloatArray, b: FloatArray, weight: FloatArray) -> tuple[float, float]:
-        K, T = self.K, self.problem.horizon
-        _, e, p = self.step.map(K)(
-            starts,
-            self.seg_t[:-1][None, :],
-            np.full((1, K), T / K),
-            np.repeat(b[:, None], K, axis=1),
-            np.repeat(weight[:, None], K, axis=1),
-            np.repeat(self.a2[:, None], K, axis=1),
-        )
-        return float(np.sum(np.asarray(e))), float(np.sum(np.asarray(p)))
+    def weight(self, eps: float) -> FloatArray:
+        return _barrier_weight(eps, self.start.j_ref, self.sh.problem.horizon)
 
-    def residual_norm(self, w: FloatArray, p: FloatArray, scale: float) -> float:
-        fn = shooting_residual(self.problem.vehicle, self.laws, self.K, self.substeps)
-        res = np.asarray(fn(w, p)).ravel()
-        unscale = np.concatenate([np.ones(N_STATES), scale * np.ones(N_STATES)])
-        cont = res[: N_Z * (self.K - 1)].reshape(self.K - 1, N_Z) * unscale
-        return float(np.linalg.norm(np.concatenate([cont.ravel(), res[N_Z * (self.K - 1) :]])))
+    def stage(self, w0: FloatArray, eps: float, max_iter: int = NEWTON_MAX_ITER) -> _Attempt:
+        """Newton at barrier weight eps from w0, recorded in the history."""
+        sh, scale = self.sh, self.start.scale
+        if self.budget.expired():
+            self.budget.cut(f"indirect: continuation stage eps {eps:.3g}")
+            return _Attempt(w0, False, 0)
+        weight = self.weight(eps)
+        attempt = _newton(sh, w0, sh.b, scale, weight, self.budget, max_iter)
+        self.iterations += attempt.iterations
+        entry: dict[str, Any] = {
+            "eps": eps,
+            "barrier_weight": float(weight[0]),
+            "relaxation": float(weight[1]),
+            "converged": attempt.success,
+            "iterations": attempt.iterations,
+            "residual_norm": sh.residual_norm(attempt.w, sh.b, scale, weight),
+        }
+        if attempt.success:
+            energy, barrier = sh.costs(sh.starts(attempt.w, scale), sh.b, weight)
+            entry.update({"objective": energy, "barrier_cost": barrier})
+        self.history.append(entry)
+        if self.progress is not None:
+            self.progress(
+                {
+                    "phase": "indirect: Newton",
+                    "stage": len(self.history),
+                    "eps": eps,
+                    "newton_iterations": self.iterations,
+                }
+            )
+        return attempt
+
+
+def _barrier_continuation(
+    run: _Run, w: FloatArray, opts: IndirectOptions
+) -> tuple[FloatArray, _Attempt, float]:
+    """eps_start -> eps_final by eps_factor, the step halved (in log) when a stage fails;
+    returns the last converged unknowns (w when none), the last attempt and its eps. From a
+    given guess (``opts.direct``) eps_final is tried at once first: the collocation optimum
+    is already next to the barrier problem's, which the continuation's stages only approach
+    (case 1: 7-10 Newton iterations in place of 10-22, the same objective to 1e-9)."""
+    if opts.direct and run.start.given and opts.eps_start > opts.eps_final:
+        direct = run.stage(w, opts.eps_final, DIRECT_MAX_ITER)
+        if direct.success:
+            return direct.w, direct, opts.eps_final
+    eps = opts.eps_start
+    attempt = run.stage(w, eps)
+    tries = 0
+    while not attempt.success and tries < 2 and not run.budget.expired():
+        eps *= 10
+        tries += 1
+        attempt = run.stage(w, eps)
+    if not attempt.success:
+        return w, attempt, eps
+    w = attempt.w
+    log_step = math.log(opts.eps_factor)
+    min_step = abs(log_step) / 2**CONTINUATION_HALVINGS
+    while eps > opts.eps_final * (1 + 1e-12) and abs(log_step) >= min_step:
+        eps_next = max(opts.eps_final, eps * math.exp(log_step))
+        trial = run.stage(w, eps_next)
+        if trial.success:
+            w, eps, attempt = trial.w, eps_next, trial
+        else:
+            log_step /= 2
+    if eps > opts.eps_final * (1 + 1e-12):
+        attempt = _Attempt(w, False, 0)
+    return w, attempt, eps
+
+
+def _without_obstacles(run: _Run, w: FloatArray, eps: float) -> tuple[FloatArray, _Attempt, str]:
+    """One Newton solve; when it fails, the bound continuation. Returns the unknowns, the
+    attempt and what to add to the warm start's label."""
+    attempt = run.stage(w, eps)
+    extra = ""
+    if not attempt.success:
+        extra = ", then bound continuation"
+        attempt = _bound_continuation(run.sh, w, run.start.scale, run.budget)
+        run.iterations += attempt.iterations
+    return (attempt.w if attempt.success else w), attempt, extra
+
+
+def _back_off(
+    run: _Run, w: FloatArray, attempt: _Attempt, eps: float, rounds: int
+) -> tuple[FloatArray, _Attempt, FloatArray]:
+    """The relaxed barrier lets the path graze a keep-out by a hair (and RK4 on the shooting
+    grid resolves the contact only so far): back the clearance off by what is missing and
+    re-solve, as the collocation does. Returns the unknowns, the attempt and the margins."""
+    sh, problem = run.sh, run.sh.problem
+    margins = np.zeros(len(problem.obstacles))
+    weight = run.weight(eps)
+    for _ in range(rounds):
+        if run.budget.expired():
+            run.budget.cut("indirect: clearance back-off")
+            break
+        traj = _hermite_trajectory(sh, sh.starts(w, run.start.scale), weight, 0.0)
+        reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
+        short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
+        if not np.all(np.isfinite(short)) or not np.any(short > CLEARANCE_RTOL * sh.a):
+            break
+        margins += 1.5 * short + CLEARANCE_RTOL * sh.a
+        sh.a2 = (sh.a + margins) ** 2
+        trial = run.stage(w, eps)
+        if not trial.success:
+            return w, trial, margins
+        w, attempt = trial.w, trial
+    return w, attempt, margins
 
 
 def solve_indirect(
@@ -528,140 +551,48 @@ def solve_indirect(
     t_start = time.perf_counter()
     budget = budget if budget is not None else Budget(opts.max_wall_time)
     sh = _Shooting(problem, opts)
-    T = problem.horizon
-    seg = sh.seg_t[:-1]
-    if guess is not None:
-        if guess.states.shape != (N_STATES, sh.K) or guess.costates.shape != (N_STATES, sh.K):
-            raise ValueError(f"expected a guess of shape (6, {sh.K}) at the segment starts")
-        x_guess, lam_guess = guess.states, guess.costates
-        j_ref = max(guess.j_ref, 1e-12)
-        label = guess.label
-    elif plan is not None:
-        lam_t, lam_v = costates_from_plan(plan)
-        lam_guess = _interp_rows(seg, lam_t, lam_v)
-        x_guess = plan.trajectory.states(seg)
-        j_ref = max(plan.energy.objective, 1e-12)
-        label = "collocation multipliers"
-    else:
-        x_guess = Guess("straight").states(problem, seg)
-        lam_guess = np.zeros((N_STATES, seg.size))
-        mass = float(np.mean(problem.vehicle.mass))
-        dist = float(np.hypot(*(problem.goal_array[:2] - problem.start_array[:2])))
-        j_ref = 12 * mass**2 * max(dist, 1.0) ** 2 / T**3
-        label = "cold (straight line, zero costates)"
-    # costates are of the order of 2 m |tau| (tau = -(1/2) M^-1 lam_nu)
-    typical = 2 * float(np.mean(problem.vehicle.mass)) * math.sqrt(j_ref / T)
-    given = plan is not None or guess is not None
-    scale = float(max(1.0, np.max(np.abs(lam_guess)) if given else typical))
-    w = sh.pack(x_guess, lam_guess, scale)
-    history: list[dict[str, Any]] = []
-    iterations = 0
-
-    def out_of_time() -> bool:
-        return budget.expired()
-
-    def stage(w0: FloatArray, eps: float, b: FloatArray) -> _Attempt:
-        nonlocal iterations
-        if out_of_time():
-            budget.cut(f"indirect: continuation stage eps {eps:.3g}")
-            return _Attempt(w0, False, 0)
-        weight = _barrier_weight(eps, j_ref, T)
-        p = sh.params(b, scale, weight)
-        attempt = sh.newton(w0, p, budget)
-        iterations += attempt.iterations
-        entry: dict[str, Any] = {
-            "eps": eps,
-            "barrier_weight": float(weight[0]),
-            "relaxation": float(weight[1]),
-            "converged": attempt.success,
-            "iterations": attempt.iterations,
-            "residual_norm": sh.residual_norm(attempt.w, p, scale),
-        }
-        if attempt.success:
-            energy, barrier = sh.costs(sh.starts(attempt.w, scale), b, weight)
-            entry.update({"objective": energy, "barrier_cost": barrier})
-        history.append(entry)
-        if progress is not None:
-            progress(
-                {
-                    "phase": "indirect: Newton",
-                    "stage": len(history),
-                    "eps": eps,
-                    "newton_iterations": iterations,
-                }
-            )
-        return attempt
-
-    eps = opts.eps_final
+    start = _initial_guess(sh, plan, guess)
+    run = _Run(sh, start, budget, progress)
+    label = start.label
     if problem.obstacles:
-        # continuation in the barrier weight: eps_start -> eps_final by eps_factor,
-        # halving the step (in log) when a stage fails
-        eps = opts.eps_start
-        attempt = stage(w, eps, sh.b)
-        tries = 0
-        while not attempt.success and tries < 2 and not out_of_time():
-            eps *= 10
-            tries += 1
-            attempt = stage(w, eps, sh.b)
-        if attempt.success:
-            w = attempt.w
-            log_step = math.log(opts.eps_factor)
-            min_step = abs(log_step) / 2**CONTINUATION_HALVINGS
-            while eps > opts.eps_final * (1 + 1e-12) and abs(log_step) >= min_step:
-                eps_next = max(opts.eps_final, eps * math.exp(log_step))
-                trial = stage(w, eps_next, sh.b)
-                if trial.success:
-                    w, eps, attempt = trial.w, eps_next, trial
-                else:
-                    log_step /= 2
-            if eps > opts.eps_final * (1 + 1e-12):
-                attempt = _Attempt(w, False, 0)
+        w, attempt, eps = _barrier_continuation(run, start.w, opts)
     else:
-        attempt = stage(w, eps, sh.b)
-        if not attempt.success:
-            label += ", then bound continuation"
-            attempt = _bound_continuation(sh, w, scale, budget)
-            iterations += attempt.iterations
-        if attempt.success:
-            w = attempt.w
+        eps = opts.eps_final
+        w, attempt, extra = _without_obstacles(run, start.w, eps)
+        label += extra
     # From here w is the last converged solution, or the initial guess when none converged:
     # a failed solve reports finite numbers, never a diverged iterate.
-
-    weight = _barrier_weight(eps, j_ref, T)
     margins = np.zeros(len(problem.obstacles))
     if problem.obstacles and attempt.success:
-        # The relaxed barrier lets the path graze a keep-out by a hair (and RK4 on the shooting
-        # grid resolves the contact only so far): back the clearance off by what is missing
-        # and re-solve, as the collocation does.
-        for _ in range(opts.backoffs):
-            if out_of_time():
-                budget.cut("indirect: clearance back-off")
-                break
-            traj = _hermite_trajectory(sh, sh.starts(w, scale), weight, 0.0)
-            reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
-            short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
-            if not np.all(np.isfinite(short)) or not np.any(short > CLEARANCE_RTOL * sh.a):
-                break
-            margins += 1.5 * short + CLEARANCE_RTOL * sh.a
-            sh.a2 = (sh.a + margins) ** 2
-            trial = stage(w, eps, sh.b)
-            if not trial.success:
-                attempt = trial
-                break
-            w, attempt = trial.w, trial
-    p = sh.params(sh.b, scale, weight)
+        w, attempt, margins = _back_off(run, w, attempt, eps, opts.backoffs)
+    return _result(run, w, attempt.success, eps, label, margins, opts, t_start)
+
+
+def _result(
+    run: _Run,
+    w: FloatArray,
+    success: bool,
+    eps: float,
+    label: str,
+    margins: FloatArray,
+    opts: IndirectOptions,
+    t_start: float,
+) -> IndirectResult:
+    """Sample, integrate and package the solution w of the stage at eps."""
+    sh, scale, T = run.sh, run.start.scale, run.sh.problem.horizon
+    weight = run.weight(eps)
     starts = sh.starts(w, scale)
     objective, _ = sh.costs(starts, sh.b, weight)
     times = np.linspace(0.0, T, opts.samples)
     zs = sh.integrate(starts, sh.b, weight, times)
-    _, control, _ = costate_system(problem.vehicle, sh.laws)
+    _, control, _ = costate_field(sh.problem.vehicle, sh.m)
     tau = np.asarray(control.map(times.size)(zs, np.repeat(sh.b[:, None], times.size, axis=1)))
-    residual = sh.residual_norm(w, p, scale)
+    residual = sh.residual_norm(w, sh.b, scale, weight)
     finite = bool(np.all(np.isfinite(zs)) and np.isfinite(objective) and np.isfinite(residual))
     return IndirectResult(
-        converged=attempt.success and finite,
+        converged=success and finite,
         residual_norm=residual,
-        iterations=iterations,
+        iterations=run.iterations,
         objective=objective,
         times=times,
         states=zs[:N_STATES],
@@ -669,38 +600,47 @@ def solve_indirect(
         controls=tau,
         warm_start=label,
         trajectory=_hermite_trajectory(sh, starts, weight, objective),
-        formulation=FORMULATION if problem.obstacles else "none (no obstacles)",
+        formulation=FORMULATION if sh.problem.obstacles else "none (no obstacles)",
         clearance_margins=margins,
-        history=history,
+        history=run.history,
         solve_time=time.perf_counter() - t_start,
+        codegen=sh.functions.compiled,
     )
 
 
+@lru_cache(maxsize=4)
+def _control_rate(vehicle: VehicleParams) -> ca.Function:
+    """``rate(z, z_dot, b) -> d tau / dt = (d control / dz) z_dot`` (zero on a saturated arc)."""
+    _, control, _ = costate_field(vehicle, 0)
+    zs = ca.SX.sym("z", N_Z)
+    zd = ca.SX.sym("zd", N_Z)
+    bs = ca.SX.sym("b", N_INPUTS)
+    return ca.Function("rate", [zs, zd, bs], [ca.jtimes(control(zs, bs), zs, zd)])
+
+
 def _hermite_trajectory(
-    sh: _Shooting, starts: FloatArray, weight: FloatArray, objective: float
+    sh: Shooting, starts: FloatArray, weight: FloatArray, objective: float
 ) -> Trajectory:
     """The solution as piecewise cubic Hermite polynomials on the RK4 grid."""
     n = sh.K * sh.substeps
     grid = np.linspace(0.0, sh.problem.horizon, n + 1)
     z = sh.integrate(starts, sh.b, weight, grid)
-    F, control, _ = costate_system(sh.problem.vehicle, sh.laws)
+    F, control, _ = costate_field(sh.problem.vehicle, sh.m)
     m = grid.size
     bb = np.repeat(sh.b[:, None], m, axis=1)
+    centres = (
+        np.vstack([ob.position(grid) for ob in sh.problem.obstacles]) if sh.m else np.zeros((0, m))
+    )
     args = (
         z,
-        grid[None, :],
         bb,
         np.repeat(weight[:, None], m, axis=1),
         np.repeat(sh.a2[:, None], m, axis=1),
+        centres,
     )
     z_dot = np.asarray(F.map(m)(*args))
     tau = np.asarray(control.map(m)(z, bb))
-    # d tau / dt = (d control / dz) z_dot (zero on a saturated arc)
-    zs = ca.SX.sym("z", N_Z)
-    zd = ca.SX.sym("zd", N_Z)
-    bs = ca.SX.sym("b", N_INPUTS)
-    rate = ca.Function("rate", [zs, zd, bs], [ca.jtimes(control(zs, bs), zs, zd)])
-    tau_dot = np.asarray(rate.map(m)(z, z_dot, bb))
+    tau_dot = np.asarray(_control_rate(sh.problem.vehicle).map(m)(z, z_dot, bb))
     h = np.diff(grid)
     # the samples are within the limits (clipped), a cubic between them may overshoot where
     # a control saturates: those pieces get smaller end slopes (solvers.limits.fit_within)
@@ -713,18 +653,18 @@ def _hermite_trajectory(
     )
 
 
-def _bound_continuation(sh: _Shooting, w0: FloatArray, scale: float, budget: Budget) -> _Attempt:
+def _bound_continuation(sh: Shooting, w0: FloatArray, scale: float, budget: Budget) -> _Attempt:
     """Solve without bounds, then tighten them geometrically to b, re-solving each time."""
     b = sh.b
     free = np.full(N_INPUTS, UNBOUNDED)
-    attempt = sh.newton(w0, sh.params(free, scale, _NO_BARRIER), budget)
+    attempt = _newton(sh, w0, free, scale, _NO_BARRIER, budget)
     total = attempt.iterations
     if not attempt.success or np.all(b >= UNBOUNDED):
         return _Attempt(attempt.w, attempt.success, total)
     # the peak of each control in the unconstrained solution
     grid = np.linspace(0.0, sh.problem.horizon, 4 * sh.K + 1)
     z = sh.integrate(sh.starts(attempt.w, scale), free, _NO_BARRIER, grid)
-    _, control, _ = costate_system(sh.problem.vehicle, sh.laws)
+    _, control, _ = costate_field(sh.problem.vehicle, sh.m)
     tau = np.abs(np.asarray(control.map(grid.size)(z, np.repeat(free[:, None], grid.size, axis=1))))
     peak = np.max(tau, axis=1)
     w = attempt.w
@@ -736,7 +676,7 @@ def _bound_continuation(sh: _Shooting, w0: FloatArray, scale: float, budget: Bud
         if budget.expired():
             budget.cut("indirect: bound continuation")
             return _Attempt(w, False, total)
-        attempt = sh.newton(w, sh.params(bs, scale, _NO_BARRIER), budget)
+        attempt = _newton(sh, w, bs, scale, _NO_BARRIER, budget)
         total += attempt.iterations
         if attempt.success:
             w, s = attempt.w, s_next
@@ -780,6 +720,7 @@ def indirect_plan(
             for ob, m in zip(problem.obstacles, res.clearance_margins, strict=True)
         },
         "indirect_solve_time": res.solve_time,
+        "codegen": res.codegen,
     }
     trajectory = res.trajectory
     if res.converged:
