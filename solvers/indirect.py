@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -496,12 +496,21 @@ def _without_obstacles(run: _Run, w: FloatArray, eps: float) -> tuple[FloatArray
     return (attempt.w if attempt.success else w), attempt, extra
 
 
-def _back_off(
-    run: _Run, w: FloatArray, attempt: _Attempt, eps: float, rounds: int
-) -> tuple[FloatArray, _Attempt, FloatArray]:
+@dataclass
+class _BackedOff:
+    """What :func:`_back_off` leaves: the unknowns, the last attempt, the margins (m,), and
+    the Hermite trajectory of w when one was built for it (None otherwise)."""
+
+    w: FloatArray
+    attempt: _Attempt
+    margins: FloatArray
+    trajectory: Trajectory | None = None
+
+
+def _back_off(run: _Run, w: FloatArray, attempt: _Attempt, eps: float, rounds: int) -> _BackedOff:
     """The relaxed barrier lets the path graze a keep-out by a hair (and RK4 on the shooting
     grid resolves the contact only so far): back the clearance off by what is missing and
-    re-solve, as the collocation does. Returns the unknowns, the attempt and the margins."""
+    re-solve, as the collocation does."""
     sh, problem = run.sh, run.sh.problem
     margins = np.zeros(len(problem.obstacles))
     weight = run.weight(eps)
@@ -513,14 +522,14 @@ def _back_off(
         reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
         short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
         if not np.all(np.isfinite(short)) or not np.any(short > CLEARANCE_RTOL * sh.a):
-            break
+            return _BackedOff(w, attempt, margins, traj)
         margins += 1.5 * short + CLEARANCE_RTOL * sh.a
         sh.a2 = (sh.a + margins) ** 2
         trial = run.stage(w, eps)
         if not trial.success:
-            return w, trial, margins
+            return _BackedOff(w, trial, margins)
         w, attempt = trial.w, trial
-    return w, attempt, margins
+    return _BackedOff(w, attempt, margins)
 
 
 def solve_indirect(
@@ -562,24 +571,18 @@ def solve_indirect(
         label += extra
     # From here w is the last converged solution, or the initial guess when none converged:
     # a failed solve reports finite numbers, never a diverged iterate.
-    margins = np.zeros(len(problem.obstacles))
+    done = _BackedOff(w, attempt, np.zeros(len(problem.obstacles)))
     if problem.obstacles and attempt.success:
-        w, attempt, margins = _back_off(run, w, attempt, eps, opts.backoffs)
-    return _result(run, w, attempt.success, eps, label, margins, opts, t_start)
+        done = _back_off(run, w, attempt, eps, opts.backoffs)
+    return _result(run, done, eps, label, opts, t_start)
 
 
 def _result(
-    run: _Run,
-    w: FloatArray,
-    success: bool,
-    eps: float,
-    label: str,
-    margins: FloatArray,
-    opts: IndirectOptions,
-    t_start: float,
+    run: _Run, done: _BackedOff, eps: float, label: str, opts: IndirectOptions, t_start: float
 ) -> IndirectResult:
-    """Sample, integrate and package the solution w of the stage at eps."""
+    """Sample, integrate and package the solution of the stage at eps."""
     sh, scale, T = run.sh, run.start.scale, run.sh.problem.horizon
+    w, success = done.w, done.attempt.success
     weight = run.weight(eps)
     starts = sh.starts(w, scale)
     objective, _ = sh.costs(starts, sh.b, weight)
@@ -599,9 +602,13 @@ def _result(
         costates=zs[N_STATES:],
         controls=tau,
         warm_start=label,
-        trajectory=_hermite_trajectory(sh, starts, weight, objective),
+        trajectory=(
+            replace(done.trajectory, objective=objective)
+            if done.trajectory is not None
+            else _hermite_trajectory(sh, starts, weight, objective)
+        ),
         formulation=FORMULATION if sh.problem.obstacles else "none (no obstacles)",
-        clearance_margins=margins,
+        clearance_margins=done.margins,
         history=run.history,
         solve_time=time.perf_counter() - t_start,
         codegen=sh.functions.compiled,

@@ -150,21 +150,23 @@ class ShootingFunctions:
     """The segment ends and their sensitivities over the K segments of one structure.
 
     ``end(Z0[12 x K], dt[1 x K], b[3 x K], w[2 x K], a2[m x K], o[2m (2S+1) x K]) -> Z1``;
-    ``jac(...) -> (Z1, Phi[12 x 12 K])``, Phi_k = dz1/dz0 of segment k, blocks side by side.
+    ``jac(...) -> (Z1, Phi[12 x 12 K])``, Phi_k = dz1/dz0 of segment k, blocks side by side;
+    ``step``: :func:`segment_stepper` (one segment, any dt; mapped by the caller).
     The VM versions serve until the compiled ones are ready (:meth:`current`).
     """
 
     structure: dict[str, Any]
     end: ca.Function
     jac: ca.Function
+    step: ca.Function
     compiled: bool = False
     build_time: float = 0.0
 
-    def current(self) -> tuple[ca.Function, ca.Function, bool]:
-        """(end, jac, compiled): the compiled pair once its library is ready."""
+    def current(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """(end, jac, step): the compiled ones once their library is ready."""
         if not self.compiled:
             self._try_compiled(background=True)
-        return self.end, self.jac, self.compiled
+        return self.end, self.jac, self.step
 
     def prepare(self) -> bool:
         """Load or build the compiled library now, waiting for the compiler (start-up, CLI)."""
@@ -173,11 +175,12 @@ class ShootingFunctions:
         return self.compiled
 
     def _try_compiled(self, *, background: bool) -> None:
-        got = CACHE.lookup(
-            self.structure, [self.end, self.jac], [self._probe()] * 2, background=background
-        )
+        probe = self._probe()
+        one = [a[:, :1] for a in probe]
+        fns = [self.end, self.jac, self.step]
+        got = CACHE.lookup(self.structure, fns, [probe, probe, one], background=background)
         if got is not None:
-            self.end, self.jac = got
+            self.end, self.jac, self.step = got
             self.compiled = True
 
     def _probe(self) -> list[FloatArray]:
@@ -213,12 +216,14 @@ def shooting_functions(
         "obstacles": obstacles,
         "segments": segments,
         "substeps": substeps,
-        "instructions": [end.n_instructions(), jac.n_instructions()],
+        "functions": ["shoot_end", "shoot_jac", "rk4"],
+        "instructions": [end.n_instructions(), jac.n_instructions(), step.n_instructions()],
     }
     fns = ShootingFunctions(
         structure,
         end.map(f"shoot_end_{segments}", "serial", segments, [], []),
         jac.map(f"shoot_jac_{segments}", "serial", segments, [], []),
+        step,
     )
     fns.build_time = time.perf_counter() - t0
     fns.current()
@@ -257,7 +262,6 @@ class Shooting:
         self.b = np.where(np.isfinite(hi), hi, UNBOUNDED)
         self.seg_t = np.linspace(0.0, problem.horizon, self.K + 1)
         self.dt = np.full((1, self.K), problem.horizon / self.K)
-        self.step = segment_stepper(problem.vehicle, self.m, substeps)
         self.functions = shooting_functions(problem.vehicle, self.m, segments, substeps)
         _BUILT.add((problem.vehicle, self.m, segments, substeps))
         self.centres = self.obstacle_samples(self.seg_t[:-1], self.dt[0])
@@ -338,7 +342,7 @@ class Shooting:
         k = np.minimum((times / (T / K)).astype(int), K - 1)
         n = times.size
         dt = times - self.seg_t[k]
-        z, _, _ = self.step.map(n)(
+        z, _, _ = self.functions.current()[2].map(n)(
             starts[:, k],
             dt[None, :],
             *self._fixed(b, weight, n),
@@ -348,7 +352,7 @@ class Shooting:
 
     def costs(self, starts: FloatArray, b: FloatArray, weight: FloatArray) -> tuple[float, float]:
         """(integral tau'tau dt, barrier cost) over [0, T] from the segment starts."""
-        _, e, p = self.step.map(self.K)(
+        _, e, p = self.functions.current()[2].map(self.K)(
             starts, self.dt, *self._fixed(b, weight, self.K), self.centres
         )
         return float(np.sum(np.asarray(e))), float(np.sum(np.asarray(p)))

@@ -8,11 +8,13 @@ thread. The VM functions serve until the next lookup finds the library; no calle
 gcc.
 
 Files, in the cache directory (setting ``AUVPLAN_CACHE_DIR``, default ``~/.cache/auvplan``,
-under ``codegen/``): ``<key>.so`` and ``<key>.json`` (the key's description and the library's
-sha256). Both are written under temporary names and renamed into place, the JSON last, so a
-reader sees either nothing or a whole pair; a lock file (``flock``) lets one process of many
-compile a key while the others go on with the VM. A library whose digest, description or
-values do not match is deleted and rebuilt, never loaded. Without a C compiler (or with
+under ``codegen/``): ``<key>-<digest>.so`` and ``<key>.json`` (the key's description, the
+library's name and its sha256; the digest in the name keeps a rebuilt library apart from one
+a process has loaded already, which ``dlopen`` would hand back again). Both are written under
+temporary names and renamed into place, the JSON last, so a reader sees either nothing or a
+whole pair; a lock file (``flock``) lets one process of many compile a key while the others
+go on with the VM. A library whose digest, description or values do not match is deleted and
+rebuilt, never loaded. Without a C compiler (or with
 ``AUVPLAN_CODEGEN=off``) everything stays on the VM, logged once.
 """
 
@@ -157,9 +159,19 @@ class CompiledCache:
             job.join(timeout)
 
     # ------------------------------------------------------------------------ the files
-    def _paths(self, key: str) -> tuple[Path, Path, Path]:
+    def _paths(self, key: str) -> tuple[Path, Path]:
         d = self.directory
-        return d / f"{key}.so", d / f"{key}.json", d / f"{key}.lock"
+        return d / f"{key}.json", d / f"{key}.lock"
+
+    def _library(self, key: str, meta: Path) -> Path | None:
+        """The library the key's JSON names, when it is there."""
+        if not meta.exists():
+            return None
+        name = str(json.loads(meta.read_text()).get("library", ""))
+        lib = meta.parent / name
+        if not (name.startswith(f"{key}-") and name.endswith(".so") and "/" not in name):
+            raise ValueError(f"unexpected library name {name!r}")
+        return lib if lib.exists() else None
 
     def _load(
         self,
@@ -168,10 +180,12 @@ class CompiledCache:
         functions: Sequence[ca.Function],
         probe: Sequence[Sequence[Any]],
     ) -> tuple[ca.Function, ...] | None:
-        lib, meta, _ = self._paths(key)
-        if not meta.exists() or not lib.exists():
-            return None
+        meta, _ = self._paths(key)
+        lib: Path | None = None
         try:
+            lib = self._library(key, meta)
+            if lib is None:
+                return None
             info = json.loads(meta.read_text())
             digest = hashlib.sha256(lib.read_bytes()).hexdigest()
             if info.get("description") != desc or info.get("sha256") != digest:
@@ -180,9 +194,10 @@ class CompiledCache:
             for vm, c, args in zip(functions, compiled, probe, strict=True):
                 _check_same(vm, c, args)
         except (OSError, ValueError, RuntimeError, json.JSONDecodeError) as exc:
-            log.warning("compiled library %s rejected (%s): rebuilt", lib.name, exc)
+            log.warning("compiled library of %s rejected (%s): rebuilt", key, exc)
             for path in (meta, lib):
-                path.unlink(missing_ok=True)
+                if path is not None:
+                    path.unlink(missing_ok=True)
             return None
         return compiled
 
@@ -193,17 +208,17 @@ class CompiledCache:
         return str(cg.dump())
 
     def _compile(self, key: str, desc: dict[str, Any], source: str) -> None:
-        lib, meta, lock = self._paths(key)
+        meta, lock = self._paths(key)
         ok = False
         try:
-            lib.parent.mkdir(parents=True, exist_ok=True)
+            meta.parent.mkdir(parents=True, exist_ok=True)
             with open(lock, "w") as lk:
                 fcntl.flock(lk, fcntl.LOCK_EX)  # another process may be compiling the key
-                if meta.exists() and lib.exists():
+                if self._library(key, meta) is not None:
                     ok = True  # it did: the next lookup loads and checks it
                     return
-                ok = self._build(lib, meta, desc, source)
-        except OSError as exc:
+                ok = self._build(key, meta, desc, source)
+        except (OSError, ValueError, json.JSONDecodeError) as exc:
             log.warning("code generation for %s failed: %s", key, exc)
         finally:
             with self._lock:
@@ -212,11 +227,11 @@ class CompiledCache:
                 else:
                     self._entries[key] = _Entry("failed")
 
-    def _build(self, lib: Path, meta: Path, desc: dict[str, Any], source: str) -> bool:
+    def _build(self, key: str, meta: Path, desc: dict[str, Any], source: str) -> bool:
         cc = compiler()
         if cc is None:
             return False
-        d = lib.parent
+        d = meta.parent
         with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
             c_file = Path(tmp) / "fn.c"
             c_file.write_text(source)
@@ -237,13 +252,18 @@ class CompiledCache:
             finally:
                 _RUNNING.discard(proc)
             if proc.returncode != 0:
-                log.warning("compiling %s failed: %s", lib.name, (err or "")[-2000:])
+                log.warning("compiling %s failed: %s", key, (err or "")[-2000:])
                 return False
             digest = hashlib.sha256(so_tmp.read_bytes()).hexdigest()
+            lib = d / f"{key}-{digest[:16]}.so"
             meta_tmp = Path(tmp) / "fn.json"
-            meta_tmp.write_text(json.dumps({"description": desc, "sha256": digest}))
+            info = {"description": desc, "library": lib.name, "sha256": digest}
+            meta_tmp.write_text(json.dumps(info))
             os.replace(so_tmp, lib)
             os.replace(meta_tmp, meta)
+        for old in d.glob(f"{key}-*.so"):  # earlier builds (a process using one keeps it)
+            if old != lib:
+                old.unlink(missing_ok=True)
         return True
 
     def _warn_once(self) -> None:

@@ -1,0 +1,159 @@
+"""The on-disk cache of compiled CasADi functions: its key, that a compiled function gives
+the VM's values, that a corrupt or foreign library is rebuilt and never loaded, that
+concurrent writers leave one whole library, and the fallback to the VM."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from solvers.codegen import cache as cg
+from solvers.codegen.cache import CompiledCache, describe
+
+needs_cc = pytest.mark.skipif(cg.compiler() is None, reason="no C compiler")
+
+
+def tiny(power: float = 2.0) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y")
+    return ca.Function("tiny", [x, y], [ca.sin(x) * y**power + x[0]])
+
+
+PROBE = [np.array([0.3, -1.2, 2.0]), np.array(1.7)]
+STRUCTURE = {"kind": "tiny", "n": 3}
+
+
+@pytest.fixture(autouse=True)
+def _codegen_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("AUVPLAN_CODEGEN", raising=False)
+
+
+def test_key_depends_on_structure_version_and_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    k1, desc = describe(STRUCTURE)
+    assert describe(dict(STRUCTURE))[0] == k1  # deterministic
+    assert describe({**STRUCTURE, "n": 4})[0] != k1
+    assert desc["casadi"] == ca.CasadiMeta.version() and desc["structure"] == STRUCTURE
+    monkeypatch.setattr(cg, "CFLAGS", ("-O2", "-shared", "-fPIC"))
+    assert describe(STRUCTURE)[0] != k1
+
+
+@needs_cc
+def test_compiled_function_matches_and_is_reused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    f = tiny()
+    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], background=False)
+    assert got is not None
+    np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
+    key, _ = describe(STRUCTURE)
+    assert (tmp_path / f"{key}.json").exists() and len(list(tmp_path.glob(f"{key}-*.so"))) == 1
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".build-")]
+
+    # a new process (a new cache object) loads it without compiling
+    def no_compile(*args: object) -> bool:
+        raise AssertionError("compiled again")
+
+    monkeypatch.setattr(CompiledCache, "_build", no_compile)
+    again = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE])
+    assert again is not None
+    np.testing.assert_allclose(np.asarray(again[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
+
+
+@needs_cc
+def test_background_lookup_answers_none_until_ready(tmp_path: Path) -> None:
+    cache, f = CompiledCache(tmp_path), tiny()
+    assert cache.lookup(STRUCTURE, [f], [PROBE]) is None  # the VM serves meanwhile
+    cache.wait()
+    assert cache.lookup(STRUCTURE, [f], [PROBE]) is not None
+
+
+@needs_cc
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign description"])
+def test_corrupt_or_foreign_library_is_rebuilt(tmp_path: Path, damage: str) -> None:
+    f = tiny()
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], background=False)
+    key, _ = describe(STRUCTURE)
+    (lib,) = tmp_path.glob(f"{key}-*.so")
+    meta = tmp_path / f"{key}.json"
+    if damage == "garbage":
+        lib.write_bytes(b"not a library")
+    elif damage == "truncated":
+        lib.write_bytes(lib.read_bytes()[:1000])
+    else:
+        info = json.loads(meta.read_text())
+        info["description"]["casadi"] = "0.0.0"
+        meta.write_text(json.dumps(info))
+    fresh = CompiledCache(tmp_path)
+    assert fresh.lookup(STRUCTURE, [f], [PROBE]) is None  # rejected, rebuilt in background
+    fresh.wait()
+    got = fresh.lookup(STRUCTURE, [f], [PROBE])
+    assert got is not None
+    np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
+
+
+@needs_cc
+def test_library_with_other_values_is_not_trusted(tmp_path: Path) -> None:
+    """A whole, well-signed library of another formula under the key (e.g. the formulas
+    changed and the key did not) fails the check of its values and is rebuilt."""
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny(2.0)], [PROBE], background=False)
+    f3 = tiny(3.0)
+    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f3], [PROBE], background=False)
+    assert got is not None
+    np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f3(*PROBE)), rtol=1e-14)
+
+
+@needs_cc
+def test_concurrent_writers_leave_one_whole_library(tmp_path: Path) -> None:
+    script = textwrap.dedent(
+        f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parents[2])!r})
+        from pathlib import Path
+        import numpy as np
+        from tests.solvers.test_codegen import PROBE, STRUCTURE, tiny
+        from solvers.codegen.cache import CompiledCache
+        got = CompiledCache(Path({str(tmp_path)!r})).lookup(
+            STRUCTURE, [tiny()], [PROBE], background=False)
+        assert got is not None
+        print(float(np.asarray(got[0](*PROBE))[0, 0]))
+        """
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+        for _ in range(3)
+    ]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    want = float(np.asarray(tiny()(*PROBE))[0, 0])
+    assert all(float(o.strip()) == pytest.approx(want, rel=1e-14) for o in outs)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    key, _ = describe(STRUCTURE)
+    info = json.loads((tmp_path / f"{key}.json").read_text())
+    assert names == sorted([f"{key}.json", f"{key}.lock", info["library"]])
+
+
+def test_off_or_without_compiler_stays_on_the_vm(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("AUVPLAN_CODEGEN", "off")
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
+    monkeypatch.delenv("AUVPLAN_CODEGEN")
+    monkeypatch.setattr(cg, "compiler", lambda: None)
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failing_compiler_stays_on_the_vm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cg, "compiler", lambda: "/bin/false")
+    cache = CompiledCache(tmp_path)
+    assert cache.lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
+    assert cache.lookup(STRUCTURE, [tiny()], [PROBE]) is None  # not retried in this process
+    key, _ = describe(STRUCTURE)
+    assert not list(tmp_path.glob(f"{key}*.so"))
