@@ -28,13 +28,21 @@ truncated logarithmic barrier
 weighted by w = eps J_ref / T (J_ref the collocation objective, so eps is relative) and driven
 to zero by continuation in eps. The solution of every stage is strictly clear of the obstacles
 (the barrier is infinite-like at c -> 0), and the objective gap to the constrained optimum
-shrinks with eps; the response reports the continuation history.
+shrinks with eps; the response reports the continuation history. From a given guess (the
+collocation plan, a learned model) eps_final is tried at once first, the continuation run
+only when that fails.
 
 Multiple shooting: [0, T] is split into K equal segments; on each, the state-costate system is
-integrated by a fixed-step RK4 (one CasADi Function, mapped over the segments). The unknowns are
-lam(0) and z = [x; lam] at the other segment starts; the residuals are the continuity
-conditions and x(T) - goal. CasADi's ``rootfinder`` ("newton", with its line search) solves
-them. Costates are scaled by one number so that both halves of z are of order one.
+integrated by a fixed-step RK4 (:mod:`solvers.shooting`: one CasADi Function, mapped over the
+segments, the obstacle centres at the RK4 stage times as numeric inputs, so it is built -- and
+compiled to C, :mod:`solvers.codegen` -- once per structure, whatever the laws). The unknowns
+are lam(0) and z = [x; lam] at the other segment starts; the residuals are the continuity
+conditions and x(T) - goal. Newton with CasADi's line search (:mod:`solvers.newton`; sparse
+LU of the block-bidiagonal Jacobian) solves them. Costates are scaled by one number so that
+both halves of z are of order one.
+
+The solve, in named stages: :func:`_initial_guess`, :func:`_barrier_continuation` (or
+:func:`_without_obstacles`), :func:`_back_off`, :func:`_result`.
 
 Warm start: the collocation solution's states and its defect multipliers read as costates
 (:meth:`solvers.collocation.Transcription.defect_costates`). Without obstacles, if Newton fails
@@ -45,6 +53,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
@@ -69,7 +78,7 @@ from solvers.shooting import (
     costate_field,
     shooting_functions,
 )
-from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams
+from solvers.vehicle import N_INPUTS, N_STATES, NEROV, VehicleParams
 from solvers.verify import CLEARANCE_RTOL, check_clearance
 
 FloatArray = NDArray[np.float64]
@@ -282,6 +291,8 @@ def _barrier_weight(eps: float, j_ref: float, horizon: float) -> FloatArray:
 NEWTON_BUILD_SECONDS = 0.5
 NEWTON_ITER_SECONDS = 5e-5
 _ITER_SECONDS: dict[tuple[int, int], float] = {}
+#: The numbers of obstacles :func:`prebuild` prepares by default (as in the examples).
+COMMON_OBSTACLES = (0, 1, 2)
 
 
 def start_estimate(problem: Problem, options: IndirectOptions) -> float:
@@ -294,11 +305,23 @@ def start_estimate(problem: Problem, options: IndirectOptions) -> float:
     return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * S)
 
 
-def prepare(vehicle: VehicleParams, obstacles: int, options: IndirectOptions | None = None) -> bool:
-    """Build a structure's shooting functions and load (or compile, waiting) their C library:
-    for start-up and image builds. True when the compiled functions are in use."""
+def prebuild(
+    obstacles: Iterable[int] = COMMON_OBSTACLES,
+    vehicle: VehicleParams = NEROV,
+    options: IndirectOptions | None = None,
+    *,
+    wait: bool = False,
+) -> dict[int, bool]:
+    """Build the shooting functions of the common structures (the default grid, these numbers
+    of obstacles) and load their compiled library from the cache, or start compiling it in
+    the background (``wait``: compile here, for image builds and the CLI). For start-up;
+    returns, per number of obstacles, whether the compiled functions are in use."""
     opts = options or IndirectOptions()
-    return shooting_functions(vehicle, obstacles, opts.segments, opts.substeps).prepare()
+    out: dict[int, bool] = {}
+    for m in obstacles:
+        fns = shooting_functions(vehicle, m, opts.segments, opts.substeps)
+        out[m] = fns.prepare() if wait else fns.compiled
+    return out
 
 
 # ---------------------------------------------------------------------------- warm start
@@ -713,7 +736,7 @@ def indirect_plan(
         problem, collocation, options, guess=guess, progress=progress, budget=budget
     )
     solver: dict[str, Any] = {
-        "backend": "newton (casadi rootfinder, line search)",
+        "backend": "newton (line search as casadi's rootfinder, sparse LU)",
         "bvp": "multiple shooting, fixed-step RK4",
         "segments": (options or IndirectOptions()).segments,
         "substeps": (options or IndirectOptions()).substeps,

@@ -12,8 +12,7 @@ import sys
 import time
 
 from solvers.codegen.cache import cache_dir, enabled
-from solvers.indirect import prepare
-from solvers.vehicle import NEROV
+from solvers.indirect import prebuild
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"cache: {cache_dir()}")
     for m in range(args.obstacles + 1):
         t0 = time.perf_counter()
-        ok = prepare(NEROV, m)
+        ok = prebuild([m], wait=True)[m]
         print(
             f"{m} obstacle(s): {'compiled' if ok else 'FAILED'} in {time.perf_counter() - t0:.1f} s"
         )

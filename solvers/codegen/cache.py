@@ -12,21 +12,23 @@ under ``codegen/``): ``<key>-<digest>.so`` and ``<key>.json`` (the key's descrip
 library's name and its sha256; the digest in the name keeps a rebuilt library apart from one
 a process has loaded already, which ``dlopen`` would hand back again). Both are written under
 temporary names and renamed into place, the JSON last, so a reader sees either nothing or a
-whole pair; a lock file (``flock``) lets one process of many compile a key while the others
-go on with the VM. A library whose digest, description or values do not match is deleted and
-rebuilt, never loaded. Without a C compiler (or with
+whole pair; a lock file (``flock``) lets one compile run at a time, in one process of many,
+while the others go on with the VM. A library whose digest, description or values do not
+match is deleted and rebuilt, never loaded. Without a C compiler (or with
 ``AUVPLAN_CODEGEN=off``) everything stays on the VM, logged once.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import fcntl
 import hashlib
 import json
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -160,8 +162,10 @@ class CompiledCache:
 
     # ------------------------------------------------------------------------ the files
     def _paths(self, key: str) -> tuple[Path, Path]:
+        """The key's JSON, and the lock every compile into this directory holds: one gcc at a
+        time (it takes a core for half a minute), and none for a key another has built."""
         d = self.directory
-        return d / f"{key}.json", d / f"{key}.lock"
+        return d / f"{key}.json", d / "compile.lock"
 
     def _library(self, key: str, meta: Path) -> Path | None:
         """The library the key's JSON names, when it is there."""
@@ -213,7 +217,7 @@ class CompiledCache:
         try:
             meta.parent.mkdir(parents=True, exist_ok=True)
             with open(lock, "w") as lk:
-                fcntl.flock(lk, fcntl.LOCK_EX)  # another process may be compiling the key
+                fcntl.flock(lk, fcntl.LOCK_EX)  # another thread or process may be compiling
                 if self._library(key, meta) is not None:
                     ok = True  # it did: the next lookup loads and checks it
                     return
@@ -241,12 +245,13 @@ class CompiledCache:
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
                 text=True,
+                start_new_session=True,  # its own group: cc1 ends with it (_stop)
             )
             _RUNNING.add(proc)
             try:
                 _, err = proc.communicate(timeout=COMPILE_TIMEOUT)
             except subprocess.TimeoutExpired:
-                proc.kill()
+                _stop(proc)
                 proc.communicate()
                 err = "timed out"
             finally:
@@ -276,10 +281,16 @@ class CompiledCache:
 _RUNNING: set[subprocess.Popen[str]] = set()
 
 
+def _stop(proc: subprocess.Popen[str]) -> None:
+    """End a compiler and its children (gcc runs cc1, as, ld in its process group)."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+
+
 @atexit.register
 def _stop_compilers() -> None:
     for proc in list(_RUNNING):
-        proc.kill()
+        _stop(proc)
 
 
 def _check_same(vm: ca.Function, compiled: ca.Function, args: Sequence[Any]) -> None:

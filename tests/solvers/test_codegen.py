@@ -136,7 +136,7 @@ def test_concurrent_writers_leave_one_whole_library(tmp_path: Path) -> None:
     names = sorted(p.name for p in tmp_path.iterdir())
     key, _ = describe(STRUCTURE)
     info = json.loads((tmp_path / f"{key}.json").read_text())
-    assert names == sorted([f"{key}.json", f"{key}.lock", info["library"]])
+    assert names == sorted([f"{key}.json", "compile.lock", info["library"]])
 
 
 def test_off_or_without_compiler_stays_on_the_vm(

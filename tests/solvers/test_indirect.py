@@ -15,9 +15,12 @@ from solvers.indirect import (
     UNBOUNDED,
     IndirectOptions,
     IndirectResult,
+    _barrier_weight,
+    _Shooting,
     costate_system,
     costates_from_plan,
     indirect_plan,
+    rk4_stepper,
     solve_indirect,
 )
 from solvers.planner import PlanOptions, PlanResult, plan_collocation
@@ -234,9 +237,59 @@ def test_case1_indirect_matches_collocation_and_is_verified(
     t = np.linspace(0, problem.horizon, 1001)
     gap_path = np.hypot(*(plan.trajectory.states(t)[:2] - colloc.trajectory.states(t)[:2]))
     assert np.max(gap_path) < 0.01
-    stages = [h["eps"] for h in res.history]
-    assert stages[0] > stages[-1]  # a real continuation
+    # from the collocation multipliers eps_final at once (then the clearance back-off)
+    assert [h["eps"] for h in res.history] == [IndirectOptions().eps_final] * 2
     assert all(h["converged"] for h in res.history)
+    # the symbolic-law formulation (laws compiled into the residual, CasADi's rootfinder,
+    # the full continuation) gave 1190452.5382961184 and 4.000127215509322
+    assert res.objective == pytest.approx(1190452.5382961184, rel=1e-8)
+    assert rep.min_distance == pytest.approx(4.000127215509322, rel=1e-7)
+
+
+def test_case1_full_continuation_reaches_the_same_plan(
+    case1_both: tuple[Problem, PlanResult, PlanResult, IndirectResult],
+) -> None:
+    """Without the direct jump the continuation eps_start -> eps_final runs all its stages
+    and ends at the same solution."""
+    problem, colloc, _, res = case1_both
+    full = solve_indirect(problem, colloc, IndirectOptions(direct=False))
+    stages = [h["eps"] for h in full.history]
+    assert stages[0] > stages[-1]  # a real continuation
+    assert all(h["converged"] for h in full.history) and full.converged
+    assert full.iterations > res.iterations
+    assert full.objective == pytest.approx(res.objective, rel=1e-9)
+    np.testing.assert_allclose(full.states, res.states, rtol=0, atol=1e-6)
+
+
+def test_numeric_centres_match_the_compiled_laws() -> None:
+    """The shooting functions take the obstacle centres as numbers at the RK4 stage times;
+    integrating with them gives what the laws compiled into the vector field give (the
+    symbolic form, rk4_stepper), at the shooting grid and at arbitrary times."""
+    problem = case1()
+    opts = IndirectOptions()
+    sh = _Shooting(problem, opts)
+    laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    step = rk4_stepper(problem.vehicle, laws, opts.substeps)
+    rng = np.random.default_rng(3)
+    starts = np.vstack([rng.normal(0, 3, (N_STATES, sh.K)), rng.normal(0, 3e3, (N_STATES, sh.K))])
+    weight = _barrier_weight(1e-4, 1.2e6, problem.horizon)
+    times = np.concatenate([sh.seg_t[1:] - 1e-12, rng.uniform(0, problem.horizon, 30)])
+    got = sh.integrate(starts[:, :], sh.b, weight, times)
+    k = np.minimum((times / (problem.horizon / sh.K)).astype(int), sh.K - 1)
+    n = times.size
+    want, _, _ = step.map(n)(
+        starts[:, k],
+        sh.seg_t[k][None, :],
+        (times - sh.seg_t[k])[None, :],
+        np.repeat(sh.b[:, None], n, axis=1),
+        np.repeat(weight[:, None], n, axis=1),
+        np.repeat(sh.a2[:, None], n, axis=1),
+    )
+    want = np.asarray(want)
+    assert np.max(np.abs(got - want) / (1 + np.abs(want))) < 1e-10
+    # the barrier is active on some of these segments (else the test proves nothing)
+    _, barrier = sh.costs(starts, sh.b, weight)
+    assert barrier > 0
 
 
 def test_case1_cold_start_converges() -> None:
