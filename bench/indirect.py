@@ -5,10 +5,11 @@
 Each configuration runs in its own process (the shooting functions are built once per
 process): the VM (``AUVPLAN_CODEGEN=off``) and the compiled functions (from the cache
 directory; ``--compile`` first compiles them into a fresh temporary one and reports how
-long that took), each with the obstacle's law the same on every request and new on every
-request (its speed changed by 0.01 m/s), each with the direct jump to eps_final and with the
-full continuation. Figures are process CPU medians (the machine may be shared); the
-collocation plan of the same request is timed alongside. A script, not a test.
+long that took); the obstacle's law the same on every request, or new on every request (its
+speed changed by 0.001 m/s: the obstacle stays active); the direct jump to eps_final or the
+full continuation. Figures are process CPU medians (the machine may be shared), the first
+request left out; the collocation plan of the same request is timed alongside. A script,
+not a test.
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     for label, extra in (("VM", {"AUVPLAN_CODEGEN": "off"}), ("compiled", {})):
-        for law, step in (("same", 0.0), ("new", 0.01)):
+        for law, step in (("same", 0.0), ("new", 0.001)):
             for direct in (True, False):
                 res = run({**env, **extra}, args.repeats + 1, step, direct, label == "compiled")
                 rows = res["rows"][1:]  # type: ignore[index]
