@@ -44,6 +44,8 @@ UNBOUNDED = 1e30
 BARRIER_C0 = 1.0
 #: Part of the compiled library's key: change it when the formulas below change.
 FORMULATION_VERSION = 1
+#: Seconds between looks for a structure's compiled library while the VM serves.
+LOOK_SECONDS = 0.5
 
 
 def barrier(c: ca.SX, dl: ca.SX) -> ca.SX:
@@ -161,10 +163,13 @@ class ShootingFunctions:
     step: ca.Function
     compiled: bool = False
     build_time: float = 0.0
+    _next_look: float = 0.0
 
     def current(self) -> tuple[ca.Function, ca.Function, ca.Function]:
-        """(end, jac, step): the compiled ones once their library is ready."""
-        if not self.compiled:
+        """(end, jac, step): the compiled ones once their library is ready (looked for at
+        most every LOOK_SECONDS, so a Newton iteration does not pay for the look-up)."""
+        if not self.compiled and time.monotonic() >= self._next_look:
+            self._next_look = time.monotonic() + LOOK_SECONDS
             self._try_compiled(background=True)
         return self.end, self.jac, self.step
 
