@@ -183,7 +183,13 @@ class ShootingFunctions:
         probe = self._probe()
         one = [a[:, :1] for a in probe]
         fns = [self.end, self.jac, self.step]
-        got = CACHE.lookup(self.structure, fns, [probe, probe, one], background=background)
+        st = self.structure
+        recipe = {
+            "module": __name__,
+            "function": "compiled_set",
+            "args": [st["vehicle"], st["obstacles"], st["segments"], st["substeps"]],
+        }
+        got = CACHE.lookup(st, fns, [probe, probe, one], recipe, background=background)
         if got is not None:
             self.end, self.jac, self.step = got
             self.compiled = True
@@ -209,6 +215,14 @@ def shooting_functions(
     vehicle: VehicleParams, obstacles: int, segments: int, substeps: int
 ) -> ShootingFunctions:
     """The structure's :class:`ShootingFunctions` (built once; compiled in the background)."""
+    fns = _vm_functions(vehicle, obstacles, segments, substeps)
+    fns.current()
+    return fns
+
+
+def _vm_functions(
+    vehicle: VehicleParams, obstacles: int, segments: int, substeps: int
+) -> ShootingFunctions:
     t0 = time.perf_counter()
     step = segment_stepper(vehicle, obstacles, substeps)
     args = step.sx_in()
@@ -231,8 +245,17 @@ def shooting_functions(
         step,
     )
     fns.build_time = time.perf_counter() - t0
-    fns.current()
     return fns
+
+
+def compiled_set(
+    vehicle: dict[str, Any], obstacles: int, segments: int, substeps: int
+) -> list[ca.Function]:
+    """The VM functions a structure's library is generated from (in a child process, see
+    :mod:`solvers.codegen.source`): [end, jac, step] of :func:`shooting_functions`."""
+    params = VehicleParams(**{k: tuple(v) for k, v in vehicle.items()})
+    fns = _vm_functions(params, obstacles, segments, substeps)
+    return [fns.end, fns.jac, fns.step]
 
 
 def built(vehicle: VehicleParams, obstacles: int, segments: int, substeps: int) -> bool:

@@ -30,6 +30,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -105,6 +106,7 @@ class CompiledCache:
         structure: dict[str, Any],
         functions: Sequence[ca.Function],
         probe: Sequence[Sequence[Any]],
+        recipe: dict[str, Any],
         *,
         background: bool = True,
     ) -> tuple[ca.Function, ...] | None:
@@ -114,8 +116,10 @@ class CompiledCache:
         ----------
         structure : what the functions depend on (JSON-able); with the CasADi version and
             the flags it makes the key.
-        functions : the VM functions (their generated C is compiled).
+        functions : the VM functions (to check the compiled ones against).
         probe : one argument list per function, to check the compiled values against.
+        recipe : how a child process builds the same functions to generate their C
+            (:mod:`solvers.codegen.source`): ``{"module", "function", "args"}``.
         background : compile in a thread (True) or here, waiting (False: start-up, CLI).
         """
         if not enabled():
@@ -140,11 +144,10 @@ class CompiledCache:
             if background:
                 return None
             job.join()
-            return self.lookup(structure, functions, probe, background=True)
+            return self.lookup(structure, functions, probe, recipe, background=True)
         with self._lock:
-            source = self._source(key, functions)
             job = threading.Thread(
-                target=self._compile, args=(key, desc, source), name=f"codegen-{key[:8]}"
+                target=self._compile, args=(key, desc, recipe), name=f"codegen-{key[:8]}"
             )
             self._threads[key] = job
             self._entries[key] = _Entry("compiling")
@@ -152,7 +155,7 @@ class CompiledCache:
             job.start()
         if not background:
             job.join()
-            return self.lookup(structure, functions, probe, background=True)
+            return self.lookup(structure, functions, probe, recipe, background=True)
         return None
 
     def wait(self, timeout: float | None = None) -> None:
@@ -205,13 +208,7 @@ class CompiledCache:
             return None
         return compiled
 
-    def _source(self, key: str, functions: Sequence[ca.Function]) -> str:
-        cg = ca.CodeGenerator(f"auvplan_{key}.c", {"with_header": False})
-        for f in functions:
-            cg.add(f)
-        return str(cg.dump())
-
-    def _compile(self, key: str, desc: dict[str, Any], source: str) -> None:
+    def _compile(self, key: str, desc: dict[str, Any], recipe: dict[str, Any]) -> None:
         meta, lock = self._paths(key)
         ok = False
         try:
@@ -221,7 +218,7 @@ class CompiledCache:
                 if self._library(key, meta) is not None:
                     ok = True  # it did: the next lookup loads and checks it
                     return
-                ok = self._build(key, meta, desc, source)
+                ok = self._build(key, meta, desc, recipe)
         except (OSError, ValueError, json.JSONDecodeError) as exc:
             log.warning("code generation for %s failed: %s", key, exc)
         finally:
@@ -231,33 +228,20 @@ class CompiledCache:
                 else:
                     self._entries[key] = _Entry("failed")
 
-    def _build(self, key: str, meta: Path, desc: dict[str, Any], source: str) -> bool:
+    def _build(self, key: str, meta: Path, desc: dict[str, Any], recipe: dict[str, Any]) -> bool:
         cc = compiler()
         if cc is None:
             return False
         d = meta.parent
+        for stale in d.glob(".build-*"):  # left by a process that ended mid-compile (the
+            shutil.rmtree(stale, ignore_errors=True)  # lock is ours: no one builds there)
         with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
-            c_file = Path(tmp) / "fn.c"
-            c_file.write_text(source)
+            c_file = Path(tmp) / f"auvplan_{key}.c"
             so_tmp = Path(tmp) / "fn.so"
-            proc = subprocess.Popen(
-                [cc, *CFLAGS, "-o", str(so_tmp), str(c_file)],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
-                text=True,
-                start_new_session=True,  # its own group: cc1 ends with it (_stop)
-            )
-            _RUNNING.add(proc)
-            try:
-                _, err = proc.communicate(timeout=COMPILE_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                _stop(proc)
-                proc.communicate()
-                err = "timed out"
-            finally:
-                _RUNNING.discard(proc)
-            if proc.returncode != 0:
-                log.warning("compiling %s failed: %s", key, (err or "")[-2000:])
+            source = [sys.executable, "-m", "solvers.codegen.source", json.dumps(recipe)]
+            if not _run(key, [*source, str(c_file)], _child_env()):
+                return False
+            if not _run(key, [cc, *CFLAGS, "-o", str(so_tmp), str(c_file)]):
                 return False
             digest = hashlib.sha256(so_tmp.read_bytes()).hexdigest()
             lib = d / f"{key}-{digest[:16]}.so"
@@ -279,6 +263,37 @@ class CompiledCache:
 
 #: Compiler processes running (ended at exit: a half-built library is never renamed in).
 _RUNNING: set[subprocess.Popen[str]] = set()
+
+
+def _child_env() -> dict[str, str]:
+    """The environment of the source generator: this process's import path."""
+    path = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
+    return {**os.environ, "PYTHONPATH": path}
+
+
+def _run(key: str, cmd: list[str], env: dict[str, str] | None = None) -> bool:
+    """Run a child of the compile in its own process group (ended with it at exit)."""
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,  # its own group: cc1 ends with gcc (_stop)
+    )
+    _RUNNING.add(proc)
+    try:
+        _, err = proc.communicate(timeout=COMPILE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        _stop(proc)
+        proc.communicate()
+        err = "timed out"
+    finally:
+        _RUNNING.discard(proc)
+    if proc.returncode != 0:
+        log.warning("code generation for %s failed (%s): %s", key, cmd[0], (err or "")[-2000:])
+        return False
+    return True
 
 
 def _stop(proc: subprocess.Popen[str]) -> None:

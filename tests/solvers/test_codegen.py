@@ -27,6 +27,17 @@ def tiny(power: float = 2.0) -> ca.Function:
 
 
 PROBE = [np.array([0.3, -1.2, 2.0]), np.array(1.7)]
+
+
+def tiny_set(power: float = 2.0) -> list[ca.Function]:
+    """The recipe of :func:`tiny` (run in the source generator's child process)."""
+    return [tiny(power)]
+
+
+def recipe(power: float = 2.0) -> dict[str, object]:
+    return {"module": __name__, "function": "tiny_set", "args": [power]}
+
+
 STRUCTURE = {"kind": "tiny", "n": 3}
 
 
@@ -49,7 +60,7 @@ def test_compiled_function_matches_and_is_reused(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     f = tiny()
-    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], background=False)
+    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe(), background=False)
     assert got is not None
     np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
     key, _ = describe(STRUCTURE)
@@ -61,7 +72,7 @@ def test_compiled_function_matches_and_is_reused(
         raise AssertionError("compiled again")
 
     monkeypatch.setattr(CompiledCache, "_build", no_compile)
-    again = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE])
+    again = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe())
     assert again is not None
     np.testing.assert_allclose(np.asarray(again[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
 
@@ -69,16 +80,16 @@ def test_compiled_function_matches_and_is_reused(
 @needs_cc
 def test_background_lookup_answers_none_until_ready(tmp_path: Path) -> None:
     cache, f = CompiledCache(tmp_path), tiny()
-    assert cache.lookup(STRUCTURE, [f], [PROBE]) is None  # the VM serves meanwhile
+    assert cache.lookup(STRUCTURE, [f], [PROBE], recipe()) is None  # the VM serves meanwhile
     cache.wait()
-    assert cache.lookup(STRUCTURE, [f], [PROBE]) is not None
+    assert cache.lookup(STRUCTURE, [f], [PROBE], recipe()) is not None
 
 
 @needs_cc
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign description"])
 def test_corrupt_or_foreign_library_is_rebuilt(tmp_path: Path, damage: str) -> None:
     f = tiny()
-    assert CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], background=False)
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe(), background=False)
     key, _ = describe(STRUCTURE)
     (lib,) = tmp_path.glob(f"{key}-*.so")
     meta = tmp_path / f"{key}.json"
@@ -91,9 +102,11 @@ def test_corrupt_or_foreign_library_is_rebuilt(tmp_path: Path, damage: str) -> N
         info["description"]["casadi"] = "0.0.0"
         meta.write_text(json.dumps(info))
     fresh = CompiledCache(tmp_path)
-    assert fresh.lookup(STRUCTURE, [f], [PROBE]) is None  # rejected, rebuilt in background
+    assert (
+        fresh.lookup(STRUCTURE, [f], [PROBE], recipe()) is None
+    )  # rejected, rebuilt in background
     fresh.wait()
-    got = fresh.lookup(STRUCTURE, [f], [PROBE])
+    got = fresh.lookup(STRUCTURE, [f], [PROBE], recipe())
     assert got is not None
     np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
 
@@ -102,9 +115,11 @@ def test_corrupt_or_foreign_library_is_rebuilt(tmp_path: Path, damage: str) -> N
 def test_library_with_other_values_is_not_trusted(tmp_path: Path) -> None:
     """A whole, well-signed library of another formula under the key (e.g. the formulas
     changed and the key did not) fails the check of its values and is rebuilt."""
-    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny(2.0)], [PROBE], background=False)
+    assert CompiledCache(tmp_path).lookup(
+        STRUCTURE, [tiny(2.0)], [PROBE], recipe(2.0), background=False
+    )
     f3 = tiny(3.0)
-    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f3], [PROBE], background=False)
+    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f3], [PROBE], recipe(3.0), background=False)
     assert got is not None
     np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f3(*PROBE)), rtol=1e-14)
 
@@ -117,10 +132,10 @@ def test_concurrent_writers_leave_one_whole_library(tmp_path: Path) -> None:
         sys.path.insert(0, {str(Path(__file__).parents[2])!r})
         from pathlib import Path
         import numpy as np
-        from tests.solvers.test_codegen import PROBE, STRUCTURE, tiny
+        from tests.solvers.test_codegen import PROBE, STRUCTURE, recipe, tiny
         from solvers.codegen.cache import CompiledCache
         got = CompiledCache(Path({str(tmp_path)!r})).lookup(
-            STRUCTURE, [tiny()], [PROBE], background=False)
+            STRUCTURE, [tiny()], [PROBE], recipe(), background=False)
         assert got is not None
         print(float(np.asarray(got[0](*PROBE))[0, 0]))
         """
@@ -143,17 +158,25 @@ def test_off_or_without_compiler_stays_on_the_vm(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("AUVPLAN_CODEGEN", "off")
-    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
+    assert (
+        CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], recipe(), background=False)
+        is None
+    )
     monkeypatch.delenv("AUVPLAN_CODEGEN")
     monkeypatch.setattr(cg, "compiler", lambda: None)
-    assert CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
+    assert (
+        CompiledCache(tmp_path).lookup(STRUCTURE, [tiny()], [PROBE], recipe(), background=False)
+        is None
+    )
     assert list(tmp_path.iterdir()) == []
 
 
 def test_failing_compiler_stays_on_the_vm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(cg, "compiler", lambda: "/bin/false")
     cache = CompiledCache(tmp_path)
-    assert cache.lookup(STRUCTURE, [tiny()], [PROBE], background=False) is None
-    assert cache.lookup(STRUCTURE, [tiny()], [PROBE]) is None  # not retried in this process
+    assert cache.lookup(STRUCTURE, [tiny()], [PROBE], recipe(), background=False) is None
+    assert (
+        cache.lookup(STRUCTURE, [tiny()], [PROBE], recipe()) is None
+    )  # not retried in this process
     key, _ = describe(STRUCTURE)
     assert not list(tmp_path.glob(f"{key}*.so"))
