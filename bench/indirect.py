@@ -97,7 +97,7 @@ def main() -> None:
     print(f"load: {os.getloadavg()[0]:.2f}")
     print(
         "| functions | law | Newton start | indirect CPU ms | colloc CPU ms | iterations | "
-        "ms / iteration | status |"
+        "last Newton step ms | status |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for label, extra in (("VM", {"AUVPLAN_CODEGEN": "off"}), ("compiled", {})):
