@@ -388,6 +388,61 @@ class Transcription:
         times = (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
         return times, -lam / weights[None, :]
 
+    def lift_multipliers(
+        self,
+        coarse: Transcription,
+        coarse_breaks: FloatArray,
+        breaks: FloatArray,
+        lam_x: FloatArray,
+        lam_g: FloatArray,
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """Multipliers (lam_x (n_w,), lam_g (n_g,)) of this NLP on ``breaks`` interpolated in
+        time from a solution (lam_x, lam_g) of ``coarse`` on ``coarse_breaks``: a dual start
+        for the full mesh from the screening mesh. Hermite-Simpson only (None otherwise).
+
+        The defect multipliers are costates (:meth:`defect_costates`) and carry over as they
+        are; a pointwise constraint's multiplier (midpoint defects, clearances, Bernstein rows,
+        control bounds) scales with the interval length, so it is multiplied by h / h_coarse.
+        """
+        if self.key.scheme != "hermite-simpson" or coarse.key.scheme != "hermite-simpson":
+            return None
+        nc, nf = coarse.key.intervals, self.key.intervals
+        m, nl = coarse.key.n_obstacles, len(coarse._limited)
+        if (m, nl) != (self.key.n_obstacles, len(self._limited)):
+            return None
+        tc, tf = coarse_breaks, breaks
+        mc, mf = (tc[:-1] + tc[1:]) / 2, (tf[:-1] + tf[1:]) / 2
+        r = np.interp(mf, mc, np.diff(tc)) ** -1 * np.diff(tf)  # h / h_coarse per interval
+        r_pts = np.concatenate(
+            [np.interp(tf, mc, 1 / np.diff(tc)) * np.interp(tf, mf, np.diff(tf)), r]
+        )
+
+        def at(vals: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
+            return np.vstack([np.interp(dst, src, v) for v in vals])
+
+        n6 = N_STATES * nc
+        mid = np.asarray(lam_g[:n6]).reshape(nc, N_STATES).T
+        dyn = np.asarray(lam_g[n6 : 2 * n6]).reshape(nc, N_STATES).T
+        parts = [(at(mid, mc, mf) * r).T.ravel(), at(dyn, mc, mf).T.ravel()]
+        pc, pf = coarse.point_times(tc), self.point_times(tf)
+        order = np.argsort(pc)
+        obs = np.asarray(lam_g[2 * n6 : 2 * n6 + m * (2 * nc + 1)]).reshape(m, 2 * nc + 1)
+        parts += [np.interp(pf, pc[order], obs[j][order]) * r_pts for j in range(m)]
+        if nl:
+            lim = np.asarray(lam_g[2 * n6 + m * (2 * nc + 1) :]).reshape(nc, nl).T
+            parts.append((at(lim, mc, mf) * r).T.ravel())
+        src = coarse._split(np.asarray(lam_x))
+        ends = at(src["X"], tc, tf)
+        x = np.zeros((N_STATES, nf + 1))
+        x[:, [0, -1]] = ends[:, [0, -1]]  # the fixed boundary states
+        lifted = {
+            "X": x,
+            "U": at(src["U"], tc, tf) * r_pts[: nf + 1],
+            "Xm": np.zeros((N_STATES, nf)),
+            "Um": at(src["Um"], mc, mf) * r,
+        }
+        return self._join(lifted), np.concatenate(parts)
+
 
 @lru_cache(maxsize=32)
 def transcription(key: StructureKey) -> Transcription:

@@ -86,6 +86,7 @@ def solve_on_mesh(
     warm: NlpOutcome | None = None,
     same_problem: bool = False,
     swept: tuple[bool, ...] = (),
+    ipopt_options: tuple[tuple[str, str | int | float], ...] = (),
 ) -> Solved | None:
     """One IPOPT run on the mesh ``breaks``, for at most what is left of ``budget``; from the
     guess callables, or with ``warm`` (a solution of this same structure) from that
@@ -98,6 +99,7 @@ def solve_on_mesh(
         max_wall_time=budget.remaining(),
         warm_start=warm is not None,
         same_problem=warm is not None and same_problem,
+        ipopt_options=ipopt_options,
     )
     if not can_start(key, settings, budget, stage):
         return None

@@ -99,6 +99,45 @@ def choose(checked: list[Verified]) -> Verified:
     return next((c for c in checked if c.verified), checked[0])
 
 
+#: The coarse solution's multipliers start the full mesh when its path keeps every clearance at
+#: the full mesh's constraint points to within this share of the clearance: its active set is
+#: then the full mesh's. Case 1 (5e-9 short): 5 IPOPT iterations instead of 9; case 2, whose
+#: spinning obstacle is aliased on the coarse mesh (19 % short), would take 42 instead of 24.
+LIFT_SHORTFALL = 1e-2
+#: The lifted start is nearly optimal: a monotone barrier from the warm start's mu_init.
+LIFTED_OPTIONS: tuple[tuple[str, str | int | float], ...] = (("mu_strategy", "monotone"),)
+
+
+def coarse_shortfall(problem: Problem, coarse: Candidate, points: FloatArray) -> float:
+    """The largest relative clearance shortfall, max_j max_i (1 - d_ij / a_j), of the coarse
+    candidate's path at the times ``points`` (0 when clear everywhere or without obstacles)."""
+    pos = coarse.trajectory.states(points)[:2]
+    worst = 0.0
+    for ob in problem.obstacles:
+        d = np.hypot(*(pos - ob.position(points)))
+        worst = max(worst, float(np.max(1 - d / ob.clearance)))
+    return worst
+
+
+def lifted_start(
+    problem: Problem, coarse: Candidate, key: StructureKey, breaks: FloatArray
+) -> NlpOutcome | None:
+    """A primal-dual start on ``breaks`` from a coarse candidate: its interpolants and its
+    multipliers lifted onto the full mesh (:meth:`Transcription.lift_multipliers`), or None
+    when the scheme has no lift or the coarse path falls short of a clearance at the full
+    mesh's points by more than LIFT_SHORTFALL."""
+    tr = transcription(key)
+    if coarse_shortfall(problem, coarse, tr.point_times(breaks)) > LIFT_SHORTFALL:
+        return None
+    duals = tr.lift_multipliers(
+        transcription(coarse.key), coarse.breaks, breaks, coarse.outcome.lam_x, coarse.outcome.lam_g
+    )
+    if duals is None:
+        return None
+    w0 = tr.initial_guess(breaks, coarse.trajectory.states, coarse.trajectory.controls)
+    return replace(coarse.outcome, w=w0, lam_x=duals[0], lam_g=duals[1])
+
+
 def distinct_objectives(values: list[float], rtol: float = 1e-6) -> int:
     """How many of ``values`` differ from each other by more than ``rtol`` relative."""
     distinct: list[float] = []
@@ -200,8 +239,11 @@ class MultiStart:
         return verdict.kept
 
     def solve_full(self, kept: list[Candidate]) -> None:
-        """Stage 2: each screened candidate on the full mesh, from its coarse solution."""
+        """Stage 2: each screened candidate on the full mesh, from its coarse solution: primal
+        and dual (:func:`lifted_start`) where the coarse path already keeps its clearances at
+        the full mesh's points to within LIFT_SHORTFALL, else primal only."""
         for c in kept:
+            warm = lifted_start(self.problem, c, self.key0, self.breaks)
             solved = solve_on_mesh(
                 self.problem,
                 self.options.scheme,
@@ -211,10 +253,15 @@ class MultiStart:
                 self.no_margin,
                 self.budget,
                 f"start {c.guess} on the full mesh ({self.options.nodes} intervals)",
+                warm,
+                ipopt_options=LIFTED_OPTIONS if warm is not None else (),
             )
             if solved is None:
                 break
-            came_from = {"from": f"coarse solution ({self.screen_intervals} intervals)"}
+            came_from = {
+                "from": f"coarse solution ({self.screen_intervals} intervals)"
+                + (", with its multipliers" if warm is not None else "")
+            }
             self.record(c.guess, self.breaks, solved, self.no_margin, came_from)
 
     def solve_guesses(self, breaks: FloatArray) -> None:

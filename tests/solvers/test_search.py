@@ -7,12 +7,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from schemas.plan import PlanRequest
+from service.planning import build_problem
 from solvers.backend import NlpOutcome
 from solvers.budget import Budget
-from solvers.collocation import StructureKey
+from solvers.collocation import StructureKey, transcription
+from solvers.planner import plan_collocation
 from solvers.problem import Problem
+from solvers.search import stages
 from solvers.search.guesses import homotopy_class, straight_line
-from solvers.search.options import SCREEN_MARGIN, PlanOptions
+from solvers.search.options import SCREEN_MARGIN, PlanOptions, PlanResult
 from solvers.search.refine import (
     BACKOFF_ONLY,
     MAX_DIP_WINDOWS,
@@ -21,9 +25,9 @@ from solvers.search.refine import (
     plan_refinement,
 )
 from solvers.search.solve import Candidate
-from solvers.search.stages import MultiStart, choose, screen_classes
+from solvers.search.stages import MultiStart, choose, coarse_shortfall, screen_classes
 from solvers.verify import ClearanceReport, ResimulationReport
-from tests.problems import case1, obstacle
+from tests.problems import case1, example, obstacle
 
 
 def rock(offset: float, clearance: float = 1.0) -> Problem:
@@ -218,3 +222,61 @@ def test_out_of_time_after_screening_the_whole_run_is_time_limit() -> None:
     assert all(a["intervals"] == 12 for a in result.solver["starts"])
     assert result.solver["starts_tried"] == 2
     assert any("full mesh" in c["stage"] for c in result.solver["budget"]["cut"])
+
+
+# ---------------------------------------------------------------------------- the dual start
+def test_lifting_multipliers_onto_the_same_mesh_changes_nothing() -> None:
+    """With h / h_coarse = 1 and identical times the lift is the identity on every multiplier
+    (the interior state bounds are infinite, so theirs are zero already)."""
+    plan = plan_collocation(case1(), PlanOptions(nodes=20, screening=False, reuse_solutions=False))
+    assert plan.nlp is not None and plan.structure is not None
+    tr = transcription(plan.structure)
+    breaks = plan.trajectory.states.breaks  # the last mesh (refined where the path dipped)
+    lifted = tr.lift_multipliers(tr, breaks, breaks, plan.nlp.lam_x, plan.nlp.lam_g)
+    assert lifted is not None
+    np.testing.assert_allclose(lifted[1], plan.nlp.lam_g, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lifted[0], plan.nlp.lam_x, rtol=1e-12, atol=1e-9)
+
+
+def _full_mesh_runs(plan: PlanResult) -> list[dict[str, object]]:
+    return [a for a in plan.solver["starts"] if a["intervals"] == 100]
+
+
+def test_the_full_mesh_starts_from_the_coarse_multipliers_where_the_coarse_path_is_clear(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Case 1: the same plan as from the coarse states alone, in fewer IPOPT iterations."""
+    opts = PlanOptions(nodes=100, reuse_solutions=False)
+    lifted = plan_collocation(case1(), opts)
+    monkeypatch.setattr(stages, "LIFT_SHORTFALL", -1.0)  # never lift
+    primal = plan_collocation(case1(), opts)
+    assert lifted.status == primal.status == "optimal"
+    assert lifted.energy.objective == pytest.approx(primal.energy.objective, rel=1e-9)
+    (a,), (b,) = _full_mesh_runs(lifted), _full_mesh_runs(primal)
+    assert str(a["from"]).endswith("with its multipliers")
+    assert not str(b["from"]).endswith("with its multipliers")
+    assert int(str(a["iterations"])) < int(str(b["iterations"]))
+
+
+def test_a_coarse_path_short_of_a_clearance_at_the_full_mesh_points_is_not_lifted() -> None:
+    """Case 2's spinning obstacle is aliased on the coarse mesh: its coarse paths cut into the
+    keep-out at the full mesh's points by far more than LIFT_SHORTFALL."""
+    problem = build_problem(PlanRequest.model_validate(example("case2")))
+    plan = plan_collocation(problem, PlanOptions(nodes=100, reuse_solutions=False))
+    runs = _full_mesh_runs(plan)
+    assert runs and not any(str(a["from"]).endswith("with its multipliers") for a in runs)
+
+
+def test_coarse_shortfall_is_the_largest_relative_cut_into_a_keep_out() -> None:
+    """A straight path along y = 0 past a rock at (5, 0.5) of clearance 1: d = 0.5 at t = 5."""
+    problem = rock(0.5)
+    c = Candidate(
+        "straight",
+        fake_candidate("x", 1.0, (0,)).outcome,
+        StructureKey.of(problem, 20, "hermite-simpson"),
+        np.linspace(0, 10, 21),
+        straight_line(problem),
+        np.zeros(1),
+    )
+    assert coarse_shortfall(problem, c, np.array([0.0, 5.0, 10.0])) == pytest.approx(0.5)
+    assert coarse_shortfall(problem, c, np.array([0.0, 10.0])) == 0.0
