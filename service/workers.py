@@ -89,6 +89,11 @@ def _warm_up() -> str:
     again = {**body, "method": "collocation"}  # only the warm-start solvers are new below
     run_plan(again)
     run_plan({**again, "goal": {"x": 1.1, "y": 0.9}})
+    from solvers.indirect import prebuild
+
+    # the indirect method's functions without and with two obstacles too: their compiled
+    # libraries from the cache, or compiled in the background while the VM serves
+    prebuild()
     return "ok"
 
 

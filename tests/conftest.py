@@ -16,6 +16,11 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
+# The suite runs the indirect method's functions on CasADi's VM (its servers inherit this):
+# a background compile of 30-55 s per structure would load the machine under timing-sensitive
+# tests. tests/solvers/test_codegen.py turns code generation on for itself, in its own cache.
+os.environ.setdefault("AUVPLAN_CODEGEN", "off")
+
 __all__ = ["ROOT"]
 
 
