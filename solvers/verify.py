@@ -64,6 +64,16 @@ class ResimulationReport:
 RESIM_TOL = 1e-10
 #: comparison points per mesh interval (at least; more on coarse meshes, see resimulate()).
 _MIN_FRACTIONS = 4
+#: meshes of at least this many intervals are re-simulated in one CVODES call over the whole
+#: mesh (:func:`_mesh_flow`): a restart costs about 20 us however short the interval, most of
+#: the time on a fine mesh (the ICS answer's 480 pieces: 13.6 against 6.4 ms). Coarser meshes
+#: are integrated interval by interval, each from a fresh start (as fast there, and tighter).
+ONE_CALL_INTERVALS = 200
+#: the one call's tolerance as a fraction of ``tol``: without the restarts' small first steps
+#: the same tolerance would leave a larger error; at tol / 10 the error against a 1e-13
+#: reference is no larger than that of the per-interval integration at tol (measured: 5e-9
+#: against 8e-9 m on the ICS answer; tests/solvers/test_verify.py checks both against each other).
+ONE_CALL_TOL_FACTOR = 0.1
 
 
 @lru_cache(maxsize=16)
@@ -110,6 +120,41 @@ def _chained_flow(
     return flow.mapaccum("resim_chain", intervals), flow.map(intervals)
 
 
+@lru_cache(maxsize=16)
+def _mesh_flow(
+    vehicle: VehicleParams, degree: int, fractions: int, tol: float, intervals: int
+) -> ca.Function:
+    """(x0, u) -> x at every comparison point of the mesh, shape (6, N m): one CVODES call
+    over the whole mesh (no restart at the interval ends, where the integrator stops exactly).
+
+    The independent variable is sigma = k + s on interval k (s = (t - t_k) / h_k in [0, 1]), so
+    the output grid sigma = k + j / m depends on the mesh size only and the integrator is
+    cached; u, piecewise constant on that grid (CasADi's controls), carries interval k's
+    (h_k, k, coefficients by column) on its m grid intervals, and dx/dsigma = h_k f(x, tau(s)).
+    """
+    f = dynamics(vehicle)
+    x = ca.SX.sym("x", N_STATES)
+    sigma = ca.SX.sym("sigma")
+    u = ca.SX.sym("u", 2 + N_INPUTS * (degree + 1))
+    c = ca.reshape(u[2:], N_INPUTS, degree + 1)
+    s = sigma - u[1]
+    tau = c[:, degree]
+    for j in range(degree - 1, -1, -1):
+        tau = tau * s + c[:, j]
+    dae = {"x": x, "t": sigma, "u": u, "ode": u[0] * f(x, tau)}
+    grid = (
+        np.arange(intervals)[:, None] + np.arange(1, fractions + 1)[None, :] / fractions
+    ).ravel()
+    opts: dict[str, Any] = {
+        "abstol": tol,
+        "reltol": tol,
+        "max_num_steps": 100_000,
+        "linear_multistep_method": "adams",
+        "nonlinear_solver_iteration": "functional",
+    }
+    return ca.integrator("resim_mesh", "cvodes", dae, 0.0, grid, opts)
+
+
 def resimulate(
     problem: Problem,
     states: PiecewisePolynomial,
@@ -120,9 +165,11 @@ def resimulate(
 ) -> ResimulationReport:
     """Integrate x_dot = f(x, tau(t)) with the plan's interpolated controls from the start.
 
-    The integration runs interval by interval of the controls' mesh (the controls are
-    polynomials there, so the integrator never steps over a kink), carrying the state across;
-    the whole chain is one call (CasADi mapaccum over a CVODES integrator). States are
+    The integrator stops at every interval end of the controls' mesh (the controls are
+    polynomials between them, so it never steps over a kink), carrying the state across. On
+    a coarse mesh every interval is integrated from a fresh start (CasADi mapaccum over a
+    CVODES integrator, one call); from ONE_CALL_INTERVALS intervals on, the whole mesh is one
+    CVODES integration that only stops there, at tol * ONE_CALL_TOL_FACTOR. States are
     compared at m equally spaced points of every interval, m = max(4, ceil(samples / N)).
 
     Parameters
@@ -135,28 +182,30 @@ def resimulate(
     breaks, coeffs = controls.breaks, controls.coeffs
     n = breaks.size - 1
     fractions = max(_MIN_FRACTIONS, math.ceil(samples / n))
-    chain, mapped = _chained_flow(problem.vehicle, controls.degree, fractions, tol, n)
     h = np.diff(breaks)
     params = np.vstack([h[None, :], coeffs.transpose(2, 1, 0).reshape(-1, n)])
     local = np.full(n, np.nan)
-    label = f"SUNDIALS CVODES (Adams) rtol=atol={tol:g}, per mesh interval"
+    one_call = n >= ONE_CALL_INTERVALS
+    label = (
+        f"SUNDIALS CVODES (Adams) rtol=atol={tol * ONE_CALL_TOL_FACTOR:g}, one call over the mesh"
+        if one_call
+        else f"SUNDIALS CVODES (Adams) rtol=atol={tol:g}, per mesh interval"
+    )
     nan = math.nan
     if not (np.all(np.isfinite(params)) and np.all(np.isfinite(problem.start_array))):
         return ResimulationReport(nan, nan, nan, nan, label + ": non-finite controls", local)
     try:
-        x_end, x_all = chain(problem.start_array, params)
+        sim = _simulate(problem, params, controls.degree, fractions, tol, one_call)
         if local_errors:
-            own_start = states(breaks[:-1])
-            own_end, _ = mapped(own_start, params)
+            _, mapped = _chained_flow(problem.vehicle, controls.degree, fractions, tol, n)
+            own_end, _ = mapped(states(breaks[:-1]), params)
             local = np.hypot(*(np.asarray(own_end)[:2] - states(breaks[1:])[:2]))
     except RuntimeError as exc:  # CVODES gave up (a diverging plan)
         return ResimulationReport(nan, nan, nan, nan, f"{label}: failed ({exc})"[:300], local)
-    sim = np.asarray(x_all).reshape(N_STATES, fractions, n, order="F")  # (6, m, N)
     grid = np.arange(1, fractions + 1) / fractions
     t = (breaks[:-1, None] + h[:, None] * grid[None, :]).ravel()  # interval-major
-    sim_flat = sim.transpose(0, 2, 1).reshape(N_STATES, -1)
-    gap = sim_flat - states(t)
-    final = np.asarray(x_end)[:, -1]
+    gap = sim - states(t)
+    final = sim[:, -1]
     return ResimulationReport(
         max_position_gap=float(np.max(np.hypot(gap[0], gap[1]))),
         max_heading_gap=float(np.max(np.abs(gap[2]))),
@@ -165,3 +214,26 @@ def resimulate(
         integrator=label,
         local_position_errors=local,
     )
+
+
+def _simulate(
+    problem: Problem,
+    params: FloatArray,
+    degree: int,
+    fractions: int,
+    tol: float,
+    one_call: bool,
+) -> FloatArray:
+    """The re-simulated states at the m = ``fractions`` comparison points of every interval,
+    interval-major, shape (6, N m); ``params`` shape (1 + 3 (degree + 1), N): h_k and the
+    coefficients by column."""
+    n = params.shape[1]
+    if one_call:
+        integ = _mesh_flow(problem.vehicle, degree, fractions, tol * ONE_CALL_TOL_FACTOR, n)
+        u = np.vstack([params[:1], np.arange(n, dtype=float)[None, :], params[1:]])
+        xf = integ(x0=problem.start_array, u=np.repeat(u, fractions, axis=1))["xf"]
+        return np.asarray(xf)
+    chain, _ = _chained_flow(problem.vehicle, degree, fractions, tol, n)
+    _, x_all = chain(problem.start_array, params)
+    sim = np.asarray(x_all).reshape(N_STATES, fractions, n, order="F")  # (6, m, N)
+    return sim.transpose(0, 2, 1).reshape(N_STATES, -1)

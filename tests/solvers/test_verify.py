@@ -88,6 +88,50 @@ def test_resimulation_of_nonfinite_controls_is_nan(case1_plan) -> None:  # type:
     assert math.isnan(rep.max_position_gap)
 
 
+def _split_pieces(pp: PiecewisePolynomial, parts: int) -> PiecewisePolynomial:
+    """The same piecewise polynomial on a mesh with every interval cut in ``parts`` equal
+    pieces (each piece's coefficients re-expanded in its own local coordinate)."""
+    n, dim, order = pp.coeffs.shape
+    inner = pp.breaks[:-1, None] + np.diff(pp.breaks)[:, None] * np.arange(parts) / parts
+    breaks = np.concatenate([inner.ravel(), pp.breaks[-1:]])
+    coeffs = np.zeros((n * parts, dim, order))
+    w = 1.0 / parts
+    for q in range(parts):
+        a = q * w
+        # s = a + w sigma: sum_j c_j (a + w sigma)^j, expanded by the binomial theorem
+        for j in range(order):
+            for i in range(j + 1):
+                coeffs[q::parts, :, i] += pp.coeffs[:, :, j] * math.comb(j, i) * a ** (j - i) * w**i
+    return PiecewisePolynomial(breaks, coeffs)
+
+
+@pytest.mark.parametrize("factor", [1.0, 1.02])
+def test_one_call_resimulation_agrees_with_per_interval(case1_plan, factor: float) -> None:  # type: ignore[no-untyped-def]
+    """The same plan on its own 60 intervals (integrated interval by interval) and cut into
+    240 pieces (one CVODES call over the mesh): the same trajectory, so the same gaps, and
+    both agree with DOP853; with controls 2 % too strong as well."""
+    from solvers.verify import ONE_CALL_INTERVALS
+
+    problem = case1()
+    tr = case1_plan.trajectory
+    controls = PiecewisePolynomial(tr.controls.breaks, factor * tr.controls.coeffs)
+    fine_states, fine_controls = _split_pieces(tr.states, 4), _split_pieces(controls, 4)
+    assert fine_controls.breaks.size - 1 >= ONE_CALL_INTERVALS > controls.breaks.size - 1
+    t = np.linspace(0.0, problem.horizon, 1001)
+    np.testing.assert_allclose(fine_controls(t), controls(t), rtol=1e-12, atol=1e-9)
+    coarse = resimulate(problem, tr.states, controls, samples=960)
+    fine = resimulate(problem, fine_states, fine_controls, samples=960)
+    assert "one call" in fine.integrator and "per mesh interval" in coarse.integrator
+    ref_gap, ref_final = _dop853_gap(problem, tr.states, controls)
+    for rep in (coarse, fine):
+        assert rep.max_position_gap == pytest.approx(ref_gap, rel=1e-3, abs=1e-8)
+        assert rep.final_state_error == pytest.approx(
+            float(np.max(np.abs(ref_final - problem.goal_array))), rel=1e-3, abs=1e-8
+        )
+    assert fine.max_position_gap == pytest.approx(coarse.max_position_gap, rel=1e-3, abs=1e-8)
+    assert fine.max_velocity_gap == pytest.approx(coarse.max_velocity_gap, rel=1e-3, abs=1e-8)
+
+
 def test_homotopy_class_sides() -> None:
     """A static obstacle at (5, 0) between start (0, 0) and goal (10, 0): paths above and below
     it differ by one whole turn, and a path that circles it once more differs by one again."""
