@@ -11,9 +11,12 @@ branch and bound over time:
   mig(px - ox)^2 + mig(py - oy)^2, and the mean-value form f(c) + f'([t]) ([t] - c) about the
   box's midpoint c (quadratically tight on small boxes; skipped where the law may jump or its
   derivative is unbounded).
-* The midpoint's distance is a value d actually takes; the smallest is ``min_distance``. A box
-  whose bound is within a small gap of it (or above it) is settled; the others are split in
-  four, until every box is settled or the work budget is spent.
+* Boxes and midpoints are enclosed together, in one vectorised pass per round over all live
+  boxes. The midpoint's distance (the centre of its few-ulps enclosure) is a value d takes,
+  to rounding; the smallest, polished, is ``min_distance``. A box whose bound is within a
+  small gap of it (or above it) is settled; the others are split in four (up to 64 when few
+  are left, so that a round evaluates about 256 boxes), until every box is settled or the
+  work budget is spent.
 
 ``lower_bound`` is the smallest bound of all final boxes, so d(t) >= lower_bound for every t in
 [0, T] whatever the budget; ``satisfied`` means lower_bound >= a (1 - CLEARANCE_RTOL): proven.
@@ -29,11 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion.enclosure import enclose
-from solvers.motion.intervals import add, div, mul, sq, sub
+from solvers.motion.intervals import add, div, down, mul, sq, sub, up
 from solvers.problem import Obstacle
 
 FloatArray = NDArray[np.float64]
@@ -48,7 +50,12 @@ GAP_RTOL = 1e-7
 #: (deterministic: the same plan gets the same verdict on any machine, under any load).
 MAX_BOXES = 400_000
 MAX_EVALUATIONS = 6_000_000
+#: live boxes are split in _SPLIT; when few are left, in up to _MAX_SPLIT, so that a round
+#: evaluates about _ROUND_BOXES boxes (a round's cost is mostly numpy's per-call overhead
+#: until then, and a 64-fold split tightens the mean-value form 4096-fold in one round).
 _SPLIT = 4
+_MAX_SPLIT = 64
+_ROUND_BOXES = 256
 
 
 @dataclass(frozen=True)
@@ -119,12 +126,22 @@ class _Boxes:
         return _Boxes(edges[:, :-1].ravel(), edges[:, 1:].ravel(), np.repeat(self.piece, parts))
 
 
+def _times_nonnegative(lo: FloatArray, hi: FloatArray, s: _Pair) -> _Pair:
+    """[lo, hi] * [s_lo, s_hi] for 0 <= s_lo <= s_hi (finite), rounded outward: the interval
+    product's four endpoint products reduce to two a side (x s is monotone in s for each x,
+    and in x for each s >= 0); a zero product is exact."""
+    a, b = lo * s[0], lo * s[1]
+    c, d = hi * s[0], hi * s[1]
+    p_lo, p_hi = np.minimum(a, b), np.maximum(c, d)
+    return np.where(p_lo == 0, p_lo, down(p_lo)), np.where(p_hi == 0, p_hi, up(p_hi))
+
+
 def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
     """Interval Horner: coefficient bounds shape (m, deg + 1), lowest power first; s bounds
-    shape (m,)."""
+    shape (m,), 0 <= s_lo <= s_hi (a box's local coordinates)."""
     lo, hi = lo_c[:, -1].copy(), hi_c[:, -1].copy()
     for j in range(lo_c.shape[1] - 2, -1, -1):
-        lo, hi, _, _ = mul(lo, hi, *s)
+        lo, hi = _times_nonnegative(lo, hi, s)
         lo, hi, _, _ = add(lo, hi, lo_c[:, j], hi_c[:, j])
     return lo, hi
 
@@ -159,59 +176,78 @@ def _path_bounds(
 def _distance_bounds(
     path: PiecewisePolynomial, ob: Obstacle, boxes: _Boxes
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint."""
+    """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint.
+
+    The boxes and their midpoints (degenerate boxes) are enclosed in one pass: the path's
+    pieces by interval Horner and each coordinate law by one :func:`enclose` call. The
+    midpoint's distance is the centre of its (a few ulps wide) enclosure: a value d takes at
+    the midpoint to rounding, only used to settle boxes and report ``min_distance``.
+    """
+    m = boxes.lo.size
     mid = 0.5 * (boxes.lo + boxes.hi)
-    # the box's bounds with slopes, and the midpoint's (a degenerate box)
-    (px, py), (dpx, dpy) = _path_bounds(path, boxes, derivative=True)
-    ex = enclose(ob.x, boxes.lo, boxes.hi, derivative=True)
-    ey = enclose(ob.y, boxes.lo, boxes.hi, derivative=True)
-    point = _Boxes(mid, mid, boxes.piece)
-    (cx, cy), _ = _path_bounds(path, point, derivative=False)
-    ecx = enclose(ob.x, mid, mid)
-    ecy = enclose(ob.y, mid, mid)
-    gx = sub(*px, ex.lo, ex.hi)[:2]
-    gy = sub(*py, ey.lo, ey.hi)[:2]
+    both = _Boxes(
+        np.concatenate([boxes.lo, mid]),
+        np.concatenate([boxes.hi, mid]),
+        np.concatenate([boxes.piece, boxes.piece]),
+    )
+    (qx, qy), (dqx, dqy) = _path_bounds(path, both, derivative=True)
+    fx = enclose(ob.x, both.lo, both.hi, derivative=True)
+    fy = enclose(ob.y, both.lo, both.hi, derivative=True)
+    assert fx.dlo is not None and fx.dhi is not None and fy.dlo is not None and fy.dhi is not None
+    box, at_mid = slice(0, m), slice(m, 2 * m)
+    gx = sub(qx[0][box], qx[1][box], fx.lo[box], fx.hi[box])[:2]
+    gy = sub(qy[0][box], qy[1][box], fy.lo[box], fy.hi[box])[:2]
     natural = add(*sq(*gx)[:2], *sq(*gy)[:2])[0]
     # mean-value form about the midpoint: f(c) + f'([t]) * ([t] - c), f' = 2 (g . g')
-    gcx = sub(*cx, ecx.lo, ecx.hi)[:2]
-    gcy = sub(*cy, ecy.lo, ecy.hi)[:2]
+    gcx = sub(qx[0][at_mid], qx[1][at_mid], fx.lo[at_mid], fx.hi[at_mid])[:2]
+    gcy = sub(qy[0][at_mid], qy[1][at_mid], fy.lo[at_mid], fy.hi[at_mid])[:2]
     fc = add(*sq(*gcx)[:2], *sq(*gcy)[:2])[:2]
-    assert ex.dlo is not None and ex.dhi is not None and ey.dlo is not None and ey.dhi is not None
-    dgx = sub(*dpx, ex.dlo, ex.dhi)[:2]
-    dgy = sub(*dpy, ey.dlo, ey.dhi)[:2]
+    dgx = sub(dqx[0][box], dqx[1][box], fx.dlo[box], fx.dhi[box])[:2]
+    dgy = sub(dqy[0][box], dqy[1][box], fy.dlo[box], fy.dhi[box])[:2]
     slope = add(*mul(*gx, *dgx)[:2], *mul(*gy, *dgy)[:2])[:2]
     offset = (sub(boxes.lo, boxes.lo, mid, mid)[0], sub(boxes.hi, boxes.hi, mid, mid)[1])
     change = mul(*slope, *offset)[:2]
     centred = add(fc[0], fc[1], 2.0 * change[0], 2.0 * change[1])[0]
-    smooth = ~(ex.jump | ey.jump | ex.undefined | ey.undefined)
+    smooth = ~(fx.jump[box] | fy.jump[box] | fx.undefined[box] | fy.undefined[box])
     smooth &= np.isfinite(centred)
     f_lo = np.where(smooth, np.maximum(natural, centred), natural)
     f_lo = np.where(np.isnan(f_lo), -np.inf, f_lo)
     d_lo = np.where(f_lo > 0, np.nextafter(np.sqrt(np.maximum(f_lo, 0.0)), -np.inf), 0.0)
     d_lo = np.maximum(d_lo, 0.0)
-    p_mid = path(mid)
-    o_mid = ob.position(mid)
-    d_mid = np.hypot(p_mid[0] - o_mid[0], p_mid[1] - o_mid[1])
+    with np.errstate(invalid="ignore", over="ignore"):
+        d_mid = np.hypot(0.5 * (gcx[0] + gcx[1]), 0.5 * (gcy[0] + gcy[1]))
     return d_lo, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
 
 
 def _polish(
     path: PiecewisePolynomial, ob: Obstacle, best: float, at: float, width: float
 ) -> tuple[float, float]:
-    """The smallest distance found, refined by a bounded scalar minimisation about it."""
+    """The smallest distance found, refined about it: the window [at - width, at + width]
+    sampled at _POLISH_POINTS times, narrowed about the smallest sample, _POLISH_ROUNDS times
+    (one vectorised evaluation each, down to about 1e-12 of the first window)."""
     lo, hi = max(path.t0, at - width), min(path.tf, at + width)
     if not hi > lo:
         return best, at
-
-    def distance(t: float) -> float:
-        tt = np.array([t])
-        p, o = path(tt), ob.position(tt)
-        return float(np.hypot(p[0, 0] - o[0, 0], p[1, 0] - o[1, 0]))
-
-    res = minimize_scalar(distance, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
-    if math.isfinite(float(res.fun)) and float(res.fun) < best:
-        return float(res.fun), float(res.x)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for _ in range(_POLISH_ROUNDS):
+            t = np.linspace(lo, hi, _POLISH_POINTS)
+            p, o = path(t), ob.position(t)
+            d = np.hypot(p[0] - o[0], p[1] - o[1])
+            d = np.where(np.isfinite(d), d, np.inf)
+            i = int(np.argmin(d))
+            if float(d[i]) < best:
+                best, at = float(d[i]), float(t[i])
+            lo, hi = float(t[max(i - 1, 0)]), float(t[min(i + 1, t.size - 1)])
+            if not hi - lo > _POLISH_WIDTH * max(1.0, abs(at)):
+                break
     return best, at
+
+
+#: the polish's samples per round and most rounds (the window shrinks 16-fold a round), and
+#: the window (relative to max(1, |t|)) at which it stops.
+_POLISH_POINTS = 33
+_POLISH_ROUNDS = 10
+_POLISH_WIDTH = 1e-10
 
 
 def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
@@ -269,10 +305,12 @@ def check_clearance(
         settled_hi.append(boxes.hi[done])
         settled_lb.append(lb[done])
         live = ~done
-        if not np.any(live):
+        n_live = int(np.count_nonzero(live))
+        if not n_live:
             break
+        parts = min(_MAX_SPLIT, max(_SPLIT, _ROUND_BOXES // n_live))
         over = (
-            np.count_nonzero(live) * _SPLIT > MAX_BOXES
+            n_live * parts > MAX_BOXES
             or evaluations > MAX_EVALUATIONS
             or time.perf_counter() > deadline
         )
@@ -282,7 +320,7 @@ def check_clearance(
             settled_hi.append(boxes.hi[live])
             settled_lb.append(lb[live])
             break
-        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(_SPLIT)
+        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(parts)
     if math.isfinite(best):
         best, best_t = _polish(path, ob, best, best_t, best_width)
     all_lb = np.concatenate(settled_lb)

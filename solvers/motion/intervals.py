@@ -80,9 +80,10 @@ Result = tuple[FloatArray, FloatArray, BoolArray | None, BoolArray | None]
 
 
 def add(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> Result:
-    lo, _ = sum_bounds(alo, blo)
-    _, hi = sum_bounds(ahi, bhi)
-    return lo, hi, None, None
+    # sum_bounds' lower bound of alo + blo and upper bound of ahi + bhi (only those computed)
+    lo = alo + blo
+    hi = ahi + bhi
+    return np.where(lo == 0, lo, down(lo)), np.where(hi == 0, hi, up(hi)), None, None
 
 
 def sub(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> Result:
