@@ -1,4 +1,6 @@
-"""Energy figures of a plan, integrated exactly on the interpolant (Gauss-Legendre per interval).
+"""Energy figures of a plan, integrated on the interpolant: exactly where the integrand is a
+polynomial on every interval (the pieces multiplied out, integrated by their moments), by
+Gauss-Legendre per interval otherwise (the positive part; controls on another mesh).
 
 * objective       = integral (X^2 + Y^2 + Z^2) dt                   (paper eq. 15)
 * paper_work      = integral X dx + Y dy + Z dpsi                    (paper eq. 31: body-frame
@@ -53,39 +55,56 @@ def _local_nodes(subdivisions: int) -> tuple[FloatArray, FloatArray]:
     return s, weights
 
 
-def _at_nodes(pp: PiecewisePolynomial, s: FloatArray, derivative: int = 0) -> FloatArray:
-    """pp (or its first time derivative) at local coordinates ``s`` of every interval, shape
-    (dim, N * len(s)), interval by interval: the values at the times of :func:`_quadrature`,
-    without locating each time (one product with the nodes' powers)."""
-    c = pp.coeffs
-    if derivative:
-        h = np.diff(pp.breaks)
-        c = c[:, :, 1:] * np.arange(1, c.shape[2]) / h[:, None, None]
-    powers = s[None, :] ** np.arange(c.shape[2])[:, None]  # (deg + 1, P)
-    values = (c.reshape(-1, c.shape[2]) @ powers).reshape(c.shape[0], c.shape[1], -1)
-    return values.transpose(1, 0, 2).reshape(c.shape[1], -1)
+@lru_cache(maxsize=16)
+def _product_scatter(p: int, q: int) -> FloatArray:
+    """Matrix S, shape ((p + 1)(q + 1), p + q + 1): the outer product of two coefficient
+    vectors (lowest power first), flattened, times S gives their product's coefficients."""
+    S = np.zeros(((p + 1) * (q + 1), p + q + 1))
+    for j in range(p + 1):
+        for m in range(q + 1):
+            S[j * (q + 1) + m, j + m] = 1.0
+    S.flags.writeable = False
+    return S
+
+
+def _dot_pieces(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Per interval, the coefficients of sum_i a_i(s) b_i(s): a shape (N, m, p + 1), b shape
+    (N, m, q + 1) -> shape (N, p + q + 1), lowest power first."""
+    outer = np.einsum("nip,niq->npq", a, b)
+    n, p1, q1 = outer.shape
+    return outer.reshape(n, -1) @ _product_scatter(p1 - 1, q1 - 1)
 
 
 def energy(states: PiecewisePolynomial, controls: PiecewisePolynomial) -> Energy:
-    """The four energy figures of a plan; exact for the polynomial integrands (objective) and
-    to quadrature accuracy otherwise."""
+    """The four energy figures of a plan; exact for the polynomial integrands (objective, both
+    works) and to quadrature accuracy otherwise (positive_work).
+
+    On a shared mesh each integrand's pieces are polynomials in s multiplied out from the
+    coefficients (``_dot_pieces``) and integrated exactly by their moments (int_0^1 s^j ds =
+    1 / (j + 1)), the positive part by the quadrature nodes of :func:`_quadrature` in s;
+    otherwise :func:`_energy_by_times` evaluates them at the nodes' times.
+    """
     if not np.array_equal(states.breaks, controls.breaks):
         return _energy_by_times(states, controls)
     h = np.diff(states.breaks)
-    s, ws = _local_nodes(1)
-    w = (h[:, None] * ws[None, :]).ravel()
-    tau, x, x_dot = _at_nodes(controls, s), _at_nodes(states, s), _at_nodes(states, s, 1)
-    power = tau[0] * x[3] + tau[1] * x[4] + tau[2] * x[5]
+    tau, x = controls.coeffs, states.coeffs
+    dx = x[:, :3, 1:] * np.arange(1, x.shape[2])  # d(x, y, psi)/ds = h d/dt
+    squares = _dot_pieces(tau, tau)
+    paper = _dot_pieces(tau, dx)  # X dx + Y dy + Z dpsi: h cancels against dt = h ds
+    power = _dot_pieces(tau, x[:, 3:6])
     sp, wsp = _local_nodes(_POSITIVE_SUBDIVISIONS)
-    wp = (h[:, None] * wsp[None, :]).ravel()
-    taup, xp = _at_nodes(controls, sp), _at_nodes(states, sp)
-    power_p = taup[0] * xp[3] + taup[1] * xp[4] + taup[2] * xp[5]
+    power_at = power @ (sp[None, :] ** np.arange(power.shape[1])[:, None])  # (N, P)
     return Energy(
-        objective=float(w @ np.sum(tau**2, axis=0)),
-        paper_work=float(w @ (tau[0] * x_dot[0] + tau[1] * x_dot[1] + tau[2] * x_dot[2])),
-        mechanical_work=float(w @ power),
-        positive_work=float(wp @ np.maximum(power_p, 0.0)),
+        objective=float(h @ (squares @ _moments(squares.shape[1]))),
+        paper_work=float(np.sum(paper @ _moments(paper.shape[1]))),
+        mechanical_work=float(h @ (power @ _moments(power.shape[1]))),
+        positive_work=float(h @ (np.maximum(power_at, 0.0) @ wsp)),
     )
+
+
+def _moments(n: int) -> FloatArray:
+    """int_0^1 s^j ds = 1 / (j + 1), j = 0 .. n - 1."""
+    return 1.0 / np.arange(1, n + 1)
 
 
 def _energy_by_times(states: PiecewisePolynomial, controls: PiecewisePolynomial) -> Energy:

@@ -52,11 +52,15 @@ def test_figures_are_the_closed_form_integrals() -> None:
     assert e.positive_work == pytest.approx(positive, rel=1e-4)
 
 
-def test_nodes_of_every_interval_agree_with_times() -> None:
-    rng = np.random.default_rng(3)
+@pytest.mark.parametrize(("seed", "control_order"), [(3, 3), (4, 4), (5, 1)])
+def test_nodes_of_every_interval_agree_with_times(seed: int, control_order: int) -> None:
+    """The shared-mesh path (products of the pieces' coefficients, integrated by moments)
+    against the quadrature at the nodes' times: quadratic (collocation), cubic (ICS, indirect)
+    and constant controls."""
+    rng = np.random.default_rng(seed)
     breaks = np.sort(np.concatenate([[0.0, 8.0], rng.uniform(0, 8, 60)]))
     states = PiecewisePolynomial(breaks, rng.normal(size=(breaks.size - 1, 6, 4)))
-    controls = PiecewisePolynomial(breaks, rng.normal(size=(breaks.size - 1, 3, 3)))
+    controls = PiecewisePolynomial(breaks, rng.normal(size=(breaks.size - 1, 3, control_order)))
     fast, by_times = energy(states, controls), _energy_by_times(states, controls)
     for name in ("objective", "paper_work", "mechanical_work", "positive_work"):
         assert getattr(fast, name) == pytest.approx(getattr(by_times, name), rel=1e-11, abs=1e-9)
