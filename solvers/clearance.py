@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion.enclosure import enclose
-from solvers.motion.intervals import add, div, down, mul, sq, sub, up
+from solvers.motion.intervals import add, down, mul, sq, sub, up
 from solvers.problem import Obstacle
 
 FloatArray = NDArray[np.float64]
@@ -146,35 +146,72 @@ def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
     return lo, hi
 
 
-def _path_bounds(
-    path: PiecewisePolynomial, boxes: _Boxes, derivative: bool
-) -> tuple[list[_Pair], list[_Pair]]:
+@dataclass(frozen=True)
+class _PathData:
+    """The plan's (x, y) pieces laid out once per check for the interval Horner of every round.
+
+    Attributes
+    ----------
+    t0, h : shape (N,), each piece's start and length (s), as the interpolant defines s.
+    rows : shape (dim, N, deg + 1), the coefficients, component-major.
+    d_lo, d_hi : shape (dim, N, deg), bounds of the coefficients of d/ds (j c_j: exact for
+        j <= 2, one ulp outward otherwise).
+    """
+
+    t0: FloatArray
+    h: FloatArray
+    rows: FloatArray
+    d_lo: FloatArray
+    d_hi: FloatArray
+
+    @classmethod
+    def of(cls, path: PiecewisePolynomial) -> _PathData:
+        rows = np.ascontiguousarray(path.coeffs.transpose(1, 0, 2))
+        powers = np.arange(1, path.degree + 1, dtype=float)
+        dc = rows[:, :, 1:] * powers
+        d_lo = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
+        d_hi = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
+        t0 = path.breaks[:-1]
+        return cls(t0, path.breaks[1:] - t0, rows, d_lo, d_hi)
+
+
+def _local_coordinates(data: _PathData, boxes: _Boxes) -> tuple[_Pair, FloatArray]:
+    """Bounds of s = (t - t_k) / h_k over each box (0 <= s_lo: boxes lie in their piece, so
+    t - t_k >= 0 and h_k > 0; outward rounding, an exact zero kept), and h_k."""
+    t0, h = data.t0[boxes.piece], data.h[boxes.piece]
+    lo, hi = boxes.lo - t0, boxes.hi - t0
+    lo = np.where(lo == 0, lo, down(lo)) / h
+    hi = np.where(hi == 0, hi, up(hi)) / h
+    return (np.where(lo == 0, lo, down(lo)), np.where(hi == 0, hi, up(hi))), h
+
+
+def _path_bounds(data: _PathData, boxes: _Boxes) -> tuple[list[_Pair], list[_Pair]]:
     """Bounds of each position component over the boxes, and of its time derivative (all
     components in one vectorised pass)."""
     k = boxes.piece
-    t0 = path.breaks[k]
-    h = path.breaks[k + 1] - t0
-    s_lo, _, _, _ = div(*sub(boxes.lo, boxes.lo, t0, t0)[:2], h, h)
-    _, s_hi, _, _ = div(*sub(boxes.hi, boxes.hi, t0, t0)[:2], h, h)
-    dim, m = path.dim, k.size
+    (s_lo, s_hi), h = _local_coordinates(data, boxes)
+    dim, m = data.rows.shape[0], k.size
     s = (np.tile(s_lo, dim), np.tile(s_hi, dim))
-    c = path.coeffs[k].transpose(1, 0, 2).reshape(dim * m, -1)  # component-major rows
+    c = data.rows[:, k].reshape(dim * m, -1)
     lo, hi = _horner(c, c, s)
     values = [(lo[i * m : (i + 1) * m], hi[i * m : (i + 1) * m]) for i in range(dim)]
     slopes: list[_Pair] = []
-    if derivative and path.degree >= 1:
-        powers = np.arange(1, path.degree + 1, dtype=float)
-        dc = c[:, 1:] * powers  # j c_j: exact for j = 1, 2; one ulp outward otherwise
-        lo_c = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
-        hi_c = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
-        hh = np.tile(h, dim)
-        lo_d, hi_d, _, _ = div(*_horner(lo_c, hi_c, s), hh, hh)
-        slopes = [(lo_d[i * m : (i + 1) * m], hi_d[i * m : (i + 1) * m]) for i in range(dim)]
+    if data.d_lo.shape[2]:
+        d_lo, d_hi = _horner(
+            data.d_lo[:, k].reshape(dim * m, -1), data.d_hi[:, k].reshape(dim * m, -1), s
+        )
+        hh = np.tile(h, dim)  # h > 0: dividing the bounds, rounded outward, bounds d/dt
+        d_lo, d_hi = d_lo / hh, d_hi / hh
+        d_lo, d_hi = np.where(d_lo == 0, d_lo, down(d_lo)), np.where(d_hi == 0, d_hi, up(d_hi))
+        slopes = [(d_lo[i * m : (i + 1) * m], d_hi[i * m : (i + 1) * m]) for i in range(dim)]
+    else:
+        zero = np.zeros(m)
+        slopes = [(zero, zero) for _ in range(dim)]
     return values, slopes
 
 
 def _distance_bounds(
-    path: PiecewisePolynomial, ob: Obstacle, boxes: _Boxes
+    data: _PathData, ob: Obstacle, boxes: _Boxes
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint.
 
@@ -190,7 +227,7 @@ def _distance_bounds(
         np.concatenate([boxes.hi, mid]),
         np.concatenate([boxes.piece, boxes.piece]),
     )
-    (qx, qy), (dqx, dqy) = _path_bounds(path, both, derivative=True)
+    (qx, qy), (dqx, dqy) = _path_bounds(data, both)
     fx = enclose(ob.x, both.lo, both.hi, derivative=True)
     fy = enclose(ob.y, both.lo, both.hi, derivative=True)
     assert fx.dlo is not None and fx.dhi is not None and fy.dlo is not None and fy.dhi is not None
@@ -223,8 +260,8 @@ def _polish(
     path: PiecewisePolynomial, ob: Obstacle, best: float, at: float, width: float
 ) -> tuple[float, float]:
     """The smallest distance found, refined about it: the window [at - width, at + width]
-    sampled at _POLISH_POINTS times, narrowed about the smallest sample, _POLISH_ROUNDS times
-    (one vectorised evaluation each, down to about 1e-12 of the first window)."""
+    sampled at _POLISH_POINTS times, narrowed about the smallest sample, up to _POLISH_ROUNDS
+    times (one vectorised evaluation each), until it is _POLISH_WIDTH wide."""
     lo, hi = max(path.t0, at - width), min(path.tf, at + width)
     if not hi > lo:
         return best, at
@@ -243,10 +280,10 @@ def _polish(
     return best, at
 
 
-#: the polish's samples per round and most rounds (the window shrinks 16-fold a round), and
+#: the polish's samples per round and most rounds (the window shrinks 64-fold a round), and
 #: the window (relative to max(1, |t|)) at which it stops.
-_POLISH_POINTS = 33
-_POLISH_ROUNDS = 10
+_POLISH_POINTS = 129
+_POLISH_ROUNDS = 8
 _POLISH_WIDTH = 1e-10
 
 
@@ -285,6 +322,7 @@ def check_clearance(
     deadline = time.perf_counter() + time_limit
     n = path.breaks.size - 1
     boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
+    data = _PathData.of(path)
     best, best_t, best_width = math.inf, nan, 0.0
     settled_lo: list[FloatArray] = []
     settled_hi: list[FloatArray] = []
@@ -292,7 +330,7 @@ def check_clearance(
     evaluations = 0
     proven = True
     while True:
-        lb, d_mid, mid = _distance_bounds(path, ob, boxes)
+        lb, d_mid, mid = _distance_bounds(data, ob, boxes)
         evaluations += lb.size
         i = int(np.argmin(d_mid))
         if d_mid[i] < best:
