@@ -121,6 +121,8 @@ class IndirectOptions:
         the barrier problem at the nominal clearances, as a learned costate model needs).
     direct : from a given guess (a collocation plan, a learned model) try eps_final at once
         first, and run the continuation from eps_start only when that fails.
+    plan_margins : from a collocation plan, start from its clearance margins (up to
+        MARGIN_FROM_PLAN of each clearance; the back-off adds to them); False: from none.
     """
 
     segments: int = 40
@@ -132,6 +134,7 @@ class IndirectOptions:
     max_wall_time: float = 30.0
     backoffs: int = MAX_BACKOFFS
     direct: bool = True
+    plan_margins: bool = True
 
     def __post_init__(self) -> None:
         if self.backoffs < 0:
@@ -530,12 +533,34 @@ class _BackedOff:
     trajectory: Trajectory | None = None
 
 
-def _back_off(run: _Run, w: FloatArray, attempt: _Attempt, eps: float, rounds: int) -> _BackedOff:
+#: The plan's clearance margins start the indirect solve up to this share of the clearance
+#: (a back-off's size: solvers.search.refine.BACKOFF_ONLY is 1e-2, times 1.2).
+MARGIN_FROM_PLAN = 0.0125
+
+
+def _plan_margins(problem: Problem, plan: PlanResult | None) -> FloatArray:
+    """The clearance margins (m, per obstacle) the collocation plan was solved with (zeros
+    without a plan): the indirect solve starts from the same keep-outs, so both methods solve
+    one problem and the back-off round is needed only where the relaxed barrier cuts in
+    deeper than the collocation's constraint points did (case 1: 0.25 mm against the plan's
+    0.8 mm margin, so no re-solve). Only margins up to MARGIN_FROM_PLAN of the clearance."""
+    given = plan.solver.get("clearance_margins", {}) if plan is not None else {}
+    margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles])
+    a = np.array([ob.clearance for ob in problem.obstacles])
+    # a larger margin (the collocation's answer to an obstacle too fast for its mesh) is no
+    # guide to the barrier's cut, and a barrier problem that much tighter may not converge
+    small = np.isfinite(margins) & (margins > 0) & (margins <= MARGIN_FROM_PLAN * a)
+    return np.where(small, margins, 0.0)
+
+
+def _back_off(
+    run: _Run, w: FloatArray, attempt: _Attempt, eps: float, rounds: int, margins: FloatArray
+) -> _BackedOff:
     """The relaxed barrier lets the path graze a keep-out by a hair (and RK4 on the shooting
     grid resolves the contact only so far): back the clearance off by what is missing and
-    re-solve, as the collocation does."""
+    re-solve, as the collocation does. ``margins`` (m,): those the solve started with."""
     sh, problem = run.sh, run.sh.problem
-    margins = np.zeros(len(problem.obstacles))
+    margins = margins.copy()
     weight = run.weight(eps)
     for _ in range(rounds):
         if run.budget.expired():
@@ -586,6 +611,9 @@ def solve_indirect(
     start = _initial_guess(sh, plan, guess)
     run = _Run(sh, start, budget, progress)
     label = start.label
+    from_plan = guess is None and opts.backoffs > 0 and opts.plan_margins
+    margins = _plan_margins(problem, plan) if from_plan else np.zeros(len(problem.obstacles))
+    sh.a2 = (sh.a + margins) ** 2
     if problem.obstacles:
         w, attempt, eps = _barrier_continuation(run, start.w, opts)
     else:
@@ -594,9 +622,9 @@ def solve_indirect(
         label += extra
     # From here w is the last converged solution, or the initial guess when none converged:
     # a failed solve reports finite numbers, never a diverged iterate.
-    done = _BackedOff(w, attempt, np.zeros(len(problem.obstacles)))
+    done = _BackedOff(w, attempt, margins)
     if problem.obstacles and attempt.success:
-        done = _back_off(run, w, attempt, eps, opts.backoffs)
+        done = _back_off(run, w, attempt, eps, opts.backoffs, margins)
     return _result(run, done, eps, label, opts, t_start)
 
 

@@ -237,12 +237,30 @@ def test_case1_indirect_matches_collocation_and_is_verified(
     t = np.linspace(0, problem.horizon, 1001)
     gap_path = np.hypot(*(plan.trajectory.states(t)[:2] - colloc.trajectory.states(t)[:2]))
     assert np.max(gap_path) < 0.01
-    # from the collocation multipliers eps_final at once (then the clearance back-off)
-    assert [h["eps"] for h in res.history] == [IndirectOptions().eps_final] * 2
+    # from the collocation multipliers eps_final at once, with the plan's clearance margins
+    # (its back-off of 0.8 mm): the barrier's cut is shallower, so there is no back-off round
+    (margin,) = colloc.solver["clearance_margins"].values()
+    assert 0 < margin <= 1e-2 * 4.0
+    assert res.clearance_margins.tolist() == [margin]
+    assert [h["eps"] for h in res.history] == [IndirectOptions().eps_final]
     assert all(h["converged"] for h in res.history)
-    # the symbolic-law formulation (laws compiled into the residual, CasADi's rootfinder,
-    # the full continuation) gave 1190452.5382961184 and 4.000127215509322
+
+
+def test_case1_without_the_plans_margins_is_the_symbolic_formulations_plan(
+    case1_both: tuple[Problem, PlanResult, PlanResult, IndirectResult],
+) -> None:
+    """From no margins, eps_final at once, then the clearance back-off: the plan of the
+    symbolic-law formulation (laws compiled into the residual, CasADi's rootfinder, the full
+    continuation), which gave 1190452.5382961184 and a distance of 4.000127215509322."""
+    problem, colloc, _, _ = case1_both
+    res = solve_indirect(problem, colloc, IndirectOptions(plan_margins=False))
+    assert res.converged
+    assert [h["eps"] for h in res.history] == [IndirectOptions().eps_final] * 2
     assert res.objective == pytest.approx(1190452.5382961184, rel=1e-8)
+    plan, _ = indirect_plan(
+        problem, colloc, PlanOptions(nodes=100), IndirectOptions(plan_margins=False)
+    )
+    (rep,) = plan.clearance
     assert rep.min_distance == pytest.approx(4.000127215509322, rel=1e-7)
 
 
