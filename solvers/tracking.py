@@ -259,6 +259,60 @@ def _positive_vector(name: str, value: float | Sequence[float]) -> FloatArray:
     return arr
 
 
+def _checked_arguments(
+    states: PiecewisePolynomial,
+    start: Sequence[float],
+    bandwidth: float | Sequence[float],
+    kd: Sequence[float],
+    dt: float,
+    reference: str,
+    segments: int,
+    limits: tuple[float | None, float | None, float | None],
+    initial_offset: tuple[float, float, float],
+    current: tuple[MotionLaw | float, MotionLaw | float] | None,
+    planned_energy: float | None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`track`'s arguments checked: the start state (6,), Lambda (3,), K_d (3,), the
+    input limits (3,) (inf: none) and the initial offset (3,); ValueError naming the
+    offending argument."""
+    if states.dim < 3:
+        raise ValueError(f"states: expected a plan of dim >= 3, got {states.dim}")
+    x0 = np.asarray(start, dtype=float)
+    if x0.shape != (N_STATES,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"start: expected {N_STATES} finite numbers, got {list(start)}")
+    t0, tf = states.t0, states.tf
+    horizon = tf - t0
+    if not (math.isfinite(dt) and 0 < dt <= horizon):
+        raise ValueError(f"dt: expected 0 < dt <= horizon ({horizon}), got {dt}")
+    lam = _positive_vector("bandwidth", bandwidth)
+    kd_arr = _positive_vector("kd", kd)
+    if reference not in ("smooth", "ramps"):
+        raise ValueError(f"reference: expected 'smooth' or 'ramps', got {reference!r}")
+    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
+        raise ValueError(f"segments: expected an integer >= 1, got {segments!r}")
+    if len(limits) != 3:
+        raise ValueError(f"limits: expected 3 entries, got {len(limits)}")
+    hi = np.full(3, np.inf)
+    for i, b in enumerate(limits):
+        if b is not None:
+            if not (math.isfinite(b) and b > 0):
+                raise ValueError(f"limits: expected None or a finite bound > 0, got {b}")
+            hi[i] = float(b)
+    offset = np.asarray(initial_offset, dtype=float)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise ValueError(f"initial_offset: expected 3 finite numbers, got {initial_offset}")
+    if current is not None and (
+        len(current) != 2
+        or not all(
+            isinstance(c, MotionLaw | int | float) and not isinstance(c, bool) for c in current
+        )
+    ):
+        raise ValueError("current: expected two motion laws or numbers (Vx, Vy)")
+    if planned_energy is not None and not math.isfinite(planned_energy):
+        raise ValueError(f"planned_energy: expected a finite number, got {planned_energy}")
+    return x0, lam, kd_arr, hi, offset
+
+
 def track(
     states: PiecewisePolynomial,
     start: Sequence[float],
@@ -299,41 +353,12 @@ def track(
     ------
     ValueError naming the offending argument.
     """
-    if states.dim < 3:
-        raise ValueError(f"states: expected a plan of dim >= 3, got {states.dim}")
-    x0 = np.asarray(start, dtype=float)
-    if x0.shape != (N_STATES,) or not np.all(np.isfinite(x0)):
-        raise ValueError(f"start: expected {N_STATES} finite numbers, got {list(start)}")
+    x0, lam, kd_arr, hi, offset = _checked_arguments(
+        states, start, bandwidth, kd, dt, reference, segments, limits, initial_offset, current,
+        planned_energy,
+    )  # fmt: skip
     t0, tf = states.t0, states.tf
     horizon = tf - t0
-    if not (math.isfinite(dt) and 0 < dt <= horizon):
-        raise ValueError(f"dt: expected 0 < dt <= horizon ({horizon}), got {dt}")
-    lam = _positive_vector("bandwidth", bandwidth)
-    kd_arr = _positive_vector("kd", kd)
-    if reference not in ("smooth", "ramps"):
-        raise ValueError(f"reference: expected 'smooth' or 'ramps', got {reference!r}")
-    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
-        raise ValueError(f"segments: expected an integer >= 1, got {segments!r}")
-    if len(limits) != 3:
-        raise ValueError(f"limits: expected 3 entries, got {len(limits)}")
-    hi = np.full(3, np.inf)
-    for i, b in enumerate(limits):
-        if b is not None:
-            if not (math.isfinite(b) and b > 0):
-                raise ValueError(f"limits: expected None or a finite bound > 0, got {b}")
-            hi[i] = float(b)
-    offset = np.asarray(initial_offset, dtype=float)
-    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
-        raise ValueError(f"initial_offset: expected 3 finite numbers, got {initial_offset}")
-    if current is not None and (
-        len(current) != 2
-        or not all(
-            isinstance(c, MotionLaw | int | float) and not isinstance(c, bool) for c in current
-        )
-    ):
-        raise ValueError("current: expected two motion laws or numbers (Vx, Vy)")
-    if planned_energy is not None and not math.isfinite(planned_energy):
-        raise ValueError(f"planned_energy: expected a finite number, got {planned_energy}")
     plant = model if plant is None else plant
 
     # time grid: fixed steps, the last shortened to land on T (a sliver below 1e-9 dt is merged)
