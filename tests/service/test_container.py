@@ -1,5 +1,6 @@
 """The service as docker-compose.yml runs it (scripts/containers/test.sh sets the variables):
-the image's own HEALTHCHECK, a job run on the Dask worker container, and the API container
+the image's own HEALTHCHECK, a job run on the Dask worker container, the indirect method on
+the shooting functions compiled into the image (which has no compiler), and the API container
 killed (SIGKILL) with a job acknowledged, started again on the same data volume, the job
 finishing. Skipped unless AUVPLAN_BASE_URL, AUVPLAN_CONTAINER_ENGINE and
 AUVPLAN_COMPOSE_PROJECT name the containers."""
@@ -122,6 +123,32 @@ def test_a_job_runs_on_the_dask_worker_container(base_url: str) -> None:
     assert job["result"]["status"] == "optimal", job["result"]["status"]
     after = worker_keys()
     assert len(set(after["dask-worker"]) - set(before["dask-worker"])) == 1, (before, after)
+
+
+def test_the_indirect_method_runs_on_the_libraries_compiled_into_the_image(base_url: str) -> None:
+    cid = container("auvplan")
+    # no compiler in the image: compiled functions in use can only be the image's libraries
+    compilers = engine("exec", cid, "sh", "-c", "command -v gcc cc c99 || true")
+    assert compilers.strip() == "", compilers
+    owners = engine("exec", cid, "sh", "-c", 'stat -c "%u %n" "$AUVPLAN_CACHE_DIR"/codegen/*.so')
+    libraries = [line.split() for line in owners.splitlines()]
+    assert len(libraries) == 3 and all(uid == "10001" for uid, _ in libraries), owners
+    body = example("case1")
+    assert body["method"] == "both"
+    resp = httpx.post(f"{base_url}/plan", json=body, timeout=120)
+    assert resp.status_code == 200, resp.text
+    plan = resp.json()
+    assert plan["status"] == "optimal", plan["message"]
+    indirect = plan["solver"]["indirect"]
+    assert indirect["status"] == "optimal", indirect["message"]
+    assert indirect["codegen"] is True, indirect
+    cross = plan["cross_check"]
+    assert cross["relative_gap"] <= 5e-3
+    assert cross["relative_gap"] == pytest.approx(
+        abs(cross["indirect_objective"] - cross["collocation_objective"])
+        / cross["collocation_objective"]
+    )
+    assert cross["collocation_objective"] == pytest.approx(plan["energy"]["objective"])
 
 
 def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
