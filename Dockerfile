@@ -45,11 +45,8 @@ RUN AUVPLAN_CACHE_DIR=/opt/auvplan-cache python -m solvers.codegen --warm | tee 
 
 FROM app
 COPY --from=codegen --chown=10001 /opt/auvplan-cache/codegen /home/auvplan/.cache/auvplan/codegen
-# The cache loads a library only where it finds a C compiler (solvers.codegen.cache.enabled):
-# `false` stands in for one, so the libraries above load (checked against their digest, their
-# description and the VM's values), and a structure not among them, or a library rejected,
-# stays on CasADi's VM (its compile fails at once, logged).
-ENV CC=false
+# The libraries above load without a compiler (checked against their digest, their description
+# and the VM's values); a structure not among them, or a library rejected, stays on CasADi's VM.
 
 # Bound to 0.0.0.0, the service refuses to start without API keys: mount a keys file
 # (`<key-id> <sha256 of the key>` lines) and name it, e.g.

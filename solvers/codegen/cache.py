@@ -58,11 +58,15 @@ def cache_dir() -> Path:
     return Path(root) / "codegen"
 
 
+def switched_off() -> bool:
+    """``AUVPLAN_CODEGEN`` is off/0/false/no: neither compiled libraries nor compiles."""
+    return os.environ.get("AUVPLAN_CODEGEN", "").lower() in ("off", "0", "false", "no")
+
+
 def enabled() -> bool:
-    """Code generation is on unless ``AUVPLAN_CODEGEN`` is off/0/false, and a compiler exists."""
-    if os.environ.get("AUVPLAN_CODEGEN", "").lower() in ("off", "0", "false", "no"):
-        return False
-    return compiler() is not None
+    """Code generation is on unless switched off, and a compiler exists (to compile; a library
+    already in the cache is loaded without one, as in the service's image)."""
+    return not switched_off() and compiler() is not None
 
 
 def compiler() -> str | None:
@@ -122,7 +126,7 @@ class CompiledCache:
             (:mod:`solvers.codegen.source`): ``{"module", "function", "args"}``.
         background : compile in a thread (True) or here, waiting (False: start-up, CLI).
         """
-        if not enabled():
+        if switched_off():
             self._warn_once()
             return None
         key, desc = describe(structure)
@@ -137,6 +141,11 @@ class CompiledCache:
             with self._lock:
                 self._entries[key] = _Entry("ready", loaded)
             return loaded
+        if not enabled():  # nothing in the cache, and no compiler to build it
+            self._warn_once()
+            with self._lock:
+                self._entries[key] = _Entry("failed")
+            return None
         with self._lock:
             job = self._threads.get(key)
             running = job is not None and job.is_alive()

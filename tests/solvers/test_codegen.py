@@ -171,6 +171,26 @@ def test_off_or_without_compiler_stays_on_the_vm(
     assert list(tmp_path.iterdir()) == []
 
 
+@needs_cc
+def test_a_cached_library_loads_without_a_compiler_but_not_when_switched_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As in the service's image: compiled at build time, loaded where no compiler is."""
+    f = tiny()
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe(), background=False)
+    monkeypatch.setattr(cg, "compiler", lambda: None)
+    got = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe())
+    assert got is not None
+    np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
+    # another structure, not in the cache: the VM, and nothing is written
+    before = sorted(p.name for p in tmp_path.iterdir())
+    other = {**STRUCTURE, "n": 5}
+    assert CompiledCache(tmp_path).lookup(other, [f], [PROBE], recipe(), background=False) is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    monkeypatch.setenv("AUVPLAN_CODEGEN", "off")
+    assert CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe()) is None
+
+
 def test_failing_compiler_stays_on_the_vm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(cg, "compiler", lambda: "/bin/false")
     cache = CompiledCache(tmp_path)
