@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from solvers.budget import MAX_SECONDS
-from solvers.motion import compile_law
+from solvers.motion import CONSTANT_VELOCITY, compile_law
 
 # strict: a JSON true or "2" is not a number here
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
@@ -23,6 +23,9 @@ MAX_OBSTACLES = 16
 #: Largest options.max_wall_time (s).
 MAX_WALL_TIME = MAX_SECONDS
 MAX_TRACKING_STEPS = 200_000
+#: Most samples of one obstacle track the schema takes (the setting AUVPLAN_MAX_TRACK_SAMPLES
+#: may lower it; the body-size limit bounds it too).
+MAX_TRACK_SAMPLES = 100_000
 
 
 class _Strict(BaseModel):
@@ -43,21 +46,80 @@ class State(_Strict):
         return (self.x, self.y, self.psi, self.u, self.v, self.r)
 
 
+class TrackIn(_Strict):
+    """An obstacle centre as samples: times t (s) and positions x, y (m), interpolated by a
+    C1 cubic that is exact on straight-line motion (:mod:`solvers.motion.track`)."""
+
+    t: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
+        description="sample times (s), strictly increasing"
+    )
+    x: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
+        description="x of the centre at each time (m)"
+    )
+    y: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
+        description="y of the centre at each time (m)"
+    )
+    extrapolate: Literal["constant_velocity"] | None = Field(
+        default=None,
+        description="beyond the samples, continue at the end velocities (else a track that "
+        "does not cover [0, T] is refused)",
+    )
+
+    @model_validator(mode="after")
+    def _samples(self) -> TrackIn:
+        for axis in ("x", "y"):
+            if len(getattr(self, axis)) != len(self.t):
+                raise ValueError(
+                    f"the track has {len(self.t)} times but {len(getattr(self, axis))} {axis} "
+                    "values; expected one of each per time"
+                )
+        for i in range(1, len(self.t)):
+            if not self.t[i] > self.t[i - 1]:
+                raise ValueError(
+                    f"the track's times must be strictly increasing: t[{i}] = {self.t[i]:g} s "
+                    f"follows t[{i - 1}] = {self.t[i - 1]:g} s"
+                )
+        return self
+
+    @property
+    def extrapolates(self) -> bool:
+        return self.extrapolate == CONSTANT_VELOCITY
+
+
 class ObstacleIn(_Strict):
-    """A moving circular obstacle: centre (x(t), y(t)) as motion laws, keep-out radius."""
+    """A moving circular obstacle: centre (x(t), y(t)) as motion laws, or a sampled
+    ``track``; keep-out radius."""
 
     name: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
         default=None, description="defaults to ob1, ob2, ... in list order"
     )
-    x: str | Finite = Field(description="motion law in t, e.g. '2.1*t', or a number")
-    y: str | Finite = Field(description="motion law in t, e.g. '11 - 2.1*t', or a number")
+    x: str | Finite | None = Field(
+        default=None, description="motion law in t, e.g. '2.1*t', or a number"
+    )
+    y: str | Finite | None = Field(
+        default=None, description="motion law in t, e.g. '11 - 2.1*t', or a number"
+    )
+    track: TrackIn | None = Field(
+        default=None, description="the centre as samples, instead of the laws x and y"
+    )
     clearance: Positive = Field(description="minimum allowed centre distance a (m)")
 
     @field_validator("x", "y")
     @classmethod
-    def _law_compiles(cls, value: str | float) -> str | float:
-        compile_law(value)  # raises MotionLawError (a ValueError) naming what and where
+    def _law_compiles(cls, value: str | float | None) -> str | float | None:
+        if value is not None:
+            compile_law(value)  # raises MotionLawError (a ValueError) naming what and where
         return value
+
+    @model_validator(mode="after")
+    def _laws_or_track(self) -> ObstacleIn:
+        laws = (self.x is not None, self.y is not None)
+        if self.track is not None and any(laws):
+            raise ValueError("give either the motion laws x and y or a track, not both")
+        if self.track is None and not all(laws):
+            missing = " and ".join(a for a, given in zip("xy", laws, strict=True) if not given)
+            raise ValueError(f"missing the motion law {missing} (or give a track instead)")
+        return self
 
 
 class Limits(_Strict):

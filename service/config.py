@@ -99,6 +99,13 @@ class Settings(BaseSettings):
         description="longest motion-law text in characters (the parser's own bound is 500)",
     )
 
+    max_track_samples: int = Field(
+        default=10_000,
+        ge=2,
+        le=100_000,
+        description="most samples of one obstacle track (the schema's own bound is 100000)",
+    )
+
     # Access (service.auth): API keys, the per-key request rate, anonymous service.
     api_keys_file: str | None = Field(
         default=None,

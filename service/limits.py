@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 from fastapi import Request
 
-from schemas.plan import PlanRequest
+from schemas.plan import PlanRequest, TrackIn
 from service.config import Settings, get_settings
 from solvers.problem import ProblemError
 
@@ -61,13 +61,16 @@ def _rebuild(
 
 
 class _Laws(Protocol):
-    """Anything with motion laws x and y (an obstacle of /plan or of /obstacles)."""
+    """Anything with motion laws x and y or a track (an obstacle of /plan or of /obstacles)."""
 
     @property
-    def x(self) -> str | float: ...
+    def x(self) -> str | float | None: ...
 
     @property
-    def y(self) -> str | float: ...
+    def y(self) -> str | float | None: ...
+
+    @property
+    def track(self) -> TrackIn | None: ...
 
 
 def _env(name: str) -> str:
@@ -89,7 +92,7 @@ def _magnitude(
         raise ProblemError(loc, f"{_fmt(value)} is below the smallest accepted {MIN_POSITIVE:g}")
 
 
-def _law_length(loc: tuple[str | int, ...], law: str | float, settings: Settings) -> None:
+def _law_length(loc: tuple[str | int, ...], law: str | float | None, settings: Settings) -> None:
     if isinstance(law, str):
         _at_most(loc, len(law), settings.max_expression_length, "max_expression_length")
 
@@ -97,11 +100,19 @@ def _law_length(loc: tuple[str | int, ...], law: str | float, settings: Settings
 def check_obstacles(
     obstacles: Sequence[_Laws], settings: Settings, prefix: tuple[str | int, ...] = ()
 ) -> None:
-    """The number of obstacles and the length of each motion law."""
+    """The number of obstacles, the length of each motion law, the samples of each track and
+    their magnitudes."""
     _at_most((*prefix, "obstacles"), len(obstacles), settings.max_obstacles, "max_obstacles")
     for i, ob in enumerate(obstacles):
         for axis in ("x", "y"):
             _law_length((*prefix, "obstacles", i, axis), getattr(ob, axis), settings)
+        if ob.track is not None:
+            loc = (*prefix, "obstacles", i, "track")
+            n = len(ob.track.t)
+            _at_most((*loc, "t"), n, settings.max_track_samples, "max_track_samples")
+            for axis in ("t", "x", "y"):
+                values = getattr(ob.track, axis)
+                _magnitude((*loc, axis), max(values, key=abs), settings)
 
 
 def check_limits(req: PlanRequest, settings: Settings) -> None:

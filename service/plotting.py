@@ -3,7 +3,9 @@
 :func:`render_plan` draws a ``/plan`` request and its response with matplotlib's object API
 (``matplotlib.figure.Figure`` on the Agg canvas): no pyplot, so no global figure state, and safe
 to call in a worker process. Obstacle paths are evaluated from the request's motion laws with
-:func:`solvers.motion.compile_law` (the allow-list parser; nothing is executed).
+:func:`solvers.motion.compile_law` (the allow-list parser; nothing is executed), or from a
+track's interpolant (:func:`service.problems.obstacle_motion`, the planner's own), whose samples
+are drawn as dots.
 
 As in the paper's figures, the positions at four marked times (T/4, T/2, 3T/4, T: 2.5, 5, 7.5
 and 10 s for its 10 s horizon) are drawn with one marker per time, for the vehicle and for each
@@ -23,7 +25,8 @@ from matplotlib.patches import Circle
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from solvers.motion import compile_law
+from schemas.plan import ObstacleIn
+from service.problems import obstacle_motion
 
 FloatArray = NDArray[np.float64]
 Format = Literal["png", "svg"]
@@ -65,11 +68,23 @@ def interpolate(t: Sequence[float], values: Sequence[float], at: FloatArray) -> 
 def obstacle_positions(
     obstacles: Sequence[Mapping[str, Any]], times: FloatArray
 ) -> list[tuple[FloatArray, FloatArray]]:
-    """Each obstacle's centre (x, y) at ``times``, from its motion laws."""
+    """Each obstacle's centre (x, y) at ``times``, from its motion laws or track."""
     out = []
-    for ob in obstacles:
-        out.append((compile_law(ob["x"]).evaluate(times), compile_law(ob["y"]).evaluate(times)))
+    for i, ob in enumerate(obstacles):
+        mx, my = obstacle_motion(ObstacleIn.model_validate(dict(ob)), i)
+        out.append((mx.evaluate(times), my.evaluate(times)))
     return out
+
+
+def _track_samples(ax: Axes, ob: Mapping[str, Any], color: str, horizon: float) -> None:
+    """A track's samples within the horizon, as small dots on its interpolated path."""
+    track = ob.get("track")
+    if not track:
+        return
+    t = np.asarray(track["t"], dtype=float)
+    keep = (t >= 0.0) & (t <= horizon)
+    x, y = np.asarray(track["x"], dtype=float)[keep], np.asarray(track["y"], dtype=float)[keep]
+    ax.plot(x, y, ".", color=color, ms=3, alpha=0.8)
 
 
 def _view(
@@ -109,6 +124,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
         label = f"{name} path (a = {clearances[i]:g} m)"
         static = bool(np.ptp(mx) == 0.0 and np.ptp(my) == 0.0)
         ax.plot(ox, oy, color=color, lw=0.8, alpha=0.6, label=label)
+        _track_samples(ax, obstacles[i], color, horizon)
         for k in range(1 if static else marks.size):
             ax.add_patch(
                 Circle(

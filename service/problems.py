@@ -3,10 +3,12 @@ indirect method's options."""
 
 from __future__ import annotations
 
-from schemas.plan import AVAILABLE_METHODS, PlanRequest, VehicleIn
+from typing import Protocol
+
+from schemas.plan import AVAILABLE_METHODS, PlanRequest, TrackIn, VehicleIn
 from service.ics_store import check_ics_request
 from solvers.indirect import IndirectOptions
-from solvers.motion import compile_law
+from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
 from solvers.planner import PlanOptions
 from solvers.problem import Obstacle, Problem, ProblemError, check_problem
 from solvers.vehicle import NEROV, VehicleParams
@@ -27,6 +29,53 @@ def vehicle_params(vehicle: str | VehicleIn) -> VehicleParams:
     return NEROV
 
 
+class _ObstacleMotion(Protocol):
+    """An obstacle of /plan or of /obstacles: motion laws x and y, or a track."""
+
+    @property
+    def x(self) -> str | float | None: ...
+
+    @property
+    def y(self) -> str | float | None: ...
+
+    @property
+    def track(self) -> TrackIn | None: ...
+
+
+def obstacle_motion(ob: _ObstacleMotion, index: int) -> tuple[Motion, Motion]:
+    """The (x, y) motion of a validated obstacle: its compiled laws, or its track's
+    interpolants (:func:`solvers.motion.track_coordinates`). ProblemError if unusable."""
+    if ob.track is None:
+        assert ob.x is not None and ob.y is not None  # the schema asks for both
+        return compile_law(ob.x), compile_law(ob.y)
+    tr = ob.track
+    try:
+        return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate)
+    except MotionLawError as exc:
+        raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
+
+
+def track_warnings(req: PlanRequest) -> list[str]:
+    """A warning for each track continued at constant velocity over part of [0, T]."""
+    out = []
+    for i, ob in enumerate(req.obstacles):
+        tr = ob.track
+        if tr is None or not tr.extrapolates:
+            continue
+        t0, t1, T = tr.t[0], tr.t[-1], req.horizon
+        parts = []
+        if t0 > 0:
+            parts.append(f"[0, {t0:g}] s")
+        if t1 < T:
+            parts.append(f"[{t1:g}, {T:g}] s")
+        if parts:
+            out.append(
+                f"obstacle {ob.name or f'ob{i + 1}'!r}: its track covers [{t0:g}, {t1:g}] s; "
+                f"over {' and '.join(parts)} it is extrapolated at constant velocity"
+            )
+    return out
+
+
 def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
     """The solver-side problem of a validated request; raises ProblemError if unplannable.
 
@@ -41,12 +90,7 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
     obstacles = tuple(
-        Obstacle(
-            name=ob.name or f"ob{i + 1}",
-            x=compile_law(ob.x),
-            y=compile_law(ob.y),
-            clearance=ob.clearance,
-        )
+        Obstacle(ob.name or f"ob{i + 1}", *obstacle_motion(ob, i), clearance=ob.clearance)
         for i, ob in enumerate(req.obstacles)
     )
     if check and req.method == "ics":

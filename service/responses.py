@@ -18,6 +18,7 @@ import numpy as np
 from pydantic_core import to_json as _core_to_json
 
 from schemas.plan import PlanRequest
+from service.problems import track_warnings
 from solvers.planner import PlanResult
 from solvers.vehicle import INPUT_NAMES, STATE_NAMES
 
@@ -62,7 +63,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         "costates": None,
         "solver": result.solver,
         "tracking": None,
-        "warnings": [*heading_warnings(req), *result.warnings],
+        "warnings": [*heading_warnings(req), *track_warnings(req), *result.warnings],
     }
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.motion import MotionLaw, MotionLawError, check_law
+from solvers.motion import Motion, MotionLawError, TrackCoordinate, check_law
 from solvers.vehicle import NEROV, STATE_NAMES, VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -38,12 +38,22 @@ class ProblemError(ValueError):
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A moving circular obstacle: centre (x(t), y(t)) and keep-out radius ``clearance`` (m)."""
+    """A moving circular obstacle: centre (x(t), y(t)) and keep-out radius ``clearance`` (m).
+
+    Each coordinate is a :data:`solvers.motion.Motion`: a motion law or a sampled track's
+    interpolant; everything downstream sees them through one interface (``evaluate``,
+    ``source``, :func:`solvers.motion.enclosure.enclose`, :func:`solvers.motion.check_law`).
+    """
 
     name: str
-    x: MotionLaw
-    y: MotionLaw
+    x: Motion
+    y: Motion
     clearance: float
+
+    @property
+    def is_track(self) -> bool:
+        """Whether the centre is a sampled track (both coordinates) rather than laws."""
+        return isinstance(self.x, TrackCoordinate)
 
     def position(self, t: FloatArray, order: int = 0) -> FloatArray:
         """Centre (or its time derivative of the given order) at times t: shape (2, n)."""
@@ -120,7 +130,8 @@ def check_problem(problem: Problem) -> None:
             try:
                 check_law(law, T)
             except MotionLawError as exc:
-                raise ProblemError(("obstacles", i, axis), str(exc)) from exc
+                where = ("track",) if isinstance(law, TrackCoordinate) else (axis,)
+                raise ProblemError(("obstacles", i, *where), str(exc)) from exc
         for key, state, t in (("start", problem.start, 0.0), ("goal", problem.goal, T)):
             centre = ob.position(np.array([t]))[:, 0]
             dist = math.hypot(state[0] - centre[0], state[1] - centre[1])

@@ -10,16 +10,16 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from schemas.plan import MAX_OBSTACLES, PlanRequest
+from schemas.plan import MAX_OBSTACLES, PlanRequest, TrackIn
 from service.auth import Caller
 from service.config import Settings
 from service.ics_store import check_model_owner
 from service.limits import LimitExceeded, app_settings, check_limits, check_obstacles
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES
-from service.problems import build_problem
+from service.problems import build_problem, obstacle_motion
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.motion import compile_law
@@ -52,18 +52,29 @@ class _Strict(BaseModel):
 
 
 class LawObstacle(_Strict):
-    """An obstacle's motion laws (as in a /plan request; the clearance is optional here)."""
+    """An obstacle's motion laws or track (as in a /plan request; the clearance is optional
+    here)."""
 
     name: Annotated[str, Field(min_length=1, max_length=64)] | None = None
-    x: str | Finite = Field(description="motion law in t, or a number")
-    y: str | Finite = Field(description="motion law in t, or a number")
+    x: str | Finite | None = Field(default=None, description="motion law in t, or a number")
+    y: str | Finite | None = Field(default=None, description="motion law in t, or a number")
+    track: TrackIn | None = Field(default=None, description="the centre as samples")
     clearance: Annotated[float, Field(gt=0, strict=True, allow_inf_nan=False)] | None = None
 
     @field_validator("x", "y")
     @classmethod
-    def _law_compiles(cls, value: str | float) -> str | float:
-        compile_law(value)  # a MotionLawError (ValueError) names what and where
+    def _law_compiles(cls, value: str | float | None) -> str | float | None:
+        if value is not None:
+            compile_law(value)  # a MotionLawError (ValueError) names what and where
         return value
+
+    @model_validator(mode="after")
+    def _laws_or_track(self) -> LawObstacle:
+        if (self.track is None) != (self.x is not None and self.y is not None) or (
+            self.track is not None and (self.x is not None or self.y is not None)
+        ):
+            raise ValueError("give the motion laws x and y, or a track")
+        return self
 
 
 class ObstaclesRequest(_Strict):
@@ -113,7 +124,8 @@ async def plot(
 async def obstacles(
     req: ObstaclesRequest, settings: Annotated[Settings, Depends(app_settings)]
 ) -> Any:
-    """Each obstacle's centre at the given times, from its motion laws (for the live page)."""
+    """Each obstacle's centre at the given times, from its motion laws or its track's
+    interpolant (for the live page; beyond a track's samples only if it extrapolates)."""
     check_obstacles(req.obstacles, settings)
     if len(req.times) > settings.max_samples:
         raise LimitExceeded(("times",), len(req.times), settings.max_samples, "AUVPLAN_MAX_SAMPLES")
@@ -121,13 +133,18 @@ async def obstacles(
     out = []
     for i, ob in enumerate(req.obstacles):
         coords: dict[str, list[float]] = {}
-        for axis in ("x", "y"):
-            values = compile_law(getattr(ob, axis)).evaluate(times)
+        for axis, motion in zip(("x", "y"), obstacle_motion(ob, i), strict=True):
+            values = motion.evaluate(times)
             bad = ~np.isfinite(values)
             if np.any(bad):
                 k = int(np.argmax(bad))
+                what = "the track is not defined (no extrapolation)" if ob.track else "the law"
+                where = ("track",) if ob.track else (axis,)
                 raise ProblemError(
-                    ("obstacles", i, axis), f"the law is not finite at t = {times[k]:g} s"
+                    ("obstacles", i, *where),
+                    f"{what} is not finite at t = {times[k]:g} s"
+                    if not ob.track
+                    else f"{what} at t = {times[k]:g} s",
                 )
             coords[axis] = values.tolist()
         out.append({"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords})

@@ -248,12 +248,26 @@ async function plan() {
   }
 }
 
+// a track's samples within [0, T], as small dots on its interpolated path
+function drawTrackSamples(ob, T, v, color) {
+  const track = ob && ob.track;
+  if (!track) return;
+  track.t.forEach((t, i) => {
+    if (t < 0 || t > T) return;
+    el("circle", { cx: v.x(track.x[i]), cy: v.y(track.y[i]), r: 1.8, fill: color,
+      "fill-opacity": 0.8, class: "track-sample" }, svg);
+  });
+}
+
 // dense uniform times (T/4 multiples included exactly) for smooth obstacle paths
 async function obstaclePaths(obstacles, T) {
   const quarters = Math.min(5000, Math.max(500, Math.ceil(T / 0.01)));
   const n = 4 * quarters + 1;
   const times = Array.from({ length: n }, (_, i) => (T * i) / (n - 1));
-  const laws = obstacles.map((o) => ({ name: o.name, x: o.x, y: o.y, clearance: o.clearance }));
+  // laws, or a sampled track (the server interpolates it as the planner does)
+  const laws = obstacles.map((o) => (o.track
+    ? { name: o.name, track: o.track, clearance: o.clearance }
+    : { name: o.name, x: o.x, y: o.y, clearance: o.clearance }));
   const resp = await api("/obstacles", {
     method: "POST",
     headers: { "content-type": "application/json" },
@@ -405,6 +419,7 @@ function drawScene() {
     const color = COLORS[k % COLORS.length];
     el("path", { d: pathData(o.x, o.y, v), class: "obstacle-path", fill: "none", stroke: color,
       "stroke-width": 1, "stroke-opacity": 0.55 }, svg);
+    drawTrackSamples((state.request.obstacles || [])[k], T, v, color);
     const isStatic = o.x.every((x) => x === o.x[0]) && o.y.every((y) => y === o.y[0]);
     MARK_FRACTIONS.forEach((f, j) => {
       if (isStatic && j > 0) return;

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.motion import MotionLaw
+from solvers.motion import Motion
 from solvers.problem import Problem
 
 FloatArray = NDArray[np.float64]
@@ -65,7 +65,7 @@ def with_goal(problem: Problem, x: float, y: float) -> Problem:
     return replace(problem, goal=goal_state(x, y))
 
 
-def _law(law: MotionLaw) -> str | float:
+def _law(law: Motion) -> str | float:
     if law.is_constant:
         return float(law.evaluate(np.zeros(1))[0])
     return "".join(law.source.split())

@@ -13,6 +13,8 @@ The package, one thing per module (no module imports this one):
 * :mod:`.numeric` -- the numpy evaluator of a law's CasADi instruction list, and the walk of
   that list (:func:`.numeric.instructions`) other evaluators share;
 * :mod:`.enclosure` -- rigorous interval bounds of a law (and its slope) over boxes of time;
+* :mod:`.track` -- :class:`TrackCoordinate`: a coordinate given as samples, its C1 cubic
+  interpolant and that interpolant's rigorous enclosure;
 * :mod:`.checks` -- :func:`check_law`, the one rule for laws: proven finite, bounded and
   continuous on the whole horizon;
 * :mod:`.errors` and :mod:`.symbol` -- :class:`MotionLawError` and the shared symbol ``t``.
@@ -42,6 +44,11 @@ from solvers.motion.grammar import (
 from solvers.motion.law import MotionLaw
 from solvers.motion.law import _restore_law as _restore_law  # pickles of the one-file module
 from solvers.motion.symbol import T_SYMBOL, t_symbol
+from solvers.motion.track import CONSTANT_VELOCITY, TrackCoordinate, track_coordinates
+
+#: One coordinate of an obstacle's motion: a formula, or a sampled track's interpolant. Both
+#: give ``source``, ``is_constant``, ``evaluate(t, order)``, :func:`enclose` and :func:`check_law`.
+Motion = MotionLaw | TrackCoordinate
 
 
 def compile_law(source: str | float | int) -> MotionLaw:
@@ -102,15 +109,19 @@ def _compile_text(text: str) -> MotionLaw:
 
 
 __all__: Sequence[str] = (
+    "CONSTANT_VELOCITY",
     "MAX_CONSTANT",
     "MAX_DEPTH",
     "MAX_EXPONENT",
     "MAX_NODES",
     "MAX_SOURCE_LENGTH",
     "T_SYMBOL",
+    "Motion",
     "MotionLaw",
     "MotionLawError",
+    "TrackCoordinate",
     "check_law",
     "compile_law",
     "t_symbol",
+    "track_coordinates",
 )

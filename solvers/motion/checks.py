@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from solvers.motion.enclosure import enclose
 from solvers.motion.errors import MotionLawError, excerpt
 from solvers.motion.law import MotionLaw
+from solvers.motion.track import TrackCoordinate
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -121,8 +122,9 @@ def _unsettled_verdict(law: MotionLaw, t: float, jump: bool, size: float, speed:
     return f"may move faster than {MAX_SPEED:g} m/s near t = {t:.6g} s"
 
 
-def check_law(law: MotionLaw, horizon: float) -> None:
-    """Prove a law plannable on [0, horizon] (see the module docstring).
+def check_law(law: MotionLaw | TrackCoordinate, horizon: float) -> None:
+    """Prove a law plannable on [0, horizon] (see the module docstring); a sampled track by
+    :func:`_check_track`.
 
     Raises
     ------
@@ -133,6 +135,9 @@ def check_law(law: MotionLaw, horizon: float) -> None:
     """
     if not (math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"horizon must be finite and > 0, got {horizon}")
+    if isinstance(law, TrackCoordinate):
+        _check_track(law, horizon)
+        return
     if law.is_constant:
         return
     edges = np.linspace(0.0, horizon, _INITIAL_BOXES + 1)
@@ -162,3 +167,17 @@ def check_law(law: MotionLaw, horizon: float) -> None:
         split = lo[bad][:, None] + (hi[bad] - lo[bad])[:, None] * frac[None, :]
         split[:, -1] = hi[bad]
         lo, hi = split[:, :-1].ravel(), split[:, 1:].ravel()
+
+
+def _check_track(track: TrackCoordinate, horizon: float) -> None:
+    """A track covers [0, horizon] (or extrapolates) and, by one rigorous enclosure over the
+    whole horizon, keeps within ``MAX_POSITION`` and ``MAX_SPEED`` (it is C1: no jumps)."""
+    track.check(horizon)
+    e = track.enclose(np.array([0.0]), np.array([horizon]), derivative=True)
+    assert e.dlo is not None and e.dhi is not None
+    size = max(abs(float(e.lo[0])), abs(float(e.hi[0])))
+    speed = max(abs(float(e.dlo[0])), abs(float(e.dhi[0])))
+    if not size <= MAX_POSITION:
+        raise MotionLawError(f"the track's interpolant may exceed |p| = {MAX_POSITION:g} m")
+    if not speed <= MAX_SPEED:
+        raise MotionLawError(f"the track's interpolant may move faster than {MAX_SPEED:g} m/s")

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -78,6 +79,13 @@ class Enclosure:
     dhi: FloatArray | None = None
 
 
+class EnclosedMotion(Protocol):
+    """A coordinate motion that is not a formula (a sampled track,
+    :class:`solvers.motion.track.TrackCoordinate`): it encloses itself."""
+
+    def enclose(self, t_lo: ArrayLike, t_hi: ArrayLike, derivative: bool = False) -> Enclosure: ...
+
+
 # (opcode, output slot, first input slot, second input slot, constant)
 _Step = tuple[int, int, int, int, float]
 
@@ -118,7 +126,7 @@ def _law_program(law: MotionLaw) -> _Program:
 
 
 def enclose(
-    law: MotionLaw, t_lo: ArrayLike, t_hi: ArrayLike, derivative: bool = False
+    law: MotionLaw | EnclosedMotion, t_lo: ArrayLike, t_hi: ArrayLike, derivative: bool = False
 ) -> Enclosure:
     """Bounds of a law, and optionally of its time derivative, over boxes of time.
 
@@ -129,7 +137,7 @@ def enclose(
 
     Parameters
     ----------
-    law : the motion law.
+    law : the motion law (or a sampled track's coordinate, which encloses itself).
     t_lo, t_hi : shape (n,), the boxes [t_lo[i], t_hi[i]] in s (t_lo <= t_hi; equal for a
         point, whose bounds then enclose the exact value at that double).
     derivative : also bound df/dt (``dlo``, ``dhi``; +-inf where it may be unbounded).
@@ -138,6 +146,8 @@ def enclose(
     -------
     Enclosure with arrays of shape (n,).
     """
+    if not isinstance(law, MotionLaw):
+        return law.enclose(t_lo, t_hi, derivative)
     lo_t = np.ascontiguousarray(np.asarray(t_lo, dtype=np.float64).reshape(-1))
     hi_t = np.ascontiguousarray(np.asarray(t_hi, dtype=np.float64).reshape(-1))
     if lo_t.shape != hi_t.shape:
