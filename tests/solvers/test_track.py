@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from solvers.clearance import check_clearance
+from solvers.indirect import indirect_plan
 from solvers.motion import (
     MotionLawError,
     TrackCoordinate,
@@ -212,3 +213,15 @@ def test_a_track_that_passes_too_close_is_refuted() -> None:
     swerve = Obstacle("ob1", *track_coordinates(t, x + pull[0], y + pull[1]), 4.0)
     report = check_clearance(plan.trajectory.states, swerve)
     assert not report.satisfied and report.min_distance < 3.9
+
+
+def test_the_indirect_method_sees_the_track_as_the_law() -> None:
+    law = case1()
+    track = replace(law, obstacles=(_as_track(law.obstacles[0], np.linspace(0.0, 10.0, 6)),))
+    options = PlanOptions(reuse_solutions=False)
+    start = plan_collocation(law, options)
+    a, _ = indirect_plan(law, start, options)
+    b, _ = indirect_plan(track, start, options)
+    assert a.status == b.status
+    assert b.energy.objective == pytest.approx(a.energy.objective, rel=1e-9, abs=0)
+    assert a.clearance[0].satisfied == b.clearance[0].satisfied
