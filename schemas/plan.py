@@ -223,22 +223,79 @@ class Scenario(_Strict):
         return self
 
 
+class HorizonRange(_Strict):
+    """A free arrival time: T is chosen in [min, max] (s), 0 < min <= max, finite."""
+
+    min: Positive = Field(description="earliest arrival time (s)")
+    max: Positive = Field(description="latest arrival time (s)")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> HorizonRange:
+        if self.min > self.max:
+            raise ValueError(
+                f"horizon: expected min <= max, got min {self.min:g} s > max {self.max:g} s"
+            )
+        return self
+
+
 class PlanRequest(Scenario):
     """A planning problem. Only start, goal and horizon are required."""
 
+    # a free arrival time (README "A free arrival time"): a range instead of a number
+    horizon: Positive | HorizonRange = Field(  # type: ignore[assignment]
+        description='T (s), or {"min": a, "max": b}: T is chosen in [a, b] to minimise '
+        "the objective + time_weight * T"
+    )
+    time_weight: NonNegative = Field(
+        default=0.0,
+        description="the objective's price of one second of mission (N^2 s per s, e.g. a "
+        "hotel load): energy.total_cost = objective + time_weight * T. With a horizon range "
+        "and time_weight 0 the range's upper end is taken (energy falls as T grows)",
+    )
     goal: State
     method: Method = "both"
     options: Options = Field(default_factory=Options)
     tracking: TrackingIn | None = None
 
     @model_validator(mode="after")
-    def _tracking_steps(self) -> PlanRequest:
-        if self.tracking is not None and self.horizon / self.tracking.dt > MAX_TRACKING_STEPS:
+    def _free_horizon_method(self) -> PlanRequest:
+        if self.free_horizon and self.method == "ics":
             raise ValueError(
-                f"tracking.dt: {self.tracking.dt} s gives more than {MAX_TRACKING_STEPS} steps "
-                f"over the horizon of {self.horizon} s"
+                "horizon: a range (a free arrival time) is not available with method 'ics' "
+                "(a model is trained for one horizon); give a number"
             )
         return self
+
+    @model_validator(mode="after")
+    def _tracking_steps(self) -> PlanRequest:
+        horizon = self.horizon_upper
+        if self.tracking is not None and horizon / self.tracking.dt > MAX_TRACKING_STEPS:
+            raise ValueError(
+                f"tracking.dt: {self.tracking.dt} s gives more than {MAX_TRACKING_STEPS} steps "
+                f"over the horizon of {horizon} s"
+            )
+        return self
+
+    @property
+    def free_horizon(self) -> bool:
+        """Whether the arrival time is free (``horizon`` a range)."""
+        return isinstance(self.horizon, HorizonRange)
+
+    @property
+    def horizon_bounds(self) -> tuple[float, float]:
+        """(a, b): the range of the arrival time (s); (T, T) for a fixed horizon."""
+        h = self.horizon
+        return (h.min, h.max) if isinstance(h, HorizonRange) else (h, h)
+
+    @property
+    def horizon_upper(self) -> float:
+        """T for a fixed horizon (or a request set to its chosen T), the range's upper end
+        otherwise (s): what the motion laws are proven on."""
+        return self.horizon_bounds[1]
+
+    def at_horizon(self, horizon: float) -> PlanRequest:
+        """This request with the arrival time fixed at ``horizon`` (s)."""
+        return self.model_copy(update={"horizon": float(horizon)})
 
 
 class Trajectory(BaseModel):
@@ -263,6 +320,10 @@ class EnergyOut(BaseModel):
     paper_work: float = Field(description="the paper's eq. (31): integral X dx + Y dy + Z dpsi")
     mechanical_work: float = Field(description="integral (X u + Y v + Z r) dt")
     positive_work: float = Field(description="integral max(0, X u + Y v + Z r) dt")
+    total_cost: float | None = Field(
+        default=None,
+        description="objective + time_weight * horizon: what a free arrival time minimises",
+    )
 
 
 class ClearanceOut(BaseModel):
@@ -293,6 +354,15 @@ class CrossCheck(BaseModel):
     indirect_objective: float | None
     relative_gap: float | None = Field(description="|J_indirect - J_collocation| / J_collocation")
     max_position_gap: float | None = Field(description="max over t of the distance of the paths")
+    hamiltonian_at_T: float | None = Field(
+        default=None,
+        description="a free arrival time: the indirect solution's H(T) = tau'tau + "
+        "lambda'f at t = T (= dJ/dT)",
+    )
+    transversality_residual: float | None = Field(
+        default=None,
+        description="a free arrival time: H(T) + time_weight, 0 at an interior optimum",
+    )
 
 
 class TrackingOut(BaseModel):
@@ -348,3 +418,6 @@ class PlanResponse(BaseModel):
     solver: dict[str, Any]
     tracking: TrackingOut | None = None
     warnings: list[str]
+    horizon: float | None = Field(
+        default=None, description="T (s): the request's, or the chosen one of a range"
+    )

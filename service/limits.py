@@ -106,11 +106,12 @@ def check_obstacles(
 
 def check_limits(req: PlanRequest, settings: Settings) -> None:
     """Raise :class:`LimitExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
-    if req.horizon < settings.min_horizon:
+    lower, upper = req.horizon_bounds
+    if lower < settings.min_horizon:
         raise LimitExceeded(
-            ("horizon",), req.horizon, settings.min_horizon, _env("min_horizon"), below=True
+            ("horizon",), lower, settings.min_horizon, _env("min_horizon"), below=True
         )
-    _at_most(("horizon",), req.horizon, settings.max_horizon, "max_horizon")
+    _at_most(("horizon",), upper, settings.max_horizon, "max_horizon")
     for key in ("start", "goal", "limits"):
         for name, value in getattr(req, key).model_dump().items():
             _magnitude((key, name), value, settings, positive=key == "limits")

@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 
 from schemas.plan import PlanRequest
+from service.freetime import free_time_body
 from service.ics import ics_answer
 from service.problems import build_problem, indirect_options, plan_options
 from service.responses import Body, json_safe, plan_body_of, to_json
 from service.tracking import attach_tracking
 from solvers.budget import Budget
+from solvers.freetime import final_hamiltonian
 from solvers.indirect import indirect_plan, start_estimate
 from solvers.planner import PlanOptions, PlanResult, Progress, plan_collocation
 from solvers.problem import Problem
@@ -66,7 +68,23 @@ def plan_body(
     options = plan_options(req)
     if req.method == "ics":
         return _ics_or_fallback(req, problem, options, budget, progress)
+    if req.free_horizon:
+        # a free arrival time (README "A free arrival time"): T chosen, then answered there
+        return free_time_body(req, problem, options, budget, progress, answer_with)
     result = plan_collocation(problem, options, progress, budget)
+    return answer_with(req, problem, options, result, budget, progress)
+
+
+def answer_with(
+    req: PlanRequest,
+    problem: Problem,
+    options: PlanOptions,
+    result: PlanResult,
+    budget: Budget,
+    progress: Progress | None,
+) -> Body:
+    """The answer from a collocation plan: for methods indirect and both the indirect method
+    from it (cross-checked for both), then tracking and the budget's report."""
     if req.method == "collocation" or (req.method == "both" and result.status != "optimal"):
         body = plan_body_of(req, result)
         if req.method == "both":
@@ -145,6 +163,9 @@ def _with_indirect(
     indirect, solution = indirect_plan(
         problem, warm, options, indirect_options(req), progress=progress, budget=budget
     )
+    if indirect.status == "optimal":
+        # H(T) = dJ/dT: the transversality check of a free arrival time
+        indirect.solver["hamiltonian_at_T"] = final_hamiltonian(problem, solution)
     if req.method == "indirect":
         indirect.solver["collocation_warm_start"] = {
             "status": result.status,
@@ -178,7 +199,7 @@ def cross_check(
     req: PlanRequest, collocation: PlanResult, indirect: PlanResult
 ) -> dict[str, float]:
     """The two methods against each other: objectives, relative gap, largest position gap."""
-    t = np.linspace(0.0, req.horizon, max(req.options.samples, 1001))
+    t = np.linspace(0.0, req.horizon_upper, max(req.options.samples, 1001))
     a = collocation.trajectory.states(t)[:2]
     b = indirect.trajectory.states(t)[:2]
     jc, ji = float(collocation.energy.objective), float(indirect.energy.objective)

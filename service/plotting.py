@@ -48,6 +48,13 @@ _OBSTACLE_COLORS = (
 )
 
 
+def plan_horizon(request: Mapping[str, Any], plan: Mapping[str, Any]) -> float:
+    """T (s) of a plan: the answer's (the chosen one of a free arrival time), else the
+    request's number."""
+    chosen = plan.get("horizon")
+    return float(chosen if chosen is not None else request["horizon"])
+
+
 def mark_times(horizon: float) -> list[float]:
     """The marked times T/4, T/2, 3T/4, T."""
     return [f * horizon for f in MARK_FRACTIONS]
@@ -92,7 +99,7 @@ def _view(
 
 def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
     traj = plan["trajectory"]
-    horizon = float(request["horizon"])
+    horizon = plan_horizon(request, plan)
     marks = np.asarray(mark_times(horizon))
     obstacles: list[Mapping[str, Any]] = list(request.get("obstacles") or [])
     names = [str(ob.get("name") or f"ob{i + 1}") for i, ob in enumerate(obstacles)]
@@ -205,7 +212,7 @@ def _controls_panel(ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any
         if bound is not None:
             ax.axhline(float(bound), color=color, ls=":", lw=0.9, label=f"|{key}| bound")
             ax.axhline(-float(bound), color=color, ls=":", lw=0.9)
-    for m in mark_times(float(request["horizon"])):
+    for m in mark_times(plan_horizon(request, plan)):
         ax.axvline(m, color="grey", lw=0.5, alpha=0.5)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("input")

@@ -29,7 +29,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
     ``options.samples`` uniform times on [0, T], energy figures, clearance reports, the
     solver's diagnostics and the warnings (the request's heading warnings first).
     ``cross_check``, ``costates`` and ``tracking`` are null; callers fill them in."""
-    t = np.linspace(0.0, req.horizon, req.options.samples)
+    t = np.linspace(0.0, req.horizon_upper, req.options.samples)
     xs = result.trajectory.states(t)
     us = result.trajectory.controls(t)
     times = t.tolist()
@@ -45,6 +45,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
             "paper_work": float(e.paper_work),
             "mechanical_work": float(e.mechanical_work),
             "positive_work": float(e.positive_work),
+            "total_cost": float(e.objective) + req.time_weight * req.horizon_upper,
         },
         "clearance": [
             {
@@ -63,6 +64,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         "solver": result.solver,
         "tracking": None,
         "warnings": [*heading_warnings(req), *result.warnings],
+        "horizon": req.horizon_upper,
     }
 
 
@@ -95,6 +97,7 @@ def no_plan_body(req: PlanRequest, waited: float) -> Body:
         "solver": {"backstop": {"waited": waited, "max_wall_time": req.options.max_wall_time}},
         "tracking": None,
         "warnings": [message],
+        "horizon": None,
     }
 
 

@@ -94,7 +94,7 @@ def attach_tracking(
     status is the plan's)."""
     if req.tracking is None:
         return
-    steps = max(1, int(np.ceil(req.horizon / req.tracking.dt)))
+    steps = max(1, int(np.ceil(req.horizon_upper / req.tracking.dt)))
     expected = steps * _TRACK_STEP_SECONDS[0]
     if budget is not None and not budget.allows(expected):
         budget.cut("tracking", steps=steps, expected=round(expected, 3))

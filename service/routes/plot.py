@@ -145,8 +145,10 @@ def _summary(name: str, body: dict[str, Any]) -> str:
     try:
         s, g = body["start"], body["goal"]
         n = len(body.get("obstacles") or [])
+        h = body["horizon"]
+        within = f"{h['min']:g} to {h['max']:g}" if isinstance(h, dict) else f"{h:g}"
         return (
-            f"({s['x']:g}, {s['y']:g}) to ({g['x']:g}, {g['y']:g}) in {body['horizon']:g} s, "
+            f"({s['x']:g}, {s['y']:g}) to ({g['x']:g}, {g['y']:g}) in {within} s, "
             f"{n} obstacle{'' if n == 1 else 's'}"
         )
     except (KeyError, TypeError, ValueError):

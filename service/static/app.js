@@ -221,7 +221,8 @@ async function plan() {
       showError({ title: `No plan (${result.status})`, detail: result.message });
       return;
     }
-    const T = Number(body.horizon);
+    // a free arrival time: the chosen T is the answer's
+    const T = Number(result.horizon ?? body.horizon);
     const obstacles = await obstaclePaths(body.obstacles || [], T);
     if (!obstacles) return;
     state.request = body;
@@ -617,6 +618,8 @@ function showResults() {
     ["paper_work (eq. 31)", fmt(e.paper_work, 6), "J"],
     ["mechanical_work", fmt(e.mechanical_work, 6), "J"],
     ["positive_work", fmt(e.positive_work, 6), "J"],
+    ...(typeof p.horizon === "number" ? [["arrival time T", fmt(p.horizon, 6), "s"]] : []),
+    ...(typeof e.total_cost === "number" ? [["total_cost  objective + time_weight T", fmt(e.total_cost, 6), "N² s"]] : []),
   ]));
 
   box.appendChild(html("h2", "Clearance (continuous time)"));

@@ -53,7 +53,15 @@ def test_case1_over_http(base_url: str) -> None:
         assert len(plan["controls"][key]) == n
     assert plan["trajectory"]["t"][0] == 0 and plan["trajectory"]["t"][-1] == body["horizon"]
     assert plan["trajectory"]["x"][-1] == pytest.approx(10, abs=1e-6)
-    assert set(plan["energy"]) == {"objective", "paper_work", "mechanical_work", "positive_work"}
+    assert set(plan["energy"]) == {
+        "objective",
+        "paper_work",
+        "mechanical_work",
+        "positive_work",
+        "total_cost",
+    }
+    assert plan["horizon"] == body["horizon"]
+    assert plan["energy"]["total_cost"] == plan["energy"]["objective"]  # time_weight 0
     (clear,) = plan["clearance"]
     assert clear["name"] == "ob1" and clear["satisfied"] and clear["min_distance"] >= 4 * (1 - 1e-6)
     solver = plan["solver"]
