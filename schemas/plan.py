@@ -356,12 +356,12 @@ class CrossCheck(BaseModel):
     max_position_gap: float | None = Field(description="max over t of the distance of the paths")
     hamiltonian_at_T: float | None = Field(
         default=None,
-        description="a free arrival time: the indirect solution's H(T) = tau'tau + "
-        "lambda'f at t = T (= dJ/dT)",
+        description="the indirect solution's H(T) = tau'tau + lambda'f at t = T (= dJ/dT)",
     )
     transversality_residual: float | None = Field(
         default=None,
-        description="a free arrival time: H(T) + time_weight, 0 at an interior optimum",
+        description="H(T) + time_weight (= d total_cost / dT): 0 at a free arrival time's "
+        "interior optimum",
     )
 
 

@@ -76,9 +76,6 @@ def _transversality(body: Body, chosen: FreeTimeResult, free: FreeTime) -> None:
         "applies": interior,
     }
     solver["free_time"]["transversality"] = check
-    if body.get("cross_check") is not None:
-        body["cross_check"]["hamiltonian_at_T"] = float(hamiltonian)
-        body["cross_check"]["transversality_residual"] = residual
     if interior and abs(residual) > TRANSVERSALITY_TOLERANCE * max(free.time_weight, 1e-12):
         body["warnings"].append(
             f"transversality: the indirect method's H(T) = {hamiltonian:.6g} at the chosen "

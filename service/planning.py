@@ -197,8 +197,10 @@ def _with_indirect(
 
 def cross_check(
     req: PlanRequest, collocation: PlanResult, indirect: PlanResult
-) -> dict[str, float]:
-    """The two methods against each other: objectives, relative gap, largest position gap."""
+) -> dict[str, float | None]:
+    """The two methods against each other: objectives, relative gap, largest position gap;
+    the indirect H(T) (= dJ/dT) and H(T) + time_weight (0 at a free arrival time's interior
+    optimum)."""
     t = np.linspace(0.0, req.horizon_upper, max(req.options.samples, 1001))
     a = collocation.trajectory.states(t)[:2]
     b = indirect.trajectory.states(t)[:2]
@@ -208,4 +210,15 @@ def cross_check(
         "indirect_objective": ji,
         "relative_gap": abs(ji - jc) / max(abs(jc), 1e-300),
         "max_position_gap": float(np.max(np.hypot(*(a - b)))),
+        **transversality(indirect.solver.get("hamiltonian_at_T"), req.time_weight),
+    }
+
+
+def transversality(hamiltonian: float | None, time_weight: float) -> dict[str, float | None]:
+    """cross_check's H(T) and H(T) + time_weight (null without a converged indirect solve)."""
+    if hamiltonian is None:
+        return {"hamiltonian_at_T": None, "transversality_residual": None}
+    return {
+        "hamiltonian_at_T": float(hamiltonian),
+        "transversality_residual": float(hamiltonian) + time_weight,
     }
