@@ -62,7 +62,7 @@ def track_warnings(req: PlanRequest) -> list[str]:
         tr = ob.track
         if tr is None or not tr.extrapolates:
             continue
-        t0, t1, T = tr.t[0], tr.t[-1], req.horizon
+        t0, t1, T = tr.t[0], tr.t[-1], req.horizon_upper
         parts = []
         if t0 > 0:
             parts.append(f"[0, {t0:g}] s")
@@ -98,7 +98,7 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
     problem = Problem(
         start=req.start.as_tuple(),
         goal=req.goal.as_tuple(),
-        horizon=req.horizon,
+        horizon=req.horizon_upper,  # a range: its upper end (laws proven on [0, max])
         obstacles=obstacles,
         limits=(req.limits.X, req.limits.Y, req.limits.Z),
         vehicle=vehicle_params(req.vehicle),
