@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion.enclosure import enclose
-from solvers.motion.intervals import add, down, mul, sq, sub, up
+from solvers.motion.intervals import add, down, mul, round_out, sq, sub, underflowed, up
 from solvers.problem import Obstacle
 
 FloatArray = NDArray[np.float64]
@@ -133,7 +133,9 @@ def _times_nonnegative(lo: FloatArray, hi: FloatArray, s: _Pair) -> _Pair:
     a, b = lo * s[0], lo * s[1]
     c, d = hi * s[0], hi * s[1]
     p_lo, p_hi = np.minimum(a, b), np.maximum(c, d)
-    return np.where(p_lo == 0, p_lo, down(p_lo)), np.where(p_hi == 0, p_hi, up(p_hi))
+    under = underflowed(a, lo, s[0]) | underflowed(b, lo, s[1])
+    under |= underflowed(c, hi, s[0]) | underflowed(d, hi, s[1])
+    return round_out(p_lo, p_hi, under)
 
 
 def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
@@ -180,9 +182,9 @@ def _local_coordinates(data: _PathData, boxes: _Boxes) -> tuple[_Pair, FloatArra
     t - t_k >= 0 and h_k > 0; outward rounding, an exact zero kept), and h_k."""
     t0, h = data.t0[boxes.piece], data.h[boxes.piece]
     lo, hi = boxes.lo - t0, boxes.hi - t0
-    lo = np.where(lo == 0, lo, down(lo)) / h
-    hi = np.where(hi == 0, hi, up(hi)) / h
-    return (np.where(lo == 0, lo, down(lo)), np.where(hi == 0, hi, up(hi))), h
+    lo, hi = np.where(lo == 0, lo, down(lo)), np.where(hi == 0, hi, up(hi))
+    s_lo, s_hi = lo / h, hi / h
+    return round_out(s_lo, s_hi, underflowed(s_lo, lo) | underflowed(s_hi, hi)), h
 
 
 def _path_bounds(data: _PathData, boxes: _Boxes) -> tuple[list[_Pair], list[_Pair]]:
@@ -201,8 +203,8 @@ def _path_bounds(data: _PathData, boxes: _Boxes) -> tuple[list[_Pair], list[_Pai
             data.d_lo[:, k].reshape(dim * m, -1), data.d_hi[:, k].reshape(dim * m, -1), s
         )
         hh = np.tile(h, dim)  # h > 0: dividing the bounds, rounded outward, bounds d/dt
-        d_lo, d_hi = d_lo / hh, d_hi / hh
-        d_lo, d_hi = np.where(d_lo == 0, d_lo, down(d_lo)), np.where(d_hi == 0, d_hi, up(d_hi))
+        q_lo, q_hi = d_lo / hh, d_hi / hh
+        d_lo, d_hi = round_out(q_lo, q_hi, underflowed(q_lo, d_lo) | underflowed(q_hi, d_hi))
         slopes = [(d_lo[i * m : (i + 1) * m], d_hi[i * m : (i + 1) * m]) for i in range(dim)]
     else:
         zero = np.zeros(m)

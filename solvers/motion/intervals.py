@@ -12,7 +12,7 @@ Rounding
 * ``+ -``: IEEE 754 rounds them correctly, so one ulp outward is enough; a zero sum is exact
   and stays 0 (so ``sqrt(t - 5)`` at ``t = 5`` is defined).
 * ``* /``, ``sqrt``: correctly rounded as well, one ulp outward (``np.nextafter``); a product or
-  quotient with an exact zero operand is exact.
+  quotient with an exact zero operand is exact, one that underflowed to zero is not.
 * ``exp log sin cos tan atan2`` and non-integer powers: libm's results are within a few ulps
   (glibc documents at most 1-2 ulps for these in double precision; the tests check numpy's
   against 50-digit mpmath values); each bound is moved outward by ``LIBM_ULPS`` ulps relative
@@ -99,12 +99,36 @@ def products(
     return p.min(axis=0), p.max(axis=0)
 
 
+def underflowed(result: FloatArray, *factors: FloatArray) -> BoolArray:
+    """Where a product or quotient of nonzero ``factors`` (the numerator for a quotient)
+    rounded to zero: that zero is not exact (gradual underflow), so it must be rounded
+    outward like any other result."""
+    nonzero = np.ones(np.shape(result), dtype=bool)
+    for f in factors:
+        nonzero &= f != 0
+    return (result == 0) & nonzero
+
+
+def round_out(
+    lo: FloatArray, hi: FloatArray, inexact_zero: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """One ulp outward, except a zero that is exact (not ``inexact_zero``)."""
+    lo = np.where((lo == 0) & ~inexact_zero, lo, down(lo))
+    hi = np.where((hi == 0) & ~inexact_zero, hi, up(hi))
+    return lo, hi
+
+
 def mul(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> Result:
     lo, hi = products(alo, ahi, blo, bhi)
-    # a product with an exact zero factor is exact; otherwise one ulp outward
-    exact_lo = lo == 0
-    exact_hi = hi == 0
-    return np.where(exact_lo, lo, down(lo)), np.where(exact_hi, hi, up(hi)), None, None
+    # a zero product with an exact zero factor is exact; one that underflowed is not
+    under = (
+        underflowed(alo * blo, alo, blo)
+        | underflowed(alo * bhi, alo, bhi)
+        | underflowed(ahi * blo, ahi, blo)
+        | underflowed(ahi * bhi, ahi, bhi)
+    )
+    lo, hi = round_out(lo, hi, under)
+    return lo, hi, None, None
 
 
 def div(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> Result:
@@ -113,8 +137,9 @@ def div(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> R
         q = np.stack([alo / blo, alo / bhi, ahi / blo, ahi / bhi])
     bad = np.isnan(q).any(axis=0)
     lo, hi = q.min(axis=0), q.max(axis=0)
-    lo = np.where(lo == 0, lo, down(lo))
-    hi = np.where(hi == 0, hi, up(hi))
+    under = underflowed(q[0], alo) | underflowed(q[1], alo)
+    under |= underflowed(q[2], ahi) | underflowed(q[3], ahi)
+    lo, hi = round_out(lo, hi, under)
     lo = np.where(pole | bad, -_INF, lo)
     hi = np.where(pole | bad, _INF, hi)
     return lo, hi, pole, None

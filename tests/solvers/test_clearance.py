@@ -344,3 +344,24 @@ def test_swept_disks_contain_the_obstacle_over_each_cell(
             assert radii[i] > SWEPT_RATIO * clearance
             reach = np.hypot(o[0] - centres[0, i], o[1] - centres[1, i])
             assert np.all(reach <= radii[i]), (sx, sy, i)
+
+
+def test_products_and_quotients_that_underflow_to_zero_are_rounded_outward() -> None:
+    """A zero from gradual underflow is not exact: the bounds must still contain the real
+    result (found by the track enclosure's property test with subnormal samples)."""
+    from fractions import Fraction
+
+    from solvers.motion import intervals as iv
+
+    tiny = np.array([5e-324, -5e-324, 1e-320])
+    half = np.array([0.5, 0.5, 1e-10])
+    lo, hi, _, _ = iv.mul(tiny, tiny, half, half)
+    for a, b, bound_lo, bound_hi in zip(tiny, half, lo, hi, strict=True):
+        assert Fraction(bound_lo) <= Fraction(a) * Fraction(b) <= Fraction(bound_hi)
+    lo, hi, _, _ = iv.div(tiny, tiny, 1 / half, 1 / half)
+    for a, b, bound_lo, bound_hi in zip(tiny, 1 / half, lo, hi, strict=True):
+        assert Fraction(bound_lo) <= Fraction(a) / Fraction(b) <= Fraction(bound_hi)
+    # an exact zero factor stays an exact zero
+    zero = np.zeros(3)
+    lo, hi, _, _ = iv.mul(zero, zero, half, half)
+    assert np.all(lo == 0) and np.all(hi == 0)
