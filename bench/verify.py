@@ -20,11 +20,13 @@ energies), so a faster part that changed its answer shows.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import types
 from collections.abc import Callable
@@ -45,6 +47,8 @@ from solvers.planner import PlanOptions, plan_collocation
 from solvers.problem import Problem
 
 ROOT = Path(__file__).resolve().parent.parent
+#: Where the baseline revision's modules are written to be imported (importlib, from files).
+_BASELINE_DIR = Path(tempfile.mkdtemp(prefix="auvplan-baseline-"))
 _RENAMES = {
     "solvers.motion.intervals": "_baseline.intervals",
     "solvers.motion.enclosure": "_baseline.enclosure",
@@ -58,10 +62,13 @@ def _load(rev: str, path: str, name: str) -> types.ModuleType:
     ).stdout
     for old, new in _RENAMES.items():
         src = src.replace(old, new)
-    mod = types.ModuleType(name)
-    mod.__file__ = f"{rev}:{path}"
+    file = _BASELINE_DIR / f"{name.rsplit('.', 1)[-1]}.py"
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, file)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
-    exec(compile(src, mod.__file__, "exec"), mod.__dict__)  # the project's own history
+    spec.loader.exec_module(mod)
     return mod
 
 
