@@ -7,7 +7,7 @@ a 422 that names the field. Motion laws are compiled here (the allow-list parser
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -84,6 +84,20 @@ class TrackIn(_Strict):
     @property
     def extrapolates(self) -> bool:
         return self.extrapolate == CONSTANT_VELOCITY
+
+
+class ObstacleMotionIn(Protocol):
+    """An obstacle of /plan or of /obstacles as the motion code reads it: laws x and y, or a
+    track."""
+
+    @property
+    def x(self) -> str | float | None: ...
+
+    @property
+    def y(self) -> str | float | None: ...
+
+    @property
+    def track(self) -> TrackIn | None: ...
 
 
 class ObstacleIn(_Strict):

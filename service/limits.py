@@ -9,11 +9,11 @@ setting, before it takes a worker or a job slot.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from fastapi import Request
 
-from schemas.plan import PlanRequest, TrackIn
+from schemas.plan import ObstacleMotionIn, PlanRequest
 from service.config import Settings, get_settings
 from solvers.problem import ProblemError
 
@@ -60,19 +60,6 @@ def _rebuild(
     return LimitExceeded(loc, value, limit, setting, below=below)
 
 
-class _Laws(Protocol):
-    """Anything with motion laws x and y or a track (an obstacle of /plan or of /obstacles)."""
-
-    @property
-    def x(self) -> str | float | None: ...
-
-    @property
-    def y(self) -> str | float | None: ...
-
-    @property
-    def track(self) -> TrackIn | None: ...
-
-
 def _env(name: str) -> str:
     return f"AUVPLAN_{name.upper()}"
 
@@ -98,7 +85,7 @@ def _law_length(loc: tuple[str | int, ...], law: str | float | None, settings: S
 
 
 def check_obstacles(
-    obstacles: Sequence[_Laws], settings: Settings, prefix: tuple[str | int, ...] = ()
+    obstacles: Sequence[ObstacleMotionIn], settings: Settings, prefix: tuple[str | int, ...] = ()
 ) -> None:
     """The number of obstacles, the length of each motion law, the samples of each track and
     their magnitudes."""

@@ -3,9 +3,7 @@ indirect method's options."""
 
 from __future__ import annotations
 
-from typing import Protocol
-
-from schemas.plan import AVAILABLE_METHODS, PlanRequest, TrackIn, VehicleIn
+from schemas.plan import AVAILABLE_METHODS, ObstacleMotionIn, PlanRequest, VehicleIn
 from service.ics_store import check_ics_request
 from solvers.indirect import IndirectOptions
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
@@ -29,20 +27,7 @@ def vehicle_params(vehicle: str | VehicleIn) -> VehicleParams:
     return NEROV
 
 
-class _ObstacleMotion(Protocol):
-    """An obstacle of /plan or of /obstacles: motion laws x and y, or a track."""
-
-    @property
-    def x(self) -> str | float | None: ...
-
-    @property
-    def y(self) -> str | float | None: ...
-
-    @property
-    def track(self) -> TrackIn | None: ...
-
-
-def obstacle_motion(ob: _ObstacleMotion, index: int) -> tuple[Motion, Motion]:
+def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
     """The (x, y) motion of a validated obstacle: its compiled laws, or its track's
     interpolants (:func:`solvers.motion.track_coordinates`). ProblemError if unusable."""
     if ob.track is None:

@@ -667,7 +667,7 @@ def _result(
 
 
 @lru_cache(maxsize=4)
-def _control_rate(vehicle: VehicleParams) -> ca.Function:
+def control_rate(vehicle: VehicleParams) -> ca.Function:
     """``rate(z, z_dot, b) -> d tau / dt = (d control / dz) z_dot`` (zero on a saturated arc)."""
     _, control, _ = costate_field(vehicle, 0)
     zs = ca.SX.sym("z", N_Z)
@@ -698,7 +698,7 @@ def _hermite_trajectory(
     )
     z_dot = np.asarray(F.map(m)(*args))
     tau = np.asarray(control.map(m)(z, bb))
-    tau_dot = np.asarray(_control_rate(sh.problem.vehicle).map(m)(z, z_dot, bb))
+    tau_dot = np.asarray(control_rate(sh.problem.vehicle).map(m)(z, z_dot, bb))
     h = np.diff(grid)
     # the samples are within the limits (clipped), a cubic between them may overshoot where
     # a control saturates: those pieces get smaller end slopes (solvers.limits.fit_within)

@@ -76,6 +76,18 @@ ONE_CALL_INTERVALS = 200
 ONE_CALL_TOL_FACTOR = 0.1
 
 
+def _cvodes_options(tol: float) -> dict[str, Any]:
+    """CVODES at tolerance ``tol`` (absolute and relative): Adams-Moulton with functional
+    iteration (the vehicle's dynamics are not stiff)."""
+    return {
+        "abstol": tol,
+        "reltol": tol,
+        "max_num_steps": 100_000,
+        "linear_multistep_method": "adams",
+        "nonlinear_solver_iteration": "functional",
+    }
+
+
 @lru_cache(maxsize=16)
 def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: float) -> ca.Function:
     """(x0, p) -> (x at the interval end, x at s = 1/m, 2/m, ..., 1 stacked): one mesh interval
@@ -96,13 +108,7 @@ def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: flo
     # Adams-Moulton with functional iteration: the vehicle's dynamics are not stiff, and this
     # is about twice as fast as BDF with Newton here (3.3 against 7.7 ms for case 1's 100
     # intervals) with the same gaps.
-    opts: dict[str, Any] = {
-        "abstol": tol,
-        "reltol": tol,
-        "max_num_steps": 100_000,
-        "linear_multistep_method": "adams",
-        "nonlinear_solver_iteration": "functional",
-    }
+    opts = _cvodes_options(tol)
     integ = ca.integrator("resim", "cvodes", dae, 0.0, grid, opts)
     x0 = ca.MX.sym("x0", N_STATES)
     p = ca.MX.sym("p", 1 + N_INPUTS * (degree + 1))
@@ -145,13 +151,7 @@ def _mesh_flow(
     grid = (
         np.arange(intervals)[:, None] + np.arange(1, fractions + 1)[None, :] / fractions
     ).ravel()
-    opts: dict[str, Any] = {
-        "abstol": tol,
-        "reltol": tol,
-        "max_num_steps": 100_000,
-        "linear_multistep_method": "adams",
-        "nonlinear_solver_iteration": "functional",
-    }
+    opts = _cvodes_options(tol)
     return ca.integrator("resim_mesh", "cvodes", dae, 0.0, grid, opts)
 
 

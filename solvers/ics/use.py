@@ -21,6 +21,7 @@ from solvers.indirect import (
     InitialGuess,
     _barrier_weight,
     _Shooting,
+    control_rate,
     costate_system,
     indirect_plan,
     rk4_stepper,
@@ -29,7 +30,7 @@ from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import fit_within
 from solvers.planner import PlanOptions, PlanResult, assess
 from solvers.problem import Problem
-from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams
+from solvers.vehicle import N_STATES, VehicleParams
 
 FloatArray = NDArray[np.float64]
 N_Z = 2 * N_STATES
@@ -192,17 +193,6 @@ def substep_integrator(
     return rk4_stepper(vehicle, laws, 1).mapaccum("ics_substeps", substeps).map(segments)
 
 
-@lru_cache(maxsize=16)
-def control_rate(vehicle: VehicleParams, laws: Laws) -> ca.Function:
-    """``(z[12], z_dot[12], b[3]) -> d tau / dt``: the optimal control's time derivative
-    along z_dot (zero on a saturated arc)."""
-    _, control, _ = costate_system(vehicle, laws)
-    zs = ca.SX.sym("z", N_Z)
-    zd = ca.SX.sym("zd", N_Z)
-    bs = ca.SX.sym("b", N_INPUTS)
-    return ca.Function("rate", [zs, zd, bs], [ca.jtimes(control(zs, bs), zs, zd)])
-
-
 def substep_trajectory(
     problem: Problem, disc: Discretisation, fwd: IcsForward, weight: FloatArray
 ) -> Trajectory:
@@ -241,7 +231,7 @@ def substep_trajectory(
         )
     )
     tau = np.asarray(control.map(m)(z, bb))
-    tau_dot = np.asarray(control_rate(problem.vehicle, laws).map(m)(z, z_dot, bb))
+    tau_dot = np.asarray(control_rate(problem.vehicle).map(m)(z, z_dot, bb))
     dt = np.diff(grid)
     _, hi = problem.input_bounds()
     controls = fit_within(PiecewisePolynomial(grid, hermite_pieces(tau, tau_dot, dt)), hi)
