@@ -20,9 +20,11 @@ energies), so a faster part that changed its answer shows.
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib.util
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -49,6 +51,7 @@ from solvers.problem import Problem
 ROOT = Path(__file__).resolve().parent.parent
 #: Where the baseline revision's modules are written to be imported (importlib, from files).
 _BASELINE_DIR = Path(tempfile.mkdtemp(prefix="auvplan-baseline-"))
+atexit.register(shutil.rmtree, _BASELINE_DIR, True)
 _RENAMES = {
     "solvers.motion.intervals": "_baseline.intervals",
     "solvers.motion.enclosure": "_baseline.enclosure",
