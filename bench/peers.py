@@ -102,12 +102,12 @@ def opti_plan(
     opti = ca.Opti()
     X = opti.variable(N_STATES, n + 1)
     U = opti.variable(N_INPUTS, n + 1)
-    F = f.map(n + 1)(X, U)
+    F = f.map(n + 1)(X, U, 0)
     controls = [U]
     if scheme == "hermite-simpson":
         Xm = opti.variable(N_STATES, n)
         Um = opti.variable(N_INPUTS, n)
-        Fm = f.map(n)(Xm, Um)
+        Fm = f.map(n)(Xm, Um, 0)
         opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
         opti.subject_to(X[:, 1:] == X[:, :-1] + h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
         L, Lm = ca.sum1(U**2), ca.sum1(Um**2)
@@ -196,7 +196,7 @@ def rockit_plan(
     ocp = rockit.Ocp(T=T)
     x = ocp.state(N_STATES)
     tau = ocp.control(N_INPUTS)
-    ocp.set_der(x, f(x, tau))
+    ocp.set_der(x, f(x, tau, 0))
     ocp.add_objective(ocp.integral(ca.sumsqr(tau)))
     ocp.subject_to(ocp.at_t0(x) == problem.start_array)
     ocp.subject_to(ocp.at_tf(x) == problem.goal_array)

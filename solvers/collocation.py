@@ -4,7 +4,9 @@ The NLP is built once per *structure* (vehicle, number of obstacles, number of m
 scheme) and cached; everything else is data passed at solve time:
 
 * the mesh interval lengths h_k (so the horizon and a refined, non-uniform mesh need no
-  rebuild) and the obstacle centres at every constraint point are NLP parameters;
+  rebuild) and the obstacle centres at every constraint point are NLP parameters; in a
+  water current (part of the structure: its field is in the dynamics) the times of the
+  points where the dynamics are evaluated are parameters too;
 * the boundary states and the actuator limits are variable bounds (lbx/ubx);
 * the clearances a^2 are constraint bounds (lbg).
 
@@ -44,6 +46,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.current import WaterCurrent
 from solvers.interpolant import PiecewisePolynomial, lagrange_to_monomial
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
@@ -73,13 +76,16 @@ class StructureKey:
     intervals: int
     scheme: Scheme
     limited: tuple[bool, bool, bool] = (False, False, False)
+    current: WaterCurrent | None = None
 
     @classmethod
     def of(cls, problem: Problem, intervals: int, scheme: Scheme) -> StructureKey:
         """The structure of ``problem`` on a mesh of ``intervals`` intervals."""
         bx, by, bz = problem.limits
         limited = (bx is not None, by is not None, bz is not None)
-        return cls(problem.vehicle, len(problem.obstacles), intervals, scheme, limited)
+        return cls(
+            problem.vehicle, len(problem.obstacles), intervals, scheme, limited, problem.water
+        )
 
 
 @dataclass(frozen=True)
@@ -109,7 +115,7 @@ class Transcription:
         n = key.intervals
         if n < 2:
             raise ValueError(f"intervals: expected >= 2, got {n}")
-        self.f = dynamics(key.vehicle)
+        self.f = dynamics(key.vehicle, key.current)
         self._limited = [i for i, on in enumerate(key.limited) if on]
         if key.scheme == "hermite-simpson":
             self._build_hermite_simpson(n)
@@ -130,15 +136,26 @@ class Transcription:
         g = ca.vec(ca.vertcat(*rows).T) if m else ca.SX(0, 1)
         return centres, g
 
+    def _time_symbols(self, n_pts: int) -> ca.SX:
+        """The times (1, n_pts) of the points the dynamics are evaluated at: parameters in a
+        current, zeros in still water (where f does not use them)."""
+        if self.key.current is None:
+            return ca.SX.zeros(1, n_pts)
+        return ca.SX.sym("tp", 1, n_pts)
+
+    def _time_parameters(self, times: ca.SX) -> ca.SX:
+        return ca.vec(times) if self.key.current is not None else ca.SX(0, 1)
+
     def _build_hermite_simpson(self, n: int) -> None:
         X = ca.SX.sym("X", N_STATES, n + 1)
         U = ca.SX.sym("U", N_INPUTS, n + 1)
         Xm = ca.SX.sym("Xm", N_STATES, n)
         Um = ca.SX.sym("Um", N_INPUTS, n)
         h = ca.SX.sym("h", 1, n)
+        times = self._time_symbols(2 * n + 1)  # nodes, then midpoints (point_times' order)
         self._f_nodes, self._f_mids = self.f.map(n + 1), self.f.map(n)  # reused in trajectory()
-        F = self._f_nodes(X, U)
-        Fm = self._f_mids(Xm, Um)
+        F = self._f_nodes(X, U, times[:, : n + 1])
+        Fm = self._f_mids(Xm, Um, times[:, n + 1 :])
         H = ca.repmat(h, N_STATES, 1)
         g_mid = Xm - 0.5 * (X[:, :n] + X[:, 1:]) - H / 8 * (F[:, :n] - F[:, 1:])
         g_def = X[:, 1:] - X[:, :n] - H / 6 * (F[:, :n] + 4 * Fm + F[:, 1:])
@@ -154,7 +171,7 @@ class Transcription:
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._time_parameters(times))
         self._sizes = {
             "X": (N_STATES, n + 1),
             "U": (N_INPUTS, n + 1),
@@ -177,7 +194,8 @@ class Transcription:
         Z = ca.SX.sym("Z", N_STATES, d * n + 1)
         U = ca.SX.sym("U", N_INPUTS, d * n)
         h = ca.SX.sym("h", 1, n)
-        F = self.f.map(d * n)(Z[:, 1:], U)
+        times = self._time_symbols(d * n)  # the collocation points (point_times without 0)
+        F = self.f.map(d * n)(Z[:, 1:], U, times)
         Dm = ca.DM(deriv)
         defects = []
         for k in range(n):
@@ -198,7 +216,7 @@ class Transcription:
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._time_parameters(times))
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
 
     # ------------------------------------------------------------------ data maps
@@ -230,11 +248,15 @@ class Transcription:
         return (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
 
     def parameters(self, problem: Problem, breaks: FloatArray) -> FloatArray:
-        """NLP parameter vector: interval lengths, then obstacle centres at every point."""
+        """NLP parameter vector: interval lengths, obstacle centres at every point, then (in a
+        current) the times of the dynamics' points."""
         times = self.point_times(breaks)
         centres = [ob.position(times) for ob in problem.obstacles]
         block = np.vstack(centres) if centres else np.zeros((0, times.size))
-        return np.concatenate([np.diff(breaks), block.T.ravel()])
+        parts = [np.diff(breaks), block.T.ravel()]
+        if self.key.current is not None:
+            parts.append(times if self.key.scheme == "hermite-simpson" else times[1:])
+        return np.concatenate(parts)
 
     def bounds(self, problem: Problem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """lbx, ubx, lbg, ubg: boundary states and actuator limits (at the control points), then
@@ -328,8 +350,8 @@ class Transcription:
         n = h.size
         if self.key.scheme == "hermite-simpson":
             X, U, Xm, Um = parts["X"], parts["U"], parts["Xm"], parts["Um"]
-            F = np.asarray(self._f_nodes(X, U))
-            Fm = np.asarray(self._f_mids(Xm, Um))
+            F = np.asarray(self._f_nodes(X, U, breaks[None, :]))
+            Fm = np.asarray(self._f_mids(Xm, Um, (breaks[:-1] + h / 2)[None, :]))
             fk, fk1, x0 = F[:, :n], F[:, 1:], X[:, :n]
             sc = np.zeros((n, N_STATES, 4))
             sc[:, :, 0] = x0.T

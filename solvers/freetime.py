@@ -227,5 +227,6 @@ def final_hamiltonian(problem: Problem, solution: IndirectResult) -> float:
     x = np.asarray(solution.states, dtype=float)[:, -1]
     lam = np.asarray(solution.costates, dtype=float)[:, -1]
     tau = np.asarray(solution.controls, dtype=float)[:, -1]
-    f = np.asarray(dynamics(problem.vehicle)(x, tau), dtype=float).ravel()
+    f_T = dynamics(problem.vehicle, problem.water)(x, tau, problem.horizon)
+    f = np.asarray(f_T, dtype=float).ravel()
     return float(tau @ tau + lam @ f)

@@ -230,8 +230,8 @@ def costate_system(
     o = ca.vertcat(*[e for lx, ly in laws for e in (compile_law(lx).expr, compile_law(ly).expr)])
     o = o if laws else ca.SX(0, 1)
     args, names = [z, t, b, w, a2], ["z", "t", "b", "w", "a2"]
-    F = ca.Function("F", args, [F_o(z, b, w, a2, o)], names, ["z_dot"])
-    e, p = running_o(z, b, w, a2, o)
+    F = ca.Function("F", args, [F_o(z, t, b, w, a2, o)], names, ["z_dot"])
+    e, p = running_o(z, t, b, w, a2, o)
     running = ca.Function("running", args, [e, p], names, ["energy", "barrier"])
     return F, control, running
 
@@ -303,7 +303,7 @@ def start_estimate(problem: Problem, options: IndirectOptions) -> float:
     its functions for this vehicle and this number of obstacles, if not built yet, and the
     iteration): what a budget must allow for the method to be worth starting."""
     K, S = options.segments, options.substeps
-    done = built(problem.vehicle, len(problem.obstacles), K, S)
+    done = built(problem.vehicle, len(problem.obstacles), K, S, problem.water)
     build = 0.0 if done else NEWTON_BUILD_SECONDS * (K * S / 480) ** 0.6
     return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * S)
 
@@ -683,7 +683,7 @@ def _hermite_trajectory(
     n = sh.K * sh.substeps
     grid = np.linspace(0.0, sh.problem.horizon, n + 1)
     z = sh.integrate(starts, sh.b, weight, grid)
-    F, control, _ = costate_field(sh.problem.vehicle, sh.m)
+    F, control, _ = costate_field(sh.problem.vehicle, sh.m, sh.problem.water)
     m = grid.size
     bb = np.repeat(sh.b[:, None], m, axis=1)
     centres = (
@@ -691,6 +691,7 @@ def _hermite_trajectory(
     )
     args = (
         z,
+        grid[None, :],
         bb,
         np.repeat(weight[:, None], m, axis=1),
         np.repeat(sh.a2[:, None], m, axis=1),

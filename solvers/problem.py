@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.current import CurrentError, WaterCurrent, check_current
 from solvers.motion import Motion, MotionLawError, TrackCoordinate, check_law
 from solvers.vehicle import NEROV, STATE_NAMES, VehicleParams
 
@@ -72,6 +73,8 @@ class Problem:
     obstacles : the moving keep-out circles.
     limits : (b1, b2, b3) bounds on |X|, |Y|, |Z|; None = unbounded.
     vehicle : the model's coefficients.
+    current : the water's velocity field V_c(x, y, t); None = still water. Start and goal
+        velocities are over ground (a goal at rest in a current holds station).
     """
 
     start: tuple[float, ...]
@@ -80,6 +83,13 @@ class Problem:
     obstacles: tuple[Obstacle, ...] = ()
     limits: tuple[float | None, float | None, float | None] = (None, None, None)
     vehicle: VehicleParams = field(default=NEROV)
+    current: WaterCurrent | None = None
+
+    @property
+    def water(self) -> WaterCurrent | None:
+        """The current if it is not still water (what the dynamics are built with)."""
+        c = self.current
+        return None if c is None or c.still else c
 
     @property
     def start_array(self) -> FloatArray:
@@ -103,7 +113,9 @@ def check_problem(problem: Problem) -> None:
     ProblemError
         horizon not finite and > 0; non-finite boundary states; a motion law that is not
         proven finite, bounded and continuous on [0, T] (:func:`solvers.motion.check_law`);
-        a start or goal inside an obstacle's keep-out at t = 0 or t = T.
+        a start or goal inside an obstacle's keep-out at t = 0 or t = T; a current that is
+        not finite or too fast on the region the plan may use
+        (:func:`solvers.current.check_current`).
     """
     T = problem.horizon
     if not (math.isfinite(T) and T > 0):
@@ -142,3 +154,17 @@ def check_problem(problem: Problem) -> None:
                     f"{ob.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
                     f"{ob.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )
+    _check_water(problem)
+
+
+def _check_water(problem: Problem) -> None:
+    if problem.water is None:
+        return
+    points = [problem.start[:2], problem.goal[:2]]
+    for ob in problem.obstacles:
+        points.extend(ob.position(np.array([0.0, problem.horizon])).T)
+    try:
+        check_current(problem.water, np.array(points, dtype=float).T, problem.horizon)
+    except CurrentError as exc:
+        loc: tuple[str, ...] = ("current",) if exc.axis is None else ("current", exc.axis)
+        raise ProblemError(loc, str(exc)) from exc

@@ -4,9 +4,12 @@ The Hamiltonian's barrier (see :mod:`solvers.indirect`) needs an obstacle's cent
 the right-hand side is evaluated: at the RK4 stage times t_k + i h, t_k + i h + h / 2 and
 t_k + (i + 1) h of every segment. Those centres are inputs here (evaluated numerically from
 the motion laws, :meth:`solvers.problem.Obstacle.position`), so the CasADi functions depend on
-the structure only -- vehicle, number of obstacles m, segments K, RK4 substeps S -- and are
-built once per structure, whatever the laws; and they can be compiled to C once per structure
-(:mod:`solvers.codegen`), kept on disk across restarts.
+the structure only -- vehicle, number of obstacles m, segments K, RK4 substeps S, and the
+water current's field if there is one (it is part of the dynamics) -- and are built once per
+structure, whatever the laws; and in still water they can be compiled to C once per structure
+(:mod:`solvers.codegen`), kept on disk across restarts. A current's field comes from the
+request, so its functions stay on CasADi's VM: compiling each client's field (30-70 s) would
+fill the cache with structures that are seldom used twice.
 
 * :func:`costate_field` -- the state-costate vector field, the control law and the running
   costs, obstacle centres as inputs;
@@ -31,6 +34,7 @@ from scipy.sparse import csc_matrix
 from scipy.sparse.linalg import splu
 
 from solvers.codegen.cache import CACHE
+from solvers.current import WaterCurrent, compile_current
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
 
@@ -43,7 +47,7 @@ UNBOUNDED = 1e30
 #: The barrier: influence up to c0 (d^2 = 2 a^2), quadratic below delta.
 BARRIER_C0 = 1.0
 #: Part of the compiled library's key: change it when the formulas below change.
-FORMULATION_VERSION = 1
+FORMULATION_VERSION = 2
 #: Seconds between looks for a structure's compiled library while the VM serves.
 LOOK_SECONDS = 0.5
 
@@ -60,19 +64,23 @@ def barrier(c: ca.SX, dl: ca.SX) -> ca.SX:
 
 @lru_cache(maxsize=16)
 def costate_field(
-    vehicle: VehicleParams, obstacles: int
+    vehicle: VehicleParams, obstacles: int, current: WaterCurrent | None = None
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """The state-costate vector field and the optimal control law, derived from dynamics().
+    """The state-costate vector field and the optimal control law, derived from dynamics()
+    (in a current, the costate equations see the field's gradient through it).
 
     Returns
     -------
-    F : ``F(z[12], b[3], w[2], a2[m], o[2m]) -> z_dot[12]``, z = [x; lam], w = (barrier
-        weight, relaxation delta), o = the obstacle centres (x_1, y_1, x_2, ...) at that time.
-    control : ``control(z[12], b[3]) -> tau[3]``, the Pontryagin minimiser of H.
-    running : ``running(z, b, w, a2, o) -> (tau'tau, w sum beta)``.
+    F : ``F(z[12], t, b[3], w[2], a2[m], o[2m]) -> z_dot[12]``, z = [x; lam], t the time
+        (s), w = (barrier weight, relaxation delta), o = the obstacle centres (x_1, y_1, x_2,
+        ...) at that time.
+    control : ``control(z[12], b[3]) -> tau[3]``, the Pontryagin minimiser of H (df/dtau =
+        M^-1 does not depend on the current).
+    running : ``running(z, t, b, w, a2, o) -> (tau'tau, w sum beta)``.
     """
     m = obstacles
-    f = dynamics(vehicle)
+    f = dynamics(vehicle, current)
+    t = ca.SX.sym("t")
     x = ca.SX.sym("x", N_STATES)
     lam = ca.SX.sym("lam", N_STATES)
     tau = ca.SX.sym("tau", N_INPUTS)
@@ -84,7 +92,7 @@ def costate_field(
     for j in range(m):
         c = ((x[0] - o[2 * j]) ** 2 + (x[1] - o[2 * j + 1]) ** 2 - a2[j]) / a2[j]
         penalty = penalty + barrier(c, w_delta[1])
-    x_dot = f(x, tau)
+    x_dot = f(x, tau, t)
     hamiltonian = ca.dot(tau, tau) + w_delta[0] * penalty + ca.dot(lam, x_dot)
     lam_dot = -ca.gradient(hamiltonian, x)
     # f is affine in tau: df/dtau does not depend on tau, take it at tau = 0
@@ -92,8 +100,8 @@ def costate_field(
     tau_opt = ca.fmin(ca.fmax(-0.5 * dfdtau.T @ lam, -b), b)
     z = ca.vertcat(x, lam)
     z_dot = ca.substitute(ca.vertcat(x_dot, lam_dot), tau, tau_opt)
-    args = [z, b, w_delta, a2, o]
-    names = ["z", "b", "w", "a2", "o"]
+    args = [z, t, b, w_delta, a2, o]
+    names = ["z", "t", "b", "w", "a2", "o"]
     F = ca.Function("F", args, [z_dot], names, ["z_dot"])
     control = ca.Function("control", [z, b], [tau_opt], ["z", "b"], ["tau"])
     running = ca.Function(
@@ -107,18 +115,21 @@ def costate_field(
 
 
 @lru_cache(maxsize=16)
-def segment_stepper(vehicle: VehicleParams, obstacles: int, substeps: int) -> ca.Function:
+def segment_stepper(
+    vehicle: VehicleParams, obstacles: int, substeps: int, current: WaterCurrent | None = None
+) -> ca.Function:
     """S fixed RK4 steps of F over one segment, with the running costs as quadratures.
 
     Returns
     -------
-    Function ``step(z0[12], dt, b[3], w[2], a2[m], o[2m (2S + 1)]) -> (z1, energy,
-    barrier)``: o holds the centres at t0 + j dt / (2 S), j = 0..2S, as the columns of a
-    (2m, 2S + 1) matrix (column-major).
+    Function ``step(z0[12], t0, dt, b[3], w[2], a2[m], o[2m (2S + 1)]) -> (z1, energy,
+    barrier)``: from time t0 (s), o holds the centres at t0 + j dt / (2 S), j = 0..2S, as
+    the columns of a (2m, 2S + 1) matrix (column-major).
     """
-    F, _, running = costate_field(vehicle, obstacles)
+    F, _, running = costate_field(vehicle, obstacles, current)
     S, m = substeps, obstacles
     z0 = ca.SX.sym("z0", N_Z)
+    t0 = ca.SX.sym("t0")
     dt = ca.SX.sym("dt")
     b = ca.SX.sym("b", N_INPUTS)
     w = ca.SX.sym("w", 2)
@@ -128,8 +139,9 @@ def segment_stepper(vehicle: VehicleParams, obstacles: int, substeps: int) -> ca
     h = dt / S
 
     def rhs(z: ca.SX, j: int) -> tuple[ca.SX, ca.SX, ca.SX]:
-        e, p = running(z, b, w, a2, centres[:, j])
-        return F(z, b, w, a2, centres[:, j]), e, p
+        t = t0 + j * (dt / (2 * S))
+        e, p = running(z, t, b, w, a2, centres[:, j])
+        return F(z, t, b, w, a2, centres[:, j]), e, p
 
     z = z0
     energy, cost = ca.SX(0), ca.SX(0)
@@ -141,9 +153,9 @@ def segment_stepper(vehicle: VehicleParams, obstacles: int, substeps: int) -> ca
         z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         energy = energy + h / 6 * (e1 + 2 * e2 + 2 * e3 + e4)
         cost = cost + h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
-    names = ["z0", "dt", "b", "w", "a2", "o"]
+    names = ["z0", "t0", "dt", "b", "w", "a2", "o"]
     return ca.Function(
-        "rk4", [z0, dt, b, w, a2, o], [z, energy, cost], names, ["z1", "energy", "barrier"]
+        "rk4", [z0, t0, dt, b, w, a2, o], [z, energy, cost], names, ["z1", "energy", "barrier"]
     )
 
 
@@ -151,10 +163,12 @@ def segment_stepper(vehicle: VehicleParams, obstacles: int, substeps: int) -> ca
 class ShootingFunctions:
     """The segment ends and their sensitivities over the K segments of one structure.
 
-    ``end(Z0[12 x K], dt[1 x K], b[3 x K], w[2 x K], a2[m x K], o[2m (2S+1) x K]) -> Z1``;
+    ``end(Z0[12 x K], t0[1 x K], dt[1 x K], b[3 x K], w[2 x K], a2[m x K], o[2m (2S+1) x K])
+    -> Z1``;
     ``jac(...) -> (Z1, Phi[12 x 12 K])``, Phi_k = dz1/dz0 of segment k, blocks side by side;
     ``step``: :func:`segment_stepper` (one segment, any dt; mapped by the caller).
-    The VM versions serve until the compiled ones are ready (:meth:`current`).
+    The VM versions serve until the compiled ones are ready (:meth:`current`); in a water
+    current they are the only ones.
     """
 
     structure: dict[str, Any]
@@ -168,16 +182,21 @@ class ShootingFunctions:
     def current(self) -> tuple[ca.Function, ca.Function, ca.Function]:
         """(end, jac, step): the compiled ones once their library is ready (looked for at
         most every LOOK_SECONDS, so a Newton iteration does not pay for the look-up)."""
-        if not self.compiled and time.monotonic() >= self._next_look:
+        if self.compilable and not self.compiled and time.monotonic() >= self._next_look:
             self._next_look = time.monotonic() + LOOK_SECONDS
             self._try_compiled(background=True)
         return self.end, self.jac, self.step
 
     def prepare(self) -> bool:
         """Load or build the compiled library now, waiting for the compiler (start-up, CLI)."""
-        if not self.compiled:
+        if self.compilable and not self.compiled:
             self._try_compiled(background=False)
         return self.compiled
+
+    @property
+    def compilable(self) -> bool:
+        """Whether the structure is compiled to C (still water only, see the module doc)."""
+        return self.structure["current"] is None
 
     def _try_compiled(self, *, background: bool) -> None:
         probe = self._probe()
@@ -187,7 +206,7 @@ class ShootingFunctions:
         recipe = {
             "module": __name__,
             "function": "compiled_set",
-            "args": [st["vehicle"], st["obstacles"], st["segments"], st["substeps"]],
+            "args": [st["vehicle"], st["obstacles"], st["segments"], st["substeps"], None],
         }
         got = CACHE.lookup(st, fns, [probe, probe, one], recipe, background=background)
         if got is not None:
@@ -202,6 +221,7 @@ class ShootingFunctions:
         o = 3.0 + np.cos(np.arange(2 * m * (2 * S + 1) * K, dtype=float))
         return [
             z,
+            np.linspace(0.0, 5.0, K)[None, :],
             np.full((1, K), 0.25),
             np.repeat(np.array([[700.0], [UNBOUNDED], [300.0]]), K, axis=1),
             np.repeat(np.array([[1e2], [1e-3]]), K, axis=1),
@@ -212,19 +232,28 @@ class ShootingFunctions:
 
 @lru_cache(maxsize=16)
 def shooting_functions(
-    vehicle: VehicleParams, obstacles: int, segments: int, substeps: int
+    vehicle: VehicleParams,
+    obstacles: int,
+    segments: int,
+    substeps: int,
+    current: WaterCurrent | None = None,
 ) -> ShootingFunctions:
-    """The structure's :class:`ShootingFunctions` (built once; compiled in the background)."""
-    fns = _vm_functions(vehicle, obstacles, segments, substeps)
+    """The structure's :class:`ShootingFunctions` (built once; in still water compiled in the
+    background)."""
+    fns = _vm_functions(vehicle, obstacles, segments, substeps, current)
     fns.current()
     return fns
 
 
 def _vm_functions(
-    vehicle: VehicleParams, obstacles: int, segments: int, substeps: int
+    vehicle: VehicleParams,
+    obstacles: int,
+    segments: int,
+    substeps: int,
+    current: WaterCurrent | None = None,
 ) -> ShootingFunctions:
     t0 = time.perf_counter()
-    step = segment_stepper(vehicle, obstacles, substeps)
+    step = segment_stepper(vehicle, obstacles, substeps, current)
     args = step.sx_in()
     z1 = step(*args)[0]
     end = ca.Function("shoot_end", args, [z1])
@@ -235,6 +264,7 @@ def _vm_functions(
         "obstacles": obstacles,
         "segments": segments,
         "substeps": substeps,
+        "current": None if current is None else [current.x, current.y],
         "functions": ["shoot_end", "shoot_jac", "rk4"],
         "instructions": [end.n_instructions(), jac.n_instructions(), step.n_instructions()],
     }
@@ -249,21 +279,35 @@ def _vm_functions(
 
 
 def compiled_set(
-    vehicle: dict[str, Any], obstacles: int, segments: int, substeps: int
+    vehicle: dict[str, Any],
+    obstacles: int,
+    segments: int,
+    substeps: int,
+    current: list[str] | None = None,
 ) -> list[ca.Function]:
     """The VM functions a structure's library is generated from (in a child process, see
     :mod:`solvers.codegen.source`): [end, jac, step] of :func:`shooting_functions`."""
     params = VehicleParams(**{k: tuple(v) for k, v in vehicle.items()})
-    fns = _vm_functions(params, obstacles, segments, substeps)
+    water = None if current is None else compile_current(*current)
+    fns = _vm_functions(params, obstacles, segments, substeps, water)
     return [fns.end, fns.jac, fns.step]
 
 
-def built(vehicle: VehicleParams, obstacles: int, segments: int, substeps: int) -> bool:
+_Structure = tuple[VehicleParams, int, int, int, WaterCurrent | None]
+
+
+def built(
+    vehicle: VehicleParams,
+    obstacles: int,
+    segments: int,
+    substeps: int,
+    current: WaterCurrent | None = None,
+) -> bool:
     """Whether the structure's functions are built in this process."""
-    return (vehicle, obstacles, segments, substeps) in _BUILT
+    return (vehicle, obstacles, segments, substeps, current) in _BUILT
 
 
-_BUILT: set[tuple[VehicleParams, int, int, int]] = set()
+_BUILT: set[_Structure] = set()
 
 
 class Shooting:
@@ -289,9 +333,11 @@ class Shooting:
         _, hi = problem.input_bounds()
         self.b = np.where(np.isfinite(hi), hi, UNBOUNDED)
         self.seg_t = np.linspace(0.0, problem.horizon, self.K + 1)
+        self.t0 = self.seg_t[None, :-1]
         self.dt = np.full((1, self.K), problem.horizon / self.K)
-        self.functions = shooting_functions(problem.vehicle, self.m, segments, substeps)
-        _BUILT.add((problem.vehicle, self.m, segments, substeps))
+        structure = (problem.vehicle, self.m, segments, substeps, problem.water)
+        self.functions = shooting_functions(*structure)
+        _BUILT.add(structure)
         self.centres = self.obstacle_samples(self.seg_t[:-1], self.dt[0])
         self._pattern = _jacobian_pattern(self.K)
 
@@ -331,7 +377,13 @@ class Shooting:
         unscale = self._unscale(scale)
         zs = self.scaled_starts(w)
         ze = np.asarray(
-            end(zs * unscale[:, None], self.dt, *self._fixed(b, weight, self.K), self.centres)
+            end(
+                zs * unscale[:, None],
+                self.t0,
+                self.dt,
+                *self._fixed(b, weight, self.K),
+                self.centres,
+            )
         )
         cont = ze[:, :-1] / unscale[:, None] - zs[:, 1:]
         return np.concatenate([cont.ravel(order="F"), ze[:N_STATES, -1] - self.problem.goal_array])
@@ -343,7 +395,8 @@ class Shooting:
         _, jac, _ = self.functions.current()
         unscale = self._unscale(scale)
         zs = self.scaled_starts(w)
-        _, phi = jac(zs * unscale[:, None], self.dt, *self._fixed(b, weight, self.K), self.centres)
+        fixed = self._fixed(b, weight, self.K)
+        _, phi = jac(zs * unscale[:, None], self.t0, self.dt, *fixed, self.centres)
         blocks = np.asarray(phi).reshape(N_Z, self.K, N_Z).transpose(1, 0, 2)  # (K, 12, 12)
         # d r_k / d zs_k = D^-1 Phi_k D, D = diag(unscale) (the last block: its x rows only)
         blocks = blocks * (unscale[None, None, :] / unscale[None, :, None])
@@ -372,6 +425,7 @@ class Shooting:
         dt = times - self.seg_t[k]
         z, _, _ = self.functions.current()[2].map(n)(
             starts[:, k],
+            self.seg_t[None, k],
             dt[None, :],
             *self._fixed(b, weight, n),
             self.obstacle_samples(self.seg_t[k], dt),
@@ -381,7 +435,7 @@ class Shooting:
     def costs(self, starts: FloatArray, b: FloatArray, weight: FloatArray) -> tuple[float, float]:
         """(integral tau'tau dt, barrier cost) over [0, T] from the segment starts."""
         _, e, p = self.functions.current()[2].map(self.K)(
-            starts, self.dt, *self._fixed(b, weight, self.K), self.centres
+            starts, self.t0, self.dt, *self._fixed(b, weight, self.K), self.centres
         )
         return float(np.sum(np.asarray(e))), float(np.sum(np.asarray(p)))
 

@@ -173,7 +173,7 @@ def closed_loop_step(model: VehicleParams = NEROV, plant: VehicleParams = NEROV)
     tau = ca.fmin(ca.fmax(tau_raw, lo), hi)
 
     def rhs(xx: ca.SX, k: int) -> ca.SX:
-        dx = f(xx, tau)
+        dx = f(xx, tau, 0)
         return ca.vertcat(dx[0:3] + earth(k), dx[3:6])
 
     k1 = rhs(x, 0)

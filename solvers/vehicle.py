@@ -25,6 +25,16 @@ q = (100, 200, 100). Written out this gives
     265 v_dot + 215 u r + (100 + 200|v|) v = Y
      80 r_dot +  50 u v + (50 + 100|r|) r = Z
 
+In a water current V_c(x, y, t) (earth frame, :mod:`solvers.current`) the model is Fossen's
+relative-velocity form, with the states u, v, r still over ground:
+
+    nu_r = nu - J(psi)^T [Vx, Vy, 0]
+    M nu_r_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau
+    eta_dot = J(psi) nu,   nu_dot = nu_r_dot + d/dt [J(psi)^T V_c]
+
+the last derivative taken along the motion: the rotation (psi_dot = r) and the travel through
+the field (x_dot, y_dot) and its change in time. In still water nu_r = nu and (1) is unchanged.
+
 Errata resolved (BRIEF.md section 7): the sway Coriolis coefficient is 215 (= 185 + 30, from
 eq. 6), not the 210 printed in eq. (8); the signs of eq. (9)'s sway and yaw damping and of its
 50 u v term follow eqs. (1), (6), (7) as above; J(psi) is the standard rotation of eq. (9),
@@ -37,6 +47,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
+
+from solvers.current import WaterCurrent
 
 STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
 INPUT_NAMES: tuple[str, ...] = ("X", "Y", "Z")
@@ -98,23 +110,35 @@ def rotation(psi: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
-@lru_cache(maxsize=32)
-def dynamics(p: VehicleParams = NEROV) -> ca.Function:
-    """The state equation x_dot = f(x, tau) as a CasADi Function, built once per vehicle.
+@lru_cache(maxsize=64)
+def dynamics(p: VehicleParams = NEROV, current: WaterCurrent | None = None) -> ca.Function:
+    """The state equation x_dot = f(x, tau, t) as a CasADi Function, built once per vehicle
+    and current.
 
     Parameters
     ----------
     p : the vehicle's coefficients (hashable, so the Function is cached per vehicle).
+    current : the water's velocity field; None = still water (then t is not used).
 
     Returns
     -------
-    Function ``f(x[6], tau[3]) -> x_dot[6]``, SX inside, so it expands in NLPs and can be
-    differentiated symbolically (the costate equations of the indirect method) and mapped.
+    Function ``f(x[6], tau[3], t) -> x_dot[6]`` (t in s), SX inside, so it expands in NLPs and
+    can be differentiated symbolically (the costate equations of the indirect method, which
+    then see the field's gradient too) and mapped.
     """
     x = ca.SX.sym("x", N_STATES)
     tau = ca.SX.sym("tau", N_INPUTS)
+    t = ca.SX.sym("t")
     eta, nu = x[0:3], x[3:6]
-    m = ca.DM(list(p.mass))
-    nu_dot = (tau - coriolis_matrix(p, nu) @ nu - damping_matrix(p, nu) @ nu) / m
     eta_dot = rotation(eta[2]) @ nu
-    return ca.Function("f", [x, tau], [ca.vertcat(eta_dot, nu_dot)], ["x", "tau"], ["x_dot"])
+    nu_r, drift = nu, ca.SX.zeros(3)
+    if current is not None and not current.still:
+        v_earth = ca.vertcat(current.symbolic(eta[0], eta[1], t), 0)
+        v_body = rotation(eta[2]).T @ v_earth  # J(psi)^T V_c
+        nu_r = nu - v_body
+        drift = ca.jacobian(v_body, eta) @ eta_dot + ca.jacobian(v_body, t)
+    m = ca.DM(list(p.mass))
+    nu_dot = (tau - coriolis_matrix(p, nu_r) @ nu_r - damping_matrix(p, nu_r) @ nu_r) / m + drift
+    return ca.Function(
+        "f", [x, tau, t], [ca.vertcat(eta_dot, nu_dot)], ["x", "tau", "t"], ["x_dot"]
+    )

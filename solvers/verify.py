@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.clearance import CLEARANCE_RTOL, ClearanceReport, check_clearance
+from solvers.current import WaterCurrent
 from solvers.interpolant import PiecewisePolynomial
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
@@ -89,21 +90,28 @@ def _cvodes_options(tol: float) -> dict[str, Any]:
 
 
 @lru_cache(maxsize=16)
-def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: float) -> ca.Function:
+def _interval_flow(
+    vehicle: VehicleParams, current: WaterCurrent | None, degree: int, fractions: int, tol: float
+) -> ca.Function:
     """(x0, p) -> (x at the interval end, x at s = 1/m, 2/m, ..., 1 stacked): one mesh interval
-    of x' = f(x, u(t)) with u a polynomial of ``degree`` in s = (t - t_k) / h, integrated by
-    SUNDIALS CVODES (Adams-Moulton, adaptive) in s; p = (h, the 3 x (degree + 1) coefficients
-    by column).
+    of x' = f(x, u(t), t) with u a polynomial of ``degree`` in s = (t - t_k) / h, integrated by
+    SUNDIALS CVODES (Adams-Moulton, adaptive) in s; p = (h, t_k, the 3 x (degree + 1)
+    coefficients by column).
     """
-    f = dynamics(vehicle)
+    f = dynamics(vehicle, current)
     x = ca.SX.sym("x", N_STATES)
     s = ca.SX.sym("s")
     h = ca.SX.sym("h")
+    t0 = ca.SX.sym("t0")
     c = ca.SX.sym("c", N_INPUTS, degree + 1)
     u = c[:, 0]
     for j in range(1, degree + 1):
         u = u + c[:, j] * s**j
-    dae = {"x": ca.vertcat(x, s), "p": ca.vertcat(h, ca.vec(c)), "ode": ca.vertcat(h * f(x, u), 1)}
+    dae = {
+        "x": ca.vertcat(x, s),
+        "p": ca.vertcat(h, t0, ca.vec(c)),
+        "ode": ca.vertcat(h * f(x, u, t0 + s * h), 1),
+    }
     grid = np.arange(1, fractions + 1) / fractions
     # Adams-Moulton with functional iteration: the vehicle's dynamics are not stiff, and this
     # is about twice as fast as BDF with Newton here (3.3 against 7.7 ms for case 1's 100
@@ -111,24 +119,34 @@ def _interval_flow(vehicle: VehicleParams, degree: int, fractions: int, tol: flo
     opts = _cvodes_options(tol)
     integ = ca.integrator("resim", "cvodes", dae, 0.0, grid, opts)
     x0 = ca.MX.sym("x0", N_STATES)
-    p = ca.MX.sym("p", 1 + N_INPUTS * (degree + 1))
+    p = ca.MX.sym("p", 2 + N_INPUTS * (degree + 1))
     xs = integ(x0=ca.vertcat(x0, 0), p=p)["xf"][:N_STATES, :]
     return ca.Function("interval_flow", [x0, p], [xs[:, -1], ca.vec(xs)])
 
 
 @lru_cache(maxsize=32)
 def _chained_flow(
-    vehicle: VehicleParams, degree: int, fractions: int, tol: float, intervals: int
+    vehicle: VehicleParams,
+    current: WaterCurrent | None,
+    degree: int,
+    fractions: int,
+    tol: float,
+    intervals: int,
 ) -> tuple[ca.Function, ca.Function]:
     """The interval flow chained over the mesh (mapaccum: the state carried across), and
     mapped over it (each interval from its own start state), for ``intervals`` intervals."""
-    flow = _interval_flow(vehicle, degree, fractions, tol)
+    flow = _interval_flow(vehicle, current, degree, fractions, tol)
     return flow.mapaccum("resim_chain", intervals), flow.map(intervals)
 
 
 @lru_cache(maxsize=16)
 def _mesh_flow(
-    vehicle: VehicleParams, degree: int, fractions: int, tol: float, intervals: int
+    vehicle: VehicleParams,
+    current: WaterCurrent | None,
+    degree: int,
+    fractions: int,
+    tol: float,
+    intervals: int,
 ) -> ca.Function:
     """(x0, u) -> x at every comparison point of the mesh, shape (6, N m): one CVODES call
     over the whole mesh (no restart at the interval ends, where the integrator stops exactly).
@@ -136,18 +154,19 @@ def _mesh_flow(
     The independent variable is sigma = k + s on interval k (s = (t - t_k) / h_k in [0, 1]), so
     the output grid sigma = k + j / m depends on the mesh size only and the integrator is
     cached; u, piecewise constant on that grid (CasADi's controls), carries interval k's
-    (h_k, k, coefficients by column) on its m grid intervals, and dx/dsigma = h_k f(x, tau(s)).
+    (h_k, k, t_k, coefficients by column) on its m grid intervals, and dx/dsigma =
+    h_k f(x, tau(s), t_k + s h_k).
     """
-    f = dynamics(vehicle)
+    f = dynamics(vehicle, current)
     x = ca.SX.sym("x", N_STATES)
     sigma = ca.SX.sym("sigma")
-    u = ca.SX.sym("u", 2 + N_INPUTS * (degree + 1))
-    c = ca.reshape(u[2:], N_INPUTS, degree + 1)
+    u = ca.SX.sym("u", 3 + N_INPUTS * (degree + 1))
+    c = ca.reshape(u[3:], N_INPUTS, degree + 1)
     s = sigma - u[1]
     tau = c[:, degree]
     for j in range(degree - 1, -1, -1):
         tau = tau * s + c[:, j]
-    dae = {"x": x, "t": sigma, "u": u, "ode": u[0] * f(x, tau)}
+    dae = {"x": x, "t": sigma, "u": u, "ode": u[0] * f(x, tau, u[2] + s * u[0])}
     grid = (
         np.arange(intervals)[:, None] + np.arange(1, fractions + 1)[None, :] / fractions
     ).ravel()
@@ -183,7 +202,7 @@ def resimulate(
     n = breaks.size - 1
     fractions = max(_MIN_FRACTIONS, math.ceil(samples / n))
     h = np.diff(breaks)
-    params = np.vstack([h[None, :], coeffs.transpose(2, 1, 0).reshape(-1, n)])
+    params = np.vstack([h[None, :], breaks[None, :-1], coeffs.transpose(2, 1, 0).reshape(-1, n)])
     local = np.full(n, np.nan)
     one_call = n >= ONE_CALL_INTERVALS
     label = (
@@ -197,7 +216,9 @@ def resimulate(
     try:
         sim = _simulate(problem, params, controls.degree, fractions, tol, one_call)
         if local_errors:
-            _, mapped = _chained_flow(problem.vehicle, controls.degree, fractions, tol, n)
+            _, mapped = _chained_flow(
+                problem.vehicle, problem.water, controls.degree, fractions, tol, n
+            )
             own_end, _ = mapped(states(breaks[:-1]), params)
             local = np.hypot(*(np.asarray(own_end)[:2] - states(breaks[1:])[:2]))
     except RuntimeError as exc:  # CVODES gave up (a diverging plan)
@@ -225,15 +246,16 @@ def _simulate(
     one_call: bool,
 ) -> FloatArray:
     """The re-simulated states at the m = ``fractions`` comparison points of every interval,
-    interval-major, shape (6, N m); ``params`` shape (1 + 3 (degree + 1), N): h_k and the
-    coefficients by column."""
+    interval-major, shape (6, N m); ``params`` shape (2 + 3 (degree + 1), N): h_k, t_k and
+    the coefficients by column."""
     n = params.shape[1]
+    water = problem.water
     if one_call:
-        integ = _mesh_flow(problem.vehicle, degree, fractions, tol * ONE_CALL_TOL_FACTOR, n)
+        integ = _mesh_flow(problem.vehicle, water, degree, fractions, tol * ONE_CALL_TOL_FACTOR, n)
         u = np.vstack([params[:1], np.arange(n, dtype=float)[None, :], params[1:]])
         xf = integ(x0=problem.start_array, u=np.repeat(u, fractions, axis=1))["xf"]
         return np.asarray(xf)
-    chain, _ = _chained_flow(problem.vehicle, degree, fractions, tol, n)
+    chain, _ = _chained_flow(problem.vehicle, water, degree, fractions, tol, n)
     _, x_all = chain(problem.start_array, params)
     sim = np.asarray(x_all).reshape(N_STATES, fractions, n, order="F")  # (6, m, N)
     return sim.transpose(0, 2, 1).reshape(N_STATES, -1)

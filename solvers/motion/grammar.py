@@ -30,7 +30,7 @@ from __future__ import annotations
 import ast
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import casadi as ca
@@ -62,6 +62,16 @@ _UNARY_FUNCTIONS: dict[str, Callable[[Any], Any]] = {
 }
 _FUNCTION_NAMES = (*_UNARY_FUNCTIONS, "atan2", "min", "max")
 _ALLOWED_HINT = "use t, pi, numbers and " + " ".join(_FUNCTION_NAMES)
+#: The variables of a motion law: time only. A water current's fields add x and y
+#: (:mod:`solvers.current`).
+LAW_VARIABLES: Mapping[str, ca.SX] = {"t": T_SYMBOL}
+
+
+def _hint(variables: Mapping[str, ca.SX]) -> str:
+    if list(variables) == ["t"]:
+        return _ALLOWED_HINT
+    return "use " + ", ".join(variables) + ", pi, numbers and " + " ".join(_FUNCTION_NAMES)
+
 
 # Syntax the grammar does not have, described for error messages.
 _DESCRIPTIONS: dict[type[ast.AST], str] = {
@@ -113,13 +123,15 @@ _UNCOUNTED = (ast.expr_context, ast.operator, ast.unaryop, ast.boolop, ast.cmpop
 _FORBIDDEN_CHARACTER = re.compile(r"[^\x20-\x7e\t\n\r]|#")
 
 
-def to_sx(text: str) -> ca.SX:
+def to_sx(text: str, variables: Mapping[str, ca.SX] = LAW_VARIABLES) -> ca.SX:
     """Translate a motion-law text to CasADi, after every check of the grammar and its bounds.
 
     Parameters
     ----------
     text : str
         An expression in t such as ``"11 - 2.1*t"`` (the grammar is the module docstring's).
+    variables : the names the text may use and their symbols (``t`` alone for a motion law;
+        a current's field also has ``x`` and ``y``).
 
     Returns
     -------
@@ -134,7 +146,7 @@ def to_sx(text: str) -> ca.SX:
     """
     body, offset = _parse(text)
     _check_size(body, offset)
-    return _Compiler(text, offset).expr(body)
+    return _Compiler(text, offset, variables).expr(body)
 
 
 def check_magnitude(value: float, shown: str, column: int | None, kind: str = "number") -> None:
@@ -259,9 +271,11 @@ def _describe(node: ast.AST) -> str:
 class _Compiler:
     """Translates an allow-listed syntax tree to CasADi (trees are already size-checked)."""
 
-    def __init__(self, text: str, offset: int) -> None:
+    def __init__(self, text: str, offset: int, variables: Mapping[str, ca.SX]) -> None:
         self.text = text
         self.offset = offset
+        self.variables = variables
+        self.hint = _hint(variables)
 
     def column(self, node: ast.AST) -> int | None:
         return _column(node, self.offset)
@@ -282,9 +296,7 @@ class _Compiler:
         return MotionLawError(message, self.column(node))
 
     def not_allowed(self, node: ast.AST) -> MotionLawError:
-        return self.fail(
-            f"{_describe(node)} is not allowed{self.where(node)}; {_ALLOWED_HINT}", node
-        )
+        return self.fail(f"{_describe(node)} is not allowed{self.where(node)}; {self.hint}", node)
 
     def operator_column(self, node: ast.BinOp) -> int | None:
         """Column of the operator symbol: first non-blank, non-')' after the left operand."""
@@ -324,15 +336,15 @@ class _Compiler:
         return float(value)
 
     def name(self, node: ast.Name) -> ca.SX:
-        if node.id == "t":
-            return T_SYMBOL
+        if node.id in self.variables:
+            return self.variables[node.id]
         if node.id == "pi":
             return ca.SX(math.pi)
         if node.id in _FUNCTION_NAMES:
             raise self.fail(
                 f"function {node.id!r}{self.where(node)} must be called, e.g. {node.id}(t)", node
             )
-        raise self.fail(f"name {node.id!r} is not allowed{self.where(node)}; {_ALLOWED_HINT}", node)
+        raise self.fail(f"name {node.id!r} is not allowed{self.where(node)}; {self.hint}", node)
 
     def binary(self, node: ast.BinOp) -> ca.SX:
         if not isinstance(node.op, _BINARY_ALLOWED):
@@ -368,14 +380,14 @@ class _Compiler:
             )
         name = func.id
         if name not in _FUNCTION_NAMES:
-            if name in ("t", "pi"):
+            if name in self.variables or name == "pi":
                 raise self.fail(
                     f"{name!r}{self.where(func)} is not a function; write {name}*(...) "
                     "for a product",
                     func,
                 )
             raise self.fail(
-                f"function {name!r} is not allowed{self.where(func)}; {_ALLOWED_HINT}", func
+                f"function {name!r} is not allowed{self.where(func)}; {self.hint}", func
             )
         if node.keywords:
             keyword = node.keywords[0]
@@ -429,15 +441,14 @@ class _Compiler:
         if isinstance(node, ast.Name):
             if node.id == "pi":
                 return math.pi
-            if node.id == "t":
+            if node.id in self.variables:
+                name = node.id
                 raise self.fail(
-                    f"t{self.where(node)} is not allowed in an exponent: exponents must be "
-                    "constant (for a^t write exp(t*log(a)))",
+                    f"{name}{self.where(node)} is not allowed in an exponent: exponents must be "
+                    f"constant (for a^{name} write exp({name}*log(a)))",
                     node,
                 )
-            raise self.fail(
-                f"name {node.id!r} is not allowed{self.where(node)}; {_ALLOWED_HINT}", node
-            )
+            raise self.fail(f"name {node.id!r} is not allowed{self.where(node)}; {self.hint}", node)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.UAdd | ast.USub):
             operand = self.fold(node.operand)
             return operand if isinstance(node.op, ast.UAdd) else -operand

@@ -22,3 +22,9 @@ def t_symbol() -> ca.SX:
         The symbol every :attr:`MotionLaw.expr` is an expression of.
     """
     return T_SYMBOL
+
+
+#: The position symbols (m) of a water current's field V_c(x, y, t) (:mod:`solvers.current`);
+#: a motion law may not use them.
+X_SYMBOL: ca.SX = ca.SX.sym("x")
+Y_SYMBOL: ca.SX = ca.SX.sym("y")

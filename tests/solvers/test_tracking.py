@@ -91,7 +91,7 @@ def test_nerov_without_error_inverts_the_dynamics(seed: int) -> None:
     eta_dot, eta_ddot = J @ nu, J @ nu_dot + J_dot @ nu
     x = np.concatenate([eta, nu])
     tau = controller(NEROV)(x, eta, eta_dot, eta_ddot, [8.5] * 3, [1.0] * 3)
-    x_dot = np.asarray(dynamics(NEROV)(x, tau)).ravel()
+    x_dot = np.asarray(dynamics(NEROV)(x, tau, 0)).ravel()
     np.testing.assert_allclose(x_dot[3:], nu_dot, rtol=1e-12, atol=1e-12)
 
 
@@ -123,10 +123,10 @@ def test_time_grid_and_zero_order_hold(smooth: TrackingResult) -> None:
     # one RK4 step of the plant under the held input reproduces the next state
     f = dynamics(NEROV)
     x, tau, dt = smooth.states[:, 10], smooth.controls[:, 10], h[10]
-    k1 = np.asarray(f(x, tau)).ravel()
-    k2 = np.asarray(f(x + dt / 2 * k1, tau)).ravel()
-    k3 = np.asarray(f(x + dt / 2 * k2, tau)).ravel()
-    k4 = np.asarray(f(x + dt * k3, tau)).ravel()
+    k1 = np.asarray(f(x, tau, 0)).ravel()
+    k2 = np.asarray(f(x + dt / 2 * k1, tau, 0)).ravel()
+    k3 = np.asarray(f(x + dt / 2 * k2, tau, 0)).ravel()
+    k4 = np.asarray(f(x + dt * k3, tau, 0)).ravel()
     np.testing.assert_allclose(
         smooth.states[:, 11], x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-12, atol=1e-12
     )

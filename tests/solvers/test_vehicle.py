@@ -16,7 +16,7 @@ finite = st.floats(min_value=-3, max_value=3, allow_nan=False)
 def test_nerov_matches_the_written_out_equations(vals: list[float]) -> None:
     x, y, psi, u, v, r, X, Y, Z = vals
     X, Y, Z = 100 * X, 100 * Y, 100 * Z
-    got = np.asarray(dynamics(NEROV)([x, y, psi, u, v, r], [X, Y, Z])).ravel()
+    got = np.asarray(dynamics(NEROV)([x, y, psi, u, v, r], [X, Y, Z], 0)).ravel()
     want = [
         u * np.cos(psi) - v * np.sin(psi),
         u * np.sin(psi) + v * np.cos(psi),
@@ -37,7 +37,7 @@ def test_energy_balance(vals: list[float]) -> None:
     tau = 50 * np.array([X, Y, Z])
     C = np.asarray(coriolis_matrix(NEROV, nu))
     np.testing.assert_allclose(C, -C.T, atol=1e-12)
-    nu_dot = np.asarray(dynamics(NEROV)([0, 0, 0.3, u, v, r], tau)).ravel()[3:]
+    nu_dot = np.asarray(dynamics(NEROV)([0, 0, 0.3, u, v, r], tau, 0)).ravel()[3:]
     M = np.asarray(mass_matrix(NEROV))
     power_kinetic = nu @ M @ nu_dot
     D = np.diag([70 + 100 * abs(u), 100 + 200 * abs(v), 50 + 100 * abs(r)])

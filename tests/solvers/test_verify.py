@@ -35,7 +35,7 @@ def _dop853_gap(problem: Problem, states: PiecewisePolynomial, controls: Piecewi
         t_eval = np.linspace(t0, t1, 21)
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
-            return np.asarray(f(y, controls(np.array([t]))[:, 0])).ravel()
+            return np.asarray(f(y, controls(np.array([t]))[:, 0], t)).ravel()
 
         sol = solve_ivp(rhs, (t0, t1), x, method="DOP853", t_eval=t_eval, rtol=1e-11, atol=1e-11)
         assert sol.success
