@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal, Protocol
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from solvers.budget import MAX_SECONDS
+from solvers.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
 
 # strict: a JSON true or "2" is not a number here
@@ -237,15 +238,16 @@ class Offset(_Strict):
 
 
 class Current(_Strict):
-    """Earth-frame water current velocity (m/s): numbers or motion laws in t."""
+    """The water's velocity in the earth frame (m/s): each component a number or an
+    expression in t (s) and the vehicle's position x, y (m), e.g. "0.3 + 0.02*y"."""
 
-    x: str | Finite = 0.0
-    y: str | Finite = 0.0
+    x: str | Finite = Field(default=0.0, description="Vx (m/s): a number or text in t, x, y")
+    y: str | Finite = Field(default=0.0, description="Vy (m/s): a number or text in t, x, y")
 
     @field_validator("x", "y")
     @classmethod
-    def _law_compiles(cls, value: str | float) -> str | float:
-        compile_law(value)
+    def _field_compiles(cls, value: str | float) -> str | float:
+        compile_current(value, 0.0)  # raises CurrentError (a ValueError) naming what and where
         return value
 
 
@@ -272,7 +274,11 @@ class TrackingIn(_Strict):
         default=None, description="the simulated vehicle (model mismatch); null = the model"
     )
     initial_offset: Offset = Field(default_factory=Offset)
-    current: Current | None = None
+    current: Current | None = Field(
+        default=None,
+        description="the current the simulated vehicle meets, to test a mismatch; null = the "
+        "request's current (the one the plan was made in)",
+    )
     saturate: bool = Field(default=True, description="saturate the inputs at the request's limits")
 
 
@@ -329,6 +335,11 @@ class PlanRequest(Scenario):
         "and time_weight 0 the range's upper end is taken (energy falls as T grows)",
     )
     goal: State
+    current: Current | None = Field(
+        default=None,
+        description="the water's velocity V_c(x, y, t) in the earth frame (m/s); null = still "
+        "water. The states u, v, r (start and goal too) are over ground",
+    )
     method: Method = "both"
     options: Options = Field(default_factory=Options)
     tracking: TrackingIn | None = None
@@ -339,6 +350,15 @@ class PlanRequest(Scenario):
             raise ValueError(
                 "horizon: a range (a free arrival time) is not available with method 'ics' "
                 "(a model is trained for one horizon); give a number"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _current_method(self) -> PlanRequest:
+        if self.current is not None and self.method == "ics":
+            raise ValueError(
+                "current: not available with method 'ics' (its models are trained in still "
+                "water); use 'collocation', 'indirect' or 'both'"
             )
         return self
 

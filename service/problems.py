@@ -3,8 +3,9 @@ indirect method's options."""
 
 from __future__ import annotations
 
-from schemas.plan import AVAILABLE_METHODS, ObstacleMotionIn, PlanRequest, VehicleIn
+from schemas.plan import AVAILABLE_METHODS, Current, ObstacleMotionIn, PlanRequest, VehicleIn
 from service.ics_store import check_ics_request
+from solvers.current import CurrentError, WaterCurrent, compile_current
 from solvers.indirect import IndirectOptions
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
 from solvers.planner import PlanOptions
@@ -38,6 +39,18 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
         return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate)
     except MotionLawError as exc:
         raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
+
+
+def water_current(current: Current | None, where: str = "current") -> WaterCurrent | None:
+    """The compiled field of a validated ``current`` (None: still water); ProblemError
+    naming the component if it does not compile."""
+    if current is None:
+        return None
+    try:
+        return compile_current(current.x, current.y)
+    except CurrentError as exc:
+        loc = (*where.split("."), exc.axis) if exc.axis else tuple(where.split("."))
+        raise ProblemError(loc, str(exc)) from exc
 
 
 def track_warnings(req: PlanRequest) -> list[str]:
@@ -87,6 +100,7 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
         obstacles=obstacles,
         limits=(req.limits.X, req.limits.Y, req.limits.Z),
         vehicle=vehicle_params(req.vehicle),
+        current=water_current(req.current),
     )
     if check:
         check_problem(problem)

@@ -186,7 +186,7 @@ def check_current(current: WaterCurrent, corners: FloatArray, horizon: float) ->
             k = int(np.argmax(bad))
             source = current.x if axis == "x" else current.y
             raise CurrentError(
-                f"current.{axis} {excerpt(source)} is {v[i, k]:.6g} m/s at x = "
+                f"V{axis} = {excerpt(source)} is {v[i, k]:.6g} m/s at x = "
                 f"{X.ravel()[k]:.6g} m, y = {Y.ravel()[k]:.6g} m, t = {T.ravel()[k]:.6g} s; "
                 f"it must be finite with |V| <= {MAX_CURRENT_SPEED:g} m/s over the region the "
                 "plan may use",

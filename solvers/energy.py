@@ -8,6 +8,9 @@ Gauss-Legendre per interval otherwise (the positive part; controls on another me
 * mechanical_work = integral (X u + Y v + Z r) dt                    (power of the inputs)
 * positive_work   = integral max(0, X u + Y v + Z r) dt              (energy that must be supplied
                     when nothing is recovered)
+
+In a water current the two works use the velocity through the water, nu_r = nu - J(psi)^T V_c
+(the thrusters push against the water, not the ground), integrated by Gauss-Legendre.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from solvers.current import WaterCurrent
 from solvers.interpolant import FloatArray, PiecewisePolynomial
 
 _GAUSS_POINTS = 8
@@ -75,17 +79,21 @@ def _dot_pieces(a: FloatArray, b: FloatArray) -> FloatArray:
     return outer.reshape(n, -1) @ _product_scatter(p1 - 1, q1 - 1)
 
 
-def energy(states: PiecewisePolynomial, controls: PiecewisePolynomial) -> Energy:
+def energy(
+    states: PiecewisePolynomial,
+    controls: PiecewisePolynomial,
+    current: WaterCurrent | None = None,
+) -> Energy:
     """The four energy figures of a plan; exact for the polynomial integrands (objective, both
-    works) and to quadrature accuracy otherwise (positive_work).
+    works) and to quadrature accuracy otherwise (positive_work, and the works in a current).
 
     On a shared mesh each integrand's pieces are polynomials in s multiplied out from the
     coefficients (``_dot_pieces``) and integrated exactly by their moments (int_0^1 s^j ds =
     1 / (j + 1)), the positive part by the quadrature nodes of :func:`_quadrature` in s;
     otherwise :func:`_energy_by_times` evaluates them at the nodes' times.
     """
-    if not np.array_equal(states.breaks, controls.breaks):
-        return _energy_by_times(states, controls)
+    if current is not None or not np.array_equal(states.breaks, controls.breaks):
+        return _energy_by_times(states, controls, current)
     h = np.diff(states.breaks)
     tau, x = controls.coeffs, states.coeffs
     dx = x[:, :3, 1:] * np.arange(1, x.shape[2])  # d(x, y, psi)/ds = h d/dt
@@ -107,16 +115,32 @@ def _moments(n: int) -> FloatArray:
     return 1.0 / np.arange(1, n + 1)
 
 
-def _energy_by_times(states: PiecewisePolynomial, controls: PiecewisePolynomial) -> Energy:
-    """:func:`energy` for controls on another mesh than the states' (evaluated at times)."""
+def _through_water(x: FloatArray, t: FloatArray, current: WaterCurrent | None) -> FloatArray:
+    """The velocity through the water nu_r = nu - J(psi)^T V_c at states x (6, n), (3, n)."""
+    nu = x[3:6].copy()
+    if current is not None:
+        v = current.velocity(x[0], x[1], t)
+        c, s = np.cos(x[2]), np.sin(x[2])
+        nu[0] -= c * v[0] + s * v[1]
+        nu[1] -= -s * v[0] + c * v[1]
+    return nu
+
+
+def _energy_by_times(
+    states: PiecewisePolynomial,
+    controls: PiecewisePolynomial,
+    current: WaterCurrent | None = None,
+) -> Energy:
+    """:func:`energy` evaluated at quadrature times (controls on another mesh than the
+    states', or a current)."""
     t, w = _quadrature(states.breaks, 1)
     tau = controls(t)
     x = states(t)
     x_dot = states(t, 1)
-    power = tau[0] * x[3] + tau[1] * x[4] + tau[2] * x[5]
+    power = np.sum(tau * _through_water(x, t, current), axis=0)
     tp, wp = _quadrature(states.breaks, _POSITIVE_SUBDIVISIONS)
     taup, xp = controls(tp), states(tp)
-    power_p = taup[0] * xp[3] + taup[1] * xp[4] + taup[2] * xp[5]
+    power_p = np.sum(taup * _through_water(xp, tp, current), axis=0)
     return Energy(
         objective=float(w @ np.sum(tau**2, axis=0)),
         paper_work=float(w @ (tau[0] * x_dot[0] + tau[1] * x_dot[1] + tau[2] * x_dot[2])),

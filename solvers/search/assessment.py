@@ -78,7 +78,7 @@ def assess(
     t_verify = time.perf_counter()
     reports, resim = verified or verify_plan(problem, traj, breaks, options.samples, budget)
     verify_time = solver.get("verify_time", 0.0) + time.perf_counter() - t_verify
-    figures = energy(traj.states, traj.controls)
+    figures = energy(traj.states, traj.controls, problem.water)
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
     goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
     _, limits = problem.input_bounds()

@@ -43,11 +43,13 @@ MemoryKey = tuple[StructureKey, Hashable]
 
 
 def scenario_key(problem: Problem) -> Hashable:
-    """What must not change for a remembered solution to be reused: the horizon, the limits
-    and the obstacles (motion laws and clearances). Start and goal may (a replanning loop)."""
+    """What must not change for a remembered solution to be reused: the horizon, the limits,
+    the current and the obstacles (motion laws and clearances). Start and goal may (a
+    replanning loop)."""
     return (
         problem.horizon,
         problem.limits,
+        problem.water,
         tuple((ob.x.source, ob.y.source, ob.clearance) for ob in problem.obstacles),
     )
 
