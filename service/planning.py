@@ -96,6 +96,9 @@ def answer_with(
     else:
         body = _with_indirect(req, problem, options, result, budget, progress)
     attach_tracking(body, req, problem, result, budget)
+    if problem.water is not None:
+        w = problem.water
+        body["solver"]["current"] = {"x": w.x, "y": w.y, "uniform": w.uniform, "steady": w.steady}
     body["solver"]["budget"] = budget.report()
     body["solver"] = json_safe(body["solver"])
     return body

@@ -165,7 +165,8 @@ def check_current(current: WaterCurrent, corners: FloatArray, horizon: float) ->
     Parameters
     ----------
     corners : shape (2, k), points (m) the plan's region must cover (start, goal, obstacle
-        centres); the grid spans their bounding box grown by half its size plus 10 m.
+        centres); the grid spans their bounding box grown by half its size plus 10 m, and
+        holds their own coordinates.
     horizon : T (s); an unsteady field is sampled on [0, T].
 
     Raises
@@ -174,7 +175,10 @@ def check_current(current: WaterCurrent, corners: FloatArray, horizon: float) ->
     """
     lo, hi = corners.min(axis=1), corners.max(axis=1)
     pad = 0.5 * (hi - lo) + 10.0
-    xs, ys = (np.linspace(lo[i] - pad[i], hi[i] + pad[i], CHECK_POINTS) for i in range(2))
+    xs, ys = (  # the points themselves too: a field singular at the start is caught there
+        np.union1d(np.linspace(lo[i] - pad[i], hi[i] + pad[i], CHECK_POINTS), corners[i])
+        for i in range(2)
+    )
     ts = np.array([0.0]) if current.steady else np.linspace(0.0, horizon, CHECK_POINTS)
     if current.uniform:
         xs, ys = xs[:1], ys[:1]
