@@ -151,6 +151,22 @@ def test_the_indirect_method_runs_on_the_libraries_compiled_into_the_image(base_
     assert cross["collocation_objective"] == pytest.approx(plan["energy"]["objective"])
 
 
+def test_a_plan_in_a_current_through_the_container(base_url: str) -> None:
+    """examples/current.json: case 1 in a following current costs less than in still water,
+    both methods agree, and the indirect method runs on the VM (a field is not compiled)."""
+    plans = {}
+    for name in ("case1", "current"):
+        resp = httpx.post(f"{base_url}/plan", json=example(name), timeout=120)
+        assert resp.status_code == 200, resp.text
+        plans[name] = resp.json()
+        assert plans[name]["status"] == "optimal", plans[name]["message"]
+        assert plans[name]["cross_check"]["relative_gap"] <= 5e-3
+    flowing = plans["current"]
+    assert flowing["solver"]["current"] == {"x": "0.2", "y": "0.2", "uniform": True, "steady": True}
+    assert flowing["solver"]["indirect"]["codegen"] is False
+    assert flowing["energy"]["objective"] < 0.7 * plans["case1"]["energy"]["objective"]
+
+
 def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
     base_url: str,
 ) -> None:
