@@ -280,7 +280,9 @@ def test_queue_full_time_limit_and_cancel_running(own_server: Any) -> None:
     assert resp.status_code == 200 and resp.json()["status"] == "cancelled", resp.text
     nxt = accepted(url, quick(nodes=43))
     assert (done := wait(url, nxt, timeout=30))["status"] == "done", done["error"]
-    assert time.monotonic() - t0 < 6  # it did not wait for the cancelled solve
+    # it did not wait for the cancelled solve, which alone takes well over ten seconds (the
+    # bound leaves room for a fresh worker's start on a loaded machine)
+    assert time.monotonic() - t0 < 9
     cancelled = get(url, victim)
     assert cancelled["status"] == "cancelled" and cancelled["result"] is None
 
