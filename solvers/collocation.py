@@ -5,8 +5,10 @@ scheme) and cached; everything else is data passed at solve time:
 
 * the mesh interval lengths h_k (so the horizon and a refined, non-uniform mesh need no
   rebuild) and the obstacle centres at every constraint point are NLP parameters; in a
-  water current (part of the structure: its field is in the dynamics) the times of the
-  points where the dynamics are evaluated are parameters too;
+  water current uniform in space its values and rates at the points where the dynamics are
+  evaluated are parameters too (one NLP for every uniform current), and a field that varies
+  in space is part of the structure (compiled into the dynamics), with those points' times
+  as parameters;
 * the boundary states and the actuator limits are variable bounds (lbx/ubx);
 * the clearances a^2 are constraint bounds (lbg).
 
@@ -46,10 +48,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.current import WaterCurrent
+from solvers.current import UNIFORM, CurrentStructure, WaterCurrent, current_structure
 from solvers.interpolant import PiecewisePolynomial, lagrange_to_monomial
 from solvers.problem import Problem
-from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
+from solvers.vehicle import N_INPUTS, N_STATES, N_UNIFORM, VehicleParams, dynamics, uniform_dynamics
 
 FloatArray = NDArray[np.float64]
 Scheme = Literal["hermite-simpson", "radau"]
@@ -76,7 +78,7 @@ class StructureKey:
     intervals: int
     scheme: Scheme
     limited: tuple[bool, bool, bool] = (False, False, False)
-    current: WaterCurrent | None = None
+    current: WaterCurrent | CurrentStructure = None
 
     @classmethod
     def of(cls, problem: Problem, intervals: int, scheme: Scheme) -> StructureKey:
@@ -84,7 +86,12 @@ class StructureKey:
         bx, by, bz = problem.limits
         limited = (bx is not None, by is not None, bz is not None)
         return cls(
-            problem.vehicle, len(problem.obstacles), intervals, scheme, limited, problem.water
+            problem.vehicle,
+            len(problem.obstacles),
+            intervals,
+            scheme,
+            limited,
+            current_structure(problem.water),
         )
 
 
@@ -115,7 +122,10 @@ class Transcription:
         n = key.intervals
         if n < 2:
             raise ValueError(f"intervals: expected >= 2, got {n}")
-        self.f = dynamics(key.vehicle, key.current)
+        if key.current == UNIFORM:
+            self.f = uniform_dynamics(key.vehicle)
+        else:
+            self.f = dynamics(key.vehicle, key.current)
         self._limited = [i for i, on in enumerate(key.limited) if on]
         if key.scheme == "hermite-simpson":
             self._build_hermite_simpson(n)
@@ -136,15 +146,26 @@ class Transcription:
         g = ca.vec(ca.vertcat(*rows).T) if m else ca.SX(0, 1)
         return centres, g
 
-    def _time_symbols(self, n_pts: int) -> ca.SX:
-        """The times (1, n_pts) of the points the dynamics are evaluated at: parameters in a
-        current, zeros in still water (where f does not use them)."""
+    def _input_symbols(self, n_pts: int) -> ca.SX:
+        """The third input of f at the n_pts points the dynamics are evaluated at: zeros in
+        still water (f does not use t), the times (1, n_pts) in a field, the current's values
+        and rates (4, n_pts) in a uniform current; parameters in a current."""
         if self.key.current is None:
             return ca.SX.zeros(1, n_pts)
-        return ca.SX.sym("tp", 1, n_pts)
+        rows = N_UNIFORM if self.key.current == UNIFORM else 1
+        return ca.SX.sym("cp", rows, n_pts)
 
-    def _time_parameters(self, times: ca.SX) -> ca.SX:
-        return ca.vec(times) if self.key.current is not None else ca.SX(0, 1)
+    def _input_parameters(self, inputs: ca.SX) -> ca.SX:
+        return ca.vec(inputs) if self.key.current is not None else ca.SX(0, 1)
+
+    def _point_inputs(self, problem: Problem, times: FloatArray) -> FloatArray:
+        """Values of :meth:`_input_symbols` at the given times (n,)."""
+        if self.key.current is None:
+            return np.zeros((1, times.size))
+        if self.key.current == UNIFORM:
+            assert problem.water is not None
+            return problem.water.uniform_inputs(times)
+        return times[None, :]
 
     def _build_hermite_simpson(self, n: int) -> None:
         X = ca.SX.sym("X", N_STATES, n + 1)
@@ -152,10 +173,10 @@ class Transcription:
         Xm = ca.SX.sym("Xm", N_STATES, n)
         Um = ca.SX.sym("Um", N_INPUTS, n)
         h = ca.SX.sym("h", 1, n)
-        times = self._time_symbols(2 * n + 1)  # nodes, then midpoints (point_times' order)
+        inputs = self._input_symbols(2 * n + 1)  # nodes, then midpoints (point_times' order)
         self._f_nodes, self._f_mids = self.f.map(n + 1), self.f.map(n)  # reused in trajectory()
-        F = self._f_nodes(X, U, times[:, : n + 1])
-        Fm = self._f_mids(Xm, Um, times[:, n + 1 :])
+        F = self._f_nodes(X, U, inputs[:, : n + 1])
+        Fm = self._f_mids(Xm, Um, inputs[:, n + 1 :])
         H = ca.repmat(h, N_STATES, 1)
         g_mid = Xm - 0.5 * (X[:, :n] + X[:, 1:]) - H / 8 * (F[:, :n] - F[:, 1:])
         g_def = X[:, 1:] - X[:, :n] - H / 6 * (F[:, :n] + 4 * Fm + F[:, 1:])
@@ -171,7 +192,7 @@ class Transcription:
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._time_parameters(times))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._input_parameters(inputs))
         self._sizes = {
             "X": (N_STATES, n + 1),
             "U": (N_INPUTS, n + 1),
@@ -194,8 +215,8 @@ class Transcription:
         Z = ca.SX.sym("Z", N_STATES, d * n + 1)
         U = ca.SX.sym("U", N_INPUTS, d * n)
         h = ca.SX.sym("h", 1, n)
-        times = self._time_symbols(d * n)  # the collocation points (point_times without 0)
-        F = self.f.map(d * n)(Z[:, 1:], U, times)
+        inputs = self._input_symbols(d * n)  # the collocation points (point_times without 0)
+        F = self.f.map(d * n)(Z[:, 1:], U, inputs)
         Dm = ca.DM(deriv)
         defects = []
         for k in range(n):
@@ -216,7 +237,7 @@ class Transcription:
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._time_parameters(times))
+        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._input_parameters(inputs))
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
 
     # ------------------------------------------------------------------ data maps
@@ -255,7 +276,8 @@ class Transcription:
         block = np.vstack(centres) if centres else np.zeros((0, times.size))
         parts = [np.diff(breaks), block.T.ravel()]
         if self.key.current is not None:
-            parts.append(times if self.key.scheme == "hermite-simpson" else times[1:])
+            at = times if self.key.scheme == "hermite-simpson" else times[1:]
+            parts.append(self._point_inputs(problem, at).T.ravel())
         return np.concatenate(parts)
 
     def bounds(self, problem: Problem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -343,15 +365,16 @@ class Transcription:
             parts["Z"] = parts["Z"] + d
         return self._join(parts)
 
-    def trajectory(self, w: FloatArray, breaks: FloatArray) -> Trajectory:
-        """Read an NLP solution back as the scheme's interpolant."""
+    def trajectory(self, w: FloatArray, breaks: FloatArray, problem: Problem) -> Trajectory:
+        """Read an NLP solution of ``problem`` back as the scheme's interpolant."""
         parts = self._split(w)
         h = np.diff(breaks)
         n = h.size
         if self.key.scheme == "hermite-simpson":
             X, U, Xm, Um = parts["X"], parts["U"], parts["Xm"], parts["Um"]
-            F = np.asarray(self._f_nodes(X, U, breaks[None, :]))
-            Fm = np.asarray(self._f_mids(Xm, Um, (breaks[:-1] + h / 2)[None, :]))
+            F = np.asarray(self._f_nodes(X, U, self._point_inputs(problem, breaks)))
+            mids = self._point_inputs(problem, breaks[:-1] + h / 2)
+            Fm = np.asarray(self._f_mids(Xm, Um, mids))
             fk, fk1, x0 = F[:, :n], F[:, 1:], X[:, :n]
             sc = np.zeros((n, N_STATES, 4))
             sc[:, :, 0] = x0.T

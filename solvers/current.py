@@ -18,7 +18,7 @@ import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -36,6 +36,13 @@ CURRENT_VARIABLES: dict[str, ca.SX] = {"t": T_SYMBOL, "x": X_SYMBOL, "y": Y_SYMB
 MAX_CURRENT_SPEED = 20.0
 #: Points per axis of the check's grid in x and y (and in t for an unsteady field).
 CHECK_POINTS = 25
+
+
+#: What a current adds to the structure of an NLP or of the shooting functions: a uniform
+#: field's numbers are inputs (one structure for all of them); a field that varies in space is
+#: compiled in (one structure per field).
+UNIFORM: Literal["uniform"] = "uniform"
+CurrentStructure = Literal["uniform"] | None  # or a WaterCurrent (see current_structure)
 
 
 class CurrentError(MotionLawError):
@@ -100,10 +107,31 @@ class WaterCurrent:
         out = self.function().map(n)(xb[None, :], yb[None, :], tb[None, :])
         return np.asarray(out, dtype=float).reshape(2, n)
 
+    def uniform_inputs(self, t: ArrayLike) -> FloatArray:
+        """(Vx, Vy, dVx/dt, dVy/dt) at times t (n,) of a field uniform in space: shape (4, n),
+        the current input of :func:`solvers.vehicle.uniform_dynamics`."""
+        if not self.uniform:
+            raise ValueError("uniform_inputs: the field depends on the position")
+        tt = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
+        if "uniform" not in self._cache:
+            rate = ca.jacobian(self.expr, T_SYMBOL)
+            self._cache["uniform"] = ca.Function("uniform", [T_SYMBOL], [self.expr, rate])
+        if tt.size == 0:
+            return np.zeros((4, 0))
+        v, dv = self._cache["uniform"].map(tt.size)(tt[None, :])
+        return np.vstack([np.asarray(v, dtype=float), np.asarray(dv, dtype=float)])
+
     def symbolic(self, x: ca.SX, y: ca.SX, t: ca.SX) -> ca.SX:
         """V_c at a symbolic point: shape (2, 1), an expression of x, y, t."""
         out: ca.SX = self.function()(x, y, t)
         return out
+
+
+def current_structure(water: WaterCurrent | None) -> WaterCurrent | CurrentStructure:
+    """None in still water, UNIFORM for a field uniform in space, else the field itself."""
+    if water is None or water.still:
+        return None
+    return UNIFORM if water.uniform else water
 
 
 def compile_current(x: str | float | int, y: str | float | int) -> WaterCurrent:

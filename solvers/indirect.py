@@ -64,6 +64,7 @@ from numpy.typing import NDArray
 
 from solvers.budget import Budget
 from solvers.collocation import Trajectory, transcription
+from solvers.current import current_structure
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import fit_within
 from solvers.motion import compile_law, t_symbol
@@ -303,7 +304,7 @@ def start_estimate(problem: Problem, options: IndirectOptions) -> float:
     its functions for this vehicle and this number of obstacles, if not built yet, and the
     iteration): what a budget must allow for the method to be worth starting."""
     K, S = options.segments, options.substeps
-    done = built(problem.vehicle, len(problem.obstacles), K, S, problem.water)
+    done = built(problem.vehicle, len(problem.obstacles), K, S, current_structure(problem.water))
     build = 0.0 if done else NEWTON_BUILD_SECONDS * (K * S / 480) ** 0.6
     return build + _ITER_SECONDS.get((K, S), NEWTON_ITER_SECONDS * K * S)
 
@@ -683,12 +684,10 @@ def _hermite_trajectory(
     n = sh.K * sh.substeps
     grid = np.linspace(0.0, sh.problem.horizon, n + 1)
     z = sh.integrate(starts, sh.b, weight, grid)
-    F, control, _ = costate_field(sh.problem.vehicle, sh.m, sh.problem.water)
+    F, control, _ = costate_field(sh.problem.vehicle, sh.m, sh.water)
     m = grid.size
     bb = np.repeat(sh.b[:, None], m, axis=1)
-    centres = (
-        np.vstack([ob.position(grid) for ob in sh.problem.obstacles]) if sh.m else np.zeros((0, m))
-    )
+    centres = sh.point_samples(grid)
     args = (
         z,
         grid[None, :],

@@ -5,11 +5,13 @@ the right-hand side is evaluated: at the RK4 stage times t_k + i h, t_k + i h + 
 t_k + (i + 1) h of every segment. Those centres are inputs here (evaluated numerically from
 the motion laws, :meth:`solvers.problem.Obstacle.position`), so the CasADi functions depend on
 the structure only -- vehicle, number of obstacles m, segments K, RK4 substeps S, and the
-water current's field if there is one (it is part of the dynamics) -- and are built once per
-structure, whatever the laws; and in still water they can be compiled to C once per structure
-(:mod:`solvers.codegen`), kept on disk across restarts. A current's field comes from the
-request, so its functions stay on CasADi's VM: compiling each client's field (30-70 s) would
-fill the cache with structures that are seldom used twice.
+kind of water current -- and are built once per structure, whatever the laws; and they can be
+compiled to C once per structure (:mod:`solvers.codegen`), kept on disk across restarts. A
+current uniform in space is given the same way as the centres, by its values and rates at
+those times (one structure for all of them, compiled like still water's). A field that
+varies in space is compiled into the dynamics (its costate equations need its gradient), so
+its functions are built per field and stay on CasADi's VM: compiling each client's field
+(30-70 s) would fill the cache with structures seldom used twice.
 
 * :func:`costate_field` -- the state-costate vector field, the control law and the running
   costs, obstacle centres as inputs;
@@ -34,9 +36,15 @@ from scipy.sparse import csc_matrix
 from scipy.sparse.linalg import splu
 
 from solvers.codegen.cache import CACHE
-from solvers.current import WaterCurrent, compile_current
+from solvers.current import (
+    UNIFORM,
+    CurrentStructure,
+    WaterCurrent,
+    compile_current,
+    current_structure,
+)
 from solvers.problem import Problem
-from solvers.vehicle import N_INPUTS, N_STATES, VehicleParams, dynamics
+from solvers.vehicle import N_INPUTS, N_STATES, N_UNIFORM, VehicleParams, dynamics, uniform_dynamics
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -47,7 +55,18 @@ UNBOUNDED = 1e30
 #: The barrier: influence up to c0 (d^2 = 2 a^2), quadratic below delta.
 BARRIER_C0 = 1.0
 #: Part of the compiled library's key: change it when the formulas below change.
-FORMULATION_VERSION = 2
+FORMULATION_VERSION = 3
+
+#: A current in the structure: none, uniform (its numbers are inputs) or a field.
+Water = WaterCurrent | CurrentStructure
+
+
+def sample_rows(obstacles: int, current: Water) -> int:
+    """Rows of the per-time input ``o``: the m centres (x, y), then a uniform current's
+    (Vx, Vy, dVx/dt, dVy/dt)."""
+    return 2 * obstacles + (N_UNIFORM if current == UNIFORM else 0)
+
+
 #: Seconds between looks for a structure's compiled library while the VM serves.
 LOOK_SECONDS = 0.5
 
@@ -64,7 +83,7 @@ def barrier(c: ca.SX, dl: ca.SX) -> ca.SX:
 
 @lru_cache(maxsize=16)
 def costate_field(
-    vehicle: VehicleParams, obstacles: int, current: WaterCurrent | None = None
+    vehicle: VehicleParams, obstacles: int, current: Water = None
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
     """The state-costate vector field and the optimal control law, derived from dynamics()
     (in a current, the costate equations see the field's gradient through it).
@@ -73,13 +92,12 @@ def costate_field(
     -------
     F : ``F(z[12], t, b[3], w[2], a2[m], o[2m]) -> z_dot[12]``, z = [x; lam], t the time
         (s), w = (barrier weight, relaxation delta), o = the obstacle centres (x_1, y_1, x_2,
-        ...) at that time.
+        ...) at that time, then a uniform current's (Vx, Vy, dVx/dt, dVy/dt) there.
     control : ``control(z[12], b[3]) -> tau[3]``, the Pontryagin minimiser of H (df/dtau =
         M^-1 does not depend on the current).
     running : ``running(z, t, b, w, a2, o) -> (tau'tau, w sum beta)``.
     """
     m = obstacles
-    f = dynamics(vehicle, current)
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", N_STATES)
     lam = ca.SX.sym("lam", N_STATES)
@@ -87,12 +105,15 @@ def costate_field(
     b = ca.SX.sym("b", N_INPUTS)
     w_delta = ca.SX.sym("w", 2)
     a2 = ca.SX.sym("a2", m)
-    o = ca.SX.sym("o", 2 * m)
+    o = ca.SX.sym("o", sample_rows(m, current))
     penalty = ca.SX(0)
     for j in range(m):
         c = ((x[0] - o[2 * j]) ** 2 + (x[1] - o[2 * j + 1]) ** 2 - a2[j]) / a2[j]
         penalty = penalty + barrier(c, w_delta[1])
-    x_dot = f(x, tau, t)
+    if current == UNIFORM:
+        x_dot = uniform_dynamics(vehicle)(x, tau, o[2 * m :])
+    else:
+        x_dot = dynamics(vehicle, current)(x, tau, t)
     hamiltonian = ca.dot(tau, tau) + w_delta[0] * penalty + ca.dot(lam, x_dot)
     lam_dot = -ca.gradient(hamiltonian, x)
     # f is affine in tau: df/dtau does not depend on tau, take it at tau = 0
@@ -116,15 +137,16 @@ def costate_field(
 
 @lru_cache(maxsize=16)
 def segment_stepper(
-    vehicle: VehicleParams, obstacles: int, substeps: int, current: WaterCurrent | None = None
+    vehicle: VehicleParams, obstacles: int, substeps: int, current: Water = None
 ) -> ca.Function:
     """S fixed RK4 steps of F over one segment, with the running costs as quadratures.
 
     Returns
     -------
     Function ``step(z0[12], t0, dt, b[3], w[2], a2[m], o[2m (2S + 1)]) -> (z1, energy,
-    barrier)``: from time t0 (s), o holds the centres at t0 + j dt / (2 S), j = 0..2S, as
-    the columns of a (2m, 2S + 1) matrix (column-major).
+    barrier)``: from time t0 (s), o holds the centres (and a uniform current's numbers) at
+    t0 + j dt / (2 S), j = 0..2S, as the columns of a (sample_rows, 2S + 1) matrix
+    (column-major).
     """
     F, _, running = costate_field(vehicle, obstacles, current)
     S, m = substeps, obstacles
@@ -134,8 +156,9 @@ def segment_stepper(
     b = ca.SX.sym("b", N_INPUTS)
     w = ca.SX.sym("w", 2)
     a2 = ca.SX.sym("a2", m)
-    o = ca.SX.sym("o", 2 * m * (2 * S + 1))
-    centres = ca.reshape(o, 2 * m, 2 * S + 1)
+    rows = sample_rows(m, current)
+    o = ca.SX.sym("o", rows * (2 * S + 1))
+    centres = ca.reshape(o, rows, 2 * S + 1)
     h = dt / S
 
     def rhs(z: ca.SX, j: int) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -195,8 +218,8 @@ class ShootingFunctions:
 
     @property
     def compilable(self) -> bool:
-        """Whether the structure is compiled to C (still water only, see the module doc)."""
-        return self.structure["current"] is None
+        """Whether the structure is compiled to C (not a field's, see the module doc)."""
+        return self.structure["current"] in (None, UNIFORM)
 
     def _try_compiled(self, *, background: bool) -> None:
         probe = self._probe()
@@ -206,7 +229,13 @@ class ShootingFunctions:
         recipe = {
             "module": __name__,
             "function": "compiled_set",
-            "args": [st["vehicle"], st["obstacles"], st["segments"], st["substeps"], None],
+            "args": [
+                st["vehicle"],
+                st["obstacles"],
+                st["segments"],
+                st["substeps"],
+                st["current"],
+            ],
         }
         got = CACHE.lookup(st, fns, [probe, probe, one], recipe, background=background)
         if got is not None:
@@ -218,7 +247,8 @@ class ShootingFunctions:
         K, m, S = (self.structure[k] for k in ("segments", "obstacles", "substeps"))
         z = 0.1 * np.sin(np.arange(N_Z * K, dtype=float)).reshape(N_Z, K)
         z[N_STATES:] *= 1e3
-        o = 3.0 + np.cos(np.arange(2 * m * (2 * S + 1) * K, dtype=float))
+        rows = sample_rows(m, UNIFORM if self.structure["current"] == UNIFORM else None)
+        o = 3.0 + np.cos(np.arange(rows * (2 * S + 1) * K, dtype=float))
         return [
             z,
             np.linspace(0.0, 5.0, K)[None, :],
@@ -226,7 +256,7 @@ class ShootingFunctions:
             np.repeat(np.array([[700.0], [UNBOUNDED], [300.0]]), K, axis=1),
             np.repeat(np.array([[1e2], [1e-3]]), K, axis=1),
             np.full((m, K), 1.0),
-            o.reshape(2 * m * (2 * S + 1), K),
+            o.reshape(rows * (2 * S + 1), K),
         ]
 
 
@@ -236,7 +266,7 @@ def shooting_functions(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: WaterCurrent | None = None,
+    current: Water = None,
 ) -> ShootingFunctions:
     """The structure's :class:`ShootingFunctions` (built once; in still water compiled in the
     background)."""
@@ -250,7 +280,7 @@ def _vm_functions(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: WaterCurrent | None = None,
+    current: Water = None,
 ) -> ShootingFunctions:
     t0 = time.perf_counter()
     step = segment_stepper(vehicle, obstacles, substeps, current)
@@ -264,7 +294,7 @@ def _vm_functions(
         "obstacles": obstacles,
         "segments": segments,
         "substeps": substeps,
-        "current": None if current is None else [current.x, current.y],
+        "current": current if not isinstance(current, WaterCurrent) else [current.x, current.y],
         "functions": ["shoot_end", "shoot_jac", "rk4"],
         "instructions": [end.n_instructions(), jac.n_instructions(), step.n_instructions()],
     }
@@ -283,17 +313,18 @@ def compiled_set(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: list[str] | None = None,
+    current: list[str] | str | None = None,
 ) -> list[ca.Function]:
     """The VM functions a structure's library is generated from (in a child process, see
     :mod:`solvers.codegen.source`): [end, jac, step] of :func:`shooting_functions`."""
     params = VehicleParams(**{k: tuple(v) for k, v in vehicle.items()})
-    water = None if current is None else compile_current(*current)
+    water: Water = compile_current(*current) if isinstance(current, list) else UNIFORM
+    water = None if current is None else water
     fns = _vm_functions(params, obstacles, segments, substeps, water)
     return [fns.end, fns.jac, fns.step]
 
 
-_Structure = tuple[VehicleParams, int, int, int, WaterCurrent | None]
+_Structure = tuple[VehicleParams, int, int, int, Water]
 
 
 def built(
@@ -301,7 +332,7 @@ def built(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: WaterCurrent | None = None,
+    current: Water = None,
 ) -> bool:
     """Whether the structure's functions are built in this process."""
     return (vehicle, obstacles, segments, substeps, current) in _BUILT
@@ -335,7 +366,8 @@ class Shooting:
         self.seg_t = np.linspace(0.0, problem.horizon, self.K + 1)
         self.t0 = self.seg_t[None, :-1]
         self.dt = np.full((1, self.K), problem.horizon / self.K)
-        structure = (problem.vehicle, self.m, segments, substeps, problem.water)
+        self.water = current_structure(problem.water)
+        structure = (problem.vehicle, self.m, segments, substeps, self.water)
         self.functions = shooting_functions(*structure)
         _BUILT.add(structure)
         self.centres = self.obstacle_samples(self.seg_t[:-1], self.dt[0])
@@ -347,12 +379,18 @@ class Shooting:
         n, S = t0.size, self.substeps
         frac = np.arange(2 * S + 1) / (2 * S)
         times = (t0[None, :] + dt[None, :] * frac[:, None]).ravel()  # (2S + 1, n)
-        out = np.empty((2 * S + 1, 2 * self.m, n))
-        for j, ob in enumerate(self.problem.obstacles):
-            out[:, 2 * j : 2 * j + 2, :] = (
-                ob.position(times).reshape(2, 2 * S + 1, n).transpose(1, 0, 2)
-            )
-        return out.reshape((2 * S + 1) * 2 * self.m, n)
+        rows = sample_rows(self.m, self.water)
+        at = self.point_samples(times).reshape(rows, 2 * S + 1, n).transpose(1, 0, 2)
+        return at.reshape((2 * S + 1) * rows, n)
+
+    def point_samples(self, times: FloatArray) -> FloatArray:
+        """The per-time input ``o`` of F at times (n,): the centres, then a uniform
+        current's numbers, shape (sample_rows, n)."""
+        parts = [ob.position(times) for ob in self.problem.obstacles]
+        if self.water == UNIFORM:
+            assert self.problem.water is not None
+            parts.append(self.problem.water.uniform_inputs(times))
+        return np.vstack(parts) if parts else np.zeros((0, times.size))
 
     def _unscale(self, scale: float) -> FloatArray:
         return np.concatenate([np.ones(N_STATES), scale * np.ones(N_STATES)])

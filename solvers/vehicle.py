@@ -110,6 +110,32 @@ def rotation(psi: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
+def rotation_rate(psi: ca.SX) -> ca.SX:
+    """dJ/dpsi, shape (3, 3): J_dot = dJ/dpsi r."""
+    c, s = ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(ca.horzcat(-s, -c, 0), ca.horzcat(c, -s, 0), ca.horzcat(0, 0, 0))
+
+
+def _state_equation(
+    p: VehicleParams, x: ca.SX, tau: ca.SX, current: tuple[ca.SX, ca.SX] | None
+) -> ca.SX:
+    """x_dot (6,) of the model at state x (6,) and input tau (3,), in still water (None) or
+    in a current given as (V_c (2,), dV_c/dt (2,)): the earth-frame water velocity at the
+    vehicle and its total time derivative along the motion, m/s and m/s^2."""
+    eta, nu = x[0:3], x[3:6]
+    J = rotation(eta[2])
+    eta_dot = J @ nu
+    nu_r, drift = nu, ca.SX.zeros(3)
+    if current is not None:
+        v_earth, v_dot = ca.vertcat(current[0], 0), ca.vertcat(current[1], 0)
+        nu_r = nu - J.T @ v_earth
+        # d/dt [J(psi)^T V_c] = (dJ/dpsi)^T r V_c + J^T dV_c/dt
+        drift = rotation_rate(eta[2]).T @ v_earth * nu[2] + J.T @ v_dot
+    m = ca.DM(list(p.mass))
+    nu_dot = (tau - coriolis_matrix(p, nu_r) @ nu_r - damping_matrix(p, nu_r) @ nu_r) / m + drift
+    return ca.vertcat(eta_dot, nu_dot)
+
+
 @lru_cache(maxsize=64)
 def dynamics(p: VehicleParams = NEROV, current: WaterCurrent | None = None) -> ca.Function:
     """The state equation x_dot = f(x, tau, t) as a CasADi Function, built once per vehicle
@@ -129,16 +155,32 @@ def dynamics(p: VehicleParams = NEROV, current: WaterCurrent | None = None) -> c
     x = ca.SX.sym("x", N_STATES)
     tau = ca.SX.sym("tau", N_INPUTS)
     t = ca.SX.sym("t")
-    eta, nu = x[0:3], x[3:6]
-    eta_dot = rotation(eta[2]) @ nu
-    nu_r, drift = nu, ca.SX.zeros(3)
+    water = None
     if current is not None and not current.still:
-        v_earth = ca.vertcat(current.symbolic(eta[0], eta[1], t), 0)
-        v_body = rotation(eta[2]).T @ v_earth  # J(psi)^T V_c
-        nu_r = nu - v_body
-        drift = ca.jacobian(v_body, eta) @ eta_dot + ca.jacobian(v_body, t)
-    m = ca.DM(list(p.mass))
-    nu_dot = (tau - coriolis_matrix(p, nu_r) @ nu_r - damping_matrix(p, nu_r) @ nu_r) / m + drift
-    return ca.Function(
-        "f", [x, tau, t], [ca.vertcat(eta_dot, nu_dot)], ["x", "tau", "t"], ["x_dot"]
-    )
+        v = current.symbolic(x[0], x[1], t)
+        ground = (rotation(x[2]) @ x[3:6])[0:2]  # (x_dot, y_dot)
+        water = (v, ca.jacobian(v, x[0:2]) @ ground + ca.jacobian(v, t))
+    x_dot = _state_equation(p, x, tau, water)
+    return ca.Function("f", [x, tau, t], [x_dot], ["x", "tau", "t"], ["x_dot"])
+
+
+#: Rows of the current input of :func:`uniform_dynamics`: (Vx, Vy, dVx/dt, dVy/dt).
+N_UNIFORM = 4
+
+
+@lru_cache(maxsize=16)
+def uniform_dynamics(p: VehicleParams = NEROV) -> ca.Function:
+    """x_dot = f(x, tau, c) in a current that is uniform in space, given by its values
+    c = (Vx, Vy, dVx/dt, dVy/dt) at that time (m/s, m/s^2): the same equations as
+    :func:`dynamics`, with the field's numbers as inputs, so one Function (and one NLP, one
+    set of shooting functions) serves every uniform current.
+
+    Returns
+    -------
+    Function ``f(x[6], tau[3], c[4]) -> x_dot[6]``.
+    """
+    x = ca.SX.sym("x", N_STATES)
+    tau = ca.SX.sym("tau", N_INPUTS)
+    c = ca.SX.sym("c", N_UNIFORM)
+    x_dot = _state_equation(p, x, tau, (c[0:2], c[2:4]))
+    return ca.Function("f_uniform", [x, tau, c], [x_dot], ["x", "tau", "c"], ["x_dot"])

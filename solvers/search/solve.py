@@ -127,7 +127,7 @@ def solve_on_mesh(
     else:
         w0 = tr.initial_guess(breaks, states_fn, controls_fn)
         outcome = solve_nlp(key, settings, w0, p, (lbx, ubx, lbg, ubg))
-    return key, outcome, tr.trajectory(outcome.w, breaks)
+    return key, outcome, tr.trajectory(outcome.w, breaks, problem)
 
 
 def can_start(key: StructureKey, settings: IpoptSettings, budget: Budget, stage: str) -> bool:

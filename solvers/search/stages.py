@@ -468,7 +468,7 @@ class MultiStart:
         fine = [f for f in self.failures if f.key.intervals == options.nodes]
         best = min(fine or self.failures, key=lambda f: f.outcome.constraint_violation)
         o = best.outcome
-        traj = transcription(best.key).trajectory(o.w, best.breaks)
+        traj = transcription(best.key).trajectory(o.w, best.breaks, self.problem)
         return assess(
             problem, options, status,
             f"no start converged (IPOPT: {o.return_status}); the iterate shown violates "

@@ -11,10 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solvers.current import CurrentError, compile_current
+from solvers.collocation import StructureKey
+from solvers.current import UNIFORM, CurrentError, compile_current
 from solvers.motion import MotionLawError, compile_law
 from solvers.problem import ProblemError, check_problem
-from solvers.vehicle import NEROV, dynamics
+from solvers.vehicle import NEROV, dynamics, uniform_dynamics
 from tests.problems import case1
 
 M = np.array([205.0, 265.0, 80.0])
@@ -139,3 +140,33 @@ def test_unusable_fields_are_refused_before_planning(field: tuple[str, str], axi
 
 def test_a_usable_field_passes_the_check() -> None:
     check_problem(replace(case1(), current=compile_current(*FIELD)))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(st.floats(-3, 3), min_size=6, max_size=6),
+    st.lists(st.floats(-500, 500), min_size=3, max_size=3),
+    st.floats(0, 20),
+)
+def test_the_uniform_form_is_the_field_form_with_its_numbers_as_inputs(
+    state: list[float], tau: list[float], t: float
+) -> None:
+    c = compile_current("0.3*sin(0.5*t) - 0.1", "0.2 + 0.01*t*t")
+    numbers = c.uniform_inputs([t])[:, 0]
+    want = [0.3 * math.sin(0.5 * t) - 0.1, 0.2 + 0.01 * t * t, 0.15 * math.cos(0.5 * t), 0.02 * t]
+    np.testing.assert_allclose(numbers, want, rtol=1e-14, atol=1e-15)
+    by_field = np.asarray(dynamics(NEROV, c)(state, tau, t)).ravel()
+    by_numbers = np.asarray(uniform_dynamics(NEROV)(state, tau, numbers)).ravel()
+    np.testing.assert_allclose(by_numbers, by_field, rtol=1e-13, atol=1e-13)
+
+
+def test_one_structure_serves_every_uniform_current() -> None:
+    base = case1()
+    keys = {
+        StructureKey.of(replace(base, current=compile_current(*c)), 40, "hermite-simpson")
+        for c in ((0.2, 0.2), (0.3, -0.1), ("0.1*sin(t)", 0))
+    }
+    assert len(keys) == 1 and next(iter(keys)).current == UNIFORM
+    field = replace(base, current=compile_current(*FIELD))
+    assert StructureKey.of(field, 40, "hermite-simpson").current == field.water
+    assert StructureKey.of(base, 40, "hermite-simpson").current is None

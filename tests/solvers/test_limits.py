@@ -303,7 +303,7 @@ def test_limit_rows_are_the_bernstein_coefficients_of_the_returned_controls(sche
     g = np.asarray(ca.Function("g", [tr.w, tr.p], [tr.g])(w, p)).ravel()
     per = 1 if scheme == "hermite-simpson" else 2
     rows = g[g.size - 2 * per * 7 :].reshape(7, per, 2)  # (interval, coefficient, input)
-    controls = tr.trajectory(w, breaks).controls
+    controls = tr.trajectory(w, breaks, problem).controls
     for col, i in enumerate((0, 2)):
         lo, _ = bernstein(controls.coeffs[:, i, :])
         expected = lo[:, 1:2] if scheme == "hermite-simpson" else lo[:, 0:2]

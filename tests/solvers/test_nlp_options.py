@@ -80,7 +80,7 @@ def _solve(
     else:
         w0 = tr.initial_guess(breaks, guess.states, guess.controls)
     out = solve_nlp(key, settings, w0, tr.parameters(problem, breaks), tr.bounds(problem))
-    return out, tr.trajectory(out.w, breaks)
+    return out, tr.trajectory(out.w, breaks, problem)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -325,7 +325,7 @@ def test_shift_states_moves_the_boundary_states(scheme: str) -> None:
         return d0[:, None] * (1 - s) + d1[:, None] * s
 
     w = tr.shift_states(res.nlp.w, breaks, delta)
-    moved, old = tr.trajectory(w, breaks), tr.trajectory(res.nlp.w, breaks)
+    moved, old = tr.trajectory(w, breaks, problem), tr.trajectory(res.nlp.w, breaks, problem)
     t = breaks[:-1]  # each interval's polynomial starts at the state variable of its node
     np.testing.assert_allclose(moved.states(t) - old.states(t), delta(t), atol=1e-9)
     first = "X" if scheme == "hermite-simpson" else "Z"
