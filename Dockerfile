@@ -27,10 +27,10 @@ RUN pip install --no-cache-dir -c constraints.txt . \
     && mkdir -p /home/auvplan/var /home/auvplan/.cache/auvplan \
     && chown -R 10001 /home/auvplan/var /home/auvplan/.cache
 
-# The common shooting structures (0, 1 and 2 obstacles on the default grid) compiled with gcc
-# (30-55 s each); the build fails unless all three compile and need no library beyond libc and
-# libm (ldd: none at all; their few undefined symbols, sin, cos, log, fmin, fmax, are libm's,
-# found in the process that loads them).
+# The common shooting structures (0, 1 and 2 obstacles on the default grid, in still water and
+# in a uniform current) compiled with gcc (30-70 s each); the build fails unless all six
+# compile and need no library beyond libc and libm (ldd: none at all; their few undefined
+# symbols, sin, cos, log, fmin, fmax, are libm's, found in the process that loads them).
 # gcc and libc6-dev are Debian's, unpinned: libc6-dev must match the base image's libc6.
 FROM app AS codegen
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
@@ -38,8 +38,9 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 RUN apt-get update \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
-RUN AUVPLAN_CACHE_DIR=/opt/auvplan-cache python -m solvers.codegen --warm | tee /tmp/warm.log \
-    && [ "$(grep -c ': compiled in' /tmp/warm.log)" = 3 ] \
+RUN AUVPLAN_CACHE_DIR=/opt/auvplan-cache python -m solvers.codegen --warm --currents \
+    | tee /tmp/warm.log \
+    && [ "$(grep -c ': compiled in' /tmp/warm.log)" = 6 ] \
     && ldd /opt/auvplan-cache/codegen/*.so | tee /tmp/ldd.log \
     && ! grep -vE '^/|statically linked|linux-vdso|/libc\.so|/libm\.so|ld-linux' /tmp/ldd.log
 

@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 
 from solvers.budget import Budget
 from solvers.collocation import Trajectory, transcription
-from solvers.current import current_structure
+from solvers.current import CurrentStructure, current_structure
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.limits import fit_within
 from solvers.motion import compile_law, t_symbol
@@ -315,15 +315,17 @@ def prebuild(
     options: IndirectOptions | None = None,
     *,
     wait: bool = False,
+    current: CurrentStructure = None,
 ) -> dict[int, bool]:
     """Build the shooting functions of the common structures (the default grid, these numbers
-    of obstacles) and load their compiled library from the cache, or start compiling it in
-    the background (``wait``: compile here, for image builds and the CLI). For start-up;
-    returns, per number of obstacles, whether the compiled functions are in use."""
+    of obstacles; in still water, or in a uniform current with ``current=UNIFORM``) and load
+    their compiled library from the cache, or start compiling it in the background
+    (``wait``: compile here, for image builds and the CLI). For start-up; returns, per number
+    of obstacles, whether the compiled functions are in use."""
     opts = options or IndirectOptions()
     out: dict[int, bool] = {}
     for m in obstacles:
-        fns = shooting_functions(vehicle, m, opts.segments, opts.substeps)
+        fns = shooting_functions(vehicle, m, opts.segments, opts.substeps, current)
         out[m] = fns.prepare() if wait else fns.compiled
     return out
 

@@ -132,7 +132,7 @@ def test_the_indirect_method_runs_on_the_libraries_compiled_into_the_image(base_
     assert compilers.strip() == "", compilers
     owners = engine("exec", cid, "sh", "-c", 'stat -c "%u %n" "$AUVPLAN_CACHE_DIR"/codegen/*.so')
     libraries = [line.split() for line in owners.splitlines()]
-    assert len(libraries) == 3 and all(uid == "10001" for uid, _ in libraries), owners
+    assert len(libraries) == 6 and all(uid == "10001" for uid, _ in libraries), owners
     body = example("case1")
     assert body["method"] == "both"
     resp = httpx.post(f"{base_url}/plan", json=body, timeout=120)
@@ -153,7 +153,8 @@ def test_the_indirect_method_runs_on_the_libraries_compiled_into_the_image(base_
 
 def test_a_plan_in_a_current_through_the_container(base_url: str) -> None:
     """examples/current.json: case 1 in a following current costs less than in still water,
-    both methods agree, and the indirect method runs on the VM (a field is not compiled)."""
+    both methods agree, and the indirect method runs on the image's library for a uniform
+    current (its numbers are inputs of the shooting functions)."""
     plans = {}
     for name in ("case1", "current"):
         resp = httpx.post(f"{base_url}/plan", json=example(name), timeout=120)
@@ -163,7 +164,7 @@ def test_a_plan_in_a_current_through_the_container(base_url: str) -> None:
         assert plans[name]["cross_check"]["relative_gap"] <= 5e-3
     flowing = plans["current"]
     assert flowing["solver"]["current"] == {"x": "0.2", "y": "0.2", "uniform": True, "steady": True}
-    assert flowing["solver"]["indirect"]["codegen"] is False
+    assert flowing["solver"]["indirect"]["codegen"] is True
     assert flowing["energy"]["objective"] < 0.7 * plans["case1"]["energy"]["objective"]
 
 
