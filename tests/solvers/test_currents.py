@@ -1,0 +1,331 @@
+"""Planning in a water current against independent oracles (tests/currents.py).
+
+1. The closed form. A vehicle with equal surge and sway mass m, linear damping d only (no
+   Coriolis, no quadratic damping) in a uniform steady current c: with psi = r = 0 each axis is
+   ``m x'' + d (x' - c) = F``, a linear minimum-energy problem solved by its controllability
+   Gramian. psi = 0, r = 0, Z = 0 is a stationary point of the full 3-DOF problem only when the
+   relative velocity nu_r = nu - V_c stays parallel to the (constant) position costate: the
+   yaw rate's costate equation then holds with lambda_r = 0. That is so when the problem is
+   one-dimensional along some direction e in the frame moving with the water's cross
+   component: displacement, start and goal velocities and current along e (following,
+   opposing, holding station), plus, across e, a start and goal velocity equal to the
+   current's cross component and the displacement it drifts in T (crossing and oblique
+   currents, "drifting"). A crossing current with start and goal at rest over ground is NOT
+   such a case (at t = 0 nu_r = -V_c is across the travel): the optimum there turns the
+   vehicle (this model's body-frame velocity turns with it at no cost, C = 0), so the psi = 0
+   closed form is only an upper bound, and the planner must beat it.
+2. A position- and time-dependent current on NEROV: the returned controls re-simulated with
+   the oracle's own relative-velocity model (scipy DOP853) reproduce the returned states;
+   re-simulated in still water they do not.
+
+Tolerances are measured (the figures are in the constants' comments): Hermite-Simpson on 100
+intervals of 0.2 s, the indirect method's RK4 on 480 steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from solvers.current import compile_current
+from solvers.indirect import indirect_plan
+from solvers.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.problem import Problem
+from solvers.vehicle import VehicleParams
+from tests.currents import (
+    FloatArray,
+    Field,
+    min_energy_axis,
+    min_energy_plane,
+    relative_velocity_rhs,
+    still_water,
+)
+
+MASS, DAMPING, YAW_MASS, YAW_DAMPING = 150.0, 60.0, 40.0, 60.0
+VEHICLE = VehicleParams(
+    mass=(MASS, MASS, YAW_MASS),
+    coriolis=(0.0, 0.0, 0.0),
+    linear_damping=(DAMPING, DAMPING, YAW_DAMPING),
+    quadratic_damping=(0.0, 0.0, 0.0),
+)
+T = 20.0
+OPTIONS = PlanOptions(nodes=100, samples=201)
+REST = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+# measured errors against the closed form (see the module docstring); set a few times above
+OBJECTIVE_RTOL = 1e-6  # collocation
+INDIRECT_RTOL = 1e-5
+CONTROL_RTOL = 1e-4  # of the peak |F*|, collocation
+INDIRECT_CONTROL_RTOL = 1e-3
+YAW_ATOL = 1e-6  # psi (rad), r (rad/s); Z (N m) at 1e-3
+
+
+@dataclass(frozen=True)
+class Case:
+    """A closed-form case: the current (m/s), start and goal states [x, y, psi, u, v, r]."""
+
+    name: str
+    current: tuple[float, float]
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+
+    def problem(self) -> Problem:
+        return Problem(
+            start=self.start,
+            goal=self.goal,
+            horizon=T,
+            vehicle=VEHICLE,
+            current=compile_current(*self.current),
+        )
+
+    def closed_form(self) -> float:
+        ox, oy = min_energy_plane(MASS, DAMPING, self.current, self.start, self.goal, T)
+        return ox.cost + oy.cost
+
+
+def drifting(theta: float, along: float, across: float, length: float, v_goal: float) -> Case:
+    """The current ``along`` e + ``across`` e_perp (e at angle theta): travel ``length`` m along
+    e, ending at ``v_goal`` m/s along e, drifting with the cross component all the way."""
+    e = np.array([math.cos(theta), math.sin(theta)])
+    n = np.array([-e[1], e[0]])
+    current = along * e + across * n
+    drift = across * n
+    goal = length * e + across * T * n
+    end = drift + v_goal * e
+    return Case(
+        f"drifting {math.degrees(theta):.0f} deg",
+        (float(current[0]), float(current[1])),
+        (0.0, 0.0, 0.0, float(drift[0]), float(drift[1]), 0.0),
+        (float(goal[0]), float(goal[1]), 0.0, float(end[0]), float(end[1]), 0.0),
+    )
+
+
+GOAL = (40.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+DIAGONAL = (30.0, 30.0, 0.0, 0.0, 0.0, 0.0)
+CASES = {
+    "still": Case("still", (0.0, 0.0), REST, GOAL),
+    "following": Case("following", (0.4, 0.0), REST, GOAL),
+    "opposing": Case("opposing", (-0.4, 0.0), REST, GOAL),
+    "following diagonal": Case("following diagonal", (0.3, 0.3), REST, DIAGONAL),
+    "opposing diagonal": Case("opposing diagonal", (-0.25, -0.25), REST, DIAGONAL),
+    # at rest over ground in the current at the end: the goal holds station
+    "holding station": Case("holding station", (0.5, 0.0), REST, REST),
+    "crossing, drifting": Case(
+        "crossing, drifting", (0.0, 0.4), (0, 0, 0, 0, 0.4, 0), (40, 0.4 * T, 0, 0, 0.4, 0)
+    ),
+    "oblique, drifting": drifting(math.radians(30), 0.3, 0.25, 30.0, 0.5),
+}
+
+
+@lru_cache(maxsize=None)
+def planned(name: str, scheme: str = "hermite-simpson") -> tuple[PlanResult, PlanResult]:
+    """The collocation plan of a case and the indirect method's from it."""
+    problem = CASES[name].problem()
+    options = replace(OPTIONS, scheme=scheme)  # type: ignore[arg-type]
+    colloc = plan_collocation(problem, options)
+    assert colloc.status == "optimal", colloc.message
+    indirect, solution = indirect_plan(problem, colloc, options)
+    assert solution.converged and indirect.status == "optimal", indirect.message
+    return colloc, indirect
+
+
+def control_error(case: Case, plan: PlanResult) -> tuple[float, float]:
+    """Largest |X - F*_x|, |Y - F*_y| at the output samples (N), and the peak |F*| (N)."""
+    t = np.linspace(0.0, T, OPTIONS.samples)
+    ox, oy = min_energy_plane(MASS, DAMPING, case.current, case.start, case.goal, T)
+    best = np.vstack([ox.control(t), oy.control(t)])
+    tau = plan.trajectory.controls(t)
+    return float(np.max(np.abs(tau[:2] - best))), float(np.max(np.abs(best)))
+
+
+def assert_no_yaw(plan: PlanResult) -> None:
+    t = np.linspace(0.0, T, OPTIONS.samples)
+    x, tau = plan.trajectory.states(t), plan.trajectory.controls(t)
+    assert np.max(np.abs(x[2])) < YAW_ATOL and np.max(np.abs(x[5])) < YAW_ATOL
+    assert np.max(np.abs(tau[2])) < 1e3 * YAW_ATOL
+
+
+def test_oracle_against_the_double_integrator_and_its_own_simulation() -> None:
+    """No damping: J = 12 m^2 L^2 / T^3 rest to rest, whatever the current (it does not act);
+    with damping, F* integrated by DOP853 lands on the goal and its integral of F^2 is J."""
+    for c in (0.0, 0.7):
+        axis = min_energy_axis(100.0, 0.0, c, (0.0, 0.0), (10.0, 0.0), 10.0)
+        assert axis.cost == pytest.approx(12 * 100.0**2 * 10.0**2 / 10.0**3, rel=1e-12)
+    axis = min_energy_axis(MASS, DAMPING, -0.4, (1.0, 0.2), (40.0, 0.3), T)
+
+    def rhs(t: float, z: FloatArray) -> list[float]:
+        return [z[1], (axis.control(np.array([t]))[0] - DAMPING * (z[1] + 0.4)) / MASS]
+
+    sol = solve_ivp(rhs, (0.0, T), [1.0, 0.2], method="DOP853", rtol=1e-11, atol=1e-11)
+    assert sol.y[:, -1] == pytest.approx([40.0, 0.3], abs=1e-7)
+    t = np.linspace(0.0, T, 4001)
+    f2 = axis.control(t) ** 2
+    quad = float(np.sum((f2[1:] + f2[:-1]) / 2) * (t[1] - t[0]))
+    assert quad == pytest.approx(axis.cost, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_closed_form(name: str) -> None:
+    case = CASES[name]
+    colloc, indirect = planned(name)
+    best = case.closed_form()
+    for plan, rtol, ctol in (
+        (colloc, OBJECTIVE_RTOL, CONTROL_RTOL),
+        (indirect, INDIRECT_RTOL, INDIRECT_CONTROL_RTOL),
+    ):
+        assert float(plan.energy.objective) == pytest.approx(best, rel=rtol)
+        err, peak = control_error(case, plan)
+        assert err <= ctol * peak, (err, peak)
+        assert_no_yaw(plan)
+
+
+def test_closed_form_radau() -> None:
+    colloc, indirect = planned("following", "radau")
+    best = CASES["following"].closed_form()
+    assert float(colloc.energy.objective) == pytest.approx(best, rel=OBJECTIVE_RTOL)
+    assert float(indirect.energy.objective) == pytest.approx(best, rel=INDIRECT_RTOL)
+    assert_no_yaw(colloc)
+
+
+def test_following_current_saves_and_opposing_costs() -> None:
+    """The saving of a following current and the extra cost of an opposing one against still
+    water are the closed form's, to the objectives' tolerance."""
+    still = float(planned("still")[0].energy.objective)
+    exact_still = CASES["still"].closed_form()
+    for name, sign in (("following", -1), ("opposing", 1)):
+        plan = float(planned(name)[0].energy.objective)
+        exact = CASES[name].closed_form()
+        assert sign * (exact - exact_still) > 0.2 * exact_still
+        slack = 2 * OBJECTIVE_RTOL * (exact + exact_still)
+        assert abs((plan - still) - (exact - exact_still)) <= slack
+
+
+def test_drifting_across_costs_what_still_water_costs() -> None:
+    """Moving with a crossing current needs no sway force at all."""
+    assert CASES["crossing, drifting"].closed_form() == pytest.approx(
+        CASES["still"].closed_form(), rel=1e-12
+    )
+    colloc, _ = planned("crossing, drifting")
+    t = np.linspace(0.0, T, OPTIONS.samples)
+    assert np.max(np.abs(colloc.trajectory.controls(t)[1])) < 1e-3
+
+
+def test_crossing_at_rest_turns_and_beats_the_psi_zero_bound() -> None:
+    """Start and goal at rest over ground in a crossing current: psi = 0 is feasible but not
+    stationary, so the optimum is below its closed form (by about 2.7 %: 384 696 against
+    395 434, an independent transcription of 200 intervals) and turns the vehicle."""
+    case = Case("crossing at rest", (0.0, 0.4), REST, GOAL)
+    problem = case.problem()
+    plan = plan_collocation(problem, OPTIONS)
+    assert plan.status == "optimal", plan.message
+    bound = case.closed_form()
+    objective = float(plan.energy.objective)
+    assert 0.96 * bound < objective < 0.99 * bound
+    t = np.linspace(0.0, T, OPTIONS.samples)
+    assert np.max(np.abs(plan.trajectory.states(t)[2])) > 0.1
+
+
+@settings(max_examples=4, deadline=None)
+@given(
+    theta=st.floats(-math.pi, math.pi),
+    along=st.floats(-0.5, 0.5),
+    across=st.floats(-0.5, 0.5),
+    length=st.floats(5.0, 40.0),
+    v_goal=st.floats(-0.5, 0.5),
+)
+def test_closed_form_property(
+    theta: float, along: float, across: float, length: float, v_goal: float
+) -> None:
+    case = drifting(theta, along, across, length, v_goal)
+    plan = plan_collocation(case.problem(), OPTIONS)
+    assert plan.status == "optimal", plan.message
+    best = case.closed_form()
+    assert float(plan.energy.objective) == pytest.approx(best, rel=OBJECTIVE_RTOL)
+    err, peak = control_error(case, plan)
+    assert err <= CONTROL_RTOL * peak + 1e-6
+    assert_no_yaw(plan)
+
+
+# ---------------------------------------------------------------- 2. re-simulation on NEROV
+
+CURRENT_X, CURRENT_Y = "0.3 + 0.02*y", "-0.01*x + 0.1*sin(0.2*t)"
+NEROV_T = 15.0
+NEROV_GOAL = (15.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def sheared_field(x: float, y: float, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """V = (0.3 + 0.02 y, -0.01 x + 0.1 sin(0.2 t)), its Jacobian in (x, y), its t-rate."""
+    vel = np.array([0.3 + 0.02 * y, -0.01 * x + 0.1 * math.sin(0.2 * t)])
+    jac = np.array([[0.0, 0.02], [-0.01, 0.0]])
+    return vel, jac, np.array([0.0, 0.02 * math.cos(0.2 * t)])
+
+
+def resimulation_gap(plan: PlanResult, field: Field) -> float:
+    """Largest position gap (m) at the mesh times between the plan's states and its controls
+    (its own interpolant) integrated from the start by the oracle's model in ``field``, one
+    mesh interval at a time (the controls' pieces meet with a kink)."""
+    controls, states = plan.trajectory.controls, plan.trajectory.states
+    rhs = relative_velocity_rhs(field, lambda t: controls(np.array([t]))[:, 0])
+    breaks = controls.breaks
+    x = states(breaks[:1])[:, 0]
+    gap = 0.0
+    for t0, t1 in zip(breaks[:-1], breaks[1:], strict=True):
+        sol = solve_ivp(rhs, (t0, t1), x, method="DOP853", rtol=1e-10, atol=1e-10)
+        assert sol.success, sol.message
+        x = sol.y[:, -1]
+        gap = max(gap, float(np.hypot(*(x[:2] - states(np.array([t1]))[:2, 0]))))
+    return gap
+
+
+@lru_cache(maxsize=None)
+def nerov_plan(current: bool) -> PlanResult:
+    problem = Problem(
+        start=REST,
+        goal=NEROV_GOAL,
+        horizon=NEROV_T,
+        current=compile_current(CURRENT_X, CURRENT_Y) if current else None,
+    )
+    plan = plan_collocation(problem, OPTIONS)
+    assert plan.status == "optimal", plan.message
+    return plan
+
+
+# the gap of a still-water plan re-simulated in still water (the interpolant's own error,
+# measured ~1e-5 m) bounds what the current plan may show; a still-water re-simulation of the
+# current plan is metres off
+RESIM_FLOOR_FACTOR = 5.0
+
+
+def test_position_dependent_current_resimulated() -> None:
+    floor = resimulation_gap(nerov_plan(False), still_water)
+    gap = resimulation_gap(nerov_plan(True), sheared_field)
+    assert gap <= RESIM_FLOOR_FACTOR * max(floor, 1e-6), (gap, floor)
+    assert gap < 1e-3
+    wrong = resimulation_gap(nerov_plan(True), still_water)
+    assert wrong > 0.5, wrong
+
+
+def test_the_current_changes_the_plan() -> None:
+    t = np.linspace(0.0, NEROV_T, 201)
+    a = nerov_plan(True).trajectory.controls(t)
+    b = nerov_plan(False).trajectory.controls(t)
+    assert np.max(np.abs(a - b)) > 10.0
+
+
+def test_compile_current() -> None:
+    c = compile_current(CURRENT_X, CURRENT_Y)
+    assert not c.uniform and not c.steady and c.x == CURRENT_X and c.y == CURRENT_Y
+    v = c.velocity(np.array([1.0, 2.0]), np.array([3.0, -1.0]), np.array([0.0, 5.0]))
+    assert v.shape == (2, 2)
+    for k, (x, y, t) in enumerate([(1.0, 3.0, 0.0), (2.0, -1.0, 5.0)]):
+        assert v[:, k] == pytest.approx(sheared_field(x, y, t)[0], abs=1e-15)
+    u = compile_current(0.4, -0.1)
+    assert u.uniform and u.steady
+    assert u.velocity(0.0, 0.0, 0.0).ravel() == pytest.approx([0.4, -0.1])
