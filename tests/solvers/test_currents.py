@@ -30,7 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -59,12 +59,32 @@ T = 20.0
 OPTIONS = PlanOptions(nodes=100, samples=201)
 REST = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-# measured errors against the closed form (see the module docstring); set a few times above
-OBJECTIVE_RTOL = 1e-6  # collocation
-INDIRECT_RTOL = 1e-5
-CONTROL_RTOL = 1e-4  # of the peak |F*|, collocation
-INDIRECT_CONTROL_RTOL = 1e-3
-YAW_ATOL = 1e-6  # psi (rad), r (rad/s); Z (N m) at 1e-3
+# Errors measured against the closed form (all cases here, 100 intervals, and six random
+# drifting cases), tolerances set about five to ten times above them:
+# * objective, relative: Hermite-Simpson <= 8.0e-11, Radau <= 2.0e-10, indirect <= 2.1e-10;
+# * controls at the samples, of the peak |F*|: Hermite-Simpson <= 1.0e-3 (largest at t = T,
+#   alternating in sign between mesh points and midpoints: the scheme's controls are second
+#   order, its objective fourth), Radau <= 1.4e-5, indirect <= 4.7e-10;
+# * psi, r <= 6e-13, Z <= 4.1e-11 N m.
+OBJECTIVE_RTOL = 1e-9
+INDIRECT_RTOL = 1e-9
+CONTROL_RTOL = {"hermite-simpson": 5e-3, "radau": 1e-4}
+INDIRECT_CONTROL_RTOL = 5e-9
+YAW_ATOL, YAW_MOMENT_ATOL = 1e-9, 1e-7
+
+#: The same vehicle with a yaw 10 times heavier and 33 times more damped. With the issue's
+#: vehicle psi = 0 is stationary in every drifting case but not always a minimum: this model has
+#: no rigid-body Coriolis (C = 0), so turning turns the body-frame velocity with the body at the
+#: cost of the yaw alone, and where the travel must reverse that is cheaper (measured: the
+#: drifting case theta 0.074, along 0.45, across -0.356, 38.2 m, ending at -0.188 m/s is 1.04 %
+#: below the psi = 0 closed form, turning up to 1.6 rad). A stiff yaw makes turning dear, so
+#: the property test's random cases keep psi = 0.
+STIFF_YAW = VehicleParams(
+    mass=(MASS, MASS, 400.0),
+    coriolis=(0.0, 0.0, 0.0),
+    linear_damping=(DAMPING, DAMPING, 2000.0),
+    quadratic_damping=(0.0, 0.0, 0.0),
+)
 
 
 @dataclass(frozen=True)
@@ -76,12 +96,12 @@ class Case:
     start: tuple[float, ...]
     goal: tuple[float, ...]
 
-    def problem(self) -> Problem:
+    def problem(self, vehicle: VehicleParams = VEHICLE) -> Problem:
         return Problem(
             start=self.start,
             goal=self.goal,
             horizon=T,
-            vehicle=VEHICLE,
+            vehicle=vehicle,
             current=compile_current(*self.current),
         )
 
@@ -149,7 +169,7 @@ def assert_no_yaw(plan: PlanResult) -> None:
     t = np.linspace(0.0, T, OPTIONS.samples)
     x, tau = plan.trajectory.states(t), plan.trajectory.controls(t)
     assert np.max(np.abs(x[2])) < YAW_ATOL and np.max(np.abs(x[5])) < YAW_ATOL
-    assert np.max(np.abs(tau[2])) < 1e3 * YAW_ATOL
+    assert np.max(np.abs(tau[2])) < YAW_MOMENT_ATOL
 
 
 def test_oracle_against_the_double_integrator_and_its_own_simulation() -> None:
@@ -171,38 +191,65 @@ def test_oracle_against_the_double_integrator_and_its_own_simulation() -> None:
     assert quad == pytest.approx(axis.cost, rel=1e-6)
 
 
+@pytest.mark.parametrize("c", [0.4, -0.4, 0.5, 0.13])
+def test_oracle_against_the_shifted_force(c: float) -> None:
+    """A second closed form: with G = F + d c = m x'' + d x' the feasible paths do not depend
+    on c, and integral G dt = m dv + d dx, so integral F^2 = integral G^2 - 2 d c (m dv + d dx)
+    + d^2 c^2 T is least on the still-water path: J(c) = J(0) - 2 d c (m dv + d dx) + d^2 c^2 T
+    and F*_c = F*_0 - d c. Holding station (dx = dv = 0) costs (d c)^2 T exactly."""
+    z0, zT = (1.0, 0.2), (40.0, -0.3)
+    still = min_energy_axis(MASS, DAMPING, 0.0, z0, zT, T)
+    moving = min_energy_axis(MASS, DAMPING, c, z0, zT, T)
+    dx, dv = zT[0] - z0[0], zT[1] - z0[1]
+    shift = -2 * DAMPING * c * (MASS * dv + DAMPING * dx) + (DAMPING * c) ** 2 * T
+    assert moving.cost == pytest.approx(still.cost + shift, rel=1e-10)
+    t = np.linspace(0.0, T, 11)
+    assert moving.control(t) == pytest.approx(still.control(t) - DAMPING * c, abs=1e-8)
+    hold = min_energy_axis(MASS, DAMPING, c, (3.0, 0.0), (3.0, 0.0), T)
+    assert hold.cost == pytest.approx((DAMPING * c) ** 2 * T, rel=1e-10)
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_closed_form(name: str) -> None:
     case = CASES[name]
     colloc, indirect = planned(name)
     best = case.closed_form()
     for plan, rtol, ctol in (
-        (colloc, OBJECTIVE_RTOL, CONTROL_RTOL),
+        (colloc, OBJECTIVE_RTOL, CONTROL_RTOL["hermite-simpson"]),
         (indirect, INDIRECT_RTOL, INDIRECT_CONTROL_RTOL),
     ):
         assert float(plan.energy.objective) == pytest.approx(best, rel=rtol)
         err, peak = control_error(case, plan)
         assert err <= ctol * peak, (err, peak)
         assert_no_yaw(plan)
+    # over ground at the goal: at rest there means holding station in the current
+    end = colloc.trajectory.states(np.array([T]))[:, 0]
+    assert end == pytest.approx(np.array(case.goal), abs=1e-9)
 
 
 def test_closed_form_radau() -> None:
-    colloc, indirect = planned("following", "radau")
-    best = CASES["following"].closed_form()
+    case = CASES["oblique, drifting"]
+    colloc, indirect = planned("oblique, drifting", "radau")
+    best = case.closed_form()
     assert float(colloc.energy.objective) == pytest.approx(best, rel=OBJECTIVE_RTOL)
     assert float(indirect.energy.objective) == pytest.approx(best, rel=INDIRECT_RTOL)
+    err, peak = control_error(case, colloc)
+    assert err <= CONTROL_RTOL["radau"] * peak, (err, peak)
     assert_no_yaw(colloc)
 
 
 def test_following_current_saves_and_opposing_costs() -> None:
     """The saving of a following current and the extra cost of an opposing one against still
-    water are the closed form's, to the objectives' tolerance."""
+    water are the closed form's (2 d c d dx -+ (d c)^2 T: 103 680 and 126 720 here), to the
+    objectives' tolerance."""
     still = float(planned("still")[0].energy.objective)
     exact_still = CASES["still"].closed_form()
     for name, sign in (("following", -1), ("opposing", 1)):
         plan = float(planned(name)[0].energy.objective)
         exact = CASES[name].closed_form()
-        assert sign * (exact - exact_still) > 0.2 * exact_still
+        c = abs(CASES[name].current[0])
+        change = sign * 2 * DAMPING * c * DAMPING * 40.0 + (DAMPING * c) ** 2 * T
+        assert exact - exact_still == pytest.approx(change, rel=1e-9)
         slack = 2 * OBJECTIVE_RTOL * (exact + exact_still)
         assert abs((plan - still) - (exact - exact_still)) <= slack
 
@@ -214,25 +261,29 @@ def test_drifting_across_costs_what_still_water_costs() -> None:
     )
     colloc, _ = planned("crossing, drifting")
     t = np.linspace(0.0, T, OPTIONS.samples)
-    assert np.max(np.abs(colloc.trajectory.controls(t)[1])) < 1e-3
+    assert np.max(np.abs(colloc.trajectory.controls(t)[1])) < 1e-6
 
 
 def test_crossing_at_rest_turns_and_beats_the_psi_zero_bound() -> None:
     """Start and goal at rest over ground in a crossing current: psi = 0 is feasible but not
-    stationary, so the optimum is below its closed form (by about 2.7 %: 384 696 against
-    395 434, an independent transcription of 200 intervals) and turns the vehicle."""
+    stationary, so the optimum is below its closed form (measured 2.7 %: 384 696.0 against
+    395 434.2; an independent Hermite-Simpson transcription of 200 intervals gives 384 695.8)
+    and turns the vehicle (up to 0.79 rad); the indirect method agrees (6e-7)."""
     case = Case("crossing at rest", (0.0, 0.4), REST, GOAL)
     problem = case.problem()
     plan = plan_collocation(problem, OPTIONS)
     assert plan.status == "optimal", plan.message
     bound = case.closed_form()
     objective = float(plan.energy.objective)
-    assert 0.96 * bound < objective < 0.99 * bound
+    assert 0.965 * bound < objective < 0.98 * bound
     t = np.linspace(0.0, T, OPTIONS.samples)
-    assert np.max(np.abs(plan.trajectory.states(t)[2])) > 0.1
+    assert np.max(np.abs(plan.trajectory.states(t)[2])) > 0.5
+    indirect, solution = indirect_plan(problem, plan, OPTIONS)
+    assert solution.converged and indirect.status == "optimal", indirect.message
+    assert float(indirect.energy.objective) == pytest.approx(objective, rel=1e-5)
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=4, deadline=None, phases=(Phase.explicit, Phase.reuse, Phase.generate))
 @given(
     theta=st.floats(-math.pi, math.pi),
     along=st.floats(-0.5, 0.5),
@@ -243,13 +294,14 @@ def test_crossing_at_rest_turns_and_beats_the_psi_zero_bound() -> None:
 def test_closed_form_property(
     theta: float, along: float, across: float, length: float, v_goal: float
 ) -> None:
+    """Random drifting cases on the stiff-yaw vehicle (no shrinking: a plan is ~0.3 s)."""
     case = drifting(theta, along, across, length, v_goal)
-    plan = plan_collocation(case.problem(), OPTIONS)
+    plan = plan_collocation(case.problem(STIFF_YAW), OPTIONS)
     assert plan.status == "optimal", plan.message
     best = case.closed_form()
     assert float(plan.energy.objective) == pytest.approx(best, rel=OBJECTIVE_RTOL)
     err, peak = control_error(case, plan)
-    assert err <= CONTROL_RTOL * peak + 1e-6
+    assert err <= CONTROL_RTOL["hermite-simpson"] * peak + 1e-9
     assert_no_yaw(plan)
 
 
@@ -297,9 +349,10 @@ def nerov_plan(current: bool) -> PlanResult:
     return plan
 
 
-# the gap of a still-water plan re-simulated in still water (the interpolant's own error,
-# measured ~1e-5 m) bounds what the current plan may show; a still-water re-simulation of the
-# current plan is metres off
+# The gap of a still-water plan re-simulated in still water (the collocation's own error,
+# measured 3.84e-5 m, as the service's CVODES) bounds what the current plan may show (measured
+# 4.74e-5 m; the service's own 4.81e-5 m); a still-water re-simulation of the current plan is
+# 5.4 m off.
 RESIM_FLOOR_FACTOR = 5.0
 
 
@@ -310,6 +363,18 @@ def test_position_dependent_current_resimulated() -> None:
     assert gap < 1e-3
     wrong = resimulation_gap(nerov_plan(True), still_water)
     assert wrong > 0.5, wrong
+
+
+def without_transport(x: float, y: float, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The sheared field with the travel through it left out of d/dt[R^T V_c]."""
+    vel, _, dvdt = sheared_field(x, y, t)
+    return vel, np.zeros((2, 2)), dvdt
+
+
+def test_resimulation_sees_the_travel_through_the_field() -> None:
+    """The oracle is sensitive to the field's gradient term: without it the current plan's
+    controls miss the returned states by ~0.7 m (and ~1.1 m without the t-rate)."""
+    assert resimulation_gap(nerov_plan(True), without_transport) > 0.1
 
 
 def test_the_current_changes_the_plan() -> None:
