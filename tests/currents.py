@@ -93,8 +93,12 @@ def min_energy_plane(
 ) -> tuple[AxisOptimum, AxisOptimum]:  # fmt: skip
     """Both axes of a psi = 0 plan from ``start`` to ``goal`` (states [x, y, psi, u, v, r] with
     psi = r = 0) in the uniform current (cx, cy): the x axis and the y axis. J = sum of costs."""
-    ox = min_energy_axis(mass, damping, current[0], (start[0], start[3]), (goal[0], goal[3]), horizon)
-    oy = min_energy_axis(mass, damping, current[1], (start[1], start[4]), (goal[1], goal[4]), horizon)
+    ox = min_energy_axis(
+        mass, damping, current[0], (start[0], start[3]), (goal[0], goal[3]), horizon
+    )
+    oy = min_energy_axis(
+        mass, damping, current[1], (start[1], start[4]), (goal[1], goal[4]), horizon
+    )
     return ox, oy
 
 

@@ -31,9 +31,11 @@ VEHICLE = {
     "linear_damping": [DAMPING, DAMPING, 60.0],
     "quadratic_damping": [0, 0, 0],
 }
-OBJECTIVE_RTOL = 1e-6  # as in tests/solvers/test_currents.py
-INDIRECT_RTOL = 1e-5
-CONTROL_RTOL = 1e-4
+# as in tests/solvers/test_currents.py (measured there: objective 8e-11 and 2e-10, the
+# collocation controls 1e-3 of their peak)
+OBJECTIVE_RTOL = 1e-9
+INDIRECT_RTOL = 1e-9
+CONTROL_RTOL = 5e-3
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 
 
@@ -109,7 +111,7 @@ def test_closed_form_job_and_plot(base_url: str) -> None:
 
 # ------------------------------------------------- a current that depends on x, y and t (NEROV)
 
-CURRENT = {"x": "0.3 + 0.02*y", "y": "-0.01*x + 0.1*sin(0.2*t)"}
+CURRENT: dict[str, str | float] = {"x": "0.3 + 0.02*y", "y": "-0.01*x + 0.1*sin(0.2*t)"}
 NEROV_T = 15.0
 
 
@@ -120,7 +122,7 @@ def sheared_field(x: float, y: float, t: float) -> tuple[Any, Any, Any]:
     return vel, jac, np.array([0.0, 0.02 * math.cos(0.2 * t)])
 
 
-def nerov_body(current: dict[str, str] | None) -> dict[str, Any]:
+def nerov_body(current: dict[str, str | float] | None) -> dict[str, Any]:
     return {
         "start": {"x": 0, "y": 0},
         "goal": {"x": 15, "y": 10},
@@ -144,9 +146,7 @@ def resimulated_gap(plan: dict[str, Any], field: Field) -> float:
     t = np.asarray(traj["t"])
     x = np.vstack([traj[k] for k in STATE_NAMES])
     rhs = relative_velocity_rhs(field, controls)
-    sol = solve_ivp(
-        rhs, (t[0], t[-1]), x[:, 0], method="DOP853", rtol=1e-10, atol=1e-10, t_eval=t
-    )
+    sol = solve_ivp(rhs, (t[0], t[-1]), x[:, 0], method="DOP853", rtol=1e-10, atol=1e-10, t_eval=t)
     assert sol.success, sol.message
     return float(np.max(np.hypot(*(sol.y[:2] - x[:2]))))
 
@@ -161,6 +161,40 @@ def test_position_dependent_current_resimulated(base_url: str) -> None:
     assert resimulated_gap(moving, still_water) > 0.5
     # the service's own re-simulation (with the current) agrees
     assert moving["solver"]["dynamics_max_position_gap"] < 1e-3
+    assert moving["solver"]["current"] == {**CURRENT, "uniform": False, "steady": False}
+    assert "current" not in still["solver"] or still["solver"]["current"] is None
+
+
+# ------------------------------------------------------------------------------ tracking
+
+
+def tracked(base_url: str, tracking: dict[str, Any]) -> dict[str, Any]:
+    body = nerov_body({"x": 0.3, "y": -0.1})
+    body["options"]["samples"] = 51
+    body["tracking"] = tracking
+    resp = _post(base_url, body)
+    assert resp.status_code == 200, resp.text[:300]
+    block: dict[str, Any] = resp.json()["tracking"]
+    return block
+
+
+@pytest.mark.xfail(
+    strict=True, reason="the tracking plant is in still water unless tracking.current is given"
+)
+def test_tracking_plant_is_in_the_request_current_by_default(base_url: str) -> None:
+    default = tracked(base_url, {})
+    explicit = tracked(base_url, {"current": {"x": 0.3, "y": -0.1}})
+    still = tracked(base_url, {"current": {"x": 0, "y": 0}})
+    assert default["rms_position_error"] == explicit["rms_position_error"]
+    assert default["rms_position_error"] != still["rms_position_error"]
+
+
+@pytest.mark.xfail(
+    strict=True, reason="tracking.current is compiled as an obstacle law: x or y is a 500"
+)
+def test_tracking_current_may_depend_on_position(base_url: str) -> None:
+    block = tracked(base_url, {"current": {"x": "0.3 + 0.001*x", "y": -0.1}})
+    assert block["max_position_error"] < 1.0
 
 
 # ------------------------------------------------------------------------------ the 422s
@@ -173,7 +207,9 @@ def test_position_dependent_current_resimulated(base_url: str) -> None:
         ({"x": 0, "y": "z + 1"}, "current.y"),
         ({"x": "x**t", "y": 0}, "current.x"),
         ({"x": "__import__('os')", "y": 0}, "current.x"),
-        ({"x": 0.1}, "current.y"),
+        ({"x": [0.1], "y": 0}, "current.x"),
+        ({"x": 0, "y": "1/x"}, "current.y"),  # infinite at the start, x = 0
+        ({"x": "100*sin(y)", "y": 0}, "current.x"),  # faster than any sea
         ({"x": 0, "y": 0, "z": 1}, "current.z"),
         ({"x": "nan", "y": 0}, "current.x"),
     ],

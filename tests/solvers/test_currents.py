@@ -24,24 +24,28 @@ intervals of 0.2 s, the indirect method's RK4 on 480 steps.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
 
+from solvers.budget import Budget
 from solvers.current import compile_current
+from solvers.freetime import T_TOLERANCE, FreeTime, choose_horizon
 from solvers.indirect import indirect_plan
 from solvers.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.problem import Problem
 from solvers.vehicle import VehicleParams
 from tests.currents import (
-    FloatArray,
     Field,
+    FloatArray,
     min_energy_axis,
     min_energy_plane,
     relative_velocity_rhs,
@@ -144,7 +148,7 @@ CASES = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def planned(name: str, scheme: str = "hermite-simpson") -> tuple[PlanResult, PlanResult]:
     """The collocation plan of a case and the indirect method's from it."""
     problem = CASES[name].problem()
@@ -283,6 +287,31 @@ def test_crossing_at_rest_turns_and_beats_the_psi_zero_bound() -> None:
     assert float(indirect.energy.objective) == pytest.approx(objective, rel=1e-5)
 
 
+def test_free_arrival_time_in_a_current() -> None:
+    """A free arrival time in a following current: T* and the least J(T) + w T from the closed
+    form (minimised by scipy), the chosen T within the search's tolerance and the total cost
+    within (1/2) J''(T*) (2 tol)^2 of the least (measured: T = 52.2878 s against 52.2879 s,
+    total 7e-8 above)."""
+    case = CASES["following"]
+    weight, lower, upper = 2000.0, 10.0, 60.0
+
+    def total(horizon: float) -> float:
+        ox, oy = min_energy_plane(MASS, DAMPING, case.current, case.start, case.goal, horizon)
+        return ox.cost + oy.cost + weight * horizon
+
+    best = minimize_scalar(total, bounds=(lower, upper), method="bounded", options={"xatol": 1e-9})
+    t_star, least = float(best.x), float(best.fun)
+    h = 1e-2
+    curvature = (total(t_star + h) - 2 * least + total(t_star - h)) / h**2
+    problem = replace(case.problem(), horizon=upper)
+    chosen = choose_horizon(problem, OPTIONS, FreeTime(lower, upper, weight), Budget(120))
+    tol = T_TOLERANCE * upper
+    assert chosen.complete and chosen.why == "interior"
+    assert abs(chosen.horizon - t_star) <= 2 * tol
+    cost = float(chosen.plan.energy.objective) + weight * chosen.horizon
+    assert least * (1 - OBJECTIVE_RTOL) <= cost <= least + 0.5 * curvature * (2 * tol) ** 2
+
+
 @settings(max_examples=4, deadline=None, phases=(Phase.explicit, Phase.reuse, Phase.generate))
 @given(
     theta=st.floats(-math.pi, math.pi),
@@ -328,7 +357,7 @@ def resimulation_gap(plan: PlanResult, field: Field) -> float:
     breaks = controls.breaks
     x = states(breaks[:1])[:, 0]
     gap = 0.0
-    for t0, t1 in zip(breaks[:-1], breaks[1:], strict=True):
+    for t0, t1 in itertools.pairwise(breaks):
         sol = solve_ivp(rhs, (t0, t1), x, method="DOP853", rtol=1e-10, atol=1e-10)
         assert sol.success, sol.message
         x = sol.y[:, -1]
@@ -336,7 +365,7 @@ def resimulation_gap(plan: PlanResult, field: Field) -> float:
     return gap
 
 
-@lru_cache(maxsize=None)
+@cache
 def nerov_plan(current: bool) -> PlanResult:
     problem = Problem(
         start=REST,
@@ -363,6 +392,27 @@ def test_position_dependent_current_resimulated() -> None:
     assert gap < 1e-3
     wrong = resimulation_gap(nerov_plan(True), still_water)
     assert wrong > 0.5, wrong
+
+
+def test_indirect_plan_in_the_field_resimulated() -> None:
+    """The indirect method's solution (its costates from the same Function, in the field)
+    re-simulated by the oracle: measured 2.9e-6 m. Its RK4 is fourth order in a current too
+    (2.3e-9 m per segment at 12 substeps, 1.4e-10 at 24, without quadratic damping), but the
+    |u_r| of NEROV's damping has a kink where the relative surge crosses zero (at 14.74 s
+    here: the vehicle stops over ground in a following current), which still water (2.5e-7 m)
+    does not have; hence a bound of its own, ten times the measured gap."""
+    problem = Problem(
+        start=REST,
+        goal=NEROV_GOAL,
+        horizon=NEROV_T,
+        current=compile_current(CURRENT_X, CURRENT_Y),
+    )
+    indirect, solution = indirect_plan(problem, nerov_plan(True), OPTIONS)
+    assert solution.converged and indirect.status == "optimal", indirect.message
+    assert resimulation_gap(indirect, sheared_field) < 3e-5
+    assert resimulation_gap(indirect, still_water) > 0.5
+    colloc = float(nerov_plan(True).energy.objective)
+    assert float(indirect.energy.objective) == pytest.approx(colloc, rel=1e-5)
 
 
 def without_transport(x: float, y: float, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
