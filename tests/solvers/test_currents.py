@@ -287,6 +287,39 @@ def test_crossing_at_rest_turns_and_beats_the_psi_zero_bound() -> None:
     assert float(indirect.energy.objective) == pytest.approx(objective, rel=1e-5)
 
 
+#: The same vehicle with the rigid-body Coriolis of equal surge and sway masses (C(nu) nu =
+#: m (-r v, r u, 0): ca = m). Its horizontal kinetics are then those of the earth frame,
+#: m d/dt(p' - c) + d (p' - c) = J(psi) (X, Y), whatever psi, so turning only costs Z^2 and
+#: psi = 0 is optimal for every current: the closed form holds across the current too.
+RIGID_BODY = replace(VEHICLE, coriolis=(MASS, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("current", [(0.0, 0.4), (0.3, -0.25)])
+def test_rigid_body_coriolis_makes_the_closed_form_hold_across_the_current(
+    current: tuple[float, float],
+) -> None:
+    """Start and goal at rest over ground, a crossing and an oblique current: with the
+    rigid-body Coriolis the plan keeps psi = 0 and costs the closed form (the vehicle of the
+    issue, without it, turns and beats it: the test above)."""
+    case = Case("across, rigid body", current, REST, GOAL)
+    problem = case.problem(RIGID_BODY)
+    plan = plan_collocation(problem, OPTIONS)
+    assert plan.status == "optimal", plan.message
+    best = case.closed_form()
+    assert float(plan.energy.objective) == pytest.approx(best, rel=OBJECTIVE_RTOL)
+    err, peak = control_error(case, plan)
+    assert err <= CONTROL_RTOL["hermite-simpson"] * peak, (err, peak)
+    # psi = 0 up to IPOPT's tolerance: here yaw is only the cost of Z, and the 3e-6 rad
+    # measured cost ~1e-9 N^2 s (the issue's vehicle stays within 6e-13, held by its
+    # coupling; the objective above is the closed form's to 1e-9 all the same)
+    t = np.linspace(0.0, T, OPTIONS.samples)
+    assert np.max(np.abs(plan.trajectory.states(t)[2])) < 1e-4
+    indirect, solution = indirect_plan(problem, plan, OPTIONS)
+    assert solution.converged and indirect.status == "optimal", indirect.message
+    assert float(indirect.energy.objective) == pytest.approx(best, rel=INDIRECT_RTOL)
+    assert np.max(np.abs(indirect.trajectory.states(t)[2])) < 1e-4
+
+
 def test_free_arrival_time_in_a_current() -> None:
     """A free arrival time in a following current: T* and the least J(T) + w T from the closed
     form (minimised by scipy), the chosen T within the search's tolerance and the total cost
