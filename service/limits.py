@@ -122,10 +122,11 @@ def check_limits(req: PlanRequest, settings: Settings) -> None:
     check_obstacles(req.obstacles, settings)
     _at_most(("options", "nodes"), req.options.nodes, settings.max_nodes, "max_nodes")
     _at_most(("options", "samples"), req.options.samples, settings.max_samples, "max_samples")
-    current = req.tracking.current if req.tracking is not None else None
-    if current is not None:
-        for axis in ("x", "y"):
-            _law_length(("tracking", "current", axis), getattr(current, axis), settings)
+    plant = req.tracking.current if req.tracking is not None else None
+    for loc, current in ((("current",), req.current), (("tracking", "current"), plant)):
+        if current is not None:
+            for axis in ("x", "y"):
+                _law_length((*loc, axis), getattr(current, axis), settings)
 
 
 def app_settings(request: Request) -> Settings:

@@ -9,7 +9,7 @@ from solvers.current import CurrentError, WaterCurrent, compile_current
 from solvers.indirect import IndirectOptions
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
 from solvers.planner import PlanOptions
-from solvers.problem import Obstacle, Problem, ProblemError, check_problem
+from solvers.problem import Obstacle, Problem, ProblemError, check_problem, check_water
 from solvers.vehicle import NEROV, VehicleParams
 
 
@@ -104,6 +104,9 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
     )
     if check:
         check_problem(problem)
+        if req.tracking is not None and req.tracking.current is not None:
+            plant = water_current(req.tracking.current, "tracking.current")
+            check_water(problem, plant, "tracking.current")
     return problem
 
 

@@ -1,5 +1,9 @@
 """Tracking in the service: the Slotine-Li controller simulated on a plan (a /plan request's
-``tracking`` block) or on a posted reference (POST /track); runs in a worker process."""
+``tracking`` block) or on a posted reference (POST /track); runs in a worker process.
+
+The controller's nominal current is the one the plan was made in (the request's top-level
+``current``; still water for POST /track); the simulated vehicle meets ``tracking.current`` if
+given (a mismatch test), else that same current (:mod:`solvers.tracking`)."""
 
 from __future__ import annotations
 
@@ -11,11 +15,11 @@ from scipy.interpolate import CubicSpline
 
 from schemas.plan import PlanRequest, TrackingIn
 from schemas.track import TrackRequest
-from service.problems import vehicle_params
+from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget
+from solvers.current import WaterCurrent
 from solvers.interpolant import PiecewisePolynomial
-from solvers.motion import compile_law
 from solvers.planner import PlanResult
 from solvers.problem import Problem
 from solvers.tracking import TrackingResult, track
@@ -41,16 +45,11 @@ def run_tracking(
     model: VehicleParams,
     limits: tuple[float | None, float | None, float | None],
     planned_energy: float | None,
+    current: WaterCurrent | None = None,
 ) -> Body:
     """Simulate the Slotine-Li controller on a reference; the response block (the fields of
-    :class:`schemas.plan.TrackingOut`, in its order)."""
-    current = None
-    if spec.current is not None:
-        cx, cy = spec.current.x, spec.current.y
-        current = (
-            compile_law(cx) if isinstance(cx, str) else float(cx),
-            compile_law(cy) if isinstance(cy, str) else float(cy),
-        )
+    :class:`schemas.plan.TrackingOut`, in its order). ``current`` is the water the reference
+    was planned in (the controller's model; None = still water)."""
     kd = (spec.kd,) * 3 if isinstance(spec.kd, float) else spec.kd
     off = spec.initial_offset
     res: TrackingResult = track(
@@ -66,6 +65,7 @@ def run_tracking(
         limits=limits if spec.saturate else (None, None, None),
         initial_offset=(off.x, off.y, off.psi),
         current=current,
+        plant_current=water_current(spec.current, "tracking.current"),
         planned_energy=planned_energy,
     )
     block: Body = {"t": np.asarray(res.t, dtype=float).tolist()}
@@ -111,6 +111,7 @@ def attach_tracking(
         problem.vehicle,
         problem.limits,
         plan.energy.objective,
+        problem.current,
     )
     per_step = (time.perf_counter() - t0) / steps
     _TRACK_STEP_SECONDS[0] = 0.5 * _TRACK_STEP_SECONDS[0] + 0.5 * per_step

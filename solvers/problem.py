@@ -154,17 +154,23 @@ def check_problem(problem: Problem) -> None:
                     f"{ob.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
                     f"{ob.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )
-    _check_water(problem)
+    check_water(problem)
 
 
-def _check_water(problem: Problem) -> None:
-    if problem.water is None:
+def check_water(
+    problem: Problem, current: WaterCurrent | None = None, where: str = "current"
+) -> None:
+    """Reject a current (default: the problem's own) that is not finite or too fast on the
+    region ``problem`` may use (:func:`solvers.current.check_current`); ProblemError at
+    ``where`` (dotted) and the component."""
+    water = problem.water if current is None else current
+    if water is None or water.still:
         return
     points = [problem.start[:2], problem.goal[:2]]
     for ob in problem.obstacles:
         points.extend(ob.position(np.array([0.0, problem.horizon])).T)
     try:
-        check_current(problem.water, np.array(points, dtype=float).T, problem.horizon)
+        check_current(water, np.array(points, dtype=float).T, problem.horizon)
     except CurrentError as exc:
-        loc: tuple[str, ...] = ("current",) if exc.axis is None else ("current", exc.axis)
-        raise ProblemError(loc, str(exc)) from exc
+        loc = tuple(where.split("."))
+        raise ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc)) from exc

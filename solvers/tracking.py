@@ -11,19 +11,34 @@ The controller (Fossen's book; the paper's eqs. 32-37, errata 4) is
     nu_r_dot      = J^-1 (eta_r_ddot - J_dot nu_r),  J_dot = dJ/dpsi r          (35)
     tau           = M nu_r_dot + C(nu) nu_r + D(nu) nu_r - J^T K_d s            (36)
 
-built from the pieces of :mod:`solvers.vehicle` (the one source of truth of the dynamics), and
-the plant is :func:`solvers.vehicle.dynamics` of the (possibly different) plant parameters.
+built from the pieces of :mod:`solvers.vehicle`, and the plant is :func:`solvers.vehicle.dynamics`
+of the (possibly different) plant parameters and current: the one source of truth of the
+dynamics, its states over ground.
+
+In a water current V_c(x, y, t) the controller's nominal model is the plan's: Fossen's
+relative-velocity model of the request's current (:mod:`solvers.current`). With the current in
+the body frame and its rate along the vehicle's own motion (eta_dot = J nu),
+
+    nu_c     = J(psi)^T [Vx, Vy, 0](x, y, t),   nu_c_dot = d nu_c/d eta J nu + d nu_c/dt
+    tau      = M (nu_r_dot - nu_c_dot) + C(nu - nu_c) (nu_r - nu_c)
+               + D(nu - nu_c) (nu_r - nu_c) - J^T K_d s                            (36, current)
+
+which is (36) with the velocities through the water (nu_c = 0 in still water). Subtracting
+the plant's M (nu_dot - nu_c_dot) + C(nu - nu_c)(nu - nu_c) + D(nu - nu_c)(nu - nu_c) = tau
+leaves M (nu - nu_r)_dot + [C + D](nu - nu_c) (nu - nu_r) = -J^T K_d s, with nu - nu_r =
+J^T s: the still-water error dynamics (C skew-symmetric, D positive), so the same Lyapunov
+argument holds. On the plan (zero error) tau is the plan's inverse dynamics in that current,
+so a plan made in a current is tracked with the still-water plan's tiny error when the plant
+meets the planned current, and a plant current that differs (``plant_current``, the request's
+``tracking.current``) shows up as tracking error the feedback has to absorb. The controller
+measures the velocity over ground (a DVL in bottom lock) and evaluates its current at its own
+position estimate, as a vehicle carrying a current forecast would.
 
 The closed loop is integrated with classical RK4 at a fixed step (the last step shortened to
 land on the horizon); the inputs are computed at the start of each step and held over it (zero
 order hold), optionally saturated. One RK4 step of the closed loop (controller, saturation and
-four plant evaluations) is a single CasADi Function, folded over the whole horizon with
-``mapaccum``, so a 700-step simulation is one call into compiled CasADi code.
-
-With an earth-frame current (Vx, Vy) the plant state holds the water-relative velocity nu_rel:
-the kinetics are f(x_rel, tau)[3:6] and the kinematics f(x_rel, tau)[0:3] + [Vx, Vy, 0]. The
-controller sees the ground velocity nu = nu_rel + J^T [Vx, Vy, 0] (a DVL in bottom lock) and
-keeps its nominal, current-free model.
+four plant evaluations at t, t + h/2, t + h) is a single CasADi Function, folded over the whole
+horizon with ``mapaccum``, so a 700-step simulation is one call into compiled CasADi code.
 """
 
 from __future__ import annotations
@@ -38,8 +53,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.current import WaterCurrent
 from solvers.interpolant import PiecewisePolynomial
-from solvers.motion import MotionLaw
 from solvers.vehicle import (
     N_INPUTS,
     N_STATES,
@@ -66,7 +81,7 @@ class TrackingResult:
     ----------
     t : shape (n,), the step start times and the horizon T (n = steps + 1).
     states : shape (6, n), closed-loop [x, y, psi, u, v, r]; u, v, r are the body-frame
-        velocity over ground (with a current, the plant integrates the water-relative one).
+        velocity over ground (the plant's state, in a current too).
     controls : shape (3, n), the applied (held, saturated) inputs at the step starts; the last
         column is the value the controller would apply at T.
     rms_position_error, max_position_error, final_position_error : m, distance from the plan's
@@ -99,15 +114,28 @@ class TrackingResult:
 
 
 # --------------------------------------------------------------------------- CasADi functions
+def _current_in_body(current: WaterCurrent | None, x: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """nu_c = J(psi)^T [Vx, Vy, 0] at the state x = [eta, nu] and time t, and its rate along
+    the motion eta_dot = J(psi) nu; both (3, 1), zeros in still water."""
+    if current is None or current.still:
+        return ca.SX.zeros(3), ca.SX.zeros(3)
+    eta, nu = x[0:3], x[3:6]
+    nu_c = rotation(eta[2]).T @ ca.vertcat(current.symbolic(eta[0], eta[1], t), 0)
+    nu_c_dot = ca.jacobian(nu_c, eta) @ (rotation(eta[2]) @ nu) + ca.jacobian(nu_c, t)
+    return nu_c, nu_c_dot
+
+
 @lru_cache(maxsize=32)
-def controller(model: VehicleParams = NEROV) -> ca.Function:
-    """The Slotine-Li control law of the nominal ``model`` as a CasADi Function (built once).
+def controller(model: VehicleParams = NEROV, current: WaterCurrent | None = None) -> ca.Function:
+    """The Slotine-Li control law of the nominal ``model`` in ``current`` as a CasADi Function
+    (built once per model and current; None = still water).
 
     Returns
     -------
-    Function ``controller(x[6], eta_d[3], eta_d_dot[3], eta_d_ddot[3], Lambda[3], Kd[3])
+    Function ``controller(x[6], eta_d[3], eta_d_dot[3], eta_d_ddot[3], Lambda[3], Kd[3], t)
     -> tau[3]``; x = [eta, nu] with nu the body-frame velocity over ground, Lambda and Kd the
-    diagonals of the bandwidth and gain matrices.
+    diagonals of the bandwidth and gain matrices, t (s) the time the current is read at (not
+    used in still water).
     """
     x = ca.SX.sym("x", N_STATES)
     eta_d = ca.SX.sym("eta_d", 3)
@@ -115,6 +143,7 @@ def controller(model: VehicleParams = NEROV) -> ca.Function:
     eta_d_ddot = ca.SX.sym("eta_d_ddot", 3)
     lam = ca.SX.sym("Lambda", 3)
     kd = ca.SX.sym("Kd", 3)
+    t = ca.SX.sym("t")
     eta, nu = x[0:3], x[3:6]
     psi, r = eta[2], nu[2]
     J = rotation(psi)
@@ -126,74 +155,77 @@ def controller(model: VehicleParams = NEROV) -> ca.Function:
     eta_r_ddot = eta_d_ddot - lam * eta_tilde_dot
     nu_r = J.T @ eta_r_dot
     nu_r_dot = J.T @ (eta_r_ddot - J_dot @ nu_r)
+    nu_c, nu_c_dot = _current_in_body(current, x, t)
+    nu_water = nu - nu_c  # the vehicle's velocity through the water
     tau = (
-        mass_matrix(model) @ nu_r_dot
-        + coriolis_matrix(model, nu) @ nu_r
-        + damping_matrix(model, nu) @ nu_r
+        mass_matrix(model) @ (nu_r_dot - nu_c_dot)
+        + coriolis_matrix(model, nu_water) @ (nu_r - nu_c)
+        + damping_matrix(model, nu_water) @ (nu_r - nu_c)
         - J.T @ (kd * s)
     )
     return ca.Function(
         "controller",
-        [x, eta_d, eta_d_dot, eta_d_ddot, lam, kd],
+        [x, eta_d, eta_d_dot, eta_d_ddot, lam, kd, t],
         [tau],
-        ["x", "eta_d", "eta_d_dot", "eta_d_ddot", "Lambda", "Kd"],
+        ["x", "eta_d", "eta_d_dot", "eta_d_ddot", "Lambda", "Kd", "t"],
         ["tau"],
     )
 
 
 @lru_cache(maxsize=32)
-def closed_loop_step(model: VehicleParams = NEROV, plant: VehicleParams = NEROV) -> ca.Function:
-    """One RK4 step of the closed loop under zero-order hold, as one CasADi Function.
+def closed_loop_step(
+    model: VehicleParams = NEROV,
+    plant: VehicleParams = NEROV,
+    current: WaterCurrent | None = None,
+    plant_current: WaterCurrent | None = None,
+) -> ca.Function:
+    """One RK4 step of the closed loop under zero-order hold, as one CasADi Function: the
+    controller of ``model`` in ``current``, the plant :func:`solvers.vehicle.dynamics` of
+    ``plant`` in ``plant_current`` (None: still water, for each).
 
     Returns
     -------
-    Function ``step(x_rel[6], ref[9], current[6], h, Lambda[3], Kd[3], lo[3], hi[3])
-    -> (x_next[6], tau[3], tau_raw[3])``: x_rel = [eta, nu_rel] the plant state, ref =
-    [eta_d, eta_d_dot, eta_d_ddot] at the step start, current = [Vx, Vy] at t, t + h/2 and
-    t + h, lo/hi the input limits (+-inf for none); tau is the saturated, applied input and
-    tau_raw the controller's demand.
+    Function ``step(x[6], ref[9], t, h, Lambda[3], Kd[3], lo[3], hi[3])
+    -> (x_next[6], tau[3], tau_raw[3])``: x = [eta, nu] the plant state (nu over ground) at
+    the step start t (s), ref = [eta_d, eta_d_dot, eta_d_ddot] there, h the step (s), lo/hi
+    the input limits (+-inf for none); tau is the saturated, applied input and tau_raw the
+    controller's demand.
     """
-    x = ca.SX.sym("x_rel", N_STATES)
+    x = ca.SX.sym("x", N_STATES)
     ref = ca.SX.sym("ref", 9)
-    cur = ca.SX.sym("current", 6)
+    t = ca.SX.sym("t")
     h = ca.SX.sym("h")
     lam = ca.SX.sym("Lambda", 3)
     kd = ca.SX.sym("Kd", 3)
     lo = ca.SX.sym("lo", N_INPUTS)
     hi = ca.SX.sym("hi", N_INPUTS)
-    f = dynamics(plant)
-    ctrl = controller(model)
-
-    def earth(k: int) -> ca.SX:
-        return ca.vertcat(cur[2 * k], cur[2 * k + 1], 0)
-
-    # the controller sees the velocity over ground
-    nu_ground = x[3:6] + rotation(x[2]).T @ earth(0)
-    tau_raw = ctrl(ca.vertcat(x[0:3], nu_ground), ref[0:3], ref[3:6], ref[6:9], lam, kd)
+    f = dynamics(plant, plant_current)
+    tau_raw = controller(model, current)(x, ref[0:3], ref[3:6], ref[6:9], lam, kd, t)
     tau = ca.fmin(ca.fmax(tau_raw, lo), hi)
-
-    def rhs(xx: ca.SX, k: int) -> ca.SX:
-        dx = f(xx, tau, 0)
-        return ca.vertcat(dx[0:3] + earth(k), dx[3:6])
-
-    k1 = rhs(x, 0)
-    k2 = rhs(x + h / 2 * k1, 1)
-    k3 = rhs(x + h / 2 * k2, 1)
-    k4 = rhs(x + h * k3, 2)
+    k1 = f(x, tau, t)
+    k2 = f(x + h / 2 * k1, tau, t + h / 2)
+    k3 = f(x + h / 2 * k2, tau, t + h / 2)
+    k4 = f(x + h * k3, tau, t + h)
     x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return ca.Function(
         "closed_loop_step",
-        [x, ref, cur, h, lam, kd, lo, hi],
+        [x, ref, t, h, lam, kd, lo, hi],
         [x_next, tau, tau_raw],
-        ["x_rel", "ref", "current", "h", "Lambda", "Kd", "lo", "hi"],
+        ["x", "ref", "t", "h", "Lambda", "Kd", "lo", "hi"],
         ["x_next", "tau", "tau_raw"],
     )
 
 
 @lru_cache(maxsize=64)
-def _simulator(model: VehicleParams, plant: VehicleParams, steps: int) -> ca.Function:
+def _simulator(
+    model: VehicleParams,
+    plant: VehicleParams,
+    current: WaterCurrent | None,
+    plant_current: WaterCurrent | None,
+    steps: int,
+) -> ca.Function:
     """:func:`closed_loop_step` folded over ``steps`` steps (the state is accumulated)."""
-    return closed_loop_step(model, plant).mapaccum("closed_loop", steps)
+    return closed_loop_step(model, plant, current, plant_current).mapaccum("closed_loop", steps)
 
 
 # --------------------------------------------------------------------------------- references
@@ -216,16 +248,15 @@ def _ramp_reference(eta_pp: PiecewisePolynomial, t: FloatArray, segments: int) -
     return np.vstack([eta_d, slopes[:, j], np.zeros_like(eta_d)])
 
 
-def _law_values(law: MotionLaw | float, t: FloatArray) -> FloatArray:
-    if isinstance(law, MotionLaw):
-        return np.asarray(law.evaluate(t, 0), dtype=float)
-    return np.full(t.shape, float(law))
-
-
 def _feedforward_energy(
-    eta_pp: PiecewisePolynomial, model: VehicleParams, lam: FloatArray, kd: FloatArray
+    eta_pp: PiecewisePolynomial,
+    model: VehicleParams,
+    current: WaterCurrent | None,
+    lam: FloatArray,
+    kd: FloatArray,
 ) -> float:
-    """integral |tau_ff|^2 dt along the plan: the controller with zero tracking error."""
+    """integral |tau_ff|^2 dt along the plan: the controller (of ``model`` in ``current``)
+    with zero tracking error."""
     xg, wg = np.polynomial.legendre.leggauss(_GAUSS_POINTS)
     a, b = eta_pp.breaks[:-1], eta_pp.breaks[1:]
     t = (0.5 * (b - a)[:, None] * (xg[None, :] + 1) + a[:, None]).ravel()
@@ -235,13 +266,14 @@ def _feedforward_energy(
     nu = np.vstack([c * ref[3] + s * ref[4], -s * ref[3] + c * ref[4], ref[5]])
     n = t.size
     tau = np.asarray(
-        controller(model).map(n)(
+        controller(model, current).map(n)(
             np.vstack([ref[0:3], nu]),
             ref[0:3],
             ref[3:6],
             ref[6:9],
             np.tile(lam[:, None], n),
             np.tile(kd[:, None], n),
+            t[None, :],
         )
     )
     return float(w @ np.sum(tau**2, axis=0))
@@ -269,7 +301,7 @@ def _checked_arguments(
     segments: int,
     limits: tuple[float | None, float | None, float | None],
     initial_offset: tuple[float, float, float],
-    current: tuple[MotionLaw | float, MotionLaw | float] | None,
+    currents: tuple[WaterCurrent | None, WaterCurrent | None],
     planned_energy: float | None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """:func:`track`'s arguments checked: the start state (6,), Lambda (3,), K_d (3,), the
@@ -301,13 +333,12 @@ def _checked_arguments(
     offset = np.asarray(initial_offset, dtype=float)
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise ValueError(f"initial_offset: expected 3 finite numbers, got {initial_offset}")
-    if current is not None and (
-        len(current) != 2
-        or not all(
-            isinstance(c, MotionLaw | int | float) and not isinstance(c, bool) for c in current
-        )
-    ):
-        raise ValueError("current: expected two motion laws or numbers (Vx, Vy)")
+    for name, current in zip(("current", "plant_current"), currents, strict=True):
+        if current is not None and not isinstance(current, WaterCurrent):
+            raise ValueError(
+                f"{name}: expected a WaterCurrent (solvers.current.compile_current) or None, "
+                f"got {type(current).__name__}"
+            )
     if planned_energy is not None and not math.isfinite(planned_energy):
         raise ValueError(f"planned_energy: expected a finite number, got {planned_energy}")
     return x0, lam, kd_arr, hi, offset
@@ -326,7 +357,8 @@ def track(
     segments: int = 14,
     limits: tuple[float | None, float | None, float | None] = (None, None, None),
     initial_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    current: tuple[MotionLaw | float, MotionLaw | float] | None = None,
+    current: WaterCurrent | None = None,
+    plant_current: WaterCurrent | None = None,
     planned_energy: float | None = None,
 ) -> TrackingResult:
     """Simulate the Slotine-Li controller tracking a plan.
@@ -345,21 +377,26 @@ def track(
     segments : number of ramps, >= 1.
     limits : symmetric input limits (X, Y, Z); None for no limit.
     initial_offset : (dx, dy, dpsi) added to the start pose.
-    current : earth-frame current velocity (Vx(t), Vy(t)) as motion laws or numbers.
+    current : the water the plan was made in, the controller's nominal current; None = still
+        water.
+    plant_current : the water the simulated vehicle meets; None = ``current`` (as ``plant``
+        defaults to ``model``); ``compile_current(0, 0)`` for still water under a controller
+        that expects a current.
     planned_energy : the plan's integral tau' tau dt; None to compute it from the plan as the
-        model's feed-forward (inverse dynamics) along it.
+        model's feed-forward (inverse dynamics in ``current``) along it.
 
     Raises
     ------
     ValueError naming the offending argument.
     """
     x0, lam, kd_arr, hi, offset = _checked_arguments(
-        states, start, bandwidth, kd, dt, reference, segments, limits, initial_offset, current,
-        planned_energy,
+        states, start, bandwidth, kd, dt, reference, segments, limits, initial_offset,
+        (current, plant_current), planned_energy,
     )  # fmt: skip
     t0, tf = states.t0, states.tf
     horizon = tf - t0
     plant = model if plant is None else plant
+    plant_current = current if plant_current is None else plant_current
 
     # time grid: fixed steps, the last shortened to land on T (a sliver below 1e-9 dt is merged)
     steps = max(1, math.ceil(horizon / dt - 1e-9))
@@ -371,49 +408,32 @@ def track(
     ref_full = _smooth_reference(eta_pp, t)
     ref = ref_full if reference == "smooth" else _ramp_reference(eta_pp, t, segments)
 
-    # current at t, t + h/2, t + h for every step, plus a final zero-length step at T
-    h_all = np.append(h, 0.0)
-    cur = np.zeros((6, steps + 1))
-    if current is not None:
-        for k, tk in enumerate((t, t + h_all / 2, t + h_all)):
-            cur[2 * k] = _law_values(current[0], tk)
-            cur[2 * k + 1] = _law_values(current[1], tk)
-
-    # plant start state: the offset pose, the water-relative velocity
+    # the plant starts at the offset pose, its velocity over ground as given
     x_start = x0.copy()
     x_start[0:3] += offset
-    c0, s0 = math.cos(x_start[2]), math.sin(x_start[2])
-    x_start[3] -= c0 * cur[0, 0] + s0 * cur[1, 0]
-    x_start[4] -= -s0 * cur[0, 0] + c0 * cur[1, 0]
 
     # one call: the real steps and a zero-length step at T (it yields the input at T)
     n = steps + 1
-    sim = _simulator(model, plant, n)
+    sim = _simulator(model, plant, _in_water(current), _in_water(plant_current), n)
     x_next, tau, tau_raw = sim(
         x_start,
         ref,
-        cur,
-        h_all[None, :],
+        t[None, :],
+        np.append(h, 0.0)[None, :],
         np.tile(lam[:, None], n),
         np.tile(kd_arr[:, None], n),
         np.tile(-hi[:, None], n),
         np.tile(hi[:, None], n),
     )
-    x_rel = np.hstack([x_start[:, None], np.asarray(x_next)[:, :-1]])  # (6, n) at t
+    out = np.hstack([x_start[:, None], np.asarray(x_next)[:, :-1]])  # (6, n) at t
     controls = np.asarray(tau)
     demanded = np.asarray(tau_raw)
-
-    # the states over ground: nu = nu_rel + J^T [Vx, Vy, 0]
-    out = x_rel.copy()
-    c, s = np.cos(out[2]), np.sin(out[2])
-    out[3] += c * cur[0] + s * cur[1]
-    out[4] += -s * cur[0] + c * cur[1]
 
     pos_err = np.hypot(out[0] - ref_full[0], out[1] - ref_full[1])
     head_err = np.abs((out[2] - ref_full[2] + np.pi) % (2 * np.pi) - np.pi)
     saturated = np.any(controls[:, :-1] != demanded[:, :-1], axis=0)
     if planned_energy is None:
-        planned_energy = _feedforward_energy(eta_pp, model, lam, kd_arr)
+        planned_energy = _feedforward_energy(eta_pp, model, _in_water(current), lam, kd_arr)
     return TrackingResult(
         t=t,
         states=out,
@@ -429,3 +449,8 @@ def track(
         max_input_jump=float(np.max(np.abs(np.diff(controls, axis=1)))),
         reference=reference,
     )
+
+
+def _in_water(current: WaterCurrent | None) -> WaterCurrent | None:
+    """None for still water however given (one cached simulator for it)."""
+    return None if current is None or current.still else current

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from solvers.motion import compile_law
+from solvers.current import WaterCurrent, compile_current
 from solvers.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.tracking import TrackingResult, controller, track
 from solvers.vehicle import NEROV, VehicleParams, dynamics
@@ -56,7 +56,7 @@ def test_double_integrator_without_error_is_pure_feedforward() -> None:
     eta_d_ddot = np.array([0.4, 1.2, -0.8])
     x = np.concatenate([eta_d, eta_d_dot])
     tau = np.asarray(
-        controller(vehicle)(x, eta_d, eta_d_dot, eta_d_ddot, [8.5] * 3, [1.0] * 3)
+        controller(vehicle)(x, eta_d, eta_d_dot, eta_d_ddot, [8.5] * 3, [1.0] * 3, 0)
     ).ravel()
     np.testing.assert_allclose(tau, np.diag(vehicle.mass) @ eta_d_ddot, rtol=1e-14, atol=1e-12)
 
@@ -78,7 +78,7 @@ def test_double_integrator_with_error_matches_hand_formula(seed: int) -> None:
     nu_r = J.T @ (eta_d_dot - lam * e)
     nu_r_dot = J.T @ (eta_d_ddot - lam * e_dot - J_dot @ nu_r)
     want = M @ nu_r_dot - J.T @ (kd * s)  # no C, no D
-    got = controller(vehicle)(np.concatenate([eta, nu]), eta_d, eta_d_dot, eta_d_ddot, lam, kd)
+    got = controller(vehicle)(np.concatenate([eta, nu]), eta_d, eta_d_dot, eta_d_ddot, lam, kd, 0)
     np.testing.assert_allclose(np.asarray(got).ravel(), want, rtol=1e-12, atol=1e-10)
 
 
@@ -90,7 +90,7 @@ def test_nerov_without_error_inverts_the_dynamics(seed: int) -> None:
     J, J_dot = rot(eta[2]), rot_dot(eta[2], nu[2])
     eta_dot, eta_ddot = J @ nu, J @ nu_dot + J_dot @ nu
     x = np.concatenate([eta, nu])
-    tau = controller(NEROV)(x, eta, eta_dot, eta_ddot, [8.5] * 3, [1.0] * 3)
+    tau = controller(NEROV)(x, eta, eta_dot, eta_ddot, [8.5] * 3, [1.0] * 3, 0)
     x_dot = np.asarray(dynamics(NEROV)(x, tau, 0)).ravel()
     np.testing.assert_allclose(x_dot[3:], nu_dot, rtol=1e-12, atol=1e-12)
 
@@ -180,8 +180,9 @@ def test_ramps_make_the_inputs_jump(plan: PlanResult, smooth: TrackingResult) ->
     assert smooth.rms_position_error < ramps.rms_position_error < 0.1
 
 
-def test_constant_current_is_compensated(plan: PlanResult) -> None:
-    res = run(plan, current=(0.2, 0.0))
+def test_a_current_only_the_plant_meets_is_compensated(plan: PlanResult) -> None:
+    """A still-water controller on a still-water plan, the plant in a 0.2 m/s current."""
+    res = run(plan, plant_current=compile_current(0.2, 0.0))
     # the start state is over ground (the vehicle at rest, drifting in the current)
     np.testing.assert_allclose(res.states[:, 0], case1().start, atol=1e-12)
     assert res.max_position_error < 0.05  # measured 3.1 cm
@@ -189,9 +190,143 @@ def test_constant_current_is_compensated(plan: PlanResult) -> None:
     assert res.rms_position_error > 0.005  # the current really acts on the plant
     # at the end the vehicle is held at rest over ground against the current
     assert np.max(np.abs(res.states[3:5, -1])) < 0.05
-    # a current given as motion laws gives the same result
-    laws = run(plan, current=(compile_law("0.2"), compile_law(0)))
-    np.testing.assert_allclose(laws.states, res.states, rtol=0, atol=1e-12)
+    # the controller told of the current compensates it in its feed-forward
+    known = run(plan, current=compile_current(0.2, 0.0))
+    assert known.max_position_error < 0.1 * res.max_position_error  # measured 1.9 mm
+
+
+def test_still_water_given_as_a_zero_current_is_still_water(
+    plan: PlanResult, smooth: TrackingResult
+) -> None:
+    zero = compile_current(0, 0.0)
+    res = run(plan, current=zero, plant_current=zero, planned_energy=plan.energy.objective)
+    np.testing.assert_array_equal(res.states, smooth.states)
+
+
+# ----------------------------------------------------------------------------- in a current
+#: A field depending on x, y and t (m/s), about 0.3 m/s on case 1's square.
+FIELD = ("0.25 + 0.01*y", "0.1*sin(0.5*t) - 0.005*x")
+OPPOSITE = ("-(0.25 + 0.01*y)", "-(0.1*sin(0.5*t) - 0.005*x)")
+
+
+@pytest.fixture(scope="module")
+def water() -> WaterCurrent:
+    return compile_current(*FIELD)
+
+
+@pytest.fixture(scope="module")
+def current_plan(water: WaterCurrent) -> PlanResult:
+    res = plan_collocation(replace(case1(), current=water), PlanOptions(nodes=100))
+    assert res.status == "optimal", res.message
+    return res
+
+
+def nerov_c_d(nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C(nu) and D(nu) of NEROV written out (eqs. 6, 7) in numpy."""
+    u, v, r = nu
+    C = np.array([[0, -185 * r, -80 * v], [185 * r, 0, 30 * u], [80 * v, -30 * u, 0]])
+    D = np.diag([70 + 100 * abs(u), 100 + 200 * abs(v), 50 + 100 * abs(r)])
+    return C, D
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_controller_in_a_current_without_error_inverts_the_dynamics(
+    seed: int, water: WaterCurrent
+) -> None:
+    """On the reference, tau makes the plant in the same current produce exactly nu_d_dot."""
+    rng = np.random.default_rng(200 + seed)
+    eta, nu, nu_dot = rng.normal(size=(3, 3)) * [[5.0], [0.5], [0.5]]
+    t = rng.uniform(0, 10)
+    J, J_dot = rot(eta[2]), rot_dot(eta[2], nu[2])
+    eta_dot, eta_ddot = J @ nu, J @ nu_dot + J_dot @ nu
+    x = np.concatenate([eta, nu])
+    tau = controller(NEROV, water)(x, eta, eta_dot, eta_ddot, [8.5] * 3, [1.0] * 3, t)
+    x_dot = np.asarray(dynamics(NEROV, water)(x, tau, t)).ravel()
+    np.testing.assert_allclose(x_dot[3:], nu_dot, rtol=1e-10, atol=1e-10)
+    # and the current's terms matter: the still-water law does not
+    still = controller(NEROV)(x, eta, eta_dot, eta_ddot, [8.5] * 3, [1.0] * 3, t)
+    assert np.max(np.abs(np.asarray(dynamics(NEROV, water)(x, still, t))[3:, 0] - nu_dot)) > 0.01
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_error_dynamics_in_a_current_are_the_still_water_ones(
+    seed: int, water: WaterCurrent
+) -> None:
+    """M (nu - nu_r)_dot + [C + D](nu - nu_c) (nu - nu_r) = -J^T K_d s, as in still water."""
+    rng = np.random.default_rng(300 + seed)
+    eta, nu = rng.normal(size=3) * 5.0, rng.normal(size=3) * 0.5
+    eta_d, eta_d_dot, eta_d_ddot = rng.normal(size=(3, 3))
+    lam, kd = rng.uniform(0.5, 10.0, size=3), rng.uniform(0.5, 5.0, size=3)
+    t = rng.uniform(0, 10)
+    J, J_dot = rot(eta[2]), rot_dot(eta[2], nu[2])
+    e = eta - eta_d
+    e_dot = J @ nu - eta_d_dot
+    s = e_dot + lam * e
+    nu_r = J.T @ (eta_d_dot - lam * e)
+    nu_r_dot = J.T @ (eta_d_ddot - lam * e_dot - J_dot @ nu_r)
+    nu_c = J.T @ np.append(water.velocity(eta[0], eta[1], t)[:, 0], 0.0)
+    x = np.concatenate([eta, nu])
+    tau = controller(NEROV, water)(x, eta_d, eta_d_dot, eta_d_ddot, lam, kd, t)
+    nu_dot = np.asarray(dynamics(NEROV, water)(x, tau, t)).ravel()[3:]
+    C, D = nerov_c_d(nu - nu_c)
+    lhs = np.diag(NEROV.mass) @ (nu_dot - nu_r_dot) + (C + D) @ (nu - nu_r)
+    np.testing.assert_allclose(lhs, -J.T @ (kd * s), rtol=1e-9, atol=1e-8)
+
+
+def test_a_plan_made_in_a_current_is_tracked_as_closely_as_in_still_water(
+    current_plan: PlanResult, smooth: TrackingResult, water: WaterCurrent
+) -> None:
+    res = track(current_plan.trajectory.states, case1().start, current=water)
+    np.testing.assert_allclose(res.states[:, 0], case1().start, atol=1e-12)
+    # still water: 0.41 mm rms, 1.9 mm max; in the current: 0.40 mm, 1.7 mm (measured)
+    assert res.rms_position_error < 2 * smooth.rms_position_error
+    assert res.max_position_error < 2 * smooth.max_position_error
+    assert res.max_heading_error < 0.01
+    assert res.energy_spent == pytest.approx(current_plan.energy.objective, rel=0.02)
+    # the feed-forward along the plan is its inverse dynamics in the current
+    assert res.planned_energy == pytest.approx(current_plan.energy.objective, rel=1e-3)
+    # the current really matters: a controller not told of it tracks 5x worse or more
+    unaware = track(current_plan.trajectory.states, case1().start, plant_current=water)
+    assert unaware.max_position_error > 5 * res.max_position_error
+
+
+def test_a_current_mismatch_shows_as_tracking_error(
+    current_plan: PlanResult, water: WaterCurrent
+) -> None:
+    states, start = current_plan.trajectory.states, case1().start
+    same = track(states, start, current=water)
+    opposite = track(states, start, current=water, plant_current=compile_current(*OPPOSITE))
+    assert opposite.max_position_error > 20 * same.max_position_error  # 11 cm against 1.7 mm
+    assert opposite.rms_position_error > 20 * same.rms_position_error
+    assert opposite.energy_spent > 1.5 * same.energy_spent  # fighting the unexpected water
+    still = track(states, start, current=water, plant_current=compile_current(0, 0))
+    assert same.max_position_error < 0.1 * still.max_position_error < opposite.max_position_error
+
+
+def test_the_step_in_a_current_is_one_rk4_step_of_the_plant(
+    current_plan: PlanResult, water: WaterCurrent
+) -> None:
+    """The plant is dynamics(plant, current) with the states over ground, read at t, t + h/2
+    and t + h (the field depends on x, y and t)."""
+    res = track(current_plan.trajectory.states, case1().start, current=water)
+    f = dynamics(NEROV, water)
+    for k in (10, 400, res.t.size - 2):
+        x, tau = res.states[:, k], res.controls[:, k]
+        t, dt = res.t[k], res.t[k + 1] - res.t[k]
+        k1 = np.asarray(f(x, tau, t)).ravel()
+        k2 = np.asarray(f(x + dt / 2 * k1, tau, t + dt / 2)).ravel()
+        k3 = np.asarray(f(x + dt / 2 * k2, tau, t + dt / 2)).ravel()
+        k4 = np.asarray(f(x + dt * k3, tau, t + dt)).ravel()
+        np.testing.assert_allclose(
+            res.states[:, k + 1],
+            x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        # the held input is the controller in the current at the step start
+        ref = current_plan.trajectory.states.component(slice(0, 3))
+        want = controller(NEROV, water)(x, ref(t), ref(t, 1), ref(t, 2), [8.5] * 3, [1.0] * 3, t)
+        np.testing.assert_allclose(tau, np.asarray(want).ravel(), rtol=1e-12, atol=1e-9)
 
 
 def test_saturation(plan: PlanResult) -> None:
@@ -222,6 +357,8 @@ def test_plant_defaults_to_the_model(plan: PlanResult, smooth: TrackingResult) -
         ({"segments": 0}, "segments"),
         ({"reference": "steps"}, "reference"),
         ({"limits": (0.0, None, None)}, "limits"),
+        ({"current": (0.2, 0.0)}, "current"),
+        ({"plant_current": "0.2"}, "plant_current"),
     ],
 )
 def test_invalid_arguments(plan: PlanResult, kwargs: dict[str, Any], name: str) -> None:
