@@ -13,7 +13,7 @@ from typing import Any
 
 from fastapi import Request
 
-from schemas.plan import ObstacleMotionIn, PlanRequest
+from schemas.plan import Current, ObstacleMotionIn, PlanRequest
 from service.config import Settings, get_settings
 from solvers.problem import ProblemError
 
@@ -102,6 +102,14 @@ def check_obstacles(
                 _magnitude((*loc, axis), max(values, key=abs), settings)
 
 
+def check_current_length(
+    current: Current, settings: Settings, loc: tuple[str | int, ...] = ("current",)
+) -> None:
+    """The length of each of a current's expressions."""
+    for axis in ("x", "y"):
+        _law_length((*loc, axis), getattr(current, axis), settings)
+
+
 def check_limits(req: PlanRequest, settings: Settings) -> None:
     """Raise :class:`LimitExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
     lower, upper = req.horizon_bounds
@@ -125,8 +133,7 @@ def check_limits(req: PlanRequest, settings: Settings) -> None:
     plant = req.tracking.current if req.tracking is not None else None
     for loc, current in ((("current",), req.current), (("tracking", "current"), plant)):
         if current is not None:
-            for axis in ("x", "y"):
-                _law_length((*loc, axis), getattr(current, axis), settings)
+            check_current_length(current, settings, loc)
 
 
 def app_settings(request: Request) -> Settings:

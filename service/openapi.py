@@ -59,6 +59,12 @@ def request_examples() -> dict[tuple[str, str], Any]:
         ("post", "/batch"): {"requests": [quick, {**quick, "horizon": 12.0}]},
         ("post", "/track"): {"reference": reference, "tracking": {"dt": 0.01}},
         ("post", "/obstacles"): {"obstacles": case1["obstacles"], "times": [0, 5, 10]},
+        ("post", "/current"): {
+            "current": {"x": "0.3 + 0.01*y", "y": "0.1*sin(0.5*t)"},
+            "x": [0, 5, 10],
+            "y": [0, 5, 10],
+            "times": [0, 5, 10],
+        },
         ("post", "/ics/models"): {
             "scenario": {k: ics[k] for k in ("start", "horizon", "obstacles")},
             "goal_region": {"x": [9.5, 10.5], "y": [12.5, 13.5]},

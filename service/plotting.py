@@ -10,6 +10,11 @@ are drawn as dots.
 As in the paper's figures, the positions at four marked times (T/4, T/2, 3T/4, T: 2.5, 5, 7.5
 and 10 s for its 10 s horizon) are drawn with one marker per time, for the vehicle and for each
 obstacle, whose keep-out circle (radius = clearance) is drawn around it at those times.
+
+A request with a water current gets its field drawn beneath the paths as arrows on a coarse
+grid over the panel (at t = 0; an unsteady field says so), scaled so that the fastest arrow is
+most of a grid cell, with a key arrow labelled in m/s. :func:`current_samples` evaluates the
+field on a grid (the live page's arrows come from it too, through POST /current).
 """
 
 from __future__ import annotations
@@ -22,11 +27,12 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import ObstacleIn
 from service.problems import obstacle_motion
+from solvers.current import WaterCurrent, compile_current
 
 FloatArray = NDArray[np.float64]
 Format = Literal["png", "svg"]
@@ -39,6 +45,11 @@ MARKERS = ("o", "s", "^", "D")
 #: Samples of each obstacle path: fine enough for a 100 rad/s circle over 10 s to look round.
 OBSTACLE_SAMPLES = 8001
 _VEHICLE_COLOR = "#1f3b73"
+_CURRENT_COLOR = "#3a7fb8"
+#: Arrows of the current along the longer side of the path panel.
+CURRENT_ARROWS = 16
+#: The fastest arrow's length as a fraction of a grid cell.
+ARROW_FILL = 0.85
 _OBSTACLE_COLORS = (
     "#d62728",
     "#2ca02c",
@@ -92,6 +103,91 @@ def _track_samples(ax: Axes, ob: Mapping[str, Any], color: str, horizon: float) 
     keep = (t >= 0.0) & (t <= horizon)
     x, y = np.asarray(track["x"], dtype=float)[keep], np.asarray(track["y"], dtype=float)[keep]
     ax.plot(x, y, ".", color=color, ms=3, alpha=0.8)
+
+
+def request_current(request: Mapping[str, Any]) -> WaterCurrent | None:
+    """The request's water current compiled (as sent or as validated), None in still water."""
+    spec = request.get("current")
+    if not spec:
+        return None
+    current = compile_current(spec.get("x", 0.0), spec.get("y", 0.0))
+    return None if current.still else current
+
+
+def current_samples(
+    current: WaterCurrent, xs: ArrayLike, ys: ArrayLike, times: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """V_c = (Vx, Vy) at the grid points (xs[i], ys[j]) at each time (m, s): two arrays of
+    shape (len(times), len(ys), len(xs)) (m/s), indexed [k, j, i]; NaN where not finite."""
+    t, y, x = np.meshgrid(
+        np.asarray(times, dtype=float),
+        np.asarray(ys, dtype=float),
+        np.asarray(xs, dtype=float),
+        indexing="ij",
+    )
+    v = current.velocity(x.ravel(), y.ravel(), t.ravel())
+    v = np.where(np.isfinite(v), v, np.nan).reshape(2, *t.shape)
+    return v[0], v[1]
+
+
+def nice_speed(speed: float) -> float:
+    """The largest 1, 2 or 5 times a power of ten not above ``speed`` (> 0), for a key arrow."""
+    p = 10.0 ** np.floor(np.log10(speed))
+    return float(max(m * p for m in (1.0, 2.0, 5.0) if m * p <= speed * (1 + 1e-12)))
+
+
+def arrow_grid(
+    x0: float, x1: float, y0: float, y1: float, n: int = CURRENT_ARROWS
+) -> tuple[FloatArray, FloatArray, float]:
+    """Cell centres of a grid of square-ish cells over [x0, x1] x [y0, y1], ``n`` along the
+    longer side: (xs, ys, cell size), m."""
+    wx, wy = x1 - x0, y1 - y0
+    cell = max(wx, wy) / n
+    nx, ny = max(1, round(wx / cell)), max(1, round(wy / cell))
+    xs = x0 + (np.arange(nx) + 0.5) * wx / nx
+    ys = y0 + (np.arange(ny) + 0.5) * wy / ny
+    return xs, ys, min(wx / nx, wy / ny)
+
+
+def _current_arrows(
+    ax: Axes, current: WaterCurrent, view: tuple[float, float, float, float]
+) -> None:
+    """The field at t = 0 as arrows beneath the paths, with a key arrow in m/s."""
+    xs, ys, cell = arrow_grid(*view)
+    vx, vy = current_samples(current, xs, ys, [0.0])
+    speed = np.hypot(vx[0], vy[0])
+    fastest = float(np.nanmax(speed)) if np.any(np.isfinite(speed)) else 0.0
+    if not fastest > 0:
+        return
+    X, Y = np.meshgrid(xs, ys)
+    arrows = ax.quiver(
+        X,
+        Y,
+        np.ma.masked_invalid(vx[0]),
+        np.ma.masked_invalid(vy[0]),
+        angles="xy",
+        scale_units="xy",
+        scale=fastest / (ARROW_FILL * cell),  # m/s per m of arrow
+        color=_CURRENT_COLOR,
+        alpha=0.45,
+        width=0.0022,
+        pivot="middle",
+        zorder=1,
+    )
+    arrows.set_gid("current")
+    key = nice_speed(fastest)
+    when = "" if current.steady else " at t = 0 s"
+    ax.quiverkey(
+        arrows,
+        0.98,
+        1.025,
+        key,
+        f"current{when}: {key:g} m/s",
+        labelpos="W",
+        coordinates="axes",
+        color=_CURRENT_COLOR,
+        fontproperties={"size": 8},
+    )
 
 
 def _view(
@@ -209,6 +305,9 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
         else:
             grow = 0.5 * ((x1 - x0) / want - (y1 - y0))
             y0, y1 = y0 - grow, y1 + grow
+    current = request_current(request)
+    if current is not None:
+        _current_arrows(ax, current, (x0, x1, y0, y1))
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal", adjustable="box")
@@ -298,4 +397,12 @@ def render_plan(request: Mapping[str, Any], plan: Mapping[str, Any], fmt: Format
     return buf.getvalue()
 
 
-__all__ = ["FORMATS", "MEDIA_TYPES", "mark_times", "obstacle_positions", "render_plan"]
+__all__ = [
+    "FORMATS",
+    "MEDIA_TYPES",
+    "current_samples",
+    "mark_times",
+    "obstacle_positions",
+    "render_plan",
+    "request_current",
+]

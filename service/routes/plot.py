@@ -1,4 +1,5 @@
-"""Pictures and page helpers: POST /plot, POST /obstacles, GET /examples, GET /examples/{name}."""
+"""Pictures and page helpers: POST /plot, POST /obstacles, POST /current, GET /examples,
+GET /examples/{name}."""
 
 from __future__ import annotations
 
@@ -12,14 +13,20 @@ from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from schemas.plan import MAX_OBSTACLES, PlanRequest, TrackIn
+from schemas.plan import MAX_OBSTACLES, Current, PlanRequest, TrackIn
 from service.auth import Caller
 from service.config import Settings
 from service.ics_store import check_model_owner
-from service.limits import LimitExceeded, app_settings, check_limits, check_obstacles
+from service.limits import (
+    LimitExceeded,
+    app_settings,
+    check_current_length,
+    check_limits,
+    check_obstacles,
+)
 from service.plot_worker import run_plot
-from service.plotting import MEDIA_TYPES
-from service.problems import build_problem, obstacle_motion
+from service.plotting import MEDIA_TYPES, current_samples
+from service.problems import build_problem, obstacle_motion, water_current
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.motion import compile_law
@@ -32,6 +39,9 @@ EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "examples"
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Most sample times of one POST /obstacles (the most output samples of a plan).
 MAX_TIMES = 20001
+#: Most grid points along an axis, and samples in all, of one POST /current.
+MAX_GRID = 200
+MAX_FIELD_SAMPLES = 200_000
 
 _PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {
@@ -98,6 +108,35 @@ class ObstaclesResponse(BaseModel):
     obstacles: list[ObstaclePath]
 
 
+class CurrentRequest(_Strict):
+    """A water current and the grid points and times at which to sample it."""
+
+    current: Current
+    x: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID)] = Field(
+        description="the grid's x coordinates (m)"
+    )
+    y: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID)] = Field(
+        description="the grid's y coordinates (m)"
+    )
+    times: Annotated[list[Finite], Field(min_length=1, max_length=MAX_TIMES)] = Field(
+        description="times (s); a steady field is answered at the first one only"
+    )
+
+
+class CurrentResponse(BaseModel):
+    t: list[float] = Field(description="the times answered (the first only if steady)")
+    x: list[float]
+    y: list[float]
+    vx: list[list[float | None]] = Field(
+        description="Vx (m/s) per time, row-major over the grid: index j * len(x) + i for the "
+        "point (x[i], y[j]); null where not finite"
+    )
+    vy: list[list[float | None]] = Field(description="Vy (m/s), as vx")
+    steady: bool = Field(description="no dependence on t")
+    uniform: bool = Field(description="no dependence on x, y")
+    max_speed: float | None = Field(description="largest |V_c| of the samples (m/s)")
+
+
 @router.post("/plot", responses=_PLOT_RESPONSES, response_class=Response)
 async def plot(
     req: PlanRequest,
@@ -149,6 +188,42 @@ async def obstacles(
             coords[axis] = values.tolist()
         out.append({"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords})
     return JSONResponse({"t": times.tolist(), "obstacles": out})
+
+
+@router.post("/current", response_model=CurrentResponse, tags=["page"])
+async def current(req: CurrentRequest, settings: Annotated[Settings, Depends(app_settings)]) -> Any:
+    """The water's velocity on a grid at the given times, from the request's ``current`` (the
+    planner's own field; for the live page's arrows)."""
+    check_current_length(req.current, settings)
+    field = water_current(req.current)
+    assert field is not None  # a current was given
+    times = req.times[:1] if field.steady else req.times
+    n = len(req.x) * len(req.y) * len(times)
+    if n > MAX_FIELD_SAMPLES:
+        raise ProblemError(
+            ("times",),
+            f"len(x) * len(y) * len(times) = {n} samples; at most {MAX_FIELD_SAMPLES}",
+        )
+    vx, vy = current_samples(field, req.x, req.y, times)
+    speed = np.hypot(vx, vy)
+    finite = np.isfinite(speed)
+
+    def rows(v: np.ndarray) -> list[list[float | None]]:
+        flat = v.reshape(len(times), -1)
+        return [[float(a) if np.isfinite(a) else None for a in row] for row in flat]
+
+    return JSONResponse(
+        {
+            "t": [float(t) for t in times],
+            "x": req.x,
+            "y": req.y,
+            "vx": rows(vx),
+            "vy": rows(vy),
+            "steady": field.steady,
+            "uniform": field.uniform,
+            "max_speed": float(np.max(speed[finite])) if np.any(finite) else None,
+        }
+    )
 
 
 def example_names() -> list[str]:

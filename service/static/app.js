@@ -1,6 +1,7 @@
 // auvplan live page: load a case, edit it, POST /plan, draw and animate the plan.
 // Plain JS and SVG; obstacle positions come from the server (POST /obstacles), which
-// evaluates the motion laws with the same allow-list parser the planner uses.
+// evaluates the motion laws with the same allow-list parser the planner uses, and so does a
+// water current's field (POST /current), drawn as arrows on a coarse grid at the shown time.
 "use strict";
 
 const SVGNS = "http://www.w3.org/2000/svg";
@@ -12,6 +13,10 @@ const MARK_SHAPES = ["circle", "square", "triangle", "diamond"];
 const VEHICLE_COLOR = "#1f3b73";
 const COLORS = ["#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"];
 const INPUT_COLORS = { X: "#1f77b4", Y: "#ff7f0e", Z: "#2ca02c" };
+const CURRENT_COLOR = "#3a7fb8";
+const CURRENT_ARROWS = 16; // arrows along the longer side of the scene
+const ARROW_FILL = 0.85; // the fastest arrow's length as a fraction of a grid cell
+const CURRENT_FRAMES = 101; // times over [0, T] at which an unsteady field is sampled
 
 const $ = (id) => document.getElementById(id);
 
@@ -19,6 +24,7 @@ const state = {
   request: null, // the body that was planned
   plan: null, // the /plan response
   obstacles: null, // the /obstacles response at dense uniform times
+  current: null, // the /current response on the scene's grid (null in still water)
   T: 0,
   t: 0,
   playing: false,
@@ -182,6 +188,7 @@ function forgetPlan() {
   pause();
   state.plan = null;
   state.request = null;
+  state.current = null;
   $("scene").replaceChildren();
   $("inputs").replaceChildren();
   $("summary").replaceChildren(html("p", "no plan: the last request failed (see the error)"));
@@ -230,6 +237,7 @@ async function plan() {
     state.obstacles = obstacles;
     state.T = T;
     state.t = 0;
+    state.current = body.current ? await currentField(body.current, computeView(), T) : null;
     pause();
     drawScene();
     drawInputs();
@@ -279,6 +287,30 @@ async function obstaclePaths(obstacles, T) {
     return null;
   }
   return resp.json();
+}
+
+// the current's velocity at the centres of a grid over the scene, at times over [0, T] (the
+// server answers a steady field at t = 0 only); null if it cannot (the error is shown)
+async function currentField(current, v, T) {
+  const { x0, x1, y0, y1 } = v.world;
+  const cell = Math.max(x1 - x0, y1 - y0) / CURRENT_ARROWS;
+  const nx = Math.max(1, Math.round((x1 - x0) / cell));
+  const ny = Math.max(1, Math.round((y1 - y0) / cell));
+  const x = Array.from({ length: nx }, (_, i) => x0 + ((i + 0.5) * (x1 - x0)) / nx);
+  const y = Array.from({ length: ny }, (_, j) => y0 + ((j + 0.5) * (y1 - y0)) / ny);
+  const times = Array.from({ length: CURRENT_FRAMES }, (_, k) => (T * k) / (CURRENT_FRAMES - 1));
+  const resp = await api("/current", {
+    method: "POST",
+    headers: { "content-type": "application/json" },
+    body: JSON.stringify({ current, x, y, times }),
+  });
+  if (!resp.ok) {
+    showError(await problemOf(resp));
+    return null;
+  }
+  const field = await resp.json();
+  field.cell = Math.min((x1 - x0) / nx, (y1 - y0) / ny);
+  return field;
 }
 
 async function picture() {
@@ -408,6 +440,7 @@ function drawScene() {
   const T = state.T;
   const n = state.obstacles.t.length;
   drawGrid(svg, v);
+  const arrows = drawCurrent(svg, v);
 
   // obstacle paths, and keep-out circles at the marked times
   const marks = MARK_FRACTIONS.map((f) => f * T);
@@ -459,7 +492,7 @@ function drawScene() {
   }
 
   // the moving parts
-  const dynamic = { obstacles: [], vehicle: null };
+  const dynamic = { obstacles: [], vehicle: null, arrows };
   obs.forEach((o, k) => {
     const color = COLORS[k % COLORS.length];
     const g = el("g", { class: "obstacle-now" }, svg);
@@ -476,6 +509,72 @@ function drawScene() {
   dynamic.vehicle = vg;
   state.dynamic = dynamic;
   drawLegend(svg, obs);
+}
+
+// the largest 1, 2 or 5 times a power of ten not above `speed` (> 0), for the key arrow
+function niceSpeed(speed) {
+  const p = Math.pow(10, Math.floor(Math.log10(speed)));
+  return [5, 2, 1].map((m) => m * p).find((u) => u <= speed * (1 + 1e-12)) || p;
+}
+
+// an arrow centred on (cx, cy) px, (dx, dy) px long, as path data (a shaft and a head)
+function arrowPath(cx, cy, dx, dy) {
+  const len = Math.hypot(dx, dy);
+  if (!(len > 0.5)) return "";
+  const [ux, uy] = [dx / len, dy / len];
+  const [tx, ty] = [cx + dx / 2, cy + dy / 2];
+  const head = Math.min(6, 0.35 * len);
+  const [bx, by] = [tx - ux * head, ty - uy * head];
+  const [px, py] = [-uy * head * 0.5, ux * head * 0.5];
+  const f = (a) => a.toFixed(1);
+  return `M${f(cx - dx / 2)},${f(cy - dy / 2)} L${f(tx)},${f(ty)} ` +
+    `M${f(bx + px)},${f(by + py)} L${f(tx)},${f(ty)} L${f(bx - px)},${f(by - py)}`;
+}
+
+// the current's arrows beneath everything (their geometry set by setTime), and a key arrow;
+// the arrows' scale is fixed over the horizon: the fastest sample is ARROW_FILL of a cell
+function drawCurrent(svg, v) {
+  const field = state.current;
+  if (!field || !(field.max_speed > 0)) return null;
+  const g = el("g", { id: "current", stroke: CURRENT_COLOR, "stroke-opacity": 0.55,
+    "stroke-width": 1.3, fill: "none" }, svg);
+  const paths = [];
+  for (let j = 0; j < field.y.length; j++) {
+    for (let i = 0; i < field.x.length; i++) {
+      paths.push(el("path", { class: "current-arrow" }, g));
+    }
+  }
+  const pxPerSpeed = (ARROW_FILL * field.cell * v.s) / field.max_speed;
+  const key = niceSpeed(field.max_speed);
+  const kg = el("g", { id: "current-key" }, svg);
+  const kl = key * pxPerSpeed;
+  el("rect", { x: 44, y: H - 52, width: kl + 118, height: 22, fill: "#fff", "fill-opacity": 0.85,
+    stroke: "#ccd" }, kg);
+  el("path", { d: arrowPath(54 + kl / 2, H - 41, kl, 0), stroke: CURRENT_COLOR, "stroke-width": 1.6,
+    fill: "none" }, kg);
+  el("text", { x: 62 + kl, y: H - 37, "font-size": 12, fill: "#333" }, kg).textContent =
+    `current ${fmt(key, 3)} m/s`;
+  return { field, paths, pxPerSpeed, frame: null };
+}
+
+// the arrows at time t: the field's frames linearly interpolated (one frame if steady)
+function setCurrent(arrows, t) {
+  const { field, paths, pxPerSpeed } = arrows;
+  const n = field.t.length;
+  const s = n === 1 || state.T <= 0 ? 0 : Math.min(Math.max(t / state.T, 0), 1) * (n - 1);
+  const k = Math.min(Math.floor(s), Math.max(n - 2, 0));
+  const f = n === 1 ? 0 : s - k;
+  if (arrows.frame === s) return;
+  arrows.frame = s;
+  const v = state.toScreen;
+  const nx = field.x.length;
+  paths.forEach((p, m) => {
+    const at = (vs) => (n === 1 ? vs[0][m] : (vs[k][m] === null || vs[k + 1][m] === null
+      ? null : vs[k][m] * (1 - f) + vs[k + 1][m] * f));
+    const [ux, uy] = [at(field.vx), at(field.vy)];
+    const [cx, cy] = [v.x(field.x[m % nx]), v.y(field.y[Math.floor(m / nx)])];
+    p.setAttribute("d", ux === null || uy === null ? "" : arrowPath(cx, cy, ux * pxPerSpeed, -uy * pxPerSpeed));
+  });
 }
 
 function drawLegend(svg, obs) {
@@ -506,6 +605,7 @@ function setTime(t) {
   const x = sampleAt(traj.x, T, state.t);
   const y = sampleAt(traj.y, T, state.t);
   const psi = sampleAt(traj.psi, T, state.t);
+  if (state.dynamic.arrows) setCurrent(state.dynamic.arrows, state.t);
   state.dynamic.vehicle.setAttribute(
     "transform", `translate(${v.x(x).toFixed(2)},${v.y(y).toFixed(2)}) rotate(${(-psi * 180 / Math.PI).toFixed(2)})`);
   const notes = [];
@@ -670,6 +770,15 @@ function showResults() {
   if (solverRows.length) {
     box.appendChild(html("h2", "Solver"));
     box.appendChild(table(solverRows));
+  }
+  const current = state.request.current;
+  if (current) {
+    box.appendChild(html("h2", "Current"));
+    const rows = [["Vx (m/s)", String(current.x ?? 0)], ["Vy (m/s)", String(current.y ?? 0)]];
+    if (state.current && typeof state.current.max_speed === "number") {
+      rows.push(["largest speed shown (m/s)", fmt(state.current.max_speed, 3)]);
+    }
+    box.appendChild(table(rows));
   }
   if (p.tracking) {
     box.appendChild(html("h2", "Tracking"));
