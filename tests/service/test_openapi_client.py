@@ -132,7 +132,7 @@ def test_every_documented_example_answers_2xx(base_url: str) -> None:
                 pending.extend(f"/jobs/{job['id']}" for job in resp.json()["jobs"])
             tried.append(path)
     assert sorted(tried) == sorted(
-        ["/plan", "/plot", "/jobs", "/batch", "/track", "/obstacles", "/ics/models"]
+        ["/plan", "/plot", "/jobs", "/batch", "/track", "/obstacles", "/current", "/ics/models"]
     )
     # what was queued ends (and leaves the server idle for the tests after this one)
     deadline = time.monotonic() + 600
