@@ -178,9 +178,6 @@ def tracked(base_url: str, tracking: dict[str, Any]) -> dict[str, Any]:
     return block
 
 
-@pytest.mark.xfail(
-    strict=True, reason="the tracking plant is in still water unless tracking.current is given"
-)
 def test_tracking_plant_is_in_the_request_current_by_default(base_url: str) -> None:
     default = tracked(base_url, {})
     explicit = tracked(base_url, {"current": {"x": 0.3, "y": -0.1}})
@@ -189,9 +186,6 @@ def test_tracking_plant_is_in_the_request_current_by_default(base_url: str) -> N
     assert default["rms_position_error"] != still["rms_position_error"]
 
 
-@pytest.mark.xfail(
-    strict=True, reason="tracking.current is compiled as an obstacle law: x or y is a 500"
-)
 def test_tracking_current_may_depend_on_position(base_url: str) -> None:
     block = tracked(base_url, {"current": {"x": "0.3 + 0.001*x", "y": -0.1}})
     assert block["max_position_error"] < 1.0
