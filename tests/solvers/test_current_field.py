@@ -55,12 +55,16 @@ def _nerov_relative(state: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
     return np.concatenate([eta_dot, (tau - coriolis - damping) / M + drift])
 
 
-@settings(max_examples=40, deadline=None)
-@given(
+#: A state (6,), an input (3,) and a time (s) drawn at random.
+POINTS = given(
     st.lists(st.floats(-3, 3), min_size=6, max_size=6),
     st.lists(st.floats(-500, 500), min_size=3, max_size=3),
     st.floats(0, 20),
 )
+
+
+@settings(max_examples=40, deadline=None)
+@POINTS
 def test_dynamics_in_a_field_match_the_relative_velocity_model(
     state: list[float], tau: list[float], t: float
 ) -> None:
@@ -143,11 +147,7 @@ def test_a_usable_field_passes_the_check() -> None:
 
 
 @settings(max_examples=30, deadline=None)
-@given(
-    st.lists(st.floats(-3, 3), min_size=6, max_size=6),
-    st.lists(st.floats(-500, 500), min_size=3, max_size=3),
-    st.floats(0, 20),
-)
+@POINTS
 def test_the_uniform_form_is_the_field_form_with_its_numbers_as_inputs(
     state: list[float], tau: list[float], t: float
 ) -> None:
