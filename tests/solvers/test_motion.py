@@ -249,10 +249,56 @@ def test_random_trees_derivatives_match_finite_differences(tree: Tree, times: li
     assume(compared > 0)
 
 
+#: Operations numpy and the C library (CasADi's) may round differently, by an ulp or so; the
+#: others are IEEE operations, the same everywhere.
+_LIBM_OPS = frozenset(
+    {ca.OP_EXP, ca.OP_LOG, ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_POW, ca.OP_CONSTPOW, ca.OP_ATAN2}
+)
+
+
+def rounding_sensitivity(law: MotionLaw, order: int, t: np.ndarray) -> np.ndarray:
+    """Sum over the C-library operations k of the law (or its derivative) of |dy / d delta_k|
+    at times t (n,): the first-order change of the value when each of their results is off by
+    a relative delta_k. Rebuilt from the law's own instruction list with every such result
+    times (1 + delta_k); an ill-conditioned law (sin(exp(exp(t))) at t = 5) has a huge one."""
+    walked = numeric.instructions(law.scalar_function(order))
+    assert walked is not None
+    size, steps = walked
+    ts = ca.SX.sym("t")
+    work = [ca.SX(0)] * size
+    deltas: list[ca.SX] = []
+    out = ca.SX(0)
+    for step in steps:
+        if step.op == ca.OP_INPUT:
+            work[step.output] = ts
+        elif step.op == ca.OP_CONST:
+            work[step.output] = ca.SX(step.constant)
+        elif step.op == ca.OP_OUTPUT:
+            out = work[step.inputs[0]]
+        else:
+            args = [work[i] for i in step.inputs]
+            value = ca.SX.unary(step.op, *args) if len(args) == 1 else ca.SX.binary(step.op, *args)
+            if step.op in _LIBM_OPS:
+                deltas.append(ca.SX.sym(f"d{len(deltas)}"))
+                value = value * (1 + deltas[-1])
+            work[step.output] = value
+    if not deltas:
+        return np.zeros(t.size)
+    d = ca.vertcat(*deltas)
+    grad = ca.Function("g", [ts, d], [ca.jacobian(out, d)])
+    zeros = np.zeros((len(deltas), t.size))
+    with np.errstate(all="ignore"):
+        jac = np.asarray(grad.map(t.size)(t[None, :], zeros), dtype=float)
+    return np.sum(np.abs(jac.reshape(t.size, len(deltas))), axis=1)
+
+
 @PROPERTY
 @given(tree=WILD_TREES, times=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40))
 def test_numpy_evaluation_matches_casadi(tree: Tree, times: list[float]) -> None:
-    """The vectorised numpy path gives CasADi's numbers, NaN and inf included."""
+    """The vectorised numpy path gives CasADi's numbers, NaN and inf included: to 1e-9 of the
+    values' scale plus what four ulps of each C-library result can change (numpy's exp may
+    differ from the C library's in the last bit, which an ill-conditioned law amplifies:
+    sin(exp(exp(t))) at t = 3.5 turns one ulp of exp(t) into 0.6 rad)."""
     source = render(tree)
     assume(len(source) <= MAX_SOURCE_LENGTH)
     try:
@@ -270,7 +316,11 @@ def test_numpy_evaluation_matches_casadi(tree: Tree, times: list[float]) -> None
         if finite.any():
             scale = 1.0 + float(np.max(np.abs(reference_values[finite])))
             err = np.abs(fast[finite] - reference_values[finite])
-            assert float(np.max(err)) <= 1e-9 * scale, source
+            ulps = 4 * np.finfo(float).eps * rounding_sensitivity(law, order, x[finite])
+            # where even that first-order estimate reaches 1e-3 of the scale, doubles do not
+            # determine the value (and a first order no longer bounds the change): no test
+            ulps = np.where(np.isfinite(ulps) & (ulps < 1e-3 * scale), ulps, np.inf)
+            assert np.all(err <= 1e-9 * scale + ulps), (source, order)
 
 
 # ----------------------------------------------------------------------------- known values
