@@ -9,6 +9,7 @@ from pydantic import Field, model_validator
 
 from schemas.plan import (
     MAX_TRACKING_STEPS,
+    Current,
     Finite,
     Limits,
     State,
@@ -57,6 +58,12 @@ class TrackRequest(_Strict):
     )
     vehicle: Literal["nerov"] | VehicleIn = "nerov"
     limits: Limits = Field(default_factory=Limits)
+    current: Current | None = Field(
+        default=None,
+        description="the water's velocity the reference was planned in (m/s, numbers or text "
+        "in t, x, y): the controller's feed-forward assumes it, and the simulated vehicle "
+        "meets it unless tracking.current says otherwise; null = still water",
+    )
     tracking: TrackingIn = Field(default_factory=TrackingIn)
 
     @model_validator(mode="after")

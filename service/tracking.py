@@ -13,15 +13,15 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from schemas.plan import PlanRequest, TrackingIn
+from schemas.plan import Current, PlanRequest, TrackingIn
 from schemas.track import TrackRequest
 from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget
-from solvers.current import WaterCurrent
+from solvers.current import CurrentError, WaterCurrent, check_current
 from solvers.interpolant import PiecewisePolynomial
 from solvers.planner import PlanResult
-from solvers.problem import Problem
+from solvers.problem import Problem, ProblemError
 from solvers.tracking import TrackingResult, track
 from solvers.vehicle import INPUT_NAMES, STATE_NAMES, VehicleParams
 
@@ -149,5 +149,24 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
             float(eta_dot[2]),
         )
     limits = (req.limits.X, req.limits.Y, req.limits.Z)
-    block = run_tracking(req.tracking, reference, start, vehicle_params(req.vehicle), limits, None)
+    current = reference_current(req, req.current, "current")
+    reference_current(req, req.tracking.current, "tracking.current")
+    block = run_tracking(
+        req.tracking, reference, start, vehicle_params(req.vehicle), limits, None, current
+    )
     return dict(json_safe(block))
+
+
+def reference_current(req: TrackRequest, given: Current | None, where: str) -> WaterCurrent | None:
+    """A /track request's current, compiled and checked finite and bounded on the region of
+    the reference (:func:`solvers.current.check_current`); ProblemError at ``where``."""
+    water = water_current(given, where)
+    if water is None or water.still:
+        return water
+    ref = req.reference
+    try:
+        check_current(water, np.vstack([ref.x, ref.y]), ref.t[-1])
+    except CurrentError as exc:
+        loc = tuple(where.split("."))
+        raise ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc)) from exc
+    return water

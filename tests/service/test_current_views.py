@@ -73,6 +73,39 @@ def test_a_plant_current_too_fast_on_the_region_is_422(base_url: str) -> None:
     assert "tracking.current" in problem["detail"]
 
 
+def test_track_a_reference_planned_in_a_current(base_url: str) -> None:
+    """POST /track with the current the reference was planned in: the controller expects it
+    and the vehicle meets it, so the plan is tracked as closely as in still water and costs
+    the plan's energy; without it (the controller and the vehicle in still water) the path
+    costs more; a mismatch by tracking.current shows as error; bad fields are 422s."""
+    planned = plan(base_url, quick())
+    ref = {k: planned["trajectory"][k] for k in ("t", "x", "y", "psi")}
+
+    def tracked(extra: dict[str, Any]) -> dict[str, Any]:
+        body = {"reference": ref, "limits": {"X": 700}, "tracking": {"dt": 0.014}, **extra}
+        resp = httpx.post(base_url + "/track", json=body, timeout=60)
+        assert resp.status_code == 200, resp.text
+        out: dict[str, Any] = resp.json()
+        return out
+
+    same = tracked({"current": FIELD})
+    assert same["rms_position_error"] < 0.01
+    assert same["energy_spent"] == pytest.approx(planned["energy"]["objective"], rel=0.02)
+    # in still water the same path costs more (measured 1.24e6 against 8.36e5): the current
+    # carried the vehicle part of the way
+    still = tracked({})
+    assert still["energy_spent"] > 1.2 * same["energy_spent"]
+    mismatch = tracked({"current": FIELD, "tracking": {"dt": 0.014, "current": OPPOSITE}})
+    assert mismatch["rms_position_error"] > 10 * same["rms_position_error"]
+    for where, extra in (
+        ("current.x", {"current": {"x": "1/x", "y": 0}}),
+        ("tracking.current.y", {"tracking": {"current": {"x": 0, "y": "50*sin(t)"}}}),
+    ):
+        body = {"reference": ref, **extra}
+        problem = assert_problem(httpx.post(base_url + "/track", json=body, timeout=60), 422)
+        assert where in problem["detail"], problem["detail"]
+
+
 # ---------------------------------------------------------------------------------- /plot
 def _arrows(svg: bytes) -> list[ET.Element]:
     """The paths of the SVG's group with id "current" (matplotlib writes one per arrow)."""
