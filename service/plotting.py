@@ -32,7 +32,7 @@ from scipy.interpolate import CubicSpline
 
 from schemas.plan import ObstacleIn
 from service.problems import obstacle_motion
-from solvers.current import WaterCurrent, compile_current
+from solvers.current import WaterCurrent, compile_current, flowing
 
 FloatArray = NDArray[np.float64]
 Format = Literal["png", "svg"]
@@ -111,7 +111,7 @@ def request_current(request: Mapping[str, Any]) -> WaterCurrent | None:
     if not spec:
         return None
     current = compile_current(spec.get("x", 0.0), spec.get("y", 0.0))
-    return None if current.still else current
+    return flowing(current)
 
 
 def current_samples(

@@ -9,7 +9,14 @@ from solvers.current import CurrentError, WaterCurrent, compile_current
 from solvers.indirect import IndirectOptions
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
 from solvers.planner import PlanOptions
-from solvers.problem import Obstacle, Problem, ProblemError, check_problem, check_water
+from solvers.problem import (
+    Obstacle,
+    Problem,
+    ProblemError,
+    check_problem,
+    check_water,
+    current_problem,
+)
 from solvers.vehicle import NEROV, VehicleParams
 
 
@@ -49,8 +56,7 @@ def water_current(current: Current | None, where: str = "current") -> WaterCurre
     try:
         return compile_current(current.x, current.y)
     except CurrentError as exc:
-        loc = (*where.split("."), exc.axis) if exc.axis else tuple(where.split("."))
-        raise ProblemError(loc, str(exc)) from exc
+        raise current_problem(exc, where) from exc
 
 
 def track_warnings(req: PlanRequest) -> list[str]:

@@ -18,10 +18,10 @@ from schemas.track import TrackRequest
 from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget
-from solvers.current import CurrentError, WaterCurrent, check_current
+from solvers.current import WaterCurrent
 from solvers.interpolant import PiecewisePolynomial
 from solvers.planner import PlanResult
-from solvers.problem import Problem, ProblemError
+from solvers.problem import Problem, check_water_on
 from solvers.tracking import TrackingResult, track
 from solvers.vehicle import INPUT_NAMES, STATE_NAMES, VehicleParams
 
@@ -159,14 +159,8 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
 
 def reference_current(req: TrackRequest, given: Current | None, where: str) -> WaterCurrent | None:
     """A /track request's current, compiled and checked finite and bounded on the region of
-    the reference (:func:`solvers.current.check_current`); ProblemError at ``where``."""
+    the reference (:func:`solvers.problem.check_water_on`); ProblemError at ``where``."""
     water = water_current(given, where)
-    if water is None or water.still:
-        return water
     ref = req.reference
-    try:
-        check_current(water, np.vstack([ref.x, ref.y]), ref.t[-1])
-    except CurrentError as exc:
-        loc = tuple(where.split("."))
-        raise ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc)) from exc
+    check_water_on(water, np.vstack([ref.x, ref.y]), ref.t[-1], where)
     return water

@@ -48,7 +48,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.current import UNIFORM, CurrentStructure, WaterCurrent, current_structure
+from solvers.current import UNIFORM, CurrentStructure, current_structure
 from solvers.interpolant import PiecewisePolynomial, lagrange_to_monomial
 from solvers.problem import Problem
 from solvers.vehicle import N_INPUTS, N_STATES, N_UNIFORM, VehicleParams, dynamics, uniform_dynamics
@@ -78,7 +78,7 @@ class StructureKey:
     intervals: int
     scheme: Scheme
     limited: tuple[bool, bool, bool] = (False, False, False)
-    current: WaterCurrent | CurrentStructure = None
+    current: CurrentStructure = None
 
     @classmethod
     def of(cls, problem: Problem, intervals: int, scheme: Scheme) -> StructureKey:

@@ -38,11 +38,8 @@ MAX_CURRENT_SPEED = 20.0
 CHECK_POINTS = 25
 
 
-#: What a current adds to the structure of an NLP or of the shooting functions: a uniform
-#: field's numbers are inputs (one structure for all of them); a field that varies in space is
-#: compiled in (one structure per field).
+#: A uniform field in a structure (see :data:`CurrentStructure`).
 UNIFORM: Literal["uniform"] = "uniform"
-CurrentStructure = Literal["uniform"] | None  # or a WaterCurrent (see current_structure)
 
 
 class CurrentError(MotionLawError):
@@ -127,9 +124,22 @@ class WaterCurrent:
         return out
 
 
-def current_structure(water: WaterCurrent | None) -> WaterCurrent | CurrentStructure:
+#: What a current adds to the structure of an NLP or of the shooting functions: nothing in
+#: still water (None); UNIFORM for a field uniform in space, whose numbers are inputs (one
+#: structure for all of them); a field that varies in space itself, compiled in (one
+#: structure per field).
+CurrentStructure = WaterCurrent | Literal["uniform"] | None
+
+
+def flowing(current: WaterCurrent | None) -> WaterCurrent | None:
+    """The current, or None for still water (absent, or both components the number 0)."""
+    return None if current is None or current.still else current
+
+
+def current_structure(water: WaterCurrent | None) -> CurrentStructure:
     """None in still water, UNIFORM for a field uniform in space, else the field itself."""
-    if water is None or water.still:
+    water = flowing(water)
+    if water is None:
         return None
     return UNIFORM if water.uniform else water
 

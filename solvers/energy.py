@@ -22,6 +22,7 @@ import numpy as np
 
 from solvers.current import WaterCurrent
 from solvers.interpolant import FloatArray, PiecewisePolynomial
+from solvers.vehicle import through_water
 
 _GAUSS_POINTS = 8
 _POSITIVE_SUBDIVISIONS = 8
@@ -116,14 +117,11 @@ def _moments(n: int) -> FloatArray:
 
 
 def _through_water(x: FloatArray, t: FloatArray, current: WaterCurrent | None) -> FloatArray:
-    """The velocity through the water nu_r = nu - J(psi)^T V_c at states x (6, n), (3, n)."""
-    nu = x[3:6].copy()
-    if current is not None:
-        v = current.velocity(x[0], x[1], t)
-        c, s = np.cos(x[2]), np.sin(x[2])
-        nu[0] -= c * v[0] + s * v[1]
-        nu[1] -= -s * v[0] + c * v[1]
-    return nu
+    """The velocity through the water at states x (6, n) and times t (n,): (3, n)
+    (:func:`solvers.vehicle.through_water`)."""
+    if current is None:
+        return x[3:6]
+    return np.asarray(through_water(current).map(t.size)(x, t[None, :]), dtype=float)
 
 
 def _energy_by_times(

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.current import CurrentError, WaterCurrent, check_current
+from solvers.current import CurrentError, WaterCurrent, check_current, flowing
 from solvers.motion import Motion, MotionLawError, TrackCoordinate, check_law
 from solvers.vehicle import NEROV, STATE_NAMES, VehicleParams
 
@@ -88,8 +88,7 @@ class Problem:
     @property
     def water(self) -> WaterCurrent | None:
         """The current if it is not still water (what the dynamics are built with)."""
-        c = self.current
-        return None if c is None or c.still else c
+        return flowing(self.current)
 
     @property
     def start_array(self) -> FloatArray:
@@ -161,16 +160,30 @@ def check_water(
     problem: Problem, current: WaterCurrent | None = None, where: str = "current"
 ) -> None:
     """Reject a current (default: the problem's own) that is not finite or too fast on the
-    region ``problem`` may use (:func:`solvers.current.check_current`); ProblemError at
-    ``where`` (dotted) and the component."""
-    water = problem.water if current is None else current
-    if water is None or water.still:
-        return
+    region ``problem`` may use: its start, goal and obstacles over [0, T]
+    (:func:`check_water_on`)."""
     points = [problem.start[:2], problem.goal[:2]]
     for ob in problem.obstacles:
         points.extend(ob.position(np.array([0.0, problem.horizon])).T)
+    corners = np.array(points, dtype=float).T
+    check_water_on(problem.water if current is None else current, corners, problem.horizon, where)
+
+
+def check_water_on(
+    current: WaterCurrent | None, corners: FloatArray, horizon: float, where: str
+) -> None:
+    """:func:`solvers.current.check_current` on the region of the points ``corners`` (2, k)
+    over [0, horizon]; ProblemError at ``where`` (dotted) and the component."""
+    water = flowing(current)
+    if water is None:
+        return
     try:
-        check_current(water, np.array(points, dtype=float).T, problem.horizon)
+        check_current(water, corners, horizon)
     except CurrentError as exc:
-        loc = tuple(where.split("."))
-        raise ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc)) from exc
+        raise current_problem(exc, where) from exc
+
+
+def current_problem(exc: CurrentError, where: str) -> ProblemError:
+    """The ProblemError of a current's error, at ``where`` (dotted) and its component."""
+    loc = tuple(where.split("."))
+    return ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc))

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from functools import lru_cache
-from typing import Any
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -40,7 +40,6 @@ from solvers.current import (
     UNIFORM,
     CurrentStructure,
     WaterCurrent,
-    compile_current,
     current_structure,
 )
 from solvers.problem import Problem
@@ -57,11 +56,8 @@ BARRIER_C0 = 1.0
 #: Part of the compiled library's key: change it when the formulas below change.
 FORMULATION_VERSION = 3
 
-#: A current in the structure: none, uniform (its numbers are inputs) or a field.
-Water = WaterCurrent | CurrentStructure
 
-
-def sample_rows(obstacles: int, current: Water) -> int:
+def sample_rows(obstacles: int, current: CurrentStructure) -> int:
     """Rows of the per-time input ``o``: the m centres (x, y), then a uniform current's
     (Vx, Vy, dVx/dt, dVy/dt)."""
     return 2 * obstacles + (N_UNIFORM if current == UNIFORM else 0)
@@ -83,7 +79,7 @@ def barrier(c: ca.SX, dl: ca.SX) -> ca.SX:
 
 @lru_cache(maxsize=16)
 def costate_field(
-    vehicle: VehicleParams, obstacles: int, current: Water = None
+    vehicle: VehicleParams, obstacles: int, current: CurrentStructure = None
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
     """The state-costate vector field and the optimal control law, derived from dynamics()
     (in a current, the costate equations see the field's gradient through it).
@@ -137,7 +133,7 @@ def costate_field(
 
 @lru_cache(maxsize=16)
 def segment_stepper(
-    vehicle: VehicleParams, obstacles: int, substeps: int, current: Water = None
+    vehicle: VehicleParams, obstacles: int, substeps: int, current: CurrentStructure = None
 ) -> ca.Function:
     """S fixed RK4 steps of F over one segment, with the running costs as quadratures.
 
@@ -266,7 +262,7 @@ def shooting_functions(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: Water = None,
+    current: CurrentStructure = None,
 ) -> ShootingFunctions:
     """The structure's :class:`ShootingFunctions` (built once; in still water compiled in the
     background)."""
@@ -280,7 +276,7 @@ def _vm_functions(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: Water = None,
+    current: CurrentStructure = None,
 ) -> ShootingFunctions:
     t0 = time.perf_counter()
     step = segment_stepper(vehicle, obstacles, substeps, current)
@@ -313,18 +309,17 @@ def compiled_set(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: list[str] | str | None = None,
+    current: Literal["uniform"] | None = None,
 ) -> list[ca.Function]:
     """The VM functions a structure's library is generated from (in a child process, see
-    :mod:`solvers.codegen.source`): [end, jac, step] of :func:`shooting_functions`."""
+    :mod:`solvers.codegen.source`): [end, jac, step] of :func:`shooting_functions` (only
+    still water's and a uniform current's are compiled, see :attr:`compilable`)."""
     params = VehicleParams(**{k: tuple(v) for k, v in vehicle.items()})
-    water: Water = compile_current(*current) if isinstance(current, list) else UNIFORM
-    water = None if current is None else water
-    fns = _vm_functions(params, obstacles, segments, substeps, water)
+    fns = _vm_functions(params, obstacles, segments, substeps, current)
     return [fns.end, fns.jac, fns.step]
 
 
-_Structure = tuple[VehicleParams, int, int, int, Water]
+_Structure = tuple[VehicleParams, int, int, int, CurrentStructure]
 
 
 def built(
@@ -332,7 +327,7 @@ def built(
     obstacles: int,
     segments: int,
     substeps: int,
-    current: Water = None,
+    current: CurrentStructure = None,
 ) -> bool:
     """Whether the structure's functions are built in this process."""
     return (vehicle, obstacles, segments, substeps, current) in _BUILT

@@ -53,16 +53,18 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.current import WaterCurrent
+from solvers.current import WaterCurrent, flowing
 from solvers.interpolant import PiecewisePolynomial
 from solvers.vehicle import (
     N_INPUTS,
     N_STATES,
     NEROV,
     VehicleParams,
+    body_current,
     coriolis_matrix,
     damping_matrix,
     dynamics,
+    field_at,
     mass_matrix,
     rotation,
 )
@@ -114,17 +116,6 @@ class TrackingResult:
 
 
 # --------------------------------------------------------------------------- CasADi functions
-def _current_in_body(current: WaterCurrent | None, x: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """nu_c = J(psi)^T [Vx, Vy, 0] at the state x = [eta, nu] and time t, and its rate along
-    the motion eta_dot = J(psi) nu; both (3, 1), zeros in still water."""
-    if current is None or current.still:
-        return ca.SX.zeros(3), ca.SX.zeros(3)
-    eta, nu = x[0:3], x[3:6]
-    nu_c = rotation(eta[2]).T @ ca.vertcat(current.symbolic(eta[0], eta[1], t), 0)
-    nu_c_dot = ca.jacobian(nu_c, eta) @ (rotation(eta[2]) @ nu) + ca.jacobian(nu_c, t)
-    return nu_c, nu_c_dot
-
-
 @lru_cache(maxsize=32)
 def controller(model: VehicleParams = NEROV, current: WaterCurrent | None = None) -> ca.Function:
     """The Slotine-Li control law of the nominal ``model`` in ``current`` as a CasADi Function
@@ -155,7 +146,7 @@ def controller(model: VehicleParams = NEROV, current: WaterCurrent | None = None
     eta_r_ddot = eta_d_ddot - lam * eta_tilde_dot
     nu_r = J.T @ eta_r_dot
     nu_r_dot = J.T @ (eta_r_ddot - J_dot @ nu_r)
-    nu_c, nu_c_dot = _current_in_body(current, x, t)
+    nu_c, nu_c_dot = body_current(x, field_at(current, x, t))
     nu_water = nu - nu_c  # the vehicle's velocity through the water
     tau = (
         mass_matrix(model) @ (nu_r_dot - nu_c_dot)
@@ -414,7 +405,7 @@ def track(
 
     # one call: the real steps and a zero-length step at T (it yields the input at T)
     n = steps + 1
-    sim = _simulator(model, plant, _in_water(current), _in_water(plant_current), n)
+    sim = _simulator(model, plant, flowing(current), flowing(plant_current), n)
     x_next, tau, tau_raw = sim(
         x_start,
         ref,
@@ -433,7 +424,7 @@ def track(
     head_err = np.abs((out[2] - ref_full[2] + np.pi) % (2 * np.pi) - np.pi)
     saturated = np.any(controls[:, :-1] != demanded[:, :-1], axis=0)
     if planned_energy is None:
-        planned_energy = _feedforward_energy(eta_pp, model, _in_water(current), lam, kd_arr)
+        planned_energy = _feedforward_energy(eta_pp, model, flowing(current), lam, kd_arr)
     return TrackingResult(
         t=t,
         states=out,
@@ -449,8 +440,3 @@ def track(
         max_input_jump=float(np.max(np.abs(np.diff(controls, axis=1)))),
         reference=reference,
     )
-
-
-def _in_water(current: WaterCurrent | None) -> WaterCurrent | None:
-    """None for still water however given (one cached simulator for it)."""
-    return None if current is None or current.still else current

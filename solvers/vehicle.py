@@ -48,7 +48,7 @@ from functools import lru_cache
 
 import casadi as ca
 
-from solvers.current import WaterCurrent
+from solvers.current import WaterCurrent, flowing
 
 STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
 INPUT_NAMES: tuple[str, ...] = ("X", "Y", "Z")
@@ -116,21 +116,39 @@ def rotation_rate(psi: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(-s, -c, 0), ca.horzcat(c, -s, 0), ca.horzcat(0, 0, 0))
 
 
-def _state_equation(
-    p: VehicleParams, x: ca.SX, tau: ca.SX, current: tuple[ca.SX, ca.SX] | None
-) -> ca.SX:
-    """x_dot (6,) of the model at state x (6,) and input tau (3,), in still water (None) or
-    in a current given as (V_c (2,), dV_c/dt (2,)): the earth-frame water velocity at the
-    vehicle and its total time derivative along the motion, m/s and m/s^2."""
+#: The water at the vehicle: the earth-frame current V_c (2,) and its total time derivative
+#: along the motion dV_c/dt (2,), m/s and m/s^2; None = still water.
+Water = tuple[ca.SX, ca.SX] | None
+
+
+def field_at(current: WaterCurrent | None, x: ca.SX, t: ca.SX) -> Water:
+    """:data:`Water` of a field at the state x (6,) and time t: V_c(x, y, t) and
+    dV_c/dt = dV_c/d(x, y) (x_dot, y_dot) + dV_c/dt, the travel over ground eta_dot = J nu."""
+    current = flowing(current)
+    if current is None:
+        return None
+    v = current.symbolic(x[0], x[1], t)
+    ground = (rotation(x[2]) @ x[3:6])[0:2]  # (x_dot, y_dot)
+    return v, ca.jacobian(v, x[0:2]) @ ground + ca.jacobian(v, t)
+
+
+def body_current(x: ca.SX, water: Water) -> tuple[ca.SX, ca.SX]:
+    """nu_c = J(psi)^T [Vx, Vy, 0] at the state x (6,) and its rate along the motion,
+    d/dt [J(psi)^T V_c] = (dJ/dpsi)^T r V_c + J^T dV_c/dt: both (3,), zeros in still water."""
+    if water is None:
+        return ca.SX.zeros(3), ca.SX.zeros(3)
+    psi, r = x[2], x[5]
+    v_earth, v_dot = ca.vertcat(water[0], 0), ca.vertcat(water[1], 0)
+    J = rotation(psi)
+    return J.T @ v_earth, rotation_rate(psi).T @ v_earth * r + J.T @ v_dot
+
+
+def _state_equation(p: VehicleParams, x: ca.SX, tau: ca.SX, water: Water) -> ca.SX:
+    """x_dot (6,) of the model at state x (6,) and input tau (3,) in the given water."""
     eta, nu = x[0:3], x[3:6]
-    J = rotation(eta[2])
-    eta_dot = J @ nu
-    nu_r, drift = nu, ca.SX.zeros(3)
-    if current is not None:
-        v_earth, v_dot = ca.vertcat(current[0], 0), ca.vertcat(current[1], 0)
-        nu_r = nu - J.T @ v_earth
-        # d/dt [J(psi)^T V_c] = (dJ/dpsi)^T r V_c + J^T dV_c/dt
-        drift = rotation_rate(eta[2]).T @ v_earth * nu[2] + J.T @ v_dot
+    eta_dot = rotation(eta[2]) @ nu
+    nu_c, drift = body_current(x, water)
+    nu_r = nu - nu_c if water is not None else nu
     m = ca.DM(list(p.mass))
     nu_dot = (tau - coriolis_matrix(p, nu_r) @ nu_r - damping_matrix(p, nu_r) @ nu_r) / m + drift
     return ca.vertcat(eta_dot, nu_dot)
@@ -155,13 +173,18 @@ def dynamics(p: VehicleParams = NEROV, current: WaterCurrent | None = None) -> c
     x = ca.SX.sym("x", N_STATES)
     tau = ca.SX.sym("tau", N_INPUTS)
     t = ca.SX.sym("t")
-    water = None
-    if current is not None and not current.still:
-        v = current.symbolic(x[0], x[1], t)
-        ground = (rotation(x[2]) @ x[3:6])[0:2]  # (x_dot, y_dot)
-        water = (v, ca.jacobian(v, x[0:2]) @ ground + ca.jacobian(v, t))
-    x_dot = _state_equation(p, x, tau, water)
+    x_dot = _state_equation(p, x, tau, field_at(current, x, t))
     return ca.Function("f", [x, tau, t], [x_dot], ["x", "tau", "t"], ["x_dot"])
+
+
+@lru_cache(maxsize=64)
+def through_water(current: WaterCurrent | None) -> ca.Function:
+    """``nu_r(x[6], t) -> (3,)``: the velocity through the water nu - J(psi)^T V_c (m/s, rad/s)
+    at the state x and time t (s); nu itself in still water."""
+    x = ca.SX.sym("x", N_STATES)
+    t = ca.SX.sym("t")
+    nu_c, _ = body_current(x, field_at(current, x, t))
+    return ca.Function("through_water", [x, t], [x[3:6] - nu_c], ["x", "t"], ["nu_r"])
 
 
 #: Rows of the current input of :func:`uniform_dynamics`: (Vx, Vy, dVx/dt, dVy/dt).
