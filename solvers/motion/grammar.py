@@ -61,15 +61,13 @@ _UNARY_FUNCTIONS: dict[str, Callable[[Any], Any]] = {
     "abs": ca.fabs,
 }
 _FUNCTION_NAMES = (*_UNARY_FUNCTIONS, "atan2", "min", "max")
-_ALLOWED_HINT = "use t, pi, numbers and " + " ".join(_FUNCTION_NAMES)
 #: The variables of a motion law: time only. A water current's fields add x and y
 #: (:mod:`solvers.current`).
 LAW_VARIABLES: Mapping[str, ca.SX] = {"t": T_SYMBOL}
 
 
 def _hint(variables: Mapping[str, ca.SX]) -> str:
-    if list(variables) == ["t"]:
-        return _ALLOWED_HINT
+    """What a text may use, for messages: "use t, pi, numbers and sin cos ..." for a law."""
     return "use " + ", ".join(variables) + ", pi, numbers and " + " ".join(_FUNCTION_NAMES)
 
 
