@@ -28,6 +28,13 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1_048_576, ge=1024, description="larger bodies get 413")
     retry_after: int = Field(default=2, ge=1, description="Retry-After seconds of a 503")
     warm_up: bool = Field(default=True, description="solve a small problem in each worker at start")
+    prebuild_obstacles: list[int] = Field(
+        default=[1, 0, 2],
+        description="at warm-up, the numbers of obstacles whose shooting functions are loaded "
+        "compiled from the cache or built (detached, niced, one build per structure across all "
+        "processes sharing AUVPLAN_CACHE_DIR; AUVPLAN_MAX_COMPILES at once, default 1; "
+        "AUVPLAN_COMPILE_NICE, default 10); JSON, e.g. [1]",
+    )
     worker_max_rss_mb: float = Field(
         default=1024,
         ge=0,

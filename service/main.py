@@ -20,6 +20,7 @@ from service.jobs import JobService
 from service.openapi import for_clients
 from service.routes import ics, jobs, pages, plan, plot
 from service.workers import WorkerPool
+from solvers.codegen.cache import status as codegen_report
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -141,7 +142,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def health() -> dict[str, Any]:
         """200 with status ok once the service can plan; ``memory``: the workers' resident
         memory (MB) after their last task, the limit and how many were recycled past it;
-        ``jobs_backend``: where jobs run (``local``: the worker pool, ``dask``: a cluster)."""
+        ``jobs_backend``: where jobs run (``local``: the worker pool, ``dask``: a cluster);
+        ``codegen``: whether compiled functions are on, and each structure of the cache with
+        its state (``compiled``, ``queued``, ``compiling``, ``failed``, ``requested``), so a
+        slower first answer can be told from a compile still running."""
         pool: WorkerPool | None = getattr(app.state, "pool", None)
         jobs_service = getattr(app.state, "jobs", None)
         return {
@@ -152,6 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "methods": list(AVAILABLE_METHODS),
             "memory": pool.memory() if pool else None,
             "jobs_backend": jobs_service.runner.backend.name if jobs_service else None,
+            "codegen": codegen_report(),
         }
 
     def openapi() -> dict[str, Any]:

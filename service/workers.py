@@ -89,11 +89,13 @@ def _warm_up() -> str:
     again = {**body, "method": "collocation"}  # only the warm-start solvers are new below
     run_plan(again)
     run_plan({**again, "goal": {"x": 1.1, "y": 0.9}})
+    from service.config import get_settings
     from solvers.indirect import prebuild
 
-    # the indirect method's functions without and with two obstacles too: their compiled
-    # libraries from the cache, or compiled in the background while the VM serves
-    prebuild()
+    # the indirect method's functions of the common structures (setting prebuild_obstacles):
+    # their compiled libraries from the cache, or their builds started (detached, one per
+    # structure across all processes) while the VM serves
+    prebuild(get_settings().prebuild_obstacles)
     return "ok"
 
 

@@ -233,7 +233,14 @@ class ShootingFunctions:
                 st["current"],
             ],
         }
-        got = CACHE.lookup(st, fns, [probe, probe, one], recipe, background=background)
+        water = "still water" if st["current"] is None else f"current {st['current']}"
+        label = (
+            f"shooting: {st['obstacles']} obstacle(s), {water}, "
+            f"{st['segments']} segments x {st['substeps']} substeps"
+        )
+        got = CACHE.lookup(
+            st, fns, [probe, probe, one], recipe, background=background, label=label
+        )
         if got is not None:
             self.end, self.jac, self.step = got
             self.compiled = True

@@ -3,59 +3,53 @@
 A caller hands over a few VM (virtual machine) ``ca.Function`` objects and a key describing
 their structure; :meth:`CompiledCache.lookup` answers at once with the compiled functions when
 the library is on disk (checked: its digest, its key and, once per process, its values against
-the VM functions), or None while it is not, having started the compiler in a background
-thread. The VM functions serve until the next lookup finds the library; no caller waits for
-gcc.
+the VM functions), or None while it is not, having asked for it: it writes the key's job
+(:mod:`.layout`) and starts the key's build, a detached process of its own
+(:mod:`.build`), unless one runs already in any process sharing the directory. The VM
+functions serve until a later lookup finds the library; no caller waits for gcc, and no
+compile depends on the life of the process that asked for it.
 
-Files, in the cache directory (setting ``AUVPLAN_CACHE_DIR``, default ``~/.cache/auvplan``,
-under ``codegen/``): ``<key>-<digest>.so`` and ``<key>.json`` (the key's description, the
-library's name and its sha256; the digest in the name keeps a rebuilt library apart from one
-a process has loaded already, which ``dlopen`` would hand back again). Both are written under
-temporary names and renamed into place, the JSON last, so a reader sees either nothing or a
-whole pair; a lock file (``flock``) lets one compile run at a time, in one process of many,
-while the others go on with the VM. A library whose digest, description or values do not
-match is deleted and rebuilt, never loaded. Without a C compiler (or with
-``AUVPLAN_CODEGEN=off``) everything stays on the VM, logged once.
+A library whose digest, description or values do not match is deleted and rebuilt, never
+loaded. Without a C compiler (or with ``AUVPLAN_CODEGEN=off``) everything stays on the VM,
+logged once.
 """
 
 from __future__ import annotations
 
-import atexit
-import contextlib
-import fcntl
 import hashlib
 import json
 import logging
 import os
-import shutil
-import signal
 import subprocess
 import sys
-import tempfile
 import threading
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from solvers.codegen.build import CFLAGS, compiler
+from solvers.codegen.layout import Layout, cache_dir, write_json
+
+__all__ = [
+    "CACHE",
+    "CFLAGS",
+    "CompiledCache",
+    "cache_dir",
+    "compiler",
+    "describe",
+    "enabled",
+    "status",
+]
+
 log = logging.getLogger(__name__)
 
-#: gcc flags: -O1 measured 7.5x faster than the VM on the shooting Jacobian, compiled in ~35 s
-#: (-O0: 12 s but slower than the VM; -O2/-O3 compile for minutes on 4 MB of generated C).
-CFLAGS: tuple[str, ...] = ("-O1", "-shared", "-fPIC")
-#: Seconds a compile may take before it is abandoned (the VM goes on serving).
-COMPILE_TIMEOUT = 900.0
 #: Relative tolerance of the check of the compiled functions against the VM ones.
 CHECK_RTOL = 1e-9
-
-
-def cache_dir() -> Path:
-    """The cache directory: ``$AUVPLAN_CACHE_DIR`` or ``~/.cache/auvplan``, plus ``codegen``."""
-    root = os.environ.get("AUVPLAN_CACHE_DIR") or str(Path.home() / ".cache" / "auvplan")
-    return Path(root) / "codegen"
 
 
 def switched_off() -> bool:
@@ -69,14 +63,6 @@ def enabled() -> bool:
     return not switched_off() and compiler() is not None
 
 
-def compiler() -> str | None:
-    """The C compiler (``$CC`` or gcc or cc on the PATH), or None."""
-    for name in (os.environ.get("CC"), "gcc", "cc"):
-        if name and (path := shutil.which(name)):
-            return path
-    return None
-
-
 def describe(structure: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The key (sha256 hex, 32 characters) of a structure, and the description it hashes:
     the structure, the CasADi version and the compiler flags."""
@@ -85,10 +71,24 @@ def describe(structure: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     return hashlib.sha256(text.encode()).hexdigest()[:32], json.loads(text)
 
 
+def status(directory: Path | None = None) -> dict[str, Any]:
+    """What ``GET /health`` says of compiled functions: ``on`` (not switched off),
+    ``compiler`` (one is there to build with; without one, libraries already in the cache are
+    still loaded), and ``structures``: each structure of the cache directory with its state
+    (:meth:`Layout.report`)."""
+    return {
+        "on": not switched_off(),
+        "compiler": compiler() is not None,
+        "structures": Layout(directory or cache_dir()).report(),
+    }
+
+
 @dataclass
 class _Entry:
-    state: str  # "compiling", "ready", "failed"
+    state: str  # "waiting" (for a build), "ready", "failed"
     functions: tuple[ca.Function, ...] = ()
+    build: subprocess.Popen[bytes] | None = None
+    seen_running: bool = field(default=False)
 
 
 class CompiledCache:
@@ -98,12 +98,15 @@ class CompiledCache:
         self._dir = directory
         self._entries: dict[str, _Entry] = {}
         self._lock = threading.Lock()
-        self._threads: dict[str, threading.Thread] = {}
         self._warned = False
 
     @property
     def directory(self) -> Path:
         return self._dir if self._dir is not None else cache_dir()
+
+    @property
+    def layout(self) -> Layout:
+        return Layout(self.directory)
 
     def lookup(
         self,
@@ -113,6 +116,7 @@ class CompiledCache:
         recipe: dict[str, Any],
         *,
         background: bool = True,
+        label: str | None = None,
     ) -> tuple[ca.Function, ...] | None:
         """The compiled ``functions`` (same names, inputs, outputs) or None for now.
 
@@ -124,7 +128,8 @@ class CompiledCache:
         probe : one argument list per function, to check the compiled values against.
         recipe : how a child process builds the same functions to generate their C
             (:mod:`solvers.codegen.source`): ``{"module", "function", "args"}``.
-        background : compile in a thread (True) or here, waiting (False: start-up, CLI).
+        background : return at once (True), or wait for the build here (False: start-up, CLI).
+        label : a short description of the structure for ``/health`` and the logs.
         """
         if switched_off():
             self._warn_once()
@@ -132,10 +137,8 @@ class CompiledCache:
         key, desc = describe(structure)
         with self._lock:
             entry = self._entries.get(key)
-            if entry is not None and entry.state == "ready":
-                return entry.functions
-            if entry is not None and entry.state == "failed":
-                return None
+            if entry is not None and entry.state in ("ready", "failed"):
+                return entry.functions if entry.state == "ready" else None
         loaded = self._load(key, desc, functions, probe)
         if loaded is not None:
             with self._lock:
@@ -146,49 +149,85 @@ class CompiledCache:
             with self._lock:
                 self._entries[key] = _Entry("failed")
             return None
+        if self._ask(key, desc, recipe, label) == "ended":
+            got = self._load(key, desc, functions, probe)  # it may have landed just now
+            if got is not None or self._ask_again(key, desc, recipe, label):
+                return self._settle(key, got)
+        if background:
+            return None
+        self._wait_for(key)
+        return self._settle(key, self._load(key, desc, functions, probe))
+
+    def _settle(
+        self, key: str, got: tuple[ca.Function, ...] | None
+    ) -> tuple[ca.Function, ...] | None:
+        """Record the key's end state in this process: its compiled functions, or the VM."""
         with self._lock:
-            job = self._threads.get(key)
-            running = job is not None and job.is_alive()
-        if job is not None and running:
-            if background:
-                return None
-            job.join()
-            return self.lookup(structure, functions, probe, recipe, background=True)
-        with self._lock:
-            job = threading.Thread(
-                target=self._compile, args=(key, desc, recipe), name=f"codegen-{key[:8]}"
-            )
-            self._threads[key] = job
-            self._entries[key] = _Entry("compiling")
-            job.daemon = True
-            job.start()
-        if not background:
-            job.join()
-            return self.lookup(structure, functions, probe, recipe, background=True)
-        return None
+            self._entries[key] = _Entry("ready", got) if got is not None else _Entry("failed")
+        return got
 
     def wait(self, timeout: float | None = None) -> None:
-        """Wait for the running compiles (tests, the CLI)."""
-        for job in list(self._threads.values()):
-            job.join(timeout)
+        """Wait for the builds this cache started or found running (tests, the CLI)."""
+        end = None if timeout is None else time.monotonic() + timeout
+        with self._lock:
+            keys = [k for k, e in self._entries.items() if e.state == "waiting"]
+        for key in keys:
+            self._wait_for(key, None if end is None else max(0.0, end - time.monotonic()))
+
+    # ------------------------------------------------------------------------ builds
+    def _ask(
+        self, key: str, desc: dict[str, Any], recipe: dict[str, Any], label: str | None
+    ) -> str:
+        """Make sure a build of the key runs or has run: ``running`` (this process's or
+        another's), ``started`` (now, by this process) or ``ended`` (a build ran and ended
+        since the last look: the library is there, or the build failed or was stopped)."""
+        layout = self.layout
+        with self._lock:
+            entry = self._entries.setdefault(key, _Entry("waiting"))
+            proc = entry.build
+            if proc is not None and proc.poll() is None:
+                return "running"
+            if layout.building(key):
+                entry.seen_running = True
+                return "running"
+            if proc is not None or entry.seen_running:
+                return "ended"
+            entry.build = self._start(key, desc, recipe, label)
+            return "started"
+
+    def _ask_again(
+        self, key: str, desc: dict[str, Any], recipe: dict[str, Any], label: str | None
+    ) -> bool:
+        """After a build ended without a library that loads: True (give up: the key stays on
+        the VM in this process) when it failed or was this process's own; otherwise (another
+        process's build was stopped) start this process's own build and return False."""
+        with self._lock:
+            entry = self._entries[key]
+            if entry.build is not None or self.layout.failed(key).exists():
+                return True
+            entry.build = self._start(key, desc, recipe, label)
+            return False
+
+    def _start(
+        self, key: str, desc: dict[str, Any], recipe: dict[str, Any], label: str | None
+    ) -> subprocess.Popen[bytes]:
+        """Write the key's job and start its build (the caller holds ``_lock``)."""
+        job = {"description": desc, "recipe": recipe, "label": label}
+        write_json(self.layout.job(key), job)
+        return start_build(self.directory, [key])
+
+    def _wait_for(self, key: str, timeout: float | None = None) -> None:
+        with self._lock:
+            entry = self._entries.get(key)
+            proc = entry.build if entry is not None else None
+        if proc is not None:
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                return
+        self.layout.await_build(key)  # a build of another process
 
     # ------------------------------------------------------------------------ the files
-    def _paths(self, key: str) -> tuple[Path, Path]:
-        """The key's JSON, and the lock every compile into this directory holds: one gcc at a
-        time (it takes a core for half a minute), and none for a key another has built."""
-        d = self.directory
-        return d / f"{key}.json", d / "compile.lock"
-
-    def _library(self, key: str, meta: Path) -> Path | None:
-        """The library the key's JSON names, when it is there."""
-        if not meta.exists():
-            return None
-        name = str(json.loads(meta.read_text()).get("library", ""))
-        lib = meta.parent / name
-        if not (name.startswith(f"{key}-") and name.endswith(".so") and "/" not in name):
-            raise ValueError(f"unexpected library name {name!r}")
-        return lib if lib.exists() else None
-
     def _load(
         self,
         key: str,
@@ -196,10 +235,11 @@ class CompiledCache:
         functions: Sequence[ca.Function],
         probe: Sequence[Sequence[Any]],
     ) -> tuple[ca.Function, ...] | None:
-        meta, _ = self._paths(key)
+        layout = self.layout
+        meta = layout.meta(key)
         lib: Path | None = None
         try:
-            lib = self._library(key, meta)
+            lib = layout.library(key)
             if lib is None:
                 return None
             info = json.loads(meta.read_text())
@@ -217,104 +257,28 @@ class CompiledCache:
             return None
         return compiled
 
-    def _compile(self, key: str, desc: dict[str, Any], recipe: dict[str, Any]) -> None:
-        meta, lock = self._paths(key)
-        ok = False
-        try:
-            meta.parent.mkdir(parents=True, exist_ok=True)
-            with open(lock, "w") as lk:
-                fcntl.flock(lk, fcntl.LOCK_EX)  # another thread or process may be compiling
-                if self._library(key, meta) is not None:
-                    ok = True  # it did: the next lookup loads and checks it
-                    return
-                ok = self._build(key, meta, desc, recipe)
-        except (OSError, ValueError, json.JSONDecodeError) as exc:
-            log.warning("code generation for %s failed: %s", key, exc)
-        finally:
-            with self._lock:
-                if ok:
-                    self._entries.pop(key, None)  # the next lookup loads it
-                else:
-                    self._entries[key] = _Entry("failed")
-
-    def _build(self, key: str, meta: Path, desc: dict[str, Any], recipe: dict[str, Any]) -> bool:
-        cc = compiler()
-        if cc is None:
-            return False
-        d = meta.parent
-        for stale in d.glob(".build-*"):  # left by a process that ended mid-compile (the
-            shutil.rmtree(stale, ignore_errors=True)  # lock is ours: no one builds there)
-        with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
-            c_file = Path(tmp) / f"auvplan_{key}.c"
-            so_tmp = Path(tmp) / "fn.so"
-            source = [sys.executable, "-m", "solvers.codegen.source", json.dumps(recipe)]
-            if not _run(key, [*source, str(c_file)], _child_env()):
-                return False
-            if not _run(key, [cc, *CFLAGS, "-o", str(so_tmp), str(c_file)]):
-                return False
-            digest = hashlib.sha256(so_tmp.read_bytes()).hexdigest()
-            lib = d / f"{key}-{digest[:16]}.so"
-            meta_tmp = Path(tmp) / "fn.json"
-            info = {"description": desc, "library": lib.name, "sha256": digest}
-            meta_tmp.write_text(json.dumps(info))
-            os.replace(so_tmp, lib)
-            os.replace(meta_tmp, meta)
-        for old in d.glob(f"{key}-*.so"):  # earlier builds (a process using one keeps it)
-            if old != lib:
-                old.unlink(missing_ok=True)
-        return True
-
     def _warn_once(self) -> None:
         if not self._warned:
             self._warned = True
             log.info("no C compiler or AUVPLAN_CODEGEN=off: CasADi functions run on the VM")
 
 
-#: Compiler processes running (ended at exit: a half-built library is never renamed in).
-_RUNNING: set[subprocess.Popen[str]] = set()
-
-
-def _child_env() -> dict[str, str]:
-    """The environment of the source generator: this process's import path."""
+def start_build(directory: Path, keys: Sequence[str]) -> subprocess.Popen[bytes]:
+    """Start the build of ``keys`` (in order), detached: its own session, no terminal, its
+    log in the cache directory; it outlives this process (see :mod:`.build`)."""
+    directory.mkdir(parents=True, exist_ok=True)
     path = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
-    return {**os.environ, "PYTHONPATH": path}
-
-
-def _run(key: str, cmd: list[str], env: dict[str, str] | None = None) -> bool:
-    """Run a child of the compile in its own process group (ended with it at exit)."""
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        start_new_session=True,  # its own group: cc1 ends with gcc (_stop)
-    )
-    _RUNNING.add(proc)
-    try:
-        _, err = proc.communicate(timeout=COMPILE_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        _stop(proc)
-        proc.communicate()
-        err = "timed out"
-    finally:
-        _RUNNING.discard(proc)
-    if proc.returncode != 0:
-        log.warning("code generation for %s failed (%s): %s", key, cmd[0], (err or "")[-2000:])
-        return False
-    return True
-
-
-def _stop(proc: subprocess.Popen[str]) -> None:
-    """End a compiler and its children (gcc runs cc1, as, ld in its process group)."""
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-
-
-@atexit.register
-def _stop_compilers() -> None:
-    for proc in list(_RUNNING):
-        _stop(proc)
+    env = {**os.environ, "PYTHONPATH": path}
+    with open(directory / f"{keys[0]}.log", "ab") as out:
+        return subprocess.Popen(
+            [sys.executable, "-m", "solvers.codegen", "build", "--dir", str(directory), *keys],
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+            close_fds=True,
+        )
 
 
 def _check_same(vm: ca.Function, compiled: ca.Function, args: Sequence[Any]) -> None:

@@ -4,17 +4,24 @@ concurrent writers leave one whole library, and the fallback to the VM."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from solvers.codegen import build as cg_build
 from solvers.codegen import cache as cg
+from solvers.codegen import layout as cg_layout
 from solvers.codegen.cache import CompiledCache, describe
 
 needs_cc = pytest.mark.skipif(cg.compiler() is None, reason="no C compiler")
@@ -42,8 +49,27 @@ STRUCTURE = {"kind": "tiny", "n": 3}
 
 
 @pytest.fixture(autouse=True)
-def _codegen_on(monkeypatch: pytest.MonkeyPatch) -> None:
+def _codegen_on(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[None]:
+    """Code generation on; at the end, the test's builds that still run are stopped (SIGTERM:
+    they clean up), also when the test failed."""
     monkeypatch.delenv("AUVPLAN_CODEGEN", raising=False)
+    yield
+    mine = [
+        pid
+        for pid in (int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit())
+        if str(tmp_path).encode() in _cmdline(pid) and b"solvers.codegen build" in _cmdline(pid)
+    ]
+    for pid in mine:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)
+    _wait_until(lambda: not any(Path(f"/proc/{p}").exists() for p in mine), timeout=30)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\x00", b" ")
+    except OSError:
+        return b""
 
 
 def test_key_depends_on_structure_version_and_flags(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -71,7 +97,7 @@ def test_compiled_function_matches_and_is_reused(
     def no_compile(*args: object) -> bool:
         raise AssertionError("compiled again")
 
-    monkeypatch.setattr(CompiledCache, "_build", no_compile)
+    monkeypatch.setattr(cg, "start_build", no_compile)
     again = CompiledCache(tmp_path).lookup(STRUCTURE, [f], [PROBE], recipe())
     assert again is not None
     np.testing.assert_allclose(np.asarray(again[0](*PROBE)), np.asarray(f(*PROBE)), rtol=1e-14)
@@ -148,10 +174,10 @@ def test_concurrent_writers_leave_one_whole_library(tmp_path: Path) -> None:
     assert all(p.returncode == 0 for p in procs), outs
     want = float(np.asarray(tiny()(*PROBE))[0, 0])
     assert all(float(o.strip()) == pytest.approx(want, rel=1e-14) for o in outs)
-    names = sorted(p.name for p in tmp_path.iterdir())
+    names = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".log"))
     key, _ = describe(STRUCTURE)
     info = json.loads((tmp_path / f"{key}.json").read_text())
-    assert names == sorted([f"{key}.json", "compile.lock", info["library"]])
+    assert names == sorted([f"{key}.json", f"{key}.lock", "slot-0.lock", info["library"]])
 
 
 def test_off_or_without_compiler_stays_on_the_vm(
@@ -192,7 +218,7 @@ def test_a_cached_library_loads_without_a_compiler_but_not_when_switched_off(
 
 
 def test_failing_compiler_stays_on_the_vm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(cg, "compiler", lambda: "/bin/false")
+    monkeypatch.setenv("CC", "/bin/false")  # the build process's compiler
     cache = CompiledCache(tmp_path)
     assert cache.lookup(STRUCTURE, [tiny()], [PROBE], recipe(), background=False) is None
     assert (
@@ -200,3 +226,125 @@ def test_failing_compiler_stays_on_the_vm(tmp_path: Path, monkeypatch: pytest.Mo
     )  # not retried in this process
     key, _ = describe(STRUCTURE)
     assert not list(tmp_path.glob(f"{key}*.so"))
+
+
+# ---------------------------------------------------------------------------- the builds
+SLOW_CC = """#!/bin/sh
+# a compiler that never ends: a child (as gcc runs cc1) naming the build's files
+"{python}" -c "import time; time.sleep(600)" "$@" &
+wait
+"""
+
+
+def _slow_cc(tmp_path: Path) -> Path:
+    cc = tmp_path / "slow-cc"
+    cc.write_text(SLOW_CC.format(python=sys.executable))
+    cc.chmod(0o755)
+    return cc
+
+
+def _using(directory: Path) -> list[int]:
+    return cg_build._processes_using(directory)
+
+
+def _compiling(layout: cg_layout.Layout, key: str) -> bool:
+    """The slow compiler's child runs in the key's build directory."""
+    dirs = layout.build_dirs(key)
+    return bool(dirs) and any(
+        b"sleep(600)" in Path(f"/proc/{p}/cmdline").read_bytes() for p in _using(dirs[0])
+    )
+
+
+def _wait_until(cond: Callable[[], bool], timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+def _ask(cache_dir: Path) -> CompiledCache:
+    cache = CompiledCache(cache_dir / "codegen")
+    assert cache.lookup(STRUCTURE, [tiny()], [PROBE], recipe()) is None
+    return cache
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGINT])
+def test_a_stopped_build_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, how: signal.Signals
+) -> None:
+    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
+    cache = _ask(tmp_path)
+    key, _ = describe(STRUCTURE)
+    layout = cache.layout
+    _wait_until(lambda: _compiling(layout, key))
+    (build_dir,) = layout.build_dirs(key)
+    assert layout.building(key)
+    assert layout.status(key).exists() and "compiling" in layout.status(key).read_text()
+    proc = cache._entries[key].build
+    assert proc is not None
+    proc.send_signal(how)
+    assert proc.wait(timeout=30) == 143
+    _wait_until(lambda: not _using(build_dir), timeout=10)
+    assert not build_dir.exists() and not layout.building(key)
+    assert not layout.status(key).exists() and not list(layout.dir.glob("*.so"))
+    assert [e["state"] for e in layout.report()] == ["requested"]
+
+
+def test_a_dead_builds_compilers_are_ended_and_its_directory_removed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A build killed with SIGKILL cannot clean up: the next build of its key (the key's lock
+    free proves the owner gone) ends the compiler still writing there and removes its
+    directory, then builds; a build directory of a key whose build runs is left alone."""
+    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
+    cache = _ask(tmp_path)
+    key, _ = describe(STRUCTURE)
+    layout = cache.layout
+    _wait_until(lambda: _compiling(layout, key))
+    (stale,) = layout.build_dirs(key)
+    proc = cache._entries[key].build
+    assert proc is not None
+    # another key's live build directory (its lock held here): never touched
+    other = layout.dir / f".build-{'f' * 32}-live"
+    other.mkdir()
+    with cg_layout.exclusive(layout.lock("f" * 32), wait=True):
+        proc.kill()
+        proc.wait()
+        # gcc would die with its build (PR_SET_PDEATHSIG); its child goes on writing: an orphan
+        orphans = _using(stale)
+        assert orphans
+        monkeypatch.delenv("CC")
+        again = CompiledCache(layout.dir)
+        got = again.lookup(STRUCTURE, [tiny()], [PROBE], recipe(), background=False)
+        assert got is not None
+        assert not stale.exists() and other.exists()
+    _wait_until(lambda: not any(Path(f"/proc/{p}").exists() for p in orphans), timeout=10)
+    assert [e["state"] for e in layout.report()] == ["compiled"]
+
+
+def test_one_build_per_key_and_a_bounded_number_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Many processes ask for two keys at once: one build per key runs, one compile at a
+    time (AUVPLAN_MAX_COMPILES=1), the other queued; both land."""
+    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
+    structures = [STRUCTURE, {**STRUCTURE, "n": 7}]
+    caches = [CompiledCache(tmp_path) for _ in range(4)]
+    for c in caches:
+        for st in structures:
+            assert c.lookup(st, [tiny()], [PROBE], recipe()) is None
+    layout = caches[0].layout
+    keys = [describe(st)[0] for st in structures]
+    _wait_until(lambda: sorted(e["state"] for e in layout.report()) == ["compiling", "queued"])
+    time.sleep(1.0)
+    states = sorted(e["state"] for e in layout.report())
+    assert states == ["compiling", "queued"]
+    assert sum(len(layout.build_dirs(k)) for k in keys) == 1
+    builders = [p for c in caches for e in c._entries.values() if (p := e.build) is not None]
+    _wait_until(lambda: sum(p.poll() is None for p in builders) == 2)  # the duplicates leave
+    assert all(p.returncode == 0 for p in builders if p.poll() is not None)
+    alive = [p for p in builders if p.poll() is None]
+    for p in alive:
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=30)
+    assert not list(layout.dir.glob(".build-*"))
