@@ -238,9 +238,7 @@ class ShootingFunctions:
             f"shooting: {st['obstacles']} obstacle(s), {water}, "
             f"{st['segments']} segments x {st['substeps']} substeps"
         )
-        got = CACHE.lookup(
-            st, fns, [probe, probe, one], recipe, background=background, label=label
-        )
+        got = CACHE.lookup(st, fns, [probe, probe, one], recipe, background=background, label=label)
         if got is not None:
             self.end, self.jac, self.step = got
             self.compiled = True
