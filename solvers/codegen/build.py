@@ -14,7 +14,8 @@ result itself. For each key, in order:
    own directory (``TMPDIR`` too, so every file of the compile is there), and rename the
    library and then its JSON into the cache.
 
-The build runs niced (``AUVPLAN_COMPILE_NICE``, default +10) and its compilers end with it:
+The build runs niced (``AUVPLAN_COMPILE_NICE``, default +10; its session's autogroup too, see
+:func:`lower_priority`) and its compilers end with it:
 SIGTERM (or SIGINT, or the timeout) ends the compiler's process group and removes the build
 directory; gcc is also asked (``PR_SET_PDEATHSIG``) to die with the build if it is killed.
 Exit status: 0 every key built or there already, 1 a build failed, 2 usage.
@@ -87,8 +88,7 @@ def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     signal.signal(signal.SIGTERM, _raise_stopped)
     signal.signal(signal.SIGINT, _raise_stopped)
-    with contextlib.suppress(OSError):
-        os.nice(compile_nice())
+    lower_priority(compile_nice())
     layout = Layout(directory)
     ok = True
     try:
@@ -98,6 +98,17 @@ def main(argv: list[str]) -> int:
         log.info("stopped: nothing of the build remains")
         return 143
     return 0 if ok else 1
+
+
+def lower_priority(nice: int) -> None:
+    """Run this process and its children ``nice`` steps below the serving processes. With the
+    kernel's autogroups (``/proc/sys/kernel/sched_autogroup_enabled``) a niceness only orders
+    processes of one session, and a build has a session of its own (it is started detached):
+    the session's group is niced too, else it would get an equal share of the CPU."""
+    with contextlib.suppress(OSError):
+        os.nice(nice)
+    with contextlib.suppress(OSError):
+        Path("/proc/self/autogroup").write_text(str(nice))
 
 
 def _raise_stopped(signum: int, frame: FrameType | None) -> None:
@@ -228,7 +239,8 @@ def _run(cmd: list[str], env: dict[str, str]) -> str | None:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
-        start_new_session=True,  # its own group: gcc's cc1, as and ld end with it
+        process_group=0,  # its own group (gcc's cc1, as and ld end with it), in the build's
+        # session: the build's (niced) autogroup
         preexec_fn=_die_with_parent,
     )
     try:
