@@ -38,7 +38,7 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 RUN apt-get update \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
-RUN AUVPLAN_CACHE_DIR=/opt/auvplan-cache python -m solvers.codegen --warm --currents \
+RUN AUVPLAN_CACHE_DIR=/opt/auvplan-cache python -m solvers.indirect.codegen --warm --currents \
     | tee /tmp/warm.log \
     && [ "$(grep -c ': compiled in' /tmp/warm.log)" = 6 ] \
     && ldd /opt/auvplan-cache/codegen/*.so | tee /tmp/ldd.log \

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from solvers.model.problem import Obstacle, Problem, ProblemError, check_problem
 from solvers.motion import compile_law
-from solvers.problem import Obstacle, Problem, ProblemError, check_problem
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

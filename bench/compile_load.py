@@ -9,8 +9,9 @@ speed changed by 1e-7 m/s per request, so no worker remembers a plan). Five wind
 each, in this order, in one run:
 
 * ``idle``: no compile;
-* ``nice 0``: a real build of the two-obstacle shooting functions (``python -m solvers.codegen
-  build``, gcc -O1 on ~4 MB of C) started at the serving processes' priority;
+* ``nice 0``: a real build of the two-obstacle shooting functions (``python -m
+  solvers.indirect.codegen build``, gcc -O1 on ~4 MB of C) started at the serving processes'
+  priority;
 * ``nice 10``: the same build at the service's default ``AUVPLAN_COMPILE_NICE``;
 * ``nice 19``: the lowest priority;
 * ``idle`` again (the ratios are against the mean of the two idle windows).
@@ -128,8 +129,8 @@ def start_build(cache: Path, nice: int) -> _Handle:
     """Ask for the two-obstacle shooting library in ``cache`` and start its build at ``nice``."""
     env = {**os.environ, "AUVPLAN_CACHE_DIR": str(cache), "AUVPLAN_COMPILE_NICE": str(nice)}
     code = (
-        "from solvers.codegen.cache import CACHE, describe\n"
-        "from solvers.indirect import prebuild\n"
+        "from solvers.indirect.codegen.cache import CACHE, describe\n"
+        "from solvers.indirect.method import prebuild\n"
         "prebuild([2])\n"
         "import json, sys\n"
         "print(json.dumps(sorted(CACHE._entries)))\n"
@@ -145,7 +146,7 @@ def start_build(cache: Path, nice: int) -> _Handle:
         if entry.name.isdigit():
             with contextlib.suppress(OSError):
                 cmd = (entry / "cmdline").read_bytes().replace(b"\x00", b" ")
-            if b"solvers.codegen build" in cmd and keys[0].encode() in cmd:
+            if b"solvers.indirect.codegen build" in cmd and keys[0].encode() in cmd:
                 return _Handle(int(entry.name))
     raise RuntimeError("the build did not start")
 

@@ -28,10 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
-from solvers.current import compile_current
-from solvers.indirect import IndirectOptions, solve_indirect
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.indirect.method import IndirectOptions, solve_indirect
+from solvers.model.current import compile_current
+from solvers.model.problem import Problem
 from tests.problems import case1
 
 

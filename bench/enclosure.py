@@ -25,11 +25,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import flint
 import mpmath
 
-from solvers.clearance import check_clearance
+from solvers.certify.clearance import check_clearance
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.model.problem import Obstacle, Problem
 from solvers.motion import compile_law
 from solvers.motion.enclosure import enclose
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Obstacle, Problem
 
 LAW = "10 + 2.5*cos(20*t + 0.3)"
 

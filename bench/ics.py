@@ -29,11 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from schemas.plan import PlanRequest
 from service.planning import build_problem
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.data import TrainSettings, train
 from solvers.ics.scenario import GoalRegion, with_goal
 from solvers.ics.use import forward_trajectory_plan, ics_forward, polish
-from solvers.indirect import IndirectOptions, indirect_plan
-from solvers.planner import PlanOptions, plan_collocation
+from solvers.indirect.method import IndirectOptions, indirect_plan
 
 ROOT = Path(__file__).resolve().parent.parent
 REGION = GoalRegion((9.5, 10.5), (12.5, 13.5))

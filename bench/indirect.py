@@ -31,10 +31,10 @@ import json, sys, time
 sys.path.insert(0, {root!r})
 from schemas.plan import PlanRequest
 from service.planning import build_problem
-from solvers.planner import PlanOptions, plan_collocation
-from solvers import indirect
-from solvers.shooting import shooting_functions
-from solvers.vehicle import NEROV
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.indirect import method as indirect
+from solvers.indirect.shooting import shooting_functions
+from solvers.model.vehicle import NEROV
 t0 = time.process_time()
 fns = shooting_functions(NEROV, 1, 40, 12)
 build = time.process_time() - t0
@@ -88,7 +88,7 @@ def main() -> None:
         env["AUVPLAN_CACHE_DIR"] = tmp
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "solvers.codegen", "--warm", "--obstacles", "1"],
+            [sys.executable, "-m", "solvers.indirect.codegen", "--warm", "--obstacles", "1"],
             env=env,
             cwd=ROOT,
             check=True,

@@ -11,11 +11,11 @@ Each recorded solve is then run again by every alternative, interleaved over ``-
 rounds; the figure is the median process CPU time of one run (the solver is built before
 timing), the ratio is to IPOPT as shipped in the same run.
 
-Alternatives (see solvers/backend.py for what was adopted and why):
+Alternatives (see solvers/direct/backend.py for what was adopted and why):
 
 * ``as shipped``: IPOPT with MUMPS' default scaling and permutation, the deadline callback at
   every iteration (the back end before; the baseline);
-* ``adopted``: :func:`solvers.backend.solve_nlp` as it is now (MC64 permutation off);
+* ``adopted``: :func:`solvers.direct.backend.solve_nlp` as it is now (MC64 permutation off);
 * ``MC64 off only``: the same through an nlpsol of its own (what the bench's own runner costs);
   ``no callback``: without the deadline callback; ``callback 1 in 2``: the callback at every
   second iteration only (``iteration_callback_step``; what the callback costs);
@@ -59,11 +59,11 @@ if str(BENCH) not in sys.path:
 import cases  # noqa: E402
 
 import solvers  # noqa: E402
-from solvers import backend  # noqa: E402
-from solvers.backend import AS_SHIPPED, IpoptSettings, solve_nlp  # noqa: E402
-from solvers.collocation import StructureKey, Transcription, transcription  # noqa: E402
-from solvers.planner import PlanOptions, plan_collocation  # noqa: E402
-from solvers.problem import Problem  # noqa: E402
+from solvers.direct import backend  # noqa: E402
+from solvers.direct.backend import AS_SHIPPED, IpoptSettings, solve_nlp  # noqa: E402
+from solvers.direct.collocation import StructureKey, Transcription, transcription  # noqa: E402
+from solvers.direct.planner import PlanOptions, plan_collocation  # noqa: E402
+from solvers.model.problem import Problem  # noqa: E402
 
 Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -155,7 +155,7 @@ REPLAN_JITTER = 0.5
 def record_replanning(name: str, count: int, seed: int = 7) -> list[Solve]:
     """The warm-started solves of a replanning loop (``reuse_solutions: "scenario"``): the
     goal of case ``name`` moved at random ``count`` times, planned in turn after the case."""
-    from solvers.planner import MEMORY
+    from solvers.direct.planner import MEMORY
 
     problem = cases.example(name)
     rng = np.random.default_rng(seed)

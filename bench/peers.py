@@ -10,7 +10,8 @@
   constant in rockit, so its discretisation is not the same as Hermite-Simpson's.
 * :func:`bvp_plan`: scipy's ``solve_bvp`` on the Pontryagin boundary value problem of an
   obstacle-free problem, with the state-costate vector field from
-  :func:`solvers.indirect.costate_system` (the peer of :func:`solvers.indirect.solve_indirect`).
+  :func:`solvers.indirect.system.costate_system` (the peer of
+  :func:`solvers.indirect.method.solve_indirect`).
 
 Nothing here is used by the service; each function returns a :class:`PeerResult`.
 """
@@ -25,9 +26,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.model.problem import Problem
+from solvers.model.vehicle import N_INPUTS, N_STATES, dynamics
 from solvers.motion import t_symbol
-from solvers.problem import Problem
-from solvers.vehicle import N_INPUTS, N_STATES, dynamics
 
 FloatArray = NDArray[np.float64]
 
@@ -256,7 +257,7 @@ def bvp_plan(
     """scipy's ``solve_bvp`` on the necessary conditions of an obstacle-free problem.
 
     The unknowns are z = [x; lam / scale]; F and its Jacobian come from CasADi
-    (:func:`solvers.indirect.costate_system`), the controls from its Pontryagin minimiser.
+    (:func:`solvers.indirect.system.costate_system`), the controls from its Pontryagin minimiser.
 
     Parameters
     ----------
@@ -265,7 +266,8 @@ def bvp_plan(
     """
     from scipy.integrate import simpson, solve_bvp
 
-    from solvers.indirect import UNBOUNDED, costate_system
+    from solvers.indirect.shooting import UNBOUNDED
+    from solvers.indirect.system import costate_system
 
     if problem.obstacles:
         raise ValueError("bvp_plan handles obstacle-free problems only")

@@ -52,7 +52,7 @@ import cases  # noqa: E402
 import peers  # noqa: E402
 from serving import server  # noqa: E402
 
-from solvers.planner import PlanOptions, PlanResult, plan_collocation  # noqa: E402
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation  # noqa: E402
 
 CASES = ("case1", "ics")
 
@@ -188,7 +188,7 @@ def section_replan(problem: Any, cfg: Config) -> dict[str, Any]:
     """A replanning loop: perturbed problems solved in turn with the scenario memory (ours,
     ``reuse_solutions: "scenario"``), from scratch (ours without reuse, which is also what the
     default gives a new goal), and by the Opti peer built per request."""
-    from solvers.planner import MEMORY
+    from solvers.direct.planner import MEMORY
 
     seq = replan_sequence(problem, cfg.repeats)
     MEMORY.clear()
@@ -246,7 +246,7 @@ def ours_record(wall: float, result: PlanResult) -> dict[str, Any]:
 
 _COLD_CALLS: dict[str, tuple[str, str]] = {
     "ours": (
-        "from solvers.planner import PlanOptions, plan_collocation",
+        "from solvers.direct.planner import PlanOptions, plan_collocation",
         "r = plan_collocation(problem, PlanOptions(nodes={nodes}))\n"
         "objective, ok = r.energy.objective, r.status == 'optimal'",
     ),
@@ -325,7 +325,7 @@ def section_inprocess(cfg: Config) -> dict[str, Any]:
         runs = [ours_record(*ours(problem, cfg.nodes)) for _ in range(cfg.repeats)]
         ref = runs[-1]["objective"]
         log(f"[1] {case}: ours, repeated request with reuse")
-        from solvers.planner import MEMORY
+        from solvers.direct.planner import MEMORY
 
         MEMORY.clear()
         ours(problem, cfg.nodes, reuse=True)
@@ -396,7 +396,7 @@ def section_inprocess(cfg: Config) -> dict[str, Any]:
 def section_bvp(cfg: Config) -> dict[str, Any]:
     """Obstacle-free case 1: solve_indirect (multiple shooting) against scipy's solve_bvp,
     both warm-started from the same collocation plan, and both cold."""
-    from solvers.indirect import costates_from_plan, solve_indirect
+    from solvers.indirect.method import costates_from_plan, solve_indirect
 
     log("[1] obstacle-free case 1: solve_indirect vs solve_bvp")
     problem = cases.obstacle_free("case1")

@@ -5,7 +5,7 @@ off): status, objective, starts tried / converged / skipped / screened out, IPOP
 iterations, mesh refinements, and the process CPU time of a plan (median over ``--repeats``
 after one warm-up call that builds the NLPs). ``--json OUT`` writes the rows; ``--compare
 OLD.json`` prints each figure against an earlier run (objectives to 1e-9 relative).
-``--baseline FILE`` loads another version of the planner (a copy of solvers/planner.py or of
+``--baseline FILE`` loads another version of the planner (a copy of solvers/direct/planner.py or of
 the solvers/search package's entry module) and times it interleaved with this one, plan by
 plan, in the same process: the fair A/B on a shared machine.
 
@@ -29,16 +29,16 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import solvers.search.solve
+import solvers.direct.search.solve
 from bench.cases import example
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem, ProblemError
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.model.problem import Problem, ProblemError
 from tests.problems import case1, obstacle, rest_to_rest
 
 Planner = Callable[..., Any]
 #: IPOPT runs and iterations of every solve_nlp call (the planner's and the baseline's).
 COUNT = {"runs": 0, "iterations": 0}
-_solve_nlp = solvers.search.solve.solve_nlp
+_solve_nlp = solvers.direct.search.solve.solve_nlp
 
 
 def counted_solve_nlp(*args: Any, **kwargs: Any) -> Any:
@@ -48,7 +48,7 @@ def counted_solve_nlp(*args: Any, **kwargs: Any) -> Any:
     return outcome
 
 
-solvers.search.solve.solve_nlp = counted_solve_nlp  # type: ignore[assignment]
+solvers.direct.search.solve.solve_nlp = counted_solve_nlp  # type: ignore[assignment]
 #: Row entries not compared with an earlier run (the objective is compared to 1e-9 relative).
 NOT_COMPARED = (
     "objective",

@@ -10,9 +10,9 @@ baseline's and this tree's calls interleaved, medians over the repeats:
   (9 exact solutions, about 40 s);
 * a collocation plan of case 1 (examples/case1.json, 100 intervals).
 
-Parts: the clearance proofs (solvers/clearance.py, every obstacle), the re-simulation
-(solvers/verify.py: resimulate) and the energy figures (solvers/energy.py). The baseline's
-modules (and the interval arithmetic and enclosures they use) are loaded from ``git show
+Parts: the clearance proofs (solvers/certify/clearance.py, every obstacle), the re-simulation
+(solvers/certify/verify.py: resimulate) and the energy figures (solvers/certify/energy.py). The
+baseline's modules (and the interval arithmetic and enclosures they use) are loaded from ``git show
 <baseline>:<path>``; the figures each side reports are printed too (lower bounds, gaps,
 energies), so a faster part that changed its answer shows.
 """
@@ -40,13 +40,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from schemas.plan import PlanRequest
 from service.planning import build_problem
-from solvers import clearance, energy, verify
-from solvers.collocation import Trajectory
+from solvers.certify import clearance, energy, verify
+from solvers.direct.collocation import Trajectory
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.data import TrainSettings, train
 from solvers.ics.scenario import GoalRegion, with_goal
 from solvers.ics.use import Discretisation, _barrier_weight, ics_forward, substep_trajectory
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem
+from solvers.model.problem import Problem
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Where the baseline revision's modules are written to be imported (importlib, from files).
@@ -80,9 +80,9 @@ def baseline(rev: str) -> dict[str, types.ModuleType]:
     _load(rev, "solvers/motion/intervals.py", "_baseline.intervals")
     _load(rev, "solvers/motion/enclosure.py", "_baseline.enclosure")
     return {
-        "clearance": _load(rev, "solvers/clearance.py", "_baseline.clearance"),
-        "verify": _load(rev, "solvers/verify.py", "_baseline.verify"),
-        "energy": _load(rev, "solvers/energy.py", "_baseline.energy"),
+        "clearance": _load(rev, "solvers/certify/clearance.py", "_baseline.clearance"),
+        "verify": _load(rev, "solvers/certify/verify.py", "_baseline.verify"),
+        "energy": _load(rev, "solvers/certify/energy.py", "_baseline.energy"),
     }
 
 

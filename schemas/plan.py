@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal, Protocol
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from solvers.budget import MAX_SECONDS
-from solvers.current import compile_current
+from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
 
 # strict: a JSON true or "2" is not a number here

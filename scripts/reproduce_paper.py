@@ -22,7 +22,7 @@ import numpy as np
 
 from service.planning import run_plan
 from service.plotting import interpolate, obstacle_positions, render_plan
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

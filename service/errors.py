@@ -11,7 +11,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.validation import readable
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 PROBLEM_JSON = "application/problem+json"
 _TITLES = {

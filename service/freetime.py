@@ -16,10 +16,10 @@ from schemas.plan import PlanRequest
 from service.problems import indirect_options
 from service.responses import Body, json_safe
 from solvers.budget import Budget
+from solvers.direct.planner import PlanOptions, PlanResult, Progress
 from solvers.freetime import FreeTime, FreeTimeResult, choose_horizon
-from solvers.indirect import start_estimate
-from solvers.planner import PlanOptions, PlanResult, Progress
-from solvers.problem import Problem
+from solvers.indirect.method import start_estimate
+from solvers.model.problem import Problem
 
 #: |H(T) + w| above this fraction of max(w, |J'|-scale) at an interior optimum is a warning.
 TRANSVERSALITY_TOLERANCE = 0.05

@@ -24,11 +24,11 @@ from service.problems import build_problem
 from service.responses import Body, json_safe, plan_body_of
 from service.tracking import attach_tracking
 from solvers.budget import Budget
+from solvers.direct.planner import PlanOptions
 from solvers.ics.data import Executor, TrainSettings, train
 from solvers.ics.scenario import GoalRegion
 from solvers.ics.use import ics_plan
-from solvers.planner import PlanOptions
-from solvers.problem import Problem, ProblemError
+from solvers.model.problem import Problem, ProblemError
 
 
 def scenario_problem(req: IcsModelRequest) -> Problem:

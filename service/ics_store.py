@@ -20,7 +20,7 @@ from typing import Any
 from schemas.plan import PlanRequest
 from service.config import get_settings
 from solvers.ics.model import IcsModel, load_model
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 _ID = re.compile(r"^[0-9a-f]{32}$")
 INTERRUPTED = "the service stopped while the model was training"

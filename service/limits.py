@@ -15,7 +15,7 @@ from fastapi import Request
 
 from schemas.plan import Current, ObstacleMotionIn, PlanRequest
 from service.config import Settings, get_settings
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 #: Smallest accepted positive quantity (input limit, clearance, mass): the schema asks > 0 only.
 MIN_POSITIVE = 1e-6

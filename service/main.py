@@ -20,7 +20,7 @@ from service.jobs import JobService
 from service.openapi import for_clients
 from service.routes import ics, jobs, pages, plan, plot
 from service.workers import WorkerPool
-from solvers.codegen.cache import status as codegen_report
+from solvers.indirect.codegen.cache import status as codegen_report
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]

@@ -20,11 +20,11 @@ from service.problems import build_problem, indirect_options, plan_options
 from service.responses import Body, json_safe, plan_body_of, to_json
 from service.tracking import attach_tracking
 from solvers.budget import Budget
+from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
 from solvers.freetime import final_hamiltonian
-from solvers.indirect import indirect_plan, start_estimate
-from solvers.planner import PlanOptions, PlanResult, Progress, plan_collocation
-from solvers.problem import Problem
-from solvers.vehicle import STATE_NAMES
+from solvers.indirect.method import indirect_plan, start_estimate
+from solvers.model.problem import Problem
+from solvers.model.vehicle import STATE_NAMES
 
 __all__ = ["answer_plan", "build_problem", "plan_body", "plan_options", "run_plan"]
 

@@ -32,7 +32,7 @@ from scipy.interpolate import CubicSpline
 
 from schemas.plan import ObstacleIn
 from service.problems import obstacle_motion
-from solvers.current import WaterCurrent, compile_current, flowing
+from solvers.model.current import WaterCurrent, compile_current, flowing
 
 FloatArray = NDArray[np.float64]
 Format = Literal["png", "svg"]

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from schemas.plan import AVAILABLE_METHODS, Current, ObstacleMotionIn, PlanRequest, VehicleIn
 from service.ics_store import check_ics_request
-from solvers.current import CurrentError, WaterCurrent, compile_current
-from solvers.indirect import IndirectOptions
-from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
-from solvers.planner import PlanOptions
-from solvers.problem import (
+from solvers.direct.planner import PlanOptions
+from solvers.indirect.method import IndirectOptions
+from solvers.model.current import CurrentError, WaterCurrent, compile_current
+from solvers.model.problem import (
     Obstacle,
     Problem,
     ProblemError,
@@ -17,7 +16,8 @@ from solvers.problem import (
     check_water,
     current_problem,
 )
-from solvers.vehicle import NEROV, VehicleParams
+from solvers.model.vehicle import NEROV, VehicleParams
+from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
 
 
 class MethodNotAvailable(ProblemError):

@@ -19,8 +19,8 @@ from pydantic_core import to_json as _core_to_json
 
 from schemas.plan import PlanRequest
 from service.problems import track_warnings
-from solvers.planner import PlanResult
-from solvers.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.direct.planner import PlanResult
+from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 
 Body = dict[str, Any]
 

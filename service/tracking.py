@@ -18,12 +18,12 @@ from schemas.track import TrackRequest
 from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget
-from solvers.current import WaterCurrent
+from solvers.direct.planner import PlanResult
 from solvers.interpolant import PiecewisePolynomial
-from solvers.planner import PlanResult
-from solvers.problem import Problem, check_water_on
+from solvers.model.current import WaterCurrent
+from solvers.model.problem import Problem, check_water_on
+from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES, VehicleParams
 from solvers.tracking import TrackingResult, track
-from solvers.vehicle import INPUT_NAMES, STATE_NAMES, VehicleParams
 
 _FIGURES = (
     "rms_position_error",
@@ -159,7 +159,7 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
 
 def reference_current(req: TrackRequest, given: Current | None, where: str) -> WaterCurrent | None:
     """A /track request's current, compiled and checked finite and bounded on the region of
-    the reference (:func:`solvers.problem.check_water_on`); ProblemError at ``where``."""
+    the reference (:func:`solvers.model.problem.check_water_on`); ProblemError at ``where``."""
     water = water_current(given, where)
     ref = req.reference
     check_water_on(water, np.vstack([ref.x, ref.y]), ref.t[-1], where)

@@ -31,10 +31,10 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from solvers.budget import Budget
-from solvers.indirect import IndirectResult
-from solvers.planner import PlanOptions, PlanResult, Progress, plan_collocation
-from solvers.problem import Problem
-from solvers.vehicle import dynamics
+from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
+from solvers.indirect.method import IndirectResult
+from solvers.model.problem import Problem
+from solvers.model.vehicle import dynamics
 
 #: Relative tolerance of the chosen T (of the range's upper end): the search stops when T* is
 #: bracketed within about this fraction.

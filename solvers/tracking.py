@@ -11,12 +11,12 @@ The controller (Fossen's book; the paper's eqs. 32-37, errata 4) is
     nu_r_dot      = J^-1 (eta_r_ddot - J_dot nu_r),  J_dot = dJ/dpsi r          (35)
     tau           = M nu_r_dot + C(nu) nu_r + D(nu) nu_r - J^T K_d s            (36)
 
-built from the pieces of :mod:`solvers.vehicle`, and the plant is :func:`solvers.vehicle.dynamics`
-of the (possibly different) plant parameters and current: the one source of truth of the
-dynamics, its states over ground.
+built from the pieces of :mod:`solvers.model.vehicle`, and the plant is
+:func:`solvers.model.vehicle.dynamics` of the (possibly different) plant parameters and current: the
+one source of truth of the dynamics, its states over ground.
 
 In a water current V_c(x, y, t) the controller's nominal model is the plan's: Fossen's
-relative-velocity model of the request's current (:mod:`solvers.current`). With the current in
+relative-velocity model of the request's current (:mod:`solvers.model.current`). With the current in
 the body frame and its rate along the vehicle's own motion (eta_dot = J nu),
 
     nu_c     = J(psi)^T [Vx, Vy, 0](x, y, t),   nu_c_dot = d nu_c/d eta J nu + d nu_c/dt
@@ -53,9 +53,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.current import WaterCurrent, flowing
 from solvers.interpolant import PiecewisePolynomial
-from solvers.vehicle import (
+from solvers.model.current import WaterCurrent, flowing
+from solvers.model.vehicle import (
     N_INPUTS,
     N_STATES,
     NEROV,
@@ -171,7 +171,7 @@ def closed_loop_step(
     plant_current: WaterCurrent | None = None,
 ) -> ca.Function:
     """One RK4 step of the closed loop under zero-order hold, as one CasADi Function: the
-    controller of ``model`` in ``current``, the plant :func:`solvers.vehicle.dynamics` of
+    controller of ``model`` in ``current``, the plant :func:`solvers.model.vehicle.dynamics` of
     ``plant`` in ``plant_current`` (None: still water, for each).
 
     Returns
@@ -327,7 +327,7 @@ def _checked_arguments(
     for name, current in zip(("current", "plant_current"), currents, strict=True):
         if current is not None and not isinstance(current, WaterCurrent):
             raise ValueError(
-                f"{name}: expected a WaterCurrent (solvers.current.compile_current) or None, "
+                f"{name}: expected a WaterCurrent (solvers.model.current.compile_current) or None, "
                 f"got {type(current).__name__}"
             )
     if planned_energy is not None and not math.isfinite(planned_energy):

@@ -102,7 +102,7 @@ def min_energy_plane(
     return ox, oy
 
 
-#: NEROV's coefficients (solvers/vehicle.py's docstring): M, C(nu)'s entries, D(nu)'s.
+#: NEROV's coefficients (solvers/model/vehicle.py's docstring): M, C(nu)'s entries, D(nu)'s.
 NEROV_MASS = np.array([205.0, 265.0, 80.0])
 NEROV_CORIOLIS = (185.0, 80.0, 30.0)
 NEROV_LINEAR = np.array([70.0, 100.0, 50.0])

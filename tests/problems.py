@@ -9,9 +9,9 @@ from typing import Any
 
 import httpx
 
+from solvers.model.problem import Obstacle, Problem
+from solvers.model.vehicle import VehicleParams
 from solvers.motion import compile_law
-from solvers.problem import Obstacle, Problem
-from solvers.vehicle import VehicleParams
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PROBLEM_JSON = "application/problem+json"

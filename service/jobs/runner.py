@@ -29,7 +29,7 @@ from service.errors import ServiceBusy
 from service.jobs.progress import run_plan_job
 from service.jobs.store import Job, JobStore
 from service.workers import WorkerLost, WorkerPool, WorkerTimeout
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 log = logging.getLogger("service.jobs")
 

@@ -24,7 +24,7 @@ from service.plotting import MEDIA_TYPES, render_plan
 from service.problems import build_problem
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
-from solvers.problem import ProblemError
+from solvers.model.problem import ProblemError
 
 router = APIRouter(tags=["jobs"])
 

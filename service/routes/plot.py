@@ -29,8 +29,8 @@ from service.plotting import MEDIA_TYPES, current_samples
 from service.problems import build_problem, obstacle_motion, water_current
 from service.routes.plan import get_pool
 from service.workers import WorkerPool
+from solvers.model.problem import ProblemError
 from solvers.motion import compile_law
-from solvers.problem import ProblemError
 
 router = APIRouter(tags=["pictures"])
 

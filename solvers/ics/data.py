@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import qmc
 
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.model import Activation, IcsModel, fit_model
 from solvers.ics.scenario import GoalRegion, scenario_dict, scenario_hash, with_goal
 from solvers.ics.use import (
@@ -38,7 +39,7 @@ from solvers.ics.use import (
     n_outputs,
     pack_outputs,
 )
-from solvers.indirect import (
+from solvers.indirect.method import (
     IndirectOptions,
     InitialGuess,
     _barrier_weight,
@@ -47,9 +48,8 @@ from solvers.indirect import (
     costates_from_plan,
     solve_indirect,
 )
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem, ProblemError, check_problem
-from solvers.vehicle import N_STATES
+from solvers.model.problem import Problem, ProblemError, check_problem
+from solvers.model.vehicle import N_STATES
 
 FloatArray = NDArray[np.float64]
 Executor = Callable[[Callable[[Any], Any], Iterable[Any]], Iterator[Any]]

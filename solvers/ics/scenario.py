@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.model.problem import Problem
 from solvers.motion import Motion
-from solvers.problem import Problem
 
 FloatArray = NDArray[np.float64]
 

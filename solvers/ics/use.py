@@ -12,25 +12,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
-from solvers.collocation import Trajectory
+from solvers.certify.limits import fit_within
+from solvers.direct.collocation import Trajectory
+from solvers.direct.planner import PlanOptions, PlanResult, assess
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, scenario_hash
-from solvers.indirect import (
+from solvers.indirect.method import (
     IndirectOptions,
     IndirectResult,
     InitialGuess,
     _barrier_weight,
     _Shooting,
-    control_rate,
-    costate_system,
     indirect_plan,
-    rk4_stepper,
 )
+from solvers.indirect.system import control_rate, costate_system, rk4_stepper
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
-from solvers.limits import fit_within
-from solvers.planner import PlanOptions, PlanResult, assess
-from solvers.problem import Problem
-from solvers.vehicle import N_STATES, VehicleParams
+from solvers.model.problem import Problem
+from solvers.model.vehicle import N_STATES, VehicleParams
 
 FloatArray = NDArray[np.float64]
 N_Z = 2 * N_STATES
@@ -199,7 +197,8 @@ def substep_trajectory(
     """The integrated prediction as piecewise cubic Hermite polynomials on the RK4 grid
     (K segments x S steps): z at every step of the one integration (a segment's first point
     its predicted start, so the knots' gaps stay visible), the state and control slopes from
-    the vector field, the control pieces kept within the limits (solvers.limits.fit_within)."""
+    the vector field, the control pieces kept within the limits
+    (solvers.certify.limits.fit_within)."""
     K, S, T = disc.segments, disc.substeps, problem.horizon
     laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
     b, _, a2 = _fixed_inputs(problem, disc)

@@ -62,7 +62,7 @@ _UNARY_FUNCTIONS: dict[str, Callable[[Any], Any]] = {
 }
 _FUNCTION_NAMES = (*_UNARY_FUNCTIONS, "atan2", "min", "max")
 #: The variables of a motion law: time only. A water current's fields add x and y
-#: (:mod:`solvers.current`).
+#: (:mod:`solvers.model.current`).
 LAW_VARIABLES: Mapping[str, ca.SX] = {"t": T_SYMBOL}
 
 

@@ -5,7 +5,7 @@ element) and returns ``(lo, hi, undefined, jump)``: bounds that contain the exac
 for every choice of operands within theirs, and two optional flags (``undefined``: the
 operation may be undefined or infinite there, its bounds are then [-inf, inf]; ``jump``: the
 result may be discontinuous there). :mod:`solvers.motion.enclosure` runs a law's instruction
-list with them; :mod:`solvers.clearance` bounds the plan's polynomials with them.
+list with them; :mod:`solvers.certify.clearance` bounds the plan's polynomials with them.
 
 Rounding
 --------

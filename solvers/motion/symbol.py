@@ -24,7 +24,7 @@ def t_symbol() -> ca.SX:
     return T_SYMBOL
 
 
-#: The position symbols (m) of a water current's field V_c(x, y, t) (:mod:`solvers.current`);
+#: The position symbols (m) of a water current's field V_c(x, y, t) (:mod:`solvers.model.current`);
 #: a motion law may not use them.
 X_SYMBOL: ca.SX = ca.SX.sym("x")
 Y_SYMBOL: ca.SX = ca.SX.sym("y")

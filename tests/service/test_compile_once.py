@@ -5,8 +5,8 @@ share one compile, and a build stopped with SIGTERM leaves nothing behind.
 A watcher samples every process of the machine (``/proc``) while the servers come and go and
 records, for every compiler process (gcc, cc1, as, ld, the source generator) working in a
 build directory of the test's cache: its key, its build directory, and whether the build
-process that will install its result (an ancestor running ``solvers.codegen build``) is alive.
-Without a C compiler the tests check the VM path instead (and say so in their skip reason).
+process that will install its result (an ancestor running ``solvers.indirect.codegen build``) is
+alive. Without a C compiler the tests check the VM path instead (and say so in their skip reason).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from solvers.codegen.build import compiler
+from solvers.indirect.codegen.build import compiler
 from tests.servers import Server
 
 #: The structure the warm-up compiles: the shooting functions of one obstacle (case 1).
@@ -91,7 +91,7 @@ class Watch:
             if pid <= 1:
                 return False
             cmd = _cmdline(pid)
-            if "solvers.codegen build" in cmd and key in cmd:
+            if "solvers.indirect.codegen build" in cmd and key in cmd:
                 return True
         return False
 
@@ -119,7 +119,7 @@ def _builders(cache: Path) -> list[int]:
         int(e.name)
         for e in Path("/proc").iterdir()
         if e.name.isdigit()
-        and "solvers.codegen build" in (c := _cmdline(int(e.name)))
+        and "solvers.indirect.codegen build" in (c := _cmdline(int(e.name)))
         and str(cache) in c
     ]
 

@@ -13,9 +13,9 @@ import pytest
 
 from schemas.plan import PlanRequest
 from service.planning import build_problem, plan_options
-from solvers.clearance import CLEARANCE_RTOL, check_clearance
+from solvers.certify.clearance import CLEARANCE_RTOL, check_clearance
+from solvers.direct.planner import plan_collocation
 from solvers.interpolant import PiecewisePolynomial
-from solvers.planner import plan_collocation
 from tests.problems import assert_problem, example, obstacle
 from tests.servers import Server
 

@@ -7,12 +7,12 @@ import time
 import numpy as np
 import pytest
 
-from solvers import backend
-from solvers.backend import IpoptSettings, solve_nlp
 from solvers.budget import Budget
-from solvers.collocation import StructureKey, transcription
-from solvers.indirect import IndirectOptions, indirect_plan
-from solvers.planner import PlanOptions, plan_collocation
+from solvers.direct import backend
+from solvers.direct.backend import IpoptSettings, solve_nlp
+from solvers.direct.collocation import StructureKey, transcription
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.indirect.method import IndirectOptions, indirect_plan
 from tests.solvers.test_collocation import case1
 
 

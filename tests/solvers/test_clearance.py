@@ -21,14 +21,14 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from solvers.clearance import CLEARANCE_RTOL, check_clearance
+from solvers.certify.clearance import CLEARANCE_RTOL, check_clearance
+from solvers.certify.swept import SWEPT_RATIO, swept_disks
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.interpolant import PiecewisePolynomial
+from solvers.model.problem import Problem
 from solvers.motion import compile_law
 from solvers.motion.enclosure import enclose
 from solvers.motion.intervals import LIBM_ULPS
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem
-from solvers.swept import SWEPT_RATIO, swept_disks
 from tests.problems import obstacle
 
 PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -244,7 +244,7 @@ def test_fast_interval_sum_is_sum_bounds_exactly() -> None:
 def test_horner_product_by_a_nonnegative_interval_is_the_interval_product() -> None:
     """The two-product form used for the local coordinate s >= 0 gives exactly the general
     four-product interval multiplication's bounds."""
-    from solvers.clearance import _times_nonnegative
+    from solvers.certify.clearance import _times_nonnegative
     from solvers.motion.intervals import mul
 
     rng = np.random.default_rng(4)
@@ -262,7 +262,7 @@ def test_wide_splits_agree_with_fourfold_splits(seed: int, monkeypatch: pytest.M
     """Few live boxes are split up to 64-fold instead of 4-fold: on random paths and laws the
     verdict is the same, both bounds are proven within the settling gap of the distance found
     (which agrees), and neither is above a dense scan."""
-    import solvers.clearance as clearance
+    import solvers.certify.clearance as clearance
 
     rng = np.random.default_rng(seed)
     laws = ["5 + 2*sin(t)", "3 + 0.5*t", "6", "4 + cos(3*t) * t / 5", "5 - abs(t - 4)"]

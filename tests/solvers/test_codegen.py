@@ -19,10 +19,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solvers.codegen import build as cg_build
-from solvers.codegen import cache as cg
-from solvers.codegen import layout as cg_layout
-from solvers.codegen.cache import CompiledCache, describe
+from solvers.indirect.codegen import build as cg_build
+from solvers.indirect.codegen import cache as cg
+from solvers.indirect.codegen import layout as cg_layout
+from solvers.indirect.codegen.cache import CompiledCache, describe
 
 needs_cc = pytest.mark.skipif(cg.compiler() is None, reason="no C compiler")
 
@@ -57,7 +57,8 @@ def _codegen_on(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[Non
     mine = [
         pid
         for pid in (int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit())
-        if str(tmp_path).encode() in _cmdline(pid) and b"solvers.codegen build" in _cmdline(pid)
+        if str(tmp_path).encode() in _cmdline(pid)
+        and b"solvers.indirect.codegen build" in _cmdline(pid)
     ]
     for pid in mine:
         with contextlib.suppress(ProcessLookupError):
@@ -159,7 +160,7 @@ def test_concurrent_writers_leave_one_whole_library(tmp_path: Path) -> None:
         from pathlib import Path
         import numpy as np
         from tests.solvers.test_codegen import PROBE, STRUCTURE, recipe, tiny
-        from solvers.codegen.cache import CompiledCache
+        from solvers.indirect.codegen.cache import CompiledCache
         got = CompiledCache(Path({str(tmp_path)!r})).lookup(
             STRUCTURE, [tiny()], [PROBE], recipe(), background=False)
         assert got is not None

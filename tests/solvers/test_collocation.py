@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solvers.planner import PlanOptions, plan_collocation
-from solvers.problem import Problem
-from solvers.verify import check_clearance
+from solvers.certify.verify import check_clearance
+from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.model.problem import Problem
 from tests.problems import case1, obstacle, rest_to_rest
 
 SCHEMES = ["hermite-simpson", "radau"]

@@ -11,11 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solvers.collocation import StructureKey
-from solvers.current import UNIFORM, CurrentError, compile_current
+from solvers.direct.collocation import StructureKey
+from solvers.model.current import UNIFORM, CurrentError, compile_current
+from solvers.model.problem import ProblemError, check_problem
+from solvers.model.vehicle import NEROV, dynamics, uniform_dynamics
 from solvers.motion import MotionLawError, compile_law
-from solvers.problem import ProblemError, check_problem
-from solvers.vehicle import NEROV, dynamics, uniform_dynamics
 from tests.problems import case1
 
 M = np.array([205.0, 265.0, 80.0])

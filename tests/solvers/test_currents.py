@@ -37,12 +37,12 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from solvers.budget import Budget
-from solvers.current import compile_current
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.freetime import T_TOLERANCE, FreeTime, choose_horizon
-from solvers.indirect import indirect_plan
-from solvers.planner import PlanOptions, PlanResult, plan_collocation
-from solvers.problem import Problem
-from solvers.vehicle import VehicleParams
+from solvers.indirect.method import indirect_plan
+from solvers.model.current import compile_current
+from solvers.model.problem import Problem
+from solvers.model.vehicle import VehicleParams
 from tests.currents import (
     Field,
     FloatArray,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import Polynomial
 
-from solvers.energy import _energy_by_times, energy
+from solvers.certify.energy import _energy_by_times, energy
 from solvers.interpolant import PiecewisePolynomial
 
 

@@ -19,9 +19,9 @@ from dataclasses import replace
 import pytest
 
 from solvers.budget import Budget
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.freetime import T_TOLERANCE, FreeTime, choose_horizon, final_hamiltonian
-from solvers.indirect import indirect_plan
-from solvers.planner import PlanOptions, plan_collocation
+from solvers.indirect.method import indirect_plan
 from tests.problems import rest_to_rest
 
 M, LX, LY = 100.0, 10.0, 5.0

@@ -10,12 +10,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from solvers.direct.planner import PlanOptions
 from solvers.ics import applicability, ics_forward, ics_plan, load_model, scenario_hash
 from solvers.ics.data import TrainSettings, exact_data, train
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, with_goal
-from solvers.planner import PlanOptions
-from solvers.problem import Problem
+from solvers.model.problem import Problem
 from tests.problems import obstacle
 
 REGION = GoalRegion((9.5, 10.5), (12.5, 13.5))
@@ -152,7 +152,7 @@ def test_the_approximate_trajectory_is_the_one_integration(trained: tuple[IcsMod
     with integrating every grid time from its segment's start (the indirect method's
     interpolant) to RK4 accuracy, and the control pieces stay within the limits."""
     from solvers.ics.use import Discretisation, substep_trajectory
-    from solvers.indirect import _barrier_weight, _hermite_trajectory, _Shooting
+    from solvers.indirect.method import _barrier_weight, _hermite_trajectory, _Shooting
 
     model, _ = trained
     problem = replace(with_goal(scenario(), *HELD_OUT[0]), limits=(300.0, None, None))

@@ -10,21 +10,20 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson, solve_bvp
 
-from solvers.indirect import (
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.indirect.method import (
     N_STATES,
     UNBOUNDED,
     IndirectOptions,
     IndirectResult,
     _barrier_weight,
     _Shooting,
-    costate_system,
     costates_from_plan,
     indirect_plan,
-    rk4_stepper,
     solve_indirect,
 )
-from solvers.planner import PlanOptions, PlanResult, plan_collocation
-from solvers.problem import Problem
+from solvers.indirect.system import costate_system, rk4_stepper
+from solvers.model.problem import Problem
 from tests.problems import case1, rest_to_rest
 
 START = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -13,11 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solvers import indirect
-from solvers.collocation import Scheme
-from solvers.indirect import indirect_plan
-from solvers.interpolant import PiecewisePolynomial, hermite_pieces
-from solvers.limits import (
+from solvers.certify.limits import (
     FIT_RTOL,
     LIMIT_RTOL,
     bernstein,
@@ -25,8 +21,12 @@ from solvers.limits import (
     fit_within,
     peak_bounds,
 )
-from solvers.planner import PlanOptions, PlanResult, assess, plan_collocation
-from solvers.problem import Problem
+from solvers.direct.collocation import Scheme
+from solvers.direct.planner import PlanOptions, PlanResult, assess, plan_collocation
+from solvers.indirect import method as indirect
+from solvers.indirect.method import indirect_plan
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
+from solvers.model.problem import Problem
 from tests.problems import case1, obstacle
 
 # ------------------------------------------------------------------ exact oracle
@@ -290,7 +290,7 @@ def test_limit_rows_are_the_bernstein_coefficients_of_the_returned_controls(sche
     for the limited inputs only; without limits there are no rows."""
     import casadi as ca
 
-    from solvers.collocation import LIMIT_MARGIN, StructureKey, transcription
+    from solvers.direct.collocation import LIMIT_MARGIN, StructureKey, transcription
 
     problem = dataclasses.replace(case1(), limits=(700.0, None, 30.0))
     key = StructureKey.of(problem, 7, scheme)

@@ -1,8 +1,8 @@
 """The IPOPT options of the back end against IPOPT as shipped: the same local optima and plans.
 
-:data:`solvers.backend.LINEAR_SOLVER_OPTIONS` turns off MUMPS' MC64 permutation, which changes
-only how the KKT systems are factorised, not the NLP or IPOPT's algorithm: both runs must stop
-at the same local optimum. IPOPT stops when the scaled NLP error is below tol = 1e-8; the two
+:data:`solvers.direct.backend.LINEAR_SOLVER_OPTIONS` turns off MUMPS' MC64 permutation, which
+changes only how the KKT systems are factorised, not the NLP or IPOPT's algorithm: both runs must
+stop at the same local optimum. IPOPT stops when the scaled NLP error is below tol = 1e-8; the two
 runs' objectives agree to 1e-13 relative in practice (bench/nlp.py), while distinct local
 optima of these problems differ by 1e-3 relative and more (case 2's screening runs: 4.901e7
 against 4.910e7). 1e-9 relative separates the two with margin on both sides. Whole plans
@@ -17,12 +17,12 @@ from collections import OrderedDict
 import numpy as np
 import pytest
 
-from solvers import backend
-from solvers.backend import AS_SHIPPED, IpoptSettings, solve_nlp
-from solvers.collocation import StructureKey, Trajectory, transcription
-from solvers.limits import check_limits
-from solvers.planner import PlanOptions, PlanResult, plan_collocation
-from solvers.problem import Problem
+from solvers.certify.limits import check_limits
+from solvers.direct import backend
+from solvers.direct.backend import AS_SHIPPED, IpoptSettings, solve_nlp
+from solvers.direct.collocation import StructureKey, Trajectory, transcription
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.model.problem import Problem
 from tests.problems import example, obstacle
 
 #: Relative objective difference allowed between the adopted options and IPOPT as shipped.

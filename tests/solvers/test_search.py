@@ -1,4 +1,4 @@
-"""The stages of the collocation search, each on its own (solvers.search)."""
+"""The stages of the collocation search, each on its own (solvers.direct.search)."""
 
 from __future__ import annotations
 
@@ -9,24 +9,24 @@ import pytest
 
 from schemas.plan import PlanRequest
 from service.planning import build_problem
-from solvers.backend import NlpOutcome
 from solvers.budget import Budget
-from solvers.collocation import StructureKey, transcription
-from solvers.planner import plan_collocation
-from solvers.problem import Problem
-from solvers.search import stages
-from solvers.search.guesses import homotopy_class, straight_line
-from solvers.search.options import SCREEN_MARGIN, PlanOptions, PlanResult
-from solvers.search.refine import (
+from solvers.certify.verify import ClearanceReport, ResimulationReport
+from solvers.direct.backend import NlpOutcome
+from solvers.direct.collocation import StructureKey, transcription
+from solvers.direct.planner import plan_collocation
+from solvers.direct.search import stages
+from solvers.direct.search.guesses import homotopy_class, straight_line
+from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions, PlanResult
+from solvers.direct.search.refine import (
     BACKOFF_ONLY,
     MAX_DIP_WINDOWS,
     Check,
     Verified,
     plan_refinement,
 )
-from solvers.search.solve import Candidate
-from solvers.search.stages import MultiStart, choose, coarse_shortfall, screen_classes
-from solvers.verify import ClearanceReport, ResimulationReport
+from solvers.direct.search.solve import Candidate
+from solvers.direct.search.stages import MultiStart, choose, coarse_shortfall, screen_classes
+from solvers.model.problem import Problem
 from tests.problems import case1, example, obstacle
 
 

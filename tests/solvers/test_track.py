@@ -15,8 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solvers.clearance import check_clearance
-from solvers.indirect import indirect_plan
+from solvers.certify.clearance import check_clearance
+from solvers.certify.swept import swept_disks
+from solvers.direct.planner import plan_collocation
+from solvers.direct.search.options import PlanOptions
+from solvers.indirect.method import indirect_plan
+from solvers.model.problem import Obstacle, ProblemError, check_problem
 from solvers.motion import (
     MotionLawError,
     TrackCoordinate,
@@ -25,10 +29,6 @@ from solvers.motion import (
     track_coordinates,
 )
 from solvers.motion.enclosure import enclose
-from solvers.planner import plan_collocation
-from solvers.problem import Obstacle, ProblemError, check_problem
-from solvers.search.options import PlanOptions
-from solvers.swept import swept_disks
 from tests.problems import case1
 
 

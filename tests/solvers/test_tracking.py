@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from solvers.current import WaterCurrent, compile_current
-from solvers.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.model.current import WaterCurrent, compile_current
+from solvers.model.vehicle import NEROV, VehicleParams, dynamics
 from solvers.tracking import TrackingResult, controller, track
-from solvers.vehicle import NEROV, VehicleParams, dynamics
 from tests.problems import case1, double_integrator
 
 HORIZON = 10.0

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from solvers.vehicle import NEROV, coriolis_matrix, dynamics, mass_matrix
+from solvers.model.vehicle import NEROV, coriolis_matrix, dynamics, mass_matrix
 
 finite = st.floats(min_value=-3, max_value=3, allow_nan=False)
 

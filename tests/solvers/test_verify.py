@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from solvers.certify.verify import resimulate
+from solvers.direct.planner import MEMORY, REPEATS, PlanOptions, homotopy_class, plan_collocation
 from solvers.interpolant import PiecewisePolynomial
-from solvers.planner import MEMORY, REPEATS, PlanOptions, homotopy_class, plan_collocation
-from solvers.problem import Problem
-from solvers.vehicle import dynamics
-from solvers.verify import resimulate
+from solvers.model.problem import Problem
+from solvers.model.vehicle import dynamics
 from tests.problems import case1, obstacle
 
 
@@ -110,7 +110,7 @@ def test_one_call_resimulation_agrees_with_per_interval(case1_plan, factor: floa
     """The same plan on its own 60 intervals (integrated interval by interval) and cut into
     240 pieces (one CVODES call over the mesh): the same trajectory, so the same gaps, and
     both agree with DOP853; with controls 2 % too strong as well."""
-    from solvers.verify import ONE_CALL_INTERVALS
+    from solvers.certify.verify import ONE_CALL_INTERVALS
 
     problem = case1()
     tr = case1_plan.trajectory
@@ -243,10 +243,10 @@ def test_remembered_solutions_warm_start_the_next_plan() -> None:
 
 
 def test_solution_memory_is_bounded() -> None:
-    from solvers.backend import NlpOutcome
-    from solvers.collocation import StructureKey
-    from solvers.search.memory import Remembered as _Remembered
-    from solvers.search.memory import SolutionMemory
+    from solvers.direct.backend import NlpOutcome
+    from solvers.direct.collocation import StructureKey
+    from solvers.direct.search.memory import Remembered as _Remembered
+    from solvers.direct.search.memory import SolutionMemory
 
     mem = SolutionMemory(structures=2, classes=2)
     vehicle = case1().vehicle
@@ -309,7 +309,7 @@ def test_screening_keeps_classes_within_the_margin() -> None:
 def test_shift_states_moves_the_boundary_states(scheme: str) -> None:
     """A remembered solution moved onto new boundary states: exactly the new start and goal,
     the change at the mesh nodes linear in time, the controls untouched."""
-    from solvers.collocation import StructureKey, transcription
+    from solvers.direct.collocation import StructureKey, transcription
 
     problem = case1()
     res = plan_collocation(problem, PlanOptions(nodes=20, scheme=scheme))  # type: ignore[arg-type]

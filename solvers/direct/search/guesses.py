@@ -1,0 +1,143 @@
+"""Initial guesses of the multi-start and the homotopy class of a path.
+
+The guesses are the straight line from start to goal (smoothstep in time) and a detour either
+side of each obstacle (a smooth bump towards a point 1.5 a + 0.5 m off the obstacle's centre,
+at the time the straight line passes closest), then their combinations. A path's homotopy
+class is the side it passes each moving obstacle on: floor(W / 2 pi) of its winding angle W.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.direct.collocation import Trajectory
+from solvers.interpolant import PiecewisePolynomial, hermite_pieces
+from solvers.model.problem import Problem
+
+FloatArray = NDArray[np.float64]
+
+
+def _smoothstep(s: FloatArray) -> FloatArray:
+    return s * s * (3 - 2 * s)
+
+
+def _bump(t: FloatArray, t_peak: float, horizon: float) -> FloatArray:
+    """Smooth bump on [0, T], 0 at both ends (with zero slope), 1 at t_peak."""
+    t_peak = min(max(t_peak, 0.05 * horizon), 0.95 * horizon)
+    left = np.sin(0.5 * np.pi * np.clip(t / t_peak, 0, 1)) ** 2
+    right = np.sin(0.5 * np.pi * np.clip((horizon - t) / (horizon - t_peak), 0, 1)) ** 2
+    return np.where(t <= t_peak, left, right)
+
+
+@dataclass(frozen=True)
+class Guess:
+    """An initial path: the earth-frame position p(t) = line(t) + sum of offset_j bump_j(t)."""
+
+    label: str
+    offsets: tuple[tuple[float, float, float], ...] = ()  # (t_peak, dx, dy)
+
+    def path(self, problem: Problem, t: FloatArray) -> FloatArray:
+        T = problem.horizon
+        s = _smoothstep(np.clip(t / T, 0, 1))
+        p = problem.start_array[:3, None] + (problem.goal_array - problem.start_array)[:3, None] * s
+        for t_peak, dx, dy in self.offsets:
+            b = _bump(t, t_peak, T)
+            p[0] += dx * b
+            p[1] += dy * b
+        return p
+
+    def states(self, problem: Problem, t: FloatArray) -> FloatArray:
+        """States (6, n): the path, and body-frame velocities by differencing it."""
+        eps = 1e-4 * problem.horizon
+        p = self.path(problem, t)
+        dp = (self.path(problem, t + eps) - self.path(problem, t - eps)) / (2 * eps)
+        c, sn = np.cos(p[2]), np.sin(p[2])
+        u = c * dp[0] + sn * dp[1]
+        v = -sn * dp[0] + c * dp[1]
+        return np.vstack([p, u, v, dp[2]])
+
+
+def straight_line(problem: Problem) -> Trajectory:
+    """The straight-line guess as a (cubic Hermite) trajectory with zero controls, on 100
+    pieces: what is shown when no solver ran (not a solution)."""
+    grid = np.linspace(0.0, problem.horizon, 101)
+    guess = Guess("straight")
+    x = guess.states(problem, grid)
+    eps = 1e-4 * problem.horizon
+    dx = (guess.states(problem, grid + eps) - guess.states(problem, grid - eps)) / (2 * eps)
+    h = np.diff(grid)
+    zero = np.zeros((3, grid.size))
+    return Trajectory(
+        PiecewisePolynomial(grid, hermite_pieces(x, dx, h)),
+        PiecewisePolynomial(grid, hermite_pieces(zero, zero, h)),
+        0.0,
+    )
+
+
+def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
+    """The straight line, then a detour either side of each obstacle, then combinations."""
+    straight = Guess("straight")
+    guesses = [straight]
+    T = problem.horizon
+    t = np.linspace(0.0, T, 401)
+    line = straight.path(problem, t)[:2]
+    line_v = np.gradient(line, t, axis=1)
+    sides: list[list[tuple[float, float, float]]] = []
+    for ob in problem.obstacles:
+        o = ob.position(t)
+        k = int(np.argmin(np.hypot(*(line - o))))
+        rel = line_v[:, k] - ob.position(t[k : k + 1], 1)[:, 0]
+        if np.hypot(*rel) < 1e-9:
+            rel = line[:, -1] - line[:, 0]
+        if np.hypot(*rel) < 1e-9:
+            rel = np.array([1.0, 0.0])
+        normal = np.array([-rel[1], rel[0]]) / np.hypot(*rel)
+        reach = 1.5 * ob.clearance + 0.5
+        opts = []
+        for side in (1.0, -1.0):
+            target = o[:, k] + side * reach * normal
+            dx, dy = target - line[:, k]
+            opts.append((float(t[k]), float(dx), float(dy)))
+        sides.append(opts)
+    for j, ob in enumerate(problem.obstacles):
+        for side_name, offset in zip(("left", "right"), sides[j], strict=True):
+            guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
+    if len(problem.obstacles) > 1:
+        for combo in itertools.product(*[range(2) for _ in problem.obstacles]):
+            label = ",".join(
+                f"{ob.name}:{'left' if c == 0 else 'right'}"
+                for ob, c in zip(problem.obstacles, combo, strict=True)
+            )
+            offsets = tuple(sides[j][c] for j, c in enumerate(combo))
+            guesses.append(Guess(label, offsets))
+    return guesses[: max(1, max_starts)]
+
+
+def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -> tuple[int, ...]:
+    """Which side of every obstacle a path passes: per obstacle, floor(W / 2 pi) of the total
+    winding angle W of p(t) - o(t) about the obstacle's moving centre. Paths with the same start
+    and goal have windings that differ by whole turns, so passing an obstacle on the other side
+    changes its entry by one. The labels stay put when the goal moves a little with the obstacle
+    between start and goal (W near +-pi, the common case); they shift when the start and end
+    directions seen from the obstacle nearly coincide (W near a whole turn). ``path`` maps times
+    (n,) to (>= 2, n) positions."""
+    t = np.linspace(0.0, problem.horizon, _WINDING_SAMPLES)
+    p = np.asarray(path(t))[:2]
+    out = []
+    for ob in problem.obstacles:
+        rel = p - ob.position(t)
+        angle = np.unwrap(np.arctan2(rel[1], rel[0]))
+        out.append(math.floor(float(angle[-1] - angle[0]) / (2 * math.pi)))
+    return tuple(out)
+
+
+#: samples of the winding computation (the angle about an obstacle must change by less than
+#: pi between samples; a path that clears the keep-out a by a, passing at relative speed V,
+#: turns at most about V T / (a n) rad per sample).
+_WINDING_SAMPLES = 4001

@@ -1,0 +1,189 @@
+"""The planning problem, independent of any transcription: vehicle, obstacles, cost, bounds.
+
+Minimise OF = integral_0^T (X^2 + Y^2 + Z^2) dt (paper eq. 15) subject to the vehicle model
+(:mod:`solvers.model.vehicle`), fixed start and goal states, moving circular keep-out constraints
+(x - x_obs(t))^2 + (y - y_obs(t))^2 >= a^2 (eqs. 10, 11) and symmetric actuator limits
+|X| <= b1, |Y| <= b2, |Z| <= b3 (eq. 22).
+
+Nothing here imports a solver; :func:`check_problem` rejects what cannot be planned before any
+solve starts, with a :class:`ProblemError` that names the field and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.model.current import CurrentError, WaterCurrent, check_current, flowing
+from solvers.model.vehicle import NEROV, STATE_NAMES, VehicleParams
+from solvers.motion import Motion, MotionLawError, TrackCoordinate, check_law
+
+FloatArray = NDArray[np.float64]
+
+
+class ProblemError(ValueError):
+    """Input that cannot be planned. ``loc`` is the path of the offending field."""
+
+    def __init__(self, loc: tuple[str | int, ...], message: str) -> None:
+        super().__init__(message)
+        self.loc = loc
+        self.message = message
+
+    def __reduce__(self) -> tuple[type[ProblemError], tuple[tuple[str | int, ...], str]]:
+        # raised in a worker process, it must cross back to the service intact
+        return (type(self), (self.loc, self.message))
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A moving circular obstacle: centre (x(t), y(t)) and keep-out radius ``clearance`` (m).
+
+    Each coordinate is a :data:`solvers.motion.Motion`: a motion law or a sampled track's
+    interpolant; everything downstream sees them through one interface (``evaluate``,
+    ``source``, :func:`solvers.motion.enclosure.enclose`, :func:`solvers.motion.check_law`).
+    """
+
+    name: str
+    x: Motion
+    y: Motion
+    clearance: float
+
+    @property
+    def is_track(self) -> bool:
+        """Whether the centre is a sampled track (both coordinates) rather than laws."""
+        return isinstance(self.x, TrackCoordinate)
+
+    def position(self, t: FloatArray, order: int = 0) -> FloatArray:
+        """Centre (or its time derivative of the given order) at times t: shape (2, n)."""
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.vstack([self.x.evaluate(tt, order), self.y.evaluate(tt, order)])
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A fixed-horizon minimum-energy planning problem.
+
+    Attributes
+    ----------
+    start, goal : shape (6,) states [x, y, psi, u, v, r] at t = 0 and t = horizon.
+    horizon : T > 0, s.
+    obstacles : the moving keep-out circles.
+    limits : (b1, b2, b3) bounds on |X|, |Y|, |Z|; None = unbounded.
+    vehicle : the model's coefficients.
+    current : the water's velocity field V_c(x, y, t); None = still water. Start and goal
+        velocities are over ground (a goal at rest in a current holds station).
+    """
+
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    horizon: float
+    obstacles: tuple[Obstacle, ...] = ()
+    limits: tuple[float | None, float | None, float | None] = (None, None, None)
+    vehicle: VehicleParams = field(default=NEROV)
+    current: WaterCurrent | None = None
+
+    @property
+    def water(self) -> WaterCurrent | None:
+        """The current if it is not still water (what the dynamics are built with)."""
+        return flowing(self.current)
+
+    @property
+    def start_array(self) -> FloatArray:
+        return np.asarray(self.start, dtype=float)
+
+    @property
+    def goal_array(self) -> FloatArray:
+        return np.asarray(self.goal, dtype=float)
+
+    def input_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper bounds on tau, shape (3,) each, +-inf where unbounded."""
+        ub = np.array([math.inf if b is None else float(b) for b in self.limits])
+        return -ub, ub
+
+
+def check_problem(problem: Problem) -> None:
+    """Reject, before any solve, a problem that cannot be planned.
+
+    Raises
+    ------
+    ProblemError
+        horizon not finite and > 0; non-finite boundary states; a motion law that is not
+        proven finite, bounded and continuous on [0, T] (:func:`solvers.motion.check_law`);
+        a start or goal inside an obstacle's keep-out at t = 0 or t = T; a current that is
+        not finite or too fast on the region the plan may use
+        (:func:`solvers.model.current.check_current`).
+    """
+    T = problem.horizon
+    if not (math.isfinite(T) and T > 0):
+        raise ProblemError(("horizon",), f"expected a finite horizon > 0 s, got {T}")
+    for key, state in (("start", problem.start), ("goal", problem.goal)):
+        if len(state) != 6:
+            raise ProblemError((key,), f"expected 6 state components, got {len(state)}")
+        for name, value in zip(STATE_NAMES, state, strict=True):
+            if not math.isfinite(value):
+                raise ProblemError((key, name), f"expected a finite number, got {value}")
+    for i, b in enumerate(problem.limits):
+        if b is not None and not (math.isfinite(b) and b > 0):
+            raise ProblemError(("limits", "XYZ"[i]), f"expected a finite bound > 0, got {b}")
+    names = [ob.name for ob in problem.obstacles]
+    for i, ob in enumerate(problem.obstacles):
+        if names.count(ob.name) > 1:
+            raise ProblemError(("obstacles", i, "name"), f"duplicate obstacle name {ob.name!r}")
+        if not (math.isfinite(ob.clearance) and ob.clearance > 0):
+            raise ProblemError(
+                ("obstacles", i, "clearance"),
+                f"expected a finite clearance > 0 m, got {ob.clearance}",
+            )
+        for axis, law in (("x", ob.x), ("y", ob.y)):
+            try:
+                check_law(law, T)
+            except MotionLawError as exc:
+                where = ("track",) if isinstance(law, TrackCoordinate) else (axis,)
+                raise ProblemError(("obstacles", i, *where), str(exc)) from exc
+        for key, state, t in (("start", problem.start, 0.0), ("goal", problem.goal, T)):
+            centre = ob.position(np.array([t]))[:, 0]
+            dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
+            if dist < ob.clearance:
+                raise ProblemError(
+                    (key,),
+                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside the keep-out of obstacle "
+                    f"{ob.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
+                    f"{ob.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
+                )
+    check_water(problem)
+
+
+def check_water(
+    problem: Problem, current: WaterCurrent | None = None, where: str = "current"
+) -> None:
+    """Reject a current (default: the problem's own) that is not finite or too fast on the
+    region ``problem`` may use: its start, goal and obstacles over [0, T]
+    (:func:`check_water_on`)."""
+    points = [problem.start[:2], problem.goal[:2]]
+    for ob in problem.obstacles:
+        points.extend(ob.position(np.array([0.0, problem.horizon])).T)
+    corners = np.array(points, dtype=float).T
+    check_water_on(problem.water if current is None else current, corners, problem.horizon, where)
+
+
+def check_water_on(
+    current: WaterCurrent | None, corners: FloatArray, horizon: float, where: str
+) -> None:
+    """:func:`solvers.model.current.check_current` on the region of the points ``corners`` (2, k)
+    over [0, horizon]; ProblemError at ``where`` (dotted) and the component."""
+    water = flowing(current)
+    if water is None:
+        return
+    try:
+        check_current(water, corners, horizon)
+    except CurrentError as exc:
+        raise current_problem(exc, where) from exc
+
+
+def current_problem(exc: CurrentError, where: str) -> ProblemError:
+    """The ProblemError of a current's error, at ``where`` (dotted) and its component."""
+    loc = tuple(where.split("."))
+    return ProblemError(loc if exc.axis is None else (*loc, exc.axis), str(exc))
