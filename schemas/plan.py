@@ -9,7 +9,16 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Protocol
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
@@ -18,6 +27,9 @@ from solvers.motion import CONSTANT_VELOCITY, compile_law
 # strict: a JSON true or "2" is not a number here
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+#: The first character of a discriminated union's tags (not a field name): an error's
+#: location leaves them out (service.validation), so a client reads ``horizon.min``.
+UNION_TAG = "~"
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 
 MAX_OBSTACLES = 16
@@ -311,20 +323,36 @@ class HorizonRange(_Strict):
     min: Positive = Field(description="earliest arrival time (s)")
     max: Positive = Field(description="latest arrival time (s)")
 
-    @model_validator(mode="after")
-    def _ordered(self) -> HorizonRange:
-        if self.min > self.max:
+    @field_validator("max")
+    @classmethod
+    def _ordered(cls, value: float, info: ValidationInfo) -> float:
+        lower = info.data.get("min")
+        if lower is not None and lower > value:
             raise ValueError(
-                f"horizon: expected min <= max, got min {self.min:g} s > max {self.max:g} s"
+                f"min exceeds max: expected min <= max, got min {lower:g} s > max {value:g} s"
             )
-        return self
+        return value
+
+
+def _horizon_form(value: Any) -> str:
+    """Which form a horizon is given in: an object is a range, anything else a number (so a
+    bad value is judged against the one form it was meant as, not both)."""
+    return f"{UNION_TAG}range" if isinstance(value, dict | HorizonRange) else f"{UNION_TAG}number"
+
+
+#: A fixed horizon (s) or a range; its errors name ``horizon`` or ``horizon.min``/``.max``.
+Horizon = Annotated[
+    Annotated[Positive, Tag(f"{UNION_TAG}number")]
+    | Annotated[HorizonRange, Tag(f"{UNION_TAG}range")],
+    Discriminator(_horizon_form),
+]
 
 
 class PlanRequest(Scenario):
     """A planning problem. Only start, goal and horizon are required."""
 
     # a free arrival time (README "A free arrival time"): a range instead of a number
-    horizon: Positive | HorizonRange = Field(  # type: ignore[assignment]
+    horizon: Horizon = Field(  # type: ignore[assignment]
         description='T (s), or {"min": a, "max": b}: T is chosen in [a, b] to minimise '
         "the objective + time_weight * T"
     )

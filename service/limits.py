@@ -113,11 +113,13 @@ def check_current_length(
 def check_limits(req: PlanRequest, settings: Settings) -> None:
     """Raise :class:`LimitExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
     lower, upper = req.horizon_bounds
+    ranged = req.free_horizon  # a range's errors name its end: horizon.min or horizon.max
     if lower < settings.min_horizon:
-        raise LimitExceeded(
-            ("horizon",), lower, settings.min_horizon, _env("min_horizon"), below=True
-        )
-    _at_most(("horizon",), upper, settings.max_horizon, "max_horizon")
+        where = ("horizon", "min") if ranged else ("horizon",)
+        raise LimitExceeded(where, lower, settings.min_horizon, _env("min_horizon"), below=True)
+    _at_most(
+        ("horizon", "max") if ranged else ("horizon",), upper, settings.max_horizon, "max_horizon"
+    )
     for key in ("start", "goal", "limits"):
         for name, value in getattr(req, key).model_dump().items():
             _magnitude((key, name), value, settings, positive=key == "limits")

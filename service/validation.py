@@ -43,6 +43,8 @@ def _merge_unions(errors: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             groups.setdefault(loc[:at], []).append((at, e))
     for prefix, members in groups.items():
         deep = [(at, e) for at, e in members if len(e["loc"]) > at + 1]
+        if len(members) == 1:  # a discriminated union: the one member the input was read as
+            deep = members
         if deep:  # the input had a member's shape: that member's own errors
             out.extend({**e, "loc": (*prefix, *tuple(e["loc"])[at + 1 :])} for at, e in deep)
             continue

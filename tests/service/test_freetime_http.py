@@ -111,22 +111,34 @@ def test_example_free_time(base_url: str) -> None:
 
 
 @pytest.mark.parametrize(
-    ("change", "where"),
+    ("change", "where", "says"),
     [
-        ({"horizon": {"min": 12, "max": 8}}, "horizon"),
-        ({"horizon": {"min": 0, "max": 8}}, "horizon.min"),
-        ({"horizon": {"min": -1, "max": 8}}, "horizon.min"),
-        ({"horizon": {"min": 1}}, "horizon.max"),
-        ({"horizon": {"min": 1, "max": 8, "step": 1}}, "horizon"),
-        ({"horizon": {"min": 1, "max": "8"}}, "horizon"),
-        ({"time_weight": -1.0}, "time_weight"),
-        ({"time_weight": "1"}, "time_weight"),
-        ({"method": "ics"}, "horizon"),
+        ({"horizon": {"min": 12, "max": 8}}, "horizon.max", "min exceeds max"),
+        ({"horizon": {"min": 0, "max": 8}}, "horizon.min", "greater than 0"),
+        ({"horizon": {"min": -1, "max": 8}}, "horizon.min", "greater than 0"),
+        ({"horizon": {"min": 1}}, "horizon.max", "required"),
+        ({"horizon": {"min": 1, "max": 8, "step": 1}}, "horizon.step", "not permitted"),
+        ({"horizon": {"min": 1, "max": "8"}}, "horizon.max", "valid number"),
+        ({"horizon": {"min": 1, "max": 1e9}}, "horizon.max", "AUVPLAN_MAX_HORIZON"),
+        ({"horizon": {"min": 1e-9, "max": 8}}, "horizon.min", "AUVPLAN_MIN_HORIZON"),
+        ({"horizon": "10"}, "horizon", "valid number"),
+        ({"horizon": 1e9}, "horizon", "AUVPLAN_MAX_HORIZON"),
+        ({"time_weight": -1.0}, "time_weight", "greater than or equal to 0"),
+        ({"time_weight": "1"}, "time_weight", "valid number"),
+        ({"method": "ics"}, "body", "horizon: a range (a free arrival time) is not available"),
     ],
 )
-def test_bad_range_or_weight_is_422(base_url: str, change: dict[str, Any], where: str) -> None:
+def test_bad_range_or_weight_is_422(
+    base_url: str, change: dict[str, Any], where: str, says: str
+) -> None:
+    """Each error names the field the client wrote (horizon.min, not a member of the union
+    pydantic read it as) and says what is wrong in the model's own words."""
     body = copy.deepcopy(free_body())
     body.update(change)
     problem = assert_problem(_post(base_url, body), 422)
-    assert where in problem["detail"], problem["detail"]
+    (error,) = problem["errors"]
+    assert error["loc"] == where, problem
+    assert says in error["msg"] or says in problem["detail"], problem
+    for internal in ("constrained-float", "function-after", "HorizonRange", "~"):
+        assert internal not in problem["detail"], problem["detail"]
     assert_problem(_post(base_url, body, "/jobs"), 422)
