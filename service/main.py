@@ -18,7 +18,7 @@ from service.config import Settings, get_settings
 from service.ics_store import IcsStore
 from service.jobs import JobService
 from service.openapi import for_clients
-from service.routes import ics, jobs, pages, plan, plot
+from service.routes import ics, jobs, pages, plan, plot, track
 from service.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -132,10 +132,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     auth.install(app)
     keyed = [Depends(auth.caller)]  # 401 without a valid API key, 429 over its rate
     app.include_router(plan.router, dependencies=keyed)
+    app.include_router(track.router, dependencies=keyed)
     app.include_router(plot.router, dependencies=keyed)
     app.include_router(pages.router)  # the page and its assets are public
     app.mount("/static", pages.static_files(), name="static")
     app.include_router(jobs.router, dependencies=keyed)
+    app.include_router(jobs.batch_router, dependencies=keyed)
     app.include_router(ics.router, dependencies=keyed)
 
     @app.get("/health", tags=["service"])

@@ -14,14 +14,14 @@ from fastapi.responses import JSONResponse, Response
 
 from schemas.ics import IcsModelCreated, IcsModelList, IcsModelOut, IcsModelRequest
 from service.auth import Caller
+from service.dependencies import Pool
 from service.errors import ServiceBusy, problem_response
 from service.ics import scenario_problem, train_job
 from service.ics_store import IcsStore
-from service.routes.plan import get_pool
 from service.workers import WorkerPool
 from solvers.ics.data import Executor
 
-router = APIRouter(tags=["ics"])
+router = APIRouter(prefix="/ics/models", tags=["ics"])
 log = logging.getLogger(__name__)
 
 #: How long a training waits for a free worker before it fails (s).
@@ -42,7 +42,6 @@ def get_ics(request: Request) -> IcsStore:
 
 
 Store = Annotated[IcsStore, Depends(get_ics)]
-Pool = Annotated[WorkerPool, Depends(get_pool)]
 
 
 def _not_found(model_id: str) -> JSONResponse:
@@ -93,7 +92,7 @@ async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict
 
 
 @router.post(
-    "/ics/models",
+    "",
     status_code=202,
     response_model=IcsModelCreated,
     responses={422: {"description": "a scenario or region that cannot be planned"}},
@@ -114,16 +113,14 @@ async def create_model(req: IcsModelRequest, store: Store, pool: Pool, owner: Ca
     )
 
 
-@router.get("/ics/models", response_model=IcsModelList)
+@router.get("", response_model=IcsModelList)
 async def list_models(store: Store, owner: Caller) -> Any:
     """The caller's models, newest first (with their reports once ready)."""
     items = await asyncio.to_thread(store.all, owner)
     return {"items": [store.describe(s) for s in items]}
 
 
-@router.get(
-    "/ics/models/{model_id}", response_model=IcsModelOut, responses={404: {"description": "none"}}
-)
+@router.get("/{model_id}", response_model=IcsModelOut, responses={404: {"description": "none"}})
 async def get_model(model_id: str, store: Store, owner: Caller) -> Any:
     """A model's status and, once ready, its training report (another API key's: 404)."""
     status = await asyncio.to_thread(store.status, model_id, owner)
@@ -133,7 +130,7 @@ async def get_model(model_id: str, store: Store, owner: Caller) -> Any:
 
 
 @router.delete(
-    "/ics/models/{model_id}",
+    "/{model_id}",
     status_code=204,
     response_class=Response,
     response_model=None,

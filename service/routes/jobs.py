@@ -15,18 +15,15 @@ from pydantic import BaseModel, Field
 
 from schemas.plan import PlanRequest
 from service.auth import Caller
-from service.config import Settings
+from service.dependencies import AppSettings, Pool, admit
 from service.errors import ServiceBusy, problem_response
-from service.ics_store import check_model_owner
 from service.jobs import IdempotencyConflict, Job, JobService, QueueFull
-from service.limits import app_settings, check_limits
 from service.plotting import MEDIA_TYPES, render_plan
-from service.problems import build_problem
-from service.routes.plan import get_pool
-from service.workers import WorkerPool
 from solvers.model.problem import ProblemError
 
-router = APIRouter(tags=["jobs"])
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+#: POST /batch: many jobs at once (the jobs resource's other way in).
+batch_router = APIRouter(prefix="/batch", tags=["jobs"])
 
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]
 IDEMPOTENCY_HEADER = "Idempotency-Key"
@@ -117,7 +114,7 @@ def _not_found(job_id: str) -> JSONResponse:
 
 
 @router.post(
-    "/jobs",
+    "",
     status_code=202,
     response_model=JobCreated,
     responses=_SUBMIT_PROBLEMS,
@@ -125,7 +122,7 @@ def _not_found(job_id: str) -> JSONResponse:
 async def submit_job(
     req: PlanRequest,
     jobs: Jobs,
-    settings: Annotated[Settings, Depends(app_settings)],
+    settings: AppSettings,
     owner: Caller,
     idempotency_key: Annotated[
         str | None,
@@ -141,9 +138,7 @@ async def submit_job(
 
     The job is committed before the answer. With an ``Idempotency-Key`` already used: the
     same body answers 200 with that job, a different body 422 (each API key has its own)."""
-    check_limits(req, settings)
-    check_model_owner(req, owner, settings.data_dir)
-    build_problem(req)  # reject what cannot be planned now, not in the job
+    admit(req, owner, settings)  # reject what cannot be planned now, not in the job
     if not jobs.runner.accepting:
         raise ServiceBusy(jobs.runner.retry_after)
     try:
@@ -181,7 +176,7 @@ async def submit_job(
     )
 
 
-@router.get("/jobs", response_model=JobPage)
+@router.get("", response_model=JobPage)
 async def list_jobs(
     jobs: Jobs,
     owner: Caller,
@@ -194,7 +189,7 @@ async def list_jobs(
     return {"items": items, "total": total, "limit": limit, "offset": offset}
 
 
-@router.get("/jobs/{job_id}", response_model=JobOut, responses=_PROBLEMS)
+@router.get("/{job_id}", response_model=JobOut, responses=_PROBLEMS)
 async def get_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
     """A job: its status, its result once done, its error (problem details) if failed.
     Another API key's job is 404, as one that does not exist."""
@@ -205,7 +200,7 @@ async def get_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
 
 
 @router.delete(
-    "/jobs/{job_id}",
+    "/{job_id}",
     response_model=JobOut,
     responses={**_PROBLEMS, 409: {"description": "the job has ended (done or failed)"}},
 )
@@ -242,8 +237,8 @@ class BatchCreated(BaseModel):
     jobs: list[JobCreated] = Field(description="one job per request, in request order")
 
 
-@router.post(
-    "/batch",
+@batch_router.post(
+    "",
     status_code=202,
     response_model=BatchCreated,
     responses={
@@ -254,15 +249,13 @@ class BatchCreated(BaseModel):
 async def submit_batch(
     batch: BatchRequest,
     jobs: Jobs,
-    settings: Annotated[Settings, Depends(app_settings)],
+    settings: AppSettings,
     owner: Caller,
 ) -> Any:
     """Queue many plan requests at once (all or none); poll each job at /jobs/{id}."""
     for i, req in enumerate(batch.requests):
         try:
-            check_limits(req, settings)
-            check_model_owner(req, owner, settings.data_dir)
-            build_problem(req)
+            admit(req, owner, settings)
         except ProblemError as exc:
             exc.loc = ("requests", i, *exc.loc)  # the same error (and type), at its request
             raise
@@ -280,7 +273,7 @@ async def submit_batch(
 
 
 @router.get(
-    "/jobs/{job_id}/plot",
+    "/{job_id}/plot",
     responses={
         200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the plan drawn"},
         404: {"description": "no such job"},
@@ -292,7 +285,7 @@ async def plot_job(
     job_id: str,
     jobs: Jobs,
     owner: Caller,
-    pool: Annotated[WorkerPool, Depends(get_pool)],
+    pool: Pool,
     fmt: Annotated[Literal["png", "svg"], Query(alias="format")] = "png",
 ) -> Any:
     """A finished job's plan drawn (as POST /plot draws a plan), rendered in a worker."""

@@ -9,26 +9,21 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from schemas.plan import MAX_OBSTACLES, Current, PlanRequest, TrackIn
 from service.auth import Caller
-from service.config import Settings
-from service.ics_store import check_model_owner
+from service.dependencies import AppSettings, Pool, admit
 from service.limits import (
     LimitExceeded,
-    app_settings,
     check_current_length,
-    check_limits,
     check_obstacles,
 )
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES, current_samples
-from service.problems import build_problem, obstacle_motion, water_current
-from service.routes.plan import get_pool
-from service.workers import WorkerPool
+from service.problems import obstacle_motion, water_current
 from solvers.model.problem import ProblemError
 from solvers.motion import compile_law
 
@@ -140,17 +135,15 @@ class CurrentResponse(BaseModel):
 @router.post("/plot", responses=_PLOT_RESPONSES, response_class=Response)
 async def plot(
     req: PlanRequest,
-    pool: Annotated[WorkerPool, Depends(get_pool)],
-    settings: Annotated[Settings, Depends(app_settings)],
+    pool: Pool,
+    settings: AppSettings,
     owner: Caller,
     format: Annotated[
         Literal["png", "svg"], Query(description="image format: png (default) or svg")
     ] = "png",
 ) -> Response:
     """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker)."""
-    check_limits(req, settings)
-    check_model_owner(req, owner, settings.data_dir)
-    build_problem(req)  # reject what cannot be planned before taking a worker
+    admit(req, owner, settings)  # reject what cannot be planned before taking a worker
     image = await pool.run(run_plot, req.model_dump(mode="json"), format)
     return Response(
         content=image,
@@ -160,9 +153,7 @@ async def plot(
 
 
 @router.post("/obstacles", response_model=ObstaclesResponse, tags=["page"])
-async def obstacles(
-    req: ObstaclesRequest, settings: Annotated[Settings, Depends(app_settings)]
-) -> Any:
+async def obstacles(req: ObstaclesRequest, settings: AppSettings) -> Any:
     """Each obstacle's centre at the given times, from its motion laws or its track's
     interpolant (for the live page; beyond a track's samples only if it extrapolates)."""
     check_obstacles(req.obstacles, settings)
@@ -191,7 +182,7 @@ async def obstacles(
 
 
 @router.post("/current", response_model=CurrentResponse, tags=["page"])
-async def current(req: CurrentRequest, settings: Annotated[Settings, Depends(app_settings)]) -> Any:
+async def current(req: CurrentRequest, settings: AppSettings) -> Any:
     """The water's velocity on a grid at the given times, from the request's ``current`` (the
     planner's own field; for the live page's arrows)."""
     check_current_length(req.current, settings)

@@ -1,0 +1,36 @@
+"""What the routes share: the worker pool and the settings as dependencies, and the admission
+of a plan request (the one check POST /plan, /plot, /jobs and /batch make before a request
+takes a worker or a place in the job queue)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from schemas.plan import PlanRequest
+from service.config import Settings
+from service.ics_store import check_model_owner
+from service.limits import app_settings, check_limits
+from service.problems import build_problem
+from service.workers import WorkerPool
+from solvers.model.problem import Problem
+
+
+def get_pool(request: Request) -> WorkerPool:
+    """The app's worker pool (a route dependency)."""
+    pool: WorkerPool = request.app.state.pool
+    return pool
+
+
+Pool = Annotated[WorkerPool, Depends(get_pool)]
+AppSettings = Annotated[Settings, Depends(app_settings)]
+
+
+def admit(req: PlanRequest, owner: str, settings: Settings) -> Problem:
+    """Admit a plan request: within the service's limits, its ICS model (if any) the caller's
+    own, and plannable -- its problem built and checked, which is returned. Raises
+    ProblemError (a 422 naming the field) otherwise."""
+    check_limits(req, settings)
+    check_model_owner(req, owner, settings.data_dir)
+    return build_problem(req)
