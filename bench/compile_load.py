@@ -130,7 +130,7 @@ def start_build(cache: Path, nice: int) -> _Handle:
     env = {**os.environ, "AUVPLAN_CACHE_DIR": str(cache), "AUVPLAN_COMPILE_NICE": str(nice)}
     code = (
         "from solvers.indirect.codegen.cache import CACHE, describe\n"
-        "from solvers.indirect.method import prebuild\n"
+        "from solvers.indirect.prepare import prebuild\n"
         "prebuild([2])\n"
         "import json, sys\n"
         "print(json.dumps(sorted(CACHE._entries)))\n"

@@ -32,7 +32,7 @@ sys.path.insert(0, {root!r})
 from schemas.plan import PlanRequest
 from service.planning import build_problem
 from solvers.direct.planner import PlanOptions, plan_collocation
-from solvers.indirect import method as indirect
+from solvers.indirect import method as indirect, prepare
 from solvers.indirect.shooting import shooting_functions
 from solvers.model.vehicle import NEROV
 t0 = time.process_time()
@@ -53,7 +53,7 @@ for k in range({n}):
     rows.append({{"colloc": c1 - c0, "indirect": c2 - c1, "solve": res.solve_time,
                  "iterations": res.iterations, "status": ind.status, "codegen": res.codegen,
                  "objective": res.objective, "gap": res.objective / plan.energy.objective - 1,
-                 "iteration": indirect._ITER_SECONDS.get((40, 12))}})
+                 "iteration": prepare.ITER_SECONDS.get((40, 12))}})
 print(json.dumps({{"build": fns.build_time, "build_cpu": build, "rows": rows}}))
 """
 

@@ -18,7 +18,7 @@ from service.responses import Body, json_safe
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions, PlanResult, Progress
 from solvers.freetime import FreeTime, FreeTimeResult, choose_horizon
-from solvers.indirect.method import start_estimate
+from solvers.indirect.prepare import start_estimate
 from solvers.model.problem import Problem
 
 #: |H(T) + w| above this fraction of max(w, |J'|-scale) at an interior optimum is a warning.

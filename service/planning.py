@@ -22,7 +22,8 @@ from service.tracking import attach_tracking
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
 from solvers.freetime import final_hamiltonian
-from solvers.indirect.method import indirect_plan, start_estimate
+from solvers.indirect.method import indirect_plan
+from solvers.indirect.prepare import start_estimate
 from solvers.model.problem import Problem
 from solvers.model.vehicle import STATE_NAMES
 

@@ -90,7 +90,7 @@ def _warm_up() -> str:
     run_plan(again)
     run_plan({**again, "goal": {"x": 1.1, "y": 0.9}})
     from service.config import get_settings
-    from solvers.indirect.method import prebuild
+    from solvers.indirect.prepare import prebuild
 
     # the indirect method's functions of the common structures (setting prebuild_obstacles):
     # their compiled libraries from the cache, or their builds started (detached, one per

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 def warm(obstacles: int, *, currents: bool, background: bool) -> int:
     """Build (or start building) the common structures; prints one line per structure."""
     from solvers.indirect.codegen.cache import CACHE
-    from solvers.indirect.method import prebuild
+    from solvers.indirect.prepare import prebuild
     from solvers.model.current import UNIFORM, CurrentStructure
 
     print(f"cache: {cache_dir()}")
