@@ -4,14 +4,10 @@ and the cache of loaded ones are :mod:`service.ics_store`'s."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
-
-import numpy as np
 
 from schemas.ics import SEGMENTS, IcsModelRequest
 from schemas.plan import PlanRequest
-from service.config import get_settings
 from service.ics_store import (
     INTERRUPTED,
     IcsStore,
@@ -21,13 +17,8 @@ from service.ics_store import (
     load_ready,
 )
 from service.problems import build_problem
-from service.responses import Body, json_safe, plan_body_of
-from service.tracking import attach_tracking
-from solvers.budget import Budget
-from solvers.direct.planner import PlanOptions
 from solvers.ics.data import Executor, TrainSettings, train
 from solvers.ics.scenario import GoalRegion
-from solvers.ics.use import ics_plan
 from solvers.model.problem import Problem, ProblemError
 
 
@@ -82,53 +73,11 @@ def train_job(
     return dict(model.meta)
 
 
-@dataclass
-class IcsAnswer:
-    """A model's answer to a plan request: the response ``body``, or None when the model
-    cannot answer (``reason`` says why; ``info`` is the ``solver.ics`` block for the
-    fallback's answer)."""
-
-    body: Body | None
-    reason: str | None = None
-    info: dict[str, Any] = field(default_factory=dict)
-
-
-def ics_answer(
-    req: PlanRequest, problem: Problem, options: PlanOptions, budget: Budget | None = None
-) -> IcsAnswer:
-    """POST /plan with method ics, in a worker: the model's plan (``approximate``, or
-    ``optimal`` when polished), or no body when the model cannot answer (goal outside its
-    domain, another scenario) or the polish fails; within ``budget`` (default:
-    max_wall_time from now). The caller then plans by the indirect method."""
-    budget = budget if budget is not None else Budget(options.max_wall_time)
-    if req.options.ics_model is None:
-        raise ProblemError(("options", "ics_model"), "method 'ics' needs options.ics_model")
-    model = load_ready(get_settings().data_dir, req.options.ics_model)
-    plan, fwd, reason = ics_plan(model, problem, options, req.options.polish, budget)
-    if plan is not None and req.options.polish and plan.status != "optimal":
-        reason = f"the polished solve is {plan.status} ({plan.message})"
-        plan = None
-    if plan is None:
-        info: dict[str, Any] = {"model": req.options.ics_model, "used": False, "reason": reason}
-        if fwd is not None and np.isfinite(fwd.terminal_error):
-            info["terminal_error"] = fwd.terminal_error
-        return IcsAnswer(None, reason, info)
-    body = plan_body_of(req, plan)
-    body["solver"]["ics"]["used"] = True
-    body["solver"]["ics"]["polish"] = req.options.polish
-    attach_tracking(body, req, problem, plan, budget)
-    body["solver"]["budget"] = budget.report()
-    body["solver"] = json_safe(body["solver"])
-    return IcsAnswer(body)
-
-
 __all__ = [
     "INTERRUPTED",
-    "IcsAnswer",
     "IcsStore",
     "check_ics_request",
     "check_model_owner",
-    "ics_answer",
     "load_ready",
     "scenario_problem",
     "train_job",

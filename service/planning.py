@@ -14,18 +14,13 @@ from typing import Any
 import numpy as np
 
 from schemas.plan import PlanRequest
-from service.freetime import free_time_body
-from service.ics import ics_answer
-from service.problems import build_problem, indirect_options, plan_options
+from service.problems import build_problem, method_options, plan_options
 from service.responses import Body, json_safe, plan_body_of, to_json
 from service.tracking import attach_tracking
 from solvers.budget import Budget
-from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
-from solvers.freetime import final_hamiltonian
-from solvers.indirect.method import indirect_plan
-from solvers.indirect.prepare import start_estimate
-from solvers.model.problem import Problem
+from solvers.direct.planner import Progress
 from solvers.model.vehicle import STATE_NAMES
+from solvers.plan import Outcome, plan
 
 __all__ = ["answer_plan", "build_problem", "plan_body", "plan_options", "run_plan"]
 
@@ -57,7 +52,8 @@ def plan_body(
     budget: Budget | None = None,
     checked: bool = False,
 ) -> Body:
-    """Plan a validated request and answer (the response body); raises ProblemError for a
+    """Plan a validated request and answer (the response body): schema -> problem -> one
+    call of the solvers (:func:`solvers.plan.plan`) -> response. Raises ProblemError for a
     request that cannot be planned (not looked for again with ``checked``: see
     :func:`service.problems.build_problem`).
 
@@ -66,163 +62,36 @@ def plan_body(
     if budget is None:
         budget = Budget(req.options.max_wall_time, since=received_at)
     problem = build_problem(req, check=not checked)
-    options = plan_options(req)
-    if req.method == "ics":
-        return _ics_or_fallback(req, problem, options, budget, progress)
-    if req.free_horizon:
-        # a free arrival time (README "A free arrival time"): T chosen, then answered there
-        return free_time_body(req, problem, options, budget, progress, answer_with)
-    result = plan_collocation(problem, options, progress, budget)
-    return answer_with(req, problem, options, result, budget, progress)
+    outcome = plan(problem, method_options(req), budget, progress)
+    return answer_of(req, outcome, budget)
 
 
-def answer_with(
-    req: PlanRequest,
-    problem: Problem,
-    options: PlanOptions,
-    result: PlanResult,
-    budget: Budget,
-    progress: Progress | None,
-) -> Body:
-    """The answer from a collocation plan: for methods indirect and both the indirect method
-    from it (cross-checked for both), then tracking and the budget's report."""
-    if req.method == "collocation" or (req.method == "both" and result.status != "optimal"):
-        body = plan_body_of(req, result)
-        if req.method == "both":
-            body["warnings"].append(
-                f"no indirect cross-check: the collocation plan is {result.status}"
-            )
-    elif not budget.allows(start := start_estimate(problem, indirect_options(req))):
-        body = _without_indirect(req, result, budget, start)
-    else:
-        body = _with_indirect(req, problem, options, result, budget, progress)
-    attach_tracking(body, req, problem, result, budget)
-    if problem.water is not None:
-        w = problem.water
-        body["solver"]["current"] = {"x": w.x, "y": w.y, "uniform": w.uniform, "steady": w.steady}
-    body["solver"]["budget"] = budget.report()
-    body["solver"] = json_safe(body["solver"])
-    return body
-
-
-def _ics_or_fallback(
-    req: PlanRequest,
-    problem: Problem,
-    options: PlanOptions,
-    budget: Budget,
-    progress: Progress | None,
-) -> Body:
-    """Method ics: the model's answer, or the indirect method's with a warning when the
-    model cannot answer (goal outside its domain, another scenario) or the polish fails."""
-    answer = ics_answer(req, problem, options, budget)
-    if answer.body is not None:
-        return answer.body
-    fallback = req.model_copy(update={"method": "indirect"})
-    body = plan_body(fallback, progress, budget=budget, checked=True)
-    body["warnings"].insert(
-        0,
-        f"ICS model {req.options.ics_model} not used: {answer.reason}; planned by the "
-        "indirect method (collocation warm start) instead",
-    )
-    body["solver"]["ics"] = json_safe(answer.info)
-    return body
-
-
-def _without_indirect(req: PlanRequest, result: PlanResult, budget: Budget, needed: float) -> Body:
-    """Methods indirect and both when what is left of the budget is not enough for the
-    indirect method's first Newton iteration (``needed`` s, with its build): the collocation
-    plan (for indirect: ``time_limit``, it is not the method's answer)."""
-    left = budget.remaining()
-    budget.cut("indirect method", needed=round(needed, 3))
-    body = plan_body_of(req, result)
-    why = (
-        f"the indirect method did not start: of max_wall_time ({budget.seconds:g} s), "
-        f"{left:.2g} s were left, its first Newton iteration needs about {needed:.2g} s"
-    )
-    body["solver"]["indirect"] = {"status": "time_limit", "message": why}
-    if req.method == "both":
-        body["warnings"].append(f"no indirect cross-check: {why}")
-    else:
-        body["status"] = "time_limit"
-        body["message"] = (
-            f"{why} by its collocation warm start; shown is that collocation plan "
-            f"({result.status}: {result.message})"
-        )
-    return body
-
-
-def _with_indirect(
-    req: PlanRequest,
-    problem: Problem,
-    options: PlanOptions,
-    result: PlanResult,
-    budget: Budget,
-    progress: Progress | None,
-) -> Body:
-    """Methods indirect and both: the indirect solve from the collocation plan, and for both
-    the cross-check of the two."""
-    # a collocation plan that failed is no warm start: start the indirect method cold
-    use_warm = req.options.warm_start == "collocation" and result.status == "optimal"
-    warm = result if use_warm else None
-    indirect, solution = indirect_plan(
-        problem, warm, options, indirect_options(req), progress=progress, budget=budget
-    )
-    if indirect.status == "optimal":
-        # H(T) = dJ/dT: the transversality check of a free arrival time
-        indirect.solver["hamiltonian_at_T"] = final_hamiltonian(problem, solution)
-    if req.method == "indirect":
-        indirect.solver["collocation_warm_start"] = {
-            "status": result.status,
-            "objective": result.energy.objective,
-            "used": warm is not None,
-        }
-        body = plan_body_of(req, indirect)
-    else:
-        body = plan_body_of(req, result)
-        body["solver"]["indirect"] = {
-            "status": indirect.status,
-            "message": indirect.message,
-            **indirect.solver,
-        }
-        if indirect.status == "optimal":
-            body["cross_check"] = cross_check(req, result, indirect)
-        else:
-            body["warnings"].append(
-                f"the indirect cross-check is {indirect.status}: {indirect.message}"
-            )
-    if np.all(np.isfinite(solution.costates)):
+def answer_of(req: PlanRequest, outcome: Outcome, budget: Budget) -> Body:
+    """The response body of the solvers' outcome: the plan sampled, the indirect method's
+    report and cross-check, the costates, tracking (simulated here, on what is left of the
+    budget), the budget's report and the warnings in their order."""
+    shown = req.at_horizon(outcome.horizon) if req.free_horizon else req
+    if outcome.method != req.method:  # method ics answered by the indirect method
+        shown = shown.model_copy(update={"method": outcome.method})
+    body = plan_body_of(shown, outcome.plan)
+    body["warnings"] = [*outcome.leading_warnings, *body["warnings"], *outcome.warnings]
+    if outcome.indirect is not None:
+        body["solver"]["indirect"] = outcome.indirect
+    body["cross_check"] = outcome.cross_check
+    if outcome.costates is not None:
         # sampled at the same options.samples uniform times as the trajectory
+        solution = outcome.costates
         body["costates"] = {"t": np.asarray(solution.times, dtype=float).tolist()}
         body["costates"].update(
             zip(STATE_NAMES, np.asarray(solution.costates, dtype=float).tolist(), strict=True)
         )
+    attach_tracking(body, shown, outcome.problem, outcome.tracked, budget)
+    if outcome.problem.water is not None:
+        w = outcome.problem.water
+        body["solver"]["current"] = {"x": w.x, "y": w.y, "uniform": w.uniform, "steady": w.steady}
+    body["solver"]["budget"] = budget.report()
+    body["solver"] = json_safe(body["solver"])
+    for key, value in outcome.solver.items():
+        body["solver"][key] = json_safe(value)
+    body["warnings"].extend(outcome.later_warnings)
     return body
-
-
-def cross_check(
-    req: PlanRequest, collocation: PlanResult, indirect: PlanResult
-) -> dict[str, float | None]:
-    """The two methods against each other: objectives, relative gap, largest position gap;
-    the indirect H(T) (= dJ/dT) and H(T) + time_weight (0 at a free arrival time's interior
-    optimum)."""
-    t = np.linspace(0.0, req.horizon_upper, max(req.options.samples, 1001))
-    a = collocation.trajectory.states(t)[:2]
-    b = indirect.trajectory.states(t)[:2]
-    jc, ji = float(collocation.energy.objective), float(indirect.energy.objective)
-    return {
-        "collocation_objective": jc,
-        "indirect_objective": ji,
-        "relative_gap": abs(ji - jc) / max(abs(jc), 1e-300),
-        "max_position_gap": float(np.max(np.hypot(*(a - b)))),
-        **transversality(indirect.solver.get("hamiltonian_at_T"), req.time_weight),
-    }
-
-
-def transversality(hamiltonian: float | None, time_weight: float) -> dict[str, float | None]:
-    """cross_check's H(T) and H(T) + time_weight (null without a converged indirect solve)."""
-    if hamiltonian is None:
-        return {"hamiltonian_at_T": None, "transversality_residual": None}
-    return {
-        "hamiltonian_at_T": float(hamiltonian),
-        "transversality_residual": float(hamiltonian) + time_weight,
-    }

@@ -4,9 +4,11 @@ indirect method's options."""
 from __future__ import annotations
 
 from schemas.plan import AVAILABLE_METHODS, Current, ObstacleMotionIn, PlanRequest, VehicleIn
-from service.ics_store import check_ics_request
+from service.config import get_settings
+from service.ics_store import check_ics_request, load_ready
 from solvers.direct.planner import PlanOptions
-from solvers.indirect.method import IndirectOptions
+from solvers.freetime import FreeTime
+from solvers.indirect.options import IndirectOptions
 from solvers.model.current import CurrentError, WaterCurrent, compile_current
 from solvers.model.problem import (
     Obstacle,
@@ -18,6 +20,7 @@ from solvers.model.problem import (
 )
 from solvers.model.vehicle import NEROV, VehicleParams
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
+from solvers.plan import IcsUse, MethodOptions
 
 
 class MethodNotAvailable(ProblemError):
@@ -141,4 +144,26 @@ def indirect_options(req: PlanRequest) -> IndirectOptions:
         eps_start=max(o.barrier_final, IndirectOptions.eps_start),
         samples=o.samples,
         max_wall_time=o.max_wall_time,
+    )
+
+
+def method_options(req: PlanRequest) -> MethodOptions:
+    """How the solvers plan a validated request (:func:`solvers.plan.plan`): the method, the
+    planners' options, a free arrival time's range, and for method ics its model, loaded
+    here (ProblemError at ``options.ics_model`` when it is missing or not ready)."""
+    ics = None
+    if req.method == "ics":
+        if req.options.ics_model is None:
+            raise ProblemError(("options", "ics_model"), "method 'ics' needs options.ics_model")
+        model = load_ready(get_settings().data_dir, req.options.ics_model)
+        ics = IcsUse(model, req.options.ics_model, req.options.polish)
+    lower, upper = req.horizon_bounds
+    return MethodOptions(
+        method=req.method,
+        plan=plan_options(req),
+        indirect=indirect_options(req),
+        warm_start=req.options.warm_start,
+        time_weight=req.time_weight,
+        free=FreeTime(lower, upper, req.time_weight) if req.free_horizon else None,
+        ics=ics,
     )
