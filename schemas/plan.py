@@ -422,7 +422,10 @@ class PlanRequest(Scenario):
         return self.model_copy(update={"horizon": float(horizon)})
 
 
-class Trajectory(BaseModel):
+class TrajectorySamples(BaseModel):
+    """The planned states sampled at ``options.samples`` uniform times (not the solvers'
+    interpolant, :class:`solvers.direct.collocation.Trajectory`)."""
+
     t: list[float]
     x: list[float]
     y: list[float]
@@ -530,7 +533,7 @@ class PlanResponse(BaseModel):
     status: Literal["optimal", "infeasible", "not_converged", "time_limit", "approximate"]
     message: str
     method: Method
-    trajectory: Trajectory
+    trajectory: TrajectorySamples
     controls: Controls
     energy: EnergyOut | None = Field(
         description="null only when no plan was produced (the time_limit answer of the "

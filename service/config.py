@@ -58,7 +58,7 @@ class Settings(BaseSettings):
     dask_scheduler: str | None = Field(
         default=None, description="address of a Dask scheduler: jobs run there, not locally"
     )
-    # Per-request limits (checked by service.limits before a request takes a worker or a job
+    # Per-request limits (checked by service.request_bounds before a request takes a worker or a job
     # slot). Where the request schema has its own bound, a setting may only lower it.
     max_obstacles: int = Field(
         default=16,

@@ -11,8 +11,8 @@ from fastapi import Depends, Request
 from schemas.plan import PlanRequest
 from service.config import Settings
 from service.ics_store import check_model_owner
-from service.limits import app_settings, check_limits
 from service.problems import build_problem
+from service.request_bounds import app_settings, check_request_bounds
 from service.workers import WorkerPool
 from solvers.model.problem import Problem
 
@@ -31,6 +31,6 @@ def admit(req: PlanRequest, owner: str, settings: Settings) -> Problem:
     """Admit a plan request: within the service's limits, its ICS model (if any) the caller's
     own, and plannable -- its problem built and checked, which is returned. Raises
     ProblemError (a 422 naming the field) otherwise."""
-    check_limits(req, settings)
+    check_request_bounds(req, settings)
     check_model_owner(req, owner, settings.data_dir)
     return build_problem(req)

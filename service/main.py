@@ -127,7 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
 
     app.state.ready = False
-    app.state.settings = cfg  # read by routes (service.limits.app_settings)
+    app.state.settings = cfg  # read by routes (service.request_bounds.app_settings)
     errors.install(app)
     auth.install(app)
     keyed = [Depends(auth.caller)]  # 401 without a valid API key, 429 over its rate

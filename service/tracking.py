@@ -14,7 +14,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import Current, PlanRequest, TrackingIn
-from schemas.track import TrackRequest
+from schemas.tracking import TrackRequest
 from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget

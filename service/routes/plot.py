@@ -16,14 +16,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from schemas.plan import MAX_OBSTACLES, Current, PlanRequest, TrackIn
 from service.auth import Caller
 from service.dependencies import AppSettings, Pool, admit
-from service.limits import (
-    LimitExceeded,
-    check_current_length,
-    check_obstacles,
-)
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES, current_samples
 from service.problems import obstacle_motion, water_current
+from service.request_bounds import (
+    BoundExceeded,
+    check_current_length,
+    check_obstacles,
+)
 from solvers.model.problem import ProblemError
 from solvers.motion import compile_law
 
@@ -158,7 +158,7 @@ async def obstacles(req: ObstaclesRequest, settings: AppSettings) -> Any:
     interpolant (for the live page; beyond a track's samples only if it extrapolates)."""
     check_obstacles(req.obstacles, settings)
     if len(req.times) > settings.max_samples:
-        raise LimitExceeded(("times",), len(req.times), settings.max_samples, "AUVPLAN_MAX_SAMPLES")
+        raise BoundExceeded(("times",), len(req.times), settings.max_samples, "AUVPLAN_MAX_SAMPLES")
     times = np.asarray(req.times, dtype=float)
     out = []
     for i, ob in enumerate(req.obstacles):

@@ -9,7 +9,7 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
 from schemas.plan import TrackingOut
-from schemas.track import TrackRequest
+from schemas.tracking import TrackRequest
 from service.dependencies import Pool
 from service.routes.plan import ERRORS
 from service.tracking import run_track

@@ -19,8 +19,8 @@ from pydantic import ValidationError
 
 from schemas.plan import PlanRequest
 from service.config import Settings
-from service.limits import LimitExceeded, check_limits
 from service.main import create_app
+from service.request_bounds import BoundExceeded, check_request_bounds
 from tests.conftest import ROOT
 from tests.problems import PROBLEM_JSON, assert_problem, example
 
@@ -137,7 +137,7 @@ def test_defaults_accept_the_schema_maxima() -> None:
             options={"nodes": 2000, "samples": 20001},
         )
     )
-    check_limits(req, Settings())
+    check_request_bounds(req, Settings())
 
 
 def test_a_setting_may_only_lower_a_schema_bound() -> None:
@@ -152,7 +152,7 @@ def test_a_setting_may_only_lower_a_schema_bound() -> None:
 
 
 def test_limit_exceeded_crosses_a_process_boundary() -> None:
-    exc = LimitExceeded(("options", "nodes"), 60, 50, "AUVPLAN_MAX_NODES")
+    exc = BoundExceeded(("options", "nodes"), 60, 50, "AUVPLAN_MAX_NODES")
     again = pickle.loads(pickle.dumps(exc))
     assert (again.loc, again.message, again.setting) == (exc.loc, exc.message, exc.setting)
 

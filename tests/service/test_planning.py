@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from schemas.track import TrackRequest
+from schemas.tracking import TrackRequest
 from service.tracking import spline_reference
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from schemas.plan import PlanRequest
 from service.config import Settings
-from service.limits import LimitExceeded, check_limits
+from service.request_bounds import BoundExceeded, check_request_bounds
 from tests.problems import assert_problem, example
 from tests.service.test_jobs import accepted, wait
 
@@ -123,8 +123,8 @@ def test_laws_and_track_together_or_neither_are_422(base_url: str) -> None:
 
 def test_track_sample_count_is_a_setting() -> None:
     req = PlanRequest.model_validate(_with_track(_linear_track([0.0, 2.0, 4.0, 6.0, 10.0])))
-    check_limits(req, Settings(max_track_samples=5))
-    with pytest.raises(LimitExceeded) as info:
-        check_limits(req, Settings(max_track_samples=4))
+    check_request_bounds(req, Settings(max_track_samples=5))
+    with pytest.raises(BoundExceeded) as info:
+        check_request_bounds(req, Settings(max_track_samples=4))
     assert info.value.loc == ("obstacles", 0, "track", "t")
     assert info.value.setting == "AUVPLAN_MAX_TRACK_SAMPLES"

@@ -1,4 +1,6 @@
-"""Per-request resource limits, from the settings (AUVPLAN_MAX_*).
+"""Request bounds: the per-request resource limits of the settings (AUVPLAN_MAX_*), not to be
+confused with a plan's actuator limits (the request's ``limits``, proven by
+:mod:`solvers.certify.limits`).
 
 The request schemas bound every size on their own; these limits let an operator lower the
 bounds (and bound what the schema leaves open, such as the horizon) without a code change.
@@ -21,7 +23,7 @@ from solvers.model.problem import ProblemError
 MIN_POSITIVE = 1e-6
 
 
-class LimitExceeded(ProblemError):
+class BoundExceeded(ProblemError):
     """A request over one of the configured limits."""
 
     problem_type = "/problems/limit-exceeded"
@@ -56,8 +58,8 @@ def _fmt(number: float) -> str:
 
 def _rebuild(
     loc: tuple[str | int, ...], value: float, limit: float, setting: str, below: bool
-) -> LimitExceeded:
-    return LimitExceeded(loc, value, limit, setting, below=below)
+) -> BoundExceeded:
+    return BoundExceeded(loc, value, limit, setting, below=below)
 
 
 def _env(name: str) -> str:
@@ -66,7 +68,7 @@ def _env(name: str) -> str:
 
 def _at_most(loc: tuple[str | int, ...], value: float, limit: float, name: str) -> None:
     if value > limit:
-        raise LimitExceeded(loc, value, limit, _env(name))
+        raise BoundExceeded(loc, value, limit, _env(name))
 
 
 def _magnitude(
@@ -110,13 +112,13 @@ def check_current_length(
         _law_length((*loc, axis), getattr(current, axis), settings)
 
 
-def check_limits(req: PlanRequest, settings: Settings) -> None:
-    """Raise :class:`LimitExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
+def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
+    """Raise :class:`BoundExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
     lower, upper = req.horizon_bounds
     ranged = req.free_horizon  # a range's errors name its end: horizon.min or horizon.max
     if lower < settings.min_horizon:
         where = ("horizon", "min") if ranged else ("horizon",)
-        raise LimitExceeded(where, lower, settings.min_horizon, _env("min_horizon"), below=True)
+        raise BoundExceeded(where, lower, settings.min_horizon, _env("min_horizon"), below=True)
     _at_most(
         ("horizon", "max") if ranged else ("horizon",), upper, settings.max_horizon, "max_horizon"
     )
