@@ -78,12 +78,25 @@ def series(times: list[float], names: tuple[str, ...], values: np.ndarray) -> Bo
     return block
 
 
+#: The backstop: POST /plan answers ``time_limit`` itself after BACKSTOP_FACTOR x
+#: max_wall_time + BACKSTOP_EXTRA seconds (the plan's own budget ends it well before, as a
+#: rule); the one place these numbers are written (the answer's message reads them here).
+BACKSTOP_FACTOR = 1.5
+BACKSTOP_EXTRA = 0.3
+
+
+def backstop_seconds(max_wall_time: float) -> float:
+    """How long POST /plan waits for its worker's answer (s)."""
+    return BACKSTOP_FACTOR * max_wall_time + BACKSTOP_EXTRA
+
+
 def no_plan_body(req: PlanRequest, waited: float) -> Body:
     """The ``time_limit`` answer when no plan came from the worker within ``waited`` s: empty
     trajectory and controls, no energy figures, no clearance reports."""
     message = (
         f"no plan could be produced in time: none came within {waited:.3g} s "
-        f"(1.5 x max_wall_time {req.options.max_wall_time:g} s + 0.3 s)"
+        f"({BACKSTOP_FACTOR:g} x max_wall_time {req.options.max_wall_time:g} s + "
+        f"{BACKSTOP_EXTRA:g} s)"
     )
     return {
         "status": "time_limit",

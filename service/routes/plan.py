@@ -17,7 +17,7 @@ from schemas.plan import PlanRequest, PlanResponse
 from service.auth import Caller
 from service.dependencies import AppSettings, Pool, admit
 from service.planning import answer_plan
-from service.responses import no_plan_body, to_json
+from service.responses import backstop_seconds, no_plan_body, to_json
 from service.workers import Overdue
 
 router = APIRouter(prefix="/plan", tags=["plan"])
@@ -27,16 +27,6 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     413: {"description": "request body too large"},
     503: {"description": "all workers busy; see Retry-After"},
 }
-
-
-#: The backstop: the route answers ``time_limit`` itself after BACKSTOP_FACTOR x max_wall_time
-#: + BACKSTOP_EXTRA seconds (the plan's own budget ends it well before, as a rule).
-BACKSTOP_FACTOR = 1.5
-BACKSTOP_EXTRA = 0.3
-
-
-def backstop_seconds(max_wall_time: float) -> float:
-    return BACKSTOP_FACTOR * max_wall_time + BACKSTOP_EXTRA
 
 
 @router.post("", response_model=PlanResponse, responses=ERRORS)
