@@ -12,6 +12,7 @@ alive. Without a C compiler the tests check the VM path instead (and say so in t
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -32,6 +33,8 @@ from tests.servers import Server
 WARM_ONE = {"AUVPLAN_PREBUILD_OBSTACLES": "[1]"}
 #: Seconds a compile may take here: gcc -O1 on ~4 MB of C, niced, beside the tests' servers.
 COMPILE_LIMIT = 420.0
+#: Seconds from a server's start to its warm-up asking for the library (imports, a first plan).
+START_SLACK = 45.0
 BUILD_DIR = re.compile(r"\.build-([0-9a-f]{32})-[^/\s\x00]+")
 
 
@@ -184,7 +187,7 @@ def _await_compiled(url: str, limit: float) -> float:
 @pytest.mark.skipif(compiler() is None, reason="no C compiler: see test_without_a_compiler")
 def test_restarts_and_crashes_never_orphan_or_repeat_a_compile(tmp_path: Path) -> None:
     cache = tmp_path / "cache"
-    t_first = time.monotonic()
+    t_first, wall_first = time.monotonic(), time.time()
     try:
         with watching(cache) as watch:
             for how in ("SIGTERM", "SIGKILL", "SIGTERM"):
@@ -203,7 +206,14 @@ def test_restarts_and_crashes_never_orphan_or_repeat_a_compile(tmp_path: Path) -
         took = time.monotonic() - t_first
     finally:
         _end_builds(cache)
-    print(f"first start to a compiled case-1 answer: {took:.0f} s (last server {waited:.0f} s)")
+    (meta,) = [m for m in (cache / "codegen").glob("*.json") if "." not in m.stem]
+    info = json.loads(meta.read_text())
+    landed = meta.stat().st_mtime - wall_first
+    print(
+        f"first start to a compiled case-1 answer: {took:.0f} s (last server {waited:.0f} s); "
+        f"the library landed {landed:.0f} s after the first start, its compile took "
+        f"{info['compile_seconds']:.0f} s"
+    )
     print(f"compiler processes seen: {sorted(watch.compilers_seen)}")
     assert watch.samples > 100
     assert watch.compilers_seen, "no compile was seen"
@@ -214,6 +224,9 @@ def test_restarts_and_crashes_never_orphan_or_repeat_a_compile(tmp_path: Path) -
     assert [s["state"] for s in health["structures"]] == ["compiled"], health
     assert len(_libraries(cache)) == 1
     assert not list((cache / "codegen").glob(".build-*"))
+    # within one compile time after the first start (the first server's warm-up asked for it
+    # within seconds; the restarts neither delayed nor repeated it)
+    assert landed <= info["compile_seconds"] + START_SLACK, (landed, info)
 
 
 @pytest.mark.skipif(compiler() is None, reason="no C compiler: see test_without_a_compiler")

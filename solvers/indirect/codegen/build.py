@@ -185,6 +185,7 @@ def _compile(layout: Layout, key: str, job: dict[str, Any]) -> str | None:
     if cc is None:
         return "no C compiler"
     tmp = Path(tempfile.mkdtemp(dir=layout.dir, prefix=f".build-{key}-"))
+    started = time.time()
     try:
         c_file = tmp / f"auvplan_{key}.c"
         so_tmp = tmp / "fn.so"
@@ -194,14 +195,17 @@ def _compile(layout: Layout, key: str, job: dict[str, Any]) -> str | None:
         for cmd in (source, [cc, *CFLAGS, "-o", str(so_tmp), str(c_file)]):
             if (why := _run(cmd, env)) is not None:
                 return why
-        _install(layout, key, job, so_tmp, tmp)
+        _install(layout, key, job, so_tmp, tmp, started)
         return None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _install(layout: Layout, key: str, job: dict[str, Any], so_tmp: Path, tmp: Path) -> None:
-    """Rename the library, then its JSON, into the cache; remove the key's older libraries."""
+def _install(
+    layout: Layout, key: str, job: dict[str, Any], so_tmp: Path, tmp: Path, started: float
+) -> None:
+    """Rename the library, then its JSON, into the cache; remove the key's older libraries.
+    The JSON records when the compile began (``started``, Unix s) and how long it took."""
     digest = hashlib.sha256(so_tmp.read_bytes()).hexdigest()
     lib = layout.dir / f"{key}-{digest[:16]}.so"
     info = {
@@ -209,6 +213,8 @@ def _install(layout: Layout, key: str, job: dict[str, Any], so_tmp: Path, tmp: P
         "label": job.get("label"),
         "library": lib.name,
         "sha256": digest,
+        "started": started,
+        "compile_seconds": time.time() - started,
     }
     meta_tmp = tmp / "fn.json"
     meta_tmp.write_text(json.dumps(info))
