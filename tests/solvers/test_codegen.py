@@ -349,3 +349,29 @@ def test_one_build_per_key_and_a_bounded_number_at_once(
         p.send_signal(signal.SIGTERM)
         p.wait(timeout=30)
     assert not list(layout.dir.glob(".build-*"))
+
+
+def test_a_stopped_build_of_another_process_is_taken_over(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Process A asks while B's build runs (A's own build leaves it to B's); B's build is
+    stopped with SIGTERM: A's next look starts a build of its own, which lands."""
+    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
+    b = _ask(tmp_path)
+    key, _ = describe(STRUCTURE)
+    layout = b.layout
+    _wait_until(lambda: _compiling(layout, key))
+    a = CompiledCache(layout.dir)
+    assert a.lookup(STRUCTURE, [tiny()], [PROBE], recipe()) is None  # B's runs: A waits
+    b_build = b._entries[key].build
+    assert b_build is not None
+    monkeypatch.delenv("CC")  # A's own build, when it comes, compiles for real
+    b_build.send_signal(signal.SIGTERM)
+    assert b_build.wait(timeout=30) == 143
+    deadline = time.monotonic() + 120
+    got = None
+    while got is None and time.monotonic() < deadline:
+        got = a.lookup(STRUCTURE, [tiny()], [PROBE], recipe())
+        time.sleep(0.2)
+    assert got is not None, layout.report()
+    np.testing.assert_allclose(np.asarray(got[0](*PROBE)), np.asarray(tiny()(*PROBE)), rtol=1e-14)

@@ -48,6 +48,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: Builds one process starts for one key at most (a build stopped by SIGTERM is taken over
+#: once; a failing compile is not retried in a loop).
+MAX_STARTS = 2
 #: Relative tolerance of the check of the compiled functions against the VM ones.
 CHECK_RTOL = 1e-9
 
@@ -89,6 +92,7 @@ class _Entry:
     functions: tuple[ca.Function, ...] = ()
     build: subprocess.Popen[bytes] | None = None
     seen_running: bool = field(default=False)
+    starts: int = 0  # builds this process started for the key
 
 
 class CompiledCache:
@@ -193,19 +197,23 @@ class CompiledCache:
             if proc is not None or entry.seen_running:
                 return "ended"
             entry.build = self._start(key, desc, recipe, label)
+            entry.starts += 1
             return "started"
 
     def _ask_again(
         self, key: str, desc: dict[str, Any], recipe: dict[str, Any], label: str | None
     ) -> bool:
         """After a build ended without a library that loads: True (give up: the key stays on
-        the VM in this process) when it failed or was this process's own; otherwise (another
-        process's build was stopped) start this process's own build and return False."""
+        the VM in this process) when it failed, or when this process has started
+        MAX_STARTS builds of the key already; otherwise (the build that ran was stopped, or
+        this process's own left the key to it) start another and return False."""
         with self._lock:
             entry = self._entries[key]
-            if entry.build is not None or self.layout.failed(key).exists():
+            if entry.starts >= MAX_STARTS or self.layout.failed(key).exists():
                 return True
+            entry.seen_running = False
             entry.build = self._start(key, desc, recipe, label)
+            entry.starts += 1
             return False
 
     def _start(
