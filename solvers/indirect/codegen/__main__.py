@@ -56,7 +56,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def warm(obstacles: int, *, currents: bool, background: bool) -> int:
     """Build (or start building) the common structures; prints one line per structure."""
-    from solvers.indirect.codegen.cache import CACHE
     from solvers.indirect.prepare import prebuild
     from solvers.model.current import UNIFORM, CurrentStructure
 
@@ -75,8 +74,6 @@ def warm(obstacles: int, *, currents: bool, background: bool) -> int:
                 verdict = "compiled" if ok else "FAILED"
                 failed = failed or not ok
             print(f"{m} obstacle(s), {where}: {verdict} in {time.perf_counter() - t0:.1f} s")
-    if not background:
-        CACHE.wait()
     return 1 if failed else 0
 
 

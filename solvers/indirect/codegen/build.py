@@ -46,6 +46,7 @@ from solvers.indirect.codegen.layout import (
     cache_dir,
     compile_nice,
     exclusive,
+    key_of,
     max_compiles,
     read_json,
     write_json,
@@ -139,7 +140,7 @@ def _build_locked(layout: Layout, key: str, job: dict[str, Any] | None) -> bool:
             return True
     except (ValueError, OSError, json.JSONDecodeError):
         pass  # rebuilt below
-    if job is None or _key_of(job) != key:
+    if job is None or key_of(job.get("description", {})) != key:
         log.warning("%s: no valid job description in the cache", key)
         return False
     layout.failed(key).unlink(missing_ok=True)
@@ -158,13 +159,6 @@ def _build_locked(layout: Layout, key: str, job: dict[str, Any] | None) -> bool:
         return False
     layout.job(key).unlink(missing_ok=True)
     return True
-
-
-def _key_of(job: dict[str, Any]) -> str:
-    """The key the job's description hashes to (a job file is checked, not trusted)."""
-    desc = job.get("description")
-    text = json.dumps(desc, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 @contextlib.contextmanager
@@ -190,7 +184,7 @@ def _compile(layout: Layout, key: str, job: dict[str, Any]) -> str | None:
         c_file = tmp / f"auvplan_{key}.c"
         so_tmp = tmp / "fn.so"
         recipe = json.dumps(job["recipe"])
-        env = {**_child_env(), "TMPDIR": str(tmp)}
+        env = {**child_env(), "TMPDIR": str(tmp)}
         source = [sys.executable, "-m", "solvers.indirect.codegen.source", recipe, str(c_file)]
         for cmd in (source, [cc, *CFLAGS, "-o", str(so_tmp), str(c_file)]):
             if (why := _run(cmd, env)) is not None:
@@ -225,8 +219,9 @@ def _install(
             old.unlink(missing_ok=True)
 
 
-def _child_env() -> dict[str, str]:
-    """The environment of the source generator: this process's import path."""
+def child_env() -> dict[str, str]:
+    """The environment of a child that imports the project (the build, the source generator):
+    this process's import path."""
     path = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
     return {**os.environ, "PYTHONPATH": path}
 

@@ -23,7 +23,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,8 +31,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from solvers.indirect.codegen.build import CFLAGS, compiler
-from solvers.indirect.codegen.layout import Layout, cache_dir, write_json
+from solvers.indirect.codegen.build import CFLAGS, child_env, compiler
+from solvers.indirect.codegen.layout import Layout, cache_dir, key_of, write_json
 
 __all__ = [
     "CACHE",
@@ -70,8 +69,8 @@ def describe(structure: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The key (sha256 hex, 32 characters) of a structure, and the description it hashes:
     the structure, the CasADi version and the compiler flags."""
     desc = {"structure": structure, "casadi": str(ca.CasadiMeta.version()), "cflags": list(CFLAGS)}
-    text = json.dumps(desc, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:32], json.loads(text)
+    plain: dict[str, Any] = json.loads(json.dumps(desc, default=str))
+    return key_of(plain), plain
 
 
 def status(directory: Path | None = None) -> dict[str, Any]:
@@ -170,13 +169,12 @@ class CompiledCache:
             self._entries[key] = _Entry("ready", got) if got is not None else _Entry("failed")
         return got
 
-    def wait(self, timeout: float | None = None) -> None:
-        """Wait for the builds this cache started or found running (tests, the CLI)."""
-        end = None if timeout is None else time.monotonic() + timeout
+    def wait(self) -> None:
+        """Wait for the builds this cache started or found running (tests)."""
         with self._lock:
             keys = [k for k, e in self._entries.items() if e.state == "waiting"]
         for key in keys:
-            self._wait_for(key, None if end is None else max(0.0, end - time.monotonic()))
+            self._wait_for(key)
 
     # ------------------------------------------------------------------------ builds
     def _ask(
@@ -222,18 +220,16 @@ class CompiledCache:
         """Write the key's job and start its build (the caller holds ``_lock``)."""
         job = {"description": desc, "recipe": recipe, "label": label}
         write_json(self.layout.job(key), job)
-        return start_build(self.directory, [key])
+        return start_build(self.directory, key)
 
-    def _wait_for(self, key: str, timeout: float | None = None) -> None:
+    def _wait_for(self, key: str) -> None:
+        """Until no build of the key runs: this process's own, then any other's."""
         with self._lock:
             entry = self._entries.get(key)
             proc = entry.build if entry is not None else None
         if proc is not None:
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                return
-        self.layout.await_build(key)  # a build of another process
+            proc.wait()
+        self.layout.await_build(key)
 
     # ------------------------------------------------------------------------ the files
     def _load(
@@ -271,27 +267,18 @@ class CompiledCache:
             log.info("no C compiler or AUVPLAN_CODEGEN=off: CasADi functions run on the VM")
 
 
-def start_build(directory: Path, keys: Sequence[str]) -> subprocess.Popen[bytes]:
-    """Start the build of ``keys`` (in order), detached: its own session, no terminal, its
-    log in the cache directory; it outlives this process (see :mod:`.build`)."""
+def start_build(directory: Path, key: str) -> subprocess.Popen[bytes]:
+    """Start the key's build, detached: its own session, no terminal, its log in the cache
+    directory; it outlives this process (see :mod:`.build`)."""
     directory.mkdir(parents=True, exist_ok=True)
-    path = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
-    env = {**os.environ, "PYTHONPATH": path}
-    with open(directory / f"{keys[0]}.log", "ab") as out:
+    cmd = [sys.executable, "-m", "solvers.indirect.codegen", "build", "--dir", str(directory), key]
+    with open(directory / f"{key}.log", "ab") as out:
         return subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "solvers.indirect.codegen",
-                "build",
-                "--dir",
-                str(directory),
-                *keys,
-            ],
+            cmd,
             stdin=subprocess.DEVNULL,
             stdout=out,
             stderr=subprocess.STDOUT,
-            env=env,
+            env=child_env(),
             start_new_session=True,
             close_fds=True,
         )

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -30,6 +31,13 @@ from pathlib import Path
 from typing import Any
 
 KEY_PATTERN = re.compile(r"^[0-9a-f]{32}$")
+
+
+def key_of(description: dict[str, Any]) -> str:
+    """The key of a structure's description (sha256 hex of its sorted JSON, 32 characters):
+    what the cache names its files by, and what a build checks a job file against."""
+    text = json.dumps(description, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def cache_dir() -> Path:
