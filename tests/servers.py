@@ -3,6 +3,7 @@ that need a real server (the suite's shared one, and servers tests kill or confi
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -22,17 +23,51 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def pids() -> list[int]:
+    """Every process of the machine (Linux ``/proc``)."""
+    return [int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit()]
+
+
+def cmdline(pid: int) -> str:
+    """A process's command line, its arguments joined by spaces ("" once it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\x00", b" ").decode()
+    except OSError:
+        return ""
+
+
+def parent(pid: int) -> int:
+    """A process's parent pid (0 once it is gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return 0
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
 def children_of(pid: int) -> list[int]:
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(entry.name))
-    return out
+    return [child for child in pids() if parent(child) == pid]
+
+
+#: What the command line of a compiled-functions build holds (solvers.indirect.codegen.build).
+BUILD_COMMAND = "solvers.indirect.codegen build"
+
+
+def builds_in(directory: Path) -> list[int]:
+    """The running compiled-functions builds whose command line names ``directory``."""
+    return [p for p in pids() if BUILD_COMMAND in (c := cmdline(p)) and str(directory) in c]
+
+
+def stop_builds(directory: Path, timeout: float = 30) -> None:
+    """SIGTERM the builds naming ``directory`` and wait for them to end (they clean up): a
+    compile a test started is the test's to end."""
+    mine = builds_in(directory)
+    for pid in mine:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    while any(Path(f"/proc/{p}").exists() for p in mine) and time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 class Server:

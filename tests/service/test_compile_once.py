@@ -27,7 +27,7 @@ import httpx
 import pytest
 
 from solvers.indirect.codegen.build import compiler
-from tests.servers import Server
+from tests.servers import BUILD_COMMAND, Server, builds_in, cmdline, parent, pids, stop_builds
 
 #: The structure the warm-up compiles: the shooting functions of one obstacle (case 1).
 WARM_ONE = {"AUVPLAN_PREBUILD_OBSTACLES": "[1]"}
@@ -36,21 +36,6 @@ COMPILE_LIMIT = 420.0
 #: Seconds from a server's start to its warm-up asking for the library (imports, a first plan).
 START_SLACK = 45.0
 BUILD_DIR = re.compile(r"\.build-([0-9a-f]{32})-[^/\s\x00]+")
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\x00", b" ").decode()
-    except OSError:
-        return ""
-
-
-def _parent(pid: int) -> int:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return 0
-    return int(stat.rsplit(")", 1)[1].split()[1])
 
 
 @dataclass
@@ -66,12 +51,9 @@ class Watch:
 
     def sample(self) -> None:
         now: dict[str, set[str]] = defaultdict(set)
-        for entry in Path("/proc").iterdir():
-            if not entry.name.isdigit():
-                continue
-            pid = int(entry.name)
-            cmd = _cmdline(pid)
-            if str(self.cache) not in cmd or " build --dir " in cmd:
+        for pid in pids():
+            cmd = cmdline(pid)
+            if str(self.cache) not in cmd or BUILD_COMMAND in cmd:
                 continue
             m = BUILD_DIR.search(cmd)
             if m is None:
@@ -90,11 +72,11 @@ class Watch:
     def _has_builder(pid: int, key: str) -> bool:
         """Whether an ancestor of ``pid`` is the live build of ``key``."""
         for _ in range(20):
-            pid = _parent(pid)
+            pid = parent(pid)
             if pid <= 1:
                 return False
-            cmd = _cmdline(pid)
-            if "solvers.indirect.codegen build" in cmd and key in cmd:
+            cmd = cmdline(pid)
+            if BUILD_COMMAND in cmd and key in cmd:
                 return True
         return False
 
@@ -115,27 +97,6 @@ def watching(cache: Path) -> Iterator[Watch]:
     finally:
         stop.set()
         thread.join()
-
-
-def _builders(cache: Path) -> list[int]:
-    return [
-        int(e.name)
-        for e in Path("/proc").iterdir()
-        if e.name.isdigit()
-        and "solvers.indirect.codegen build" in (c := _cmdline(int(e.name)))
-        and str(cache) in c
-    ]
-
-
-def _end_builds(cache: Path) -> None:
-    """SIGTERM the test's remaining builds and wait for them (a compile the test started is
-    the test's to end); then nothing of them may remain."""
-    for pid in _builders(cache):
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGTERM)
-    deadline = time.monotonic() + 30
-    while _builders(cache) and time.monotonic() < deadline:
-        time.sleep(0.1)
 
 
 def _libraries(cache: Path) -> list[Path]:
@@ -205,7 +166,7 @@ def test_restarts_and_crashes_never_orphan_or_repeat_a_compile(tmp_path: Path) -
                 server.stop()
         took = time.monotonic() - t_first
     finally:
-        _end_builds(cache)
+        stop_builds(cache)
     (meta,) = [m for m in (cache / "codegen").glob("*.json") if "." not in m.stem]
     info = json.loads(meta.read_text())
     landed = meta.stat().st_mtime - wall_first
@@ -247,7 +208,7 @@ def test_two_servers_on_one_cache_share_one_compile(tmp_path: Path) -> None:
     finally:
         for s in servers:
             s.stop()
-        _end_builds(cache)
+        stop_builds(cache)
     assert not watch.orphans, watch.orphans
     assert all(len(d) == 1 for d in watch.build_dirs.values()), watch.build_dirs
     assert len(watch.build_dirs) == 1, watch.build_dirs  # the one structure warmed up
@@ -265,4 +226,4 @@ def test_without_a_compiler(tmp_path: Path) -> None:
     finally:
         server.stop()
     assert health["compiler"] is False and health["structures"] == []
-    assert not _builders(cache) and not _libraries(cache)
+    assert not builds_in(cache) and not _libraries(cache)

@@ -4,15 +4,14 @@ concurrent writers leave one whole library, and the fallback to the VM."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -23,6 +22,7 @@ from solvers.indirect.codegen import build as cg_build
 from solvers.indirect.codegen import cache as cg
 from solvers.indirect.codegen import layout as cg_layout
 from solvers.indirect.codegen.cache import CompiledCache, describe
+from tests.servers import cmdline, stop_builds
 
 needs_cc = pytest.mark.skipif(cg.compiler() is None, reason="no C compiler")
 
@@ -54,23 +54,7 @@ def _codegen_on(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[Non
     they clean up), also when the test failed."""
     monkeypatch.delenv("AUVPLAN_CODEGEN", raising=False)
     yield
-    mine = [
-        pid
-        for pid in (int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit())
-        if str(tmp_path).encode() in _cmdline(pid)
-        and b"solvers.indirect.codegen build" in _cmdline(pid)
-    ]
-    for pid in mine:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGTERM)
-    _wait_until(lambda: not any(Path(f"/proc/{p}").exists() for p in mine), timeout=30)
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\x00", b" ")
-    except OSError:
-        return b""
+    stop_builds(tmp_path)
 
 
 def test_key_depends_on_structure_version_and_flags(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -251,9 +235,7 @@ def _using(directory: Path) -> list[int]:
 def _compiling(layout: cg_layout.Layout, key: str) -> bool:
     """The slow compiler's child runs in the key's build directory."""
     dirs = layout.build_dirs(key)
-    return bool(dirs) and any(
-        b"sleep(600)" in Path(f"/proc/{p}/cmdline").read_bytes() for p in _using(dirs[0])
-    )
+    return bool(dirs) and any("sleep(600)" in cmdline(p) for p in _using(dirs[0]))
 
 
 def _wait_until(cond: Callable[[], bool], timeout: float = 60) -> None:
@@ -263,26 +245,36 @@ def _wait_until(cond: Callable[[], bool], timeout: float = 60) -> None:
         time.sleep(0.05)
 
 
-def _ask(cache_dir: Path) -> CompiledCache:
-    cache = CompiledCache(cache_dir / "codegen")
+@dataclass
+class SlowBuild:
+    """A cache whose build of STRUCTURE is in its compile, which never ends by itself."""
+
+    cache: CompiledCache
+    key: str
+    layout: cg_layout.Layout
+    proc: subprocess.Popen[bytes]
+
+
+def _slow_build(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> SlowBuild:
+    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
+    cache = CompiledCache(tmp_path / "codegen")
     assert cache.lookup(STRUCTURE, [tiny()], [PROBE], recipe()) is None
-    return cache
+    key, _ = describe(STRUCTURE)
+    _wait_until(lambda: _compiling(cache.layout, key))
+    proc = cache._entries[key].build
+    assert proc is not None
+    return SlowBuild(cache, key, cache.layout, proc)
 
 
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGINT])
 def test_a_stopped_build_leaves_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, how: signal.Signals
 ) -> None:
-    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
-    cache = _ask(tmp_path)
-    key, _ = describe(STRUCTURE)
-    layout = cache.layout
-    _wait_until(lambda: _compiling(layout, key))
+    slow = _slow_build(tmp_path, monkeypatch)
+    key, layout, proc = slow.key, slow.layout, slow.proc
     (build_dir,) = layout.build_dirs(key)
     assert layout.building(key)
     assert layout.status(key).exists() and "compiling" in layout.status(key).read_text()
-    proc = cache._entries[key].build
-    assert proc is not None
     proc.send_signal(how)
     assert proc.wait(timeout=30) == 143
     _wait_until(lambda: not _using(build_dir), timeout=10)
@@ -297,14 +289,9 @@ def test_a_dead_builds_compilers_are_ended_and_its_directory_removed(
     """A build killed with SIGKILL cannot clean up: the next build of its key (the key's lock
     free proves the owner gone) ends the compiler still writing there and removes its
     directory, then builds; a build directory of a key whose build runs is left alone."""
-    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
-    cache = _ask(tmp_path)
-    key, _ = describe(STRUCTURE)
-    layout = cache.layout
-    _wait_until(lambda: _compiling(layout, key))
+    slow = _slow_build(tmp_path, monkeypatch)
+    key, layout, proc = slow.key, slow.layout, slow.proc
     (stale,) = layout.build_dirs(key)
-    proc = cache._entries[key].build
-    assert proc is not None
     # another key's live build directory (its lock held here): never touched
     other = layout.dir / f".build-{'f' * 32}-live"
     other.mkdir()
@@ -356,15 +343,10 @@ def test_a_stopped_build_of_another_process_is_taken_over(
 ) -> None:
     """Process A asks while B's build runs (A's own build leaves it to B's); B's build is
     stopped with SIGTERM: A's next look starts a build of its own, which lands."""
-    monkeypatch.setenv("CC", str(_slow_cc(tmp_path)))
-    b = _ask(tmp_path)
-    key, _ = describe(STRUCTURE)
-    layout = b.layout
-    _wait_until(lambda: _compiling(layout, key))
+    b = _slow_build(tmp_path, monkeypatch)
+    layout, b_build = b.layout, b.proc
     a = CompiledCache(layout.dir)
     assert a.lookup(STRUCTURE, [tiny()], [PROBE], recipe()) is None  # B's runs: A waits
-    b_build = b._entries[key].build
-    assert b_build is not None
     monkeypatch.delenv("CC")  # A's own build, when it comes, compiles for real
     b_build.send_signal(signal.SIGTERM)
     assert b_build.wait(timeout=30) == 143
