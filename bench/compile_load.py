@@ -50,6 +50,8 @@ sys.path.insert(0, str(ROOT))
 import httpx  # noqa: E402
 from serving import server  # noqa: E402
 
+from solvers.indirect.codegen.layout import Layout  # noqa: E402
+
 TICK = os.sysconf("SC_CLK_TCK")
 #: Request k of the run moves the obstacle at (2.1 + 1e-7 k) t: case 1, never a repeat.
 COUNTER = itertools.count()
@@ -126,28 +128,19 @@ class _Handle:
 
 
 def start_build(cache: Path, nice: int) -> _Handle:
-    """Ask for the two-obstacle shooting library in ``cache`` and start its build at ``nice``."""
+    """Ask for the two-obstacle shooting library in ``cache`` (a child process whose lookup
+    starts the build detached, at ``nice``) and hand back the build, found by the cache
+    directory's own report (its pid once it is queued or compiling)."""
     env = {**os.environ, "AUVPLAN_CACHE_DIR": str(cache), "AUVPLAN_COMPILE_NICE": str(nice)}
-    code = (
-        "from solvers.indirect.codegen.cache import CACHE, describe\n"
-        "from solvers.indirect.prepare import prebuild\n"
-        "prebuild([2])\n"
-        "import json, sys\n"
-        "print(json.dumps(sorted(CACHE._entries)))\n"
-    )
-    keys = json.loads(
-        subprocess.run(
-            [sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True
-        ).stdout
-    )
-    # the lookup above started the build detached; find it and hand it back as a handle
-    for entry in Path("/proc").iterdir():
-        cmd = b""
-        if entry.name.isdigit():
-            with contextlib.suppress(OSError):
-                cmd = (entry / "cmdline").read_bytes().replace(b"\x00", b" ")
-            if b"solvers.indirect.codegen build" in cmd and keys[0].encode() in cmd:
-                return _Handle(int(entry.name))
+    code = "from solvers.indirect.prepare import prebuild\nprebuild([2])\n"
+    subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, check=True)
+    layout = Layout(cache / "codegen")
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        running = [e["pid"] for e in layout.report() if e.get("pid")]
+        if running:
+            return _Handle(int(running[0]))
+        time.sleep(0.1)
     raise RuntimeError("the build did not start")
 
 

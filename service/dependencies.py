@@ -14,7 +14,6 @@ from service.ics_store import check_model_owner
 from service.problems import build_problem
 from service.request_bounds import app_settings, check_request_bounds
 from service.workers import WorkerPool
-from solvers.model.problem import Problem
 
 
 def get_pool(request: Request) -> WorkerPool:
@@ -27,10 +26,10 @@ Pool = Annotated[WorkerPool, Depends(get_pool)]
 AppSettings = Annotated[Settings, Depends(app_settings)]
 
 
-def admit(req: PlanRequest, owner: str, settings: Settings) -> Problem:
+def admit(req: PlanRequest, owner: str, settings: Settings) -> None:
     """Admit a plan request: within the service's limits, its ICS model (if any) the caller's
-    own, and plannable -- its problem built and checked, which is returned. Raises
-    ProblemError (a 422 naming the field) otherwise."""
+    own, and plannable (its problem built and proven; the worker builds it again without the
+    proofs, see docs/architecture.md). Raises ProblemError (a 422 naming the field)."""
     check_request_bounds(req, settings)
     check_model_owner(req, owner, settings.data_dir)
-    return build_problem(req)
+    build_problem(req)

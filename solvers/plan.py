@@ -71,7 +71,7 @@ class MethodOptions:
     method: Method
     plan: PlanOptions
     indirect: IndirectOptions
-    warm_start: str = "collocation"
+    warm_start: Literal["collocation", "none"] = "collocation"
     time_weight: float = 0.0
     free: FreeTime | None = None
     ics: IcsUse | None = None
