@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from solvers.model.problem import Obstacle, Problem, ProblemError, check_problem
+from solvers.model.problem import Problem, ProblemError, check_problem
 from solvers.motion import compile_law
+from solvers.obstacles import moving_circle
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -58,7 +59,7 @@ def spread_obstacles(count: int, clearance: float = 0.5, offset: float = 0.45) -
         side = 1.0 if k % 2 == 0 else -1.0
         cx, cy = start + s * d + side * offset * normal
         obstacles.append(
-            Obstacle(
+            moving_circle(
                 f"o{k + 1}",
                 compile_law(f"{cx:.6f} + 0.05*t"),
                 compile_law(f"{cy:.6f} - 0.05*t"),
@@ -89,7 +90,7 @@ def random_scenario(rng: np.random.Generator, index: int) -> Problem:
             vx, vy = speed * math.cos(heading), speed * math.sin(heading)
             tc = s * horizon
             obstacles.append(
-                Obstacle(
+                moving_circle(
                     f"r{index}o{j + 1}",
                     compile_law(f"{cx:.6f} + {vx:.6f}*(t - {tc:.6f})"),
                     compile_law(f"{cy:.6f} + {vy:.6f}*(t - {tc:.6f})"),

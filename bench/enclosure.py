@@ -27,9 +27,10 @@ import mpmath
 
 from solvers.certify.clearance import check_clearance
 from solvers.direct.planner import PlanOptions, plan_collocation
-from solvers.model.problem import Obstacle, Problem
+from solvers.model.problem import Problem
 from solvers.motion import compile_law
 from solvers.motion.enclosure import enclose
+from solvers.obstacles import moving_circle
 
 LAW = "10 + 2.5*cos(20*t + 0.3)"
 
@@ -79,7 +80,7 @@ def enclosures(n: int) -> None:
 
 def clearance() -> None:
     def problem(x: str, y: str, a: float) -> Problem:
-        ob = Obstacle("ob1", compile_law(x), compile_law(y), a)
+        ob = moving_circle("ob1", compile_law(x), compile_law(y), a)
         return Problem((0, 0, 0, 0, 0, 0), (10, 10, 0, 0, 0, 0), 10.0, (ob,), (700.0, None, None))
 
     for name, (x, y, a) in {

@@ -2,10 +2,10 @@
 
 :func:`render_plan` draws a ``/plan`` request and its response with matplotlib's object API
 (``matplotlib.figure.Figure`` on the Agg canvas): no pyplot, so no global figure state, and safe
-to call in a worker process. Obstacle paths are evaluated from the request's motion laws with
-:func:`solvers.motion.compile_law` (the allow-list parser; nothing is executed), or from a
-track's interpolant (:func:`service.problems.obstacle_motion`, the planner's own), whose samples
-are drawn as dots.
+to call in a worker process. What is drawn of an obstacle is
+its kind's own :meth:`~solvers.obstacles.base.Obstacle.sketch` of the planner's obstacle
+(:func:`service.problems.obstacles_of`): the centre from its motion laws (the allow-list
+parser; nothing is executed) or its track's interpolant, whose samples are drawn as dots.
 
 As in the paper's figures, the positions at four marked times (T/4, T/2, 3T/4, T: 2.5, 5, 7.5
 and 10 s for its 10 s horizon) are drawn with one marker per time, for the vehicle and for each
@@ -31,8 +31,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import ObstacleIn
-from service.problems import obstacle_motion
+from service.problems import obstacles_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
+from solvers.obstacles import Sketch
 
 FloatArray = NDArray[np.float64]
 Format = Literal["png", "svg"]
@@ -83,26 +84,18 @@ def interpolate(t: Sequence[float], values: Sequence[float], at: FloatArray) -> 
     return np.asarray(np.interp(at, ts, vs), dtype=float)
 
 
+def obstacle_sketches(obstacles: Sequence[Mapping[str, Any]], times: FloatArray) -> list[Sketch]:
+    """What each obstacle (a request's, as sent or as validated) draws at ``times``: its own
+    :meth:`~solvers.obstacles.base.Obstacle.sketch`."""
+    validated = [ObstacleIn.model_validate(dict(ob)) for ob in obstacles]
+    return [ob.sketch(times) for ob in obstacles_of(validated)]
+
+
 def obstacle_positions(
     obstacles: Sequence[Mapping[str, Any]], times: FloatArray
 ) -> list[tuple[FloatArray, FloatArray]]:
     """Each obstacle's centre (x, y) at ``times``, from its motion laws or track."""
-    out = []
-    for i, ob in enumerate(obstacles):
-        mx, my = obstacle_motion(ObstacleIn.model_validate(dict(ob)), i)
-        out.append((mx.evaluate(times), my.evaluate(times)))
-    return out
-
-
-def _track_samples(ax: Axes, ob: Mapping[str, Any], color: str, horizon: float) -> None:
-    """A track's samples within the horizon, as small dots on its interpolated path."""
-    track = ob.get("track")
-    if not track:
-        return
-    t = np.asarray(track["t"], dtype=float)
-    keep = (t >= 0.0) & (t <= horizon)
-    x, y = np.asarray(track["x"], dtype=float)[keep], np.asarray(track["y"], dtype=float)[keep]
-    ax.plot(x, y, ".", color=color, ms=3, alpha=0.8)
+    return [(s.centres[0], s.centres[1]) for s in obstacle_sketches(obstacles, times)]
 
 
 def request_current(request: Mapping[str, Any]) -> WaterCurrent | None:
@@ -213,21 +206,22 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
     horizon = plan_horizon(request, plan)
     marks = np.asarray(mark_times(horizon))
     obstacles: list[Mapping[str, Any]] = list(request.get("obstacles") or [])
-    names = [str(ob.get("name") or f"ob{i + 1}") for i, ob in enumerate(obstacles)]
     dense = np.linspace(0.0, horizon, OBSTACLE_SAMPLES)
-    paths = obstacle_positions(obstacles, dense)
+    sketches = obstacle_sketches(obstacles, dense)
+    paths = [(s.centres[0], s.centres[1]) for s in sketches]
     at_marks = obstacle_positions(obstacles, marks)
     px, py = np.asarray(traj["x"], dtype=float), np.asarray(traj["y"], dtype=float)
     vx, vy = interpolate(traj["t"], traj["x"], marks), interpolate(traj["t"], traj["y"], marks)
-    clearances = [float(ob["clearance"]) for ob in obstacles]
+    clearances = [s.clearance for s in sketches]
     pad = max([1.0, *clearances])
 
-    for i, ((ox, oy), (mx, my), name) in enumerate(zip(paths, at_marks, names, strict=True)):
+    for i, ((ox, oy), (mx, my), sk) in enumerate(zip(paths, at_marks, sketches, strict=True)):
         color = _OBSTACLE_COLORS[i % len(_OBSTACLE_COLORS)]
-        label = f"{name} path (a = {clearances[i]:g} m)"
+        label = f"{sk.name} path (a = {clearances[i]:g} m)"
         static = bool(np.ptp(mx) == 0.0 and np.ptp(my) == 0.0)
         ax.plot(ox, oy, color=color, lw=0.8, alpha=0.6, label=label)
-        _track_samples(ax, obstacles[i], color, horizon)
+        if sk.samples.shape[1]:  # a track's reported positions, as small dots on its path
+            ax.plot(sk.samples[1], sk.samples[2], ".", color=color, ms=3, alpha=0.8)
         for k in range(1 if static else marks.size):
             ax.add_patch(
                 Circle(
@@ -403,6 +397,7 @@ __all__ = [
     "current_samples",
     "mark_times",
     "obstacle_positions",
+    "obstacle_sketches",
     "render_plan",
     "request_current",
 ]

@@ -3,7 +3,16 @@ indirect method's options."""
 
 from __future__ import annotations
 
-from schemas.plan import AVAILABLE_METHODS, Current, ObstacleMotionIn, PlanRequest, VehicleIn
+from collections.abc import Sequence
+
+from schemas.plan import (
+    AVAILABLE_METHODS,
+    Current,
+    ObstacleIn,
+    ObstacleMotionIn,
+    PlanRequest,
+    VehicleIn,
+)
 from service.config import get_settings
 from service.ics_store import check_ics_request, load_ready
 from solvers.direct.planner import PlanOptions
@@ -11,7 +20,6 @@ from solvers.freetime import FreeTime
 from solvers.indirect.options import IndirectOptions
 from solvers.model.current import CurrentError, WaterCurrent, compile_current
 from solvers.model.problem import (
-    Obstacle,
     Problem,
     ProblemError,
     check_problem,
@@ -20,6 +28,7 @@ from solvers.model.problem import (
 )
 from solvers.model.vehicle import NEROV, VehicleParams
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
+from solvers.obstacles import Obstacle, moving_circle
 from solvers.plan import IcsUse, MethodOptions
 
 
@@ -49,6 +58,15 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
         return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate)
     except MotionLawError as exc:
         raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
+
+
+def obstacles_of(obstacles: Sequence[ObstacleIn]) -> tuple[Obstacle, ...]:
+    """The solvers' obstacles of validated request obstacles, in order (unnamed ones are
+    ``ob<i+1>``); ProblemError if one is unusable."""
+    return tuple(
+        moving_circle(ob.name or f"ob{i + 1}", *obstacle_motion(ob, i), ob.clearance)
+        for i, ob in enumerate(obstacles)
+    )
 
 
 def water_current(current: Current | None, where: str = "current") -> WaterCurrent | None:
@@ -96,10 +114,7 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             f"method {req.method!r} is not available yet; available: "
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
-    obstacles = tuple(
-        Obstacle(ob.name or f"ob{i + 1}", *obstacle_motion(ob, i), clearance=ob.clearance)
-        for i, ob in enumerate(req.obstacles)
-    )
+    obstacles = obstacles_of(req.obstacles)
     if check and req.method == "ics":
         check_ics_request(req)
     problem = Problem(

@@ -34,6 +34,7 @@ from solvers.indirect.method import indirect_plan
 from solvers.indirect.options import IndirectOptions, IndirectResult
 from solvers.indirect.prepare import start_estimate
 from solvers.model.problem import Problem
+from solvers.obstacles.base import without_barrier
 
 Method = Literal["collocation", "indirect", "both", "ics"]
 
@@ -141,10 +142,34 @@ def from_collocation(
         if method == "both":
             out.warnings.append(f"no indirect cross-check: the collocation plan is {result.status}")
         return out
+    unsupported = without_barrier(problem.obstacles)
+    if unsupported:
+        return _no_costate_term(problem, method, result, unsupported)
     start = start_estimate(problem, options.indirect)
     if not budget.allows(start):
         return _without_indirect(problem, method, result, budget, start)
     return _with_indirect(problem, options, result, budget, progress)
+
+
+def _no_costate_term(
+    problem: Problem, method: Method, result: PlanResult, names: list[str]
+) -> Outcome:
+    """Methods indirect and both among obstacles of a kind without a costate term
+    (:meth:`solvers.obstacles.base.Obstacle.barrier` is None): the collocation plan, with
+    the indirect method's report saying why it did not run (for indirect, a warning too:
+    the plan shown is not the method's)."""
+    why = (
+        "the indirect method did not run: it has no costate term for obstacles "
+        + ", ".join(repr(n) for n in names)
+    )
+    block = {"status": "not_run", "message": why}
+    out = Outcome(method, result, problem, result, indirect=block)
+    out.warnings.append(
+        f"no indirect cross-check: {why}"
+        if method == "both"
+        else f"{why}; shown is the collocation plan ({result.status})"
+    )
+    return out
 
 
 def _without_indirect(

@@ -9,9 +9,10 @@ from typing import Any
 
 import httpx
 
-from solvers.model.problem import Obstacle, Problem
+from solvers.model.problem import Problem
 from solvers.model.vehicle import VehicleParams
 from solvers.motion import compile_law
+from solvers.obstacles import Circle, moving_circle
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PROBLEM_JSON = "application/problem+json"
@@ -49,8 +50,8 @@ def double_integrator(mass: float = 100.0) -> VehicleParams:
     )
 
 
-def obstacle(name: str, x: str | float, y: str | float, clearance: float) -> Obstacle:
-    return Obstacle(name, compile_law(x), compile_law(y), clearance)
+def obstacle(name: str, x: str | float, y: str | float, clearance: float) -> Circle:
+    return moving_circle(name, compile_law(x), compile_law(y), clearance)
 
 
 def case1(clearance: float = 4.0) -> Problem:

@@ -29,12 +29,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from solvers.interpolant import PiecewisePolynomial
-from solvers.model.problem import Obstacle
+from solvers.motion import Motion
 from solvers.motion.enclosure import enclose
 from solvers.motion.intervals import add, down, mul, round_out, sq, sub, underflowed, up
 
@@ -56,6 +57,27 @@ MAX_EVALUATIONS = 6_000_000
 _SPLIT = 4
 _MAX_SPLIT = 64
 _ROUND_BOXES = 256
+
+
+class MovingCentre(Protocol):
+    """A keep-out circle of radius ``clearance`` (m) about a moving centre (x(t), y(t)) (m):
+    what this bound, the swept keep-outs and the indirect method's barrier work on."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def clearance(self) -> float: ...
+
+    @property
+    def x(self) -> Motion: ...
+
+    @property
+    def y(self) -> Motion: ...
+
+    def position(self, t: FloatArray, order: int = 0) -> FloatArray:
+        """Centre (or its derivative of the given order) at times t (n,): shape (2, n)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -213,7 +235,7 @@ def _path_bounds(data: _PathData, boxes: _Boxes) -> tuple[list[_Pair], list[_Pai
 
 
 def _distance_bounds(
-    data: _PathData, ob: Obstacle, boxes: _Boxes
+    data: _PathData, ob: MovingCentre, boxes: _Boxes
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint.
 
@@ -259,7 +281,7 @@ def _distance_bounds(
 
 
 def _polish(
-    path: PiecewisePolynomial, ob: Obstacle, best: float, at: float, width: float
+    path: PiecewisePolynomial, ob: MovingCentre, best: float, at: float, width: float
 ) -> tuple[float, float]:
     """The smallest distance found, refined about it: the window [at - width, at + width]
     sampled at _POLISH_POINTS times, narrowed about the smallest sample, up to _POLISH_ROUNDS
@@ -304,7 +326,7 @@ def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
 
 
 def check_clearance(
-    states: PiecewisePolynomial, ob: Obstacle, time_limit: float = math.inf
+    states: PiecewisePolynomial, ob: MovingCentre, time_limit: float = math.inf
 ) -> ClearanceReport:
     """Rigorous continuous-time minimum distance between the planned path and one obstacle.
 

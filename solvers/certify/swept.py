@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.model.problem import Obstacle
+from solvers.certify.clearance import MovingCentre
 from solvers.motion.enclosure import enclose
 
 FloatArray = NDArray[np.float64]
@@ -24,7 +24,9 @@ FloatArray = NDArray[np.float64]
 SWEPT_RATIO = 0.5
 
 
-def swept_disks(ob: Obstacle, times: FloatArray, horizon: float) -> tuple[FloatArray, FloatArray]:
+def swept_disks(
+    ob: MovingCentre, times: FloatArray, horizon: float
+) -> tuple[FloatArray, FloatArray]:
     """The keep-out disk of every constraint point.
 
     Parameters

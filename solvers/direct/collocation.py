@@ -59,9 +59,12 @@ from solvers.model.vehicle import (
     dynamics,
     uniform_dynamics,
 )
+from solvers.obstacles.base import KeepOutShape
 
 FloatArray = NDArray[np.float64]
 Scheme = Literal["hermite-simpson", "radau"]
+#: The obstacles' part of one solve's data: parameters, rows' lower and upper bounds.
+KeepOutData = tuple[FloatArray, FloatArray, FloatArray]
 SCHEMES: tuple[Scheme, ...] = ("hermite-simpson", "radau")
 RADAU_DEGREE = 3
 #: The control bounds and the Bernstein rows are held this fraction inside the limits: IPOPT
@@ -81,11 +84,15 @@ class StructureKey:
     """
 
     vehicle: VehicleParams
-    n_obstacles: int
+    obstacles: tuple[KeepOutShape, ...]
     intervals: int
     scheme: Scheme
     limited: tuple[bool, bool, bool] = (False, False, False)
     current: CurrentStructure = None
+
+    @property
+    def n_obstacles(self) -> int:
+        return len(self.obstacles)
 
     @classmethod
     def of(cls, problem: Problem, intervals: int, scheme: Scheme) -> StructureKey:
@@ -94,7 +101,7 @@ class StructureKey:
         limited = (bx is not None, by is not None, bz is not None)
         return cls(
             problem.vehicle,
-            len(problem.obstacles),
+            tuple(ob.shape for ob in problem.obstacles),
             intervals,
             scheme,
             limited,
@@ -134,6 +141,8 @@ class Transcription:
         else:
             self.f = dynamics(key.vehicle, key.current)
         self._limited = [i for i, on in enumerate(key.limited) if on]
+        self.param_slices: list[slice] = []  # each obstacle's, in p after the intervals' h
+        self.row_slices: list[slice] = []  # each obstacle's, in the keep-out rows
         if key.scheme == "hermite-simpson":
             self._build_hermite_simpson(n)
         elif key.scheme == "radau":
@@ -146,12 +155,23 @@ class Transcription:
         self.nlp = {"x": self.w, "p": self.p, "f": self.J, "g": self.g}
 
     # ------------------------------------------------------------------ building
-    def _obstacle_constraints(self, pos: ca.SX, n_pts: int) -> tuple[ca.SX, ca.SX]:
-        m = self.key.n_obstacles
-        centres = ca.SX.sym("O", 2 * m, n_pts)
-        rows = [ca.sum1((pos - centres[2 * j : 2 * j + 2, :]) ** 2) for j in range(m)]
-        g = ca.vec(ca.vertcat(*rows).T) if m else ca.SX(0, 1)
-        return centres, g
+    def _obstacle_constraints(self, pos: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Every obstacle's parameters and rows (:meth:`KeepOutShape.rows`), stacked in the
+        obstacles' order; records each one's slices of p (after the interval lengths) and of
+        the keep-out rows."""
+        params, rows = [], []
+        i_p = i_g = 0
+        for shape in self.key.obstacles:
+            p, g = shape.rows(pos)
+            params.append(p)
+            rows.append(g)
+            self.param_slices.append(slice(i_p, i_p + int(p.numel())))
+            self.row_slices.append(slice(i_g, i_g + int(g.numel())))
+            i_p, i_g = i_p + int(p.numel()), i_g + int(g.numel())
+        self.n_keep_out = i_g
+        if not rows:
+            return ca.SX(0, 1), ca.SX(0, 1)
+        return ca.vertcat(*params), ca.vertcat(*rows)
 
     def _input_symbols(self, n_pts: int) -> ca.SX:
         """The third input of f at the n_pts points the dynamics are evaluated at: zeros in
@@ -192,14 +212,14 @@ class Transcription:
         self.J = ca.sum2(h / 6 * (L[:, :n] + 4 * Lm + L[:, 1:]))
         self.n_points = 2 * n + 1
         pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
-        centres, g_obs = self._obstacle_constraints(pos, self.n_points)
+        p_obs, g_obs = self._obstacle_constraints(pos)
         self.n_dyn = int(g_mid.numel() + g_def.numel())
         rows = self._limited
         g_lim = 2 * Um[rows, :] - 0.5 * (U[rows, :n] + U[rows, 1:])  # middle Bernstein coeffs
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._input_parameters(inputs))
+        self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
         self._sizes = {
             "X": (N_STATES, n + 1),
             "U": (N_INPUTS, n + 1),
@@ -233,7 +253,7 @@ class Transcription:
         L = ca.reshape(ca.sum1(U**2), d, n)  # column k: the d points of interval k
         self.J = ca.sum2(h * (ca.DM(weights).T @ L))
         self.n_points = d * n + 1
-        centres, g_obs = self._obstacle_constraints(Z[0:2, :], self.n_points)
+        p_obs, g_obs = self._obstacle_constraints(Z[0:2, :])
         self.n_dyn = int(g_def.numel())
         # Bernstein coefficients B0 = a0, B1 = a0 + a1 / 2 of the control quadratic (monomial
         # coefficients a = values @ Ac); B2 is the control at the interval end
@@ -244,7 +264,7 @@ class Transcription:
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
-        self.p = ca.vertcat(ca.vec(h), ca.vec(centres), self._input_parameters(inputs))
+        self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
 
     # ------------------------------------------------------------------ data maps
@@ -275,24 +295,62 @@ class Transcription:
             return np.concatenate([breaks, breaks[:-1] + h / 2])
         return (breaks[:-1, None] + h[:, None] * self.tau[None, 1:]).ravel()
 
-    def parameters(self, problem: Problem, breaks: FloatArray) -> FloatArray:
-        """NLP parameter vector: interval lengths, obstacle centres at every point, then (in a
-        current) the times of the dynamics' points."""
+    def keep_outs(
+        self,
+        problem: Problem,
+        breaks: FloatArray,
+        margins: FloatArray | None = None,
+        swept: tuple[bool, ...] = (),
+    ) -> KeepOutData:
+        """Every obstacle's :meth:`~solvers.obstacles.base.Obstacle.keep_out` at the
+        constraint points of ``breaks``, stacked: its parameters (the obstacles' part of p,
+        in the slices ``param_slices`` give) and its rows' lower and upper bounds. ``margins``
+        (m, per obstacle; zeros by default) grow the clearances; the obstacles flagged in
+        ``swept`` are kept out of what they sweep where they are fast."""
         times = self.point_times(breaks)
-        centres = [ob.position(times) for ob in problem.obstacles]
-        block = np.vstack(centres) if centres else np.zeros((0, times.size))
-        parts = [np.diff(breaks), block.T.ravel()]
+        parts = [
+            ob.keep_out(
+                times,
+                problem.horizon,
+                0.0 if margins is None else float(margins[j]),
+                j < len(swept) and swept[j],
+            )
+            for j, ob in enumerate(problem.obstacles)
+        ]
+        if not parts:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        return (
+            np.concatenate([k.parameters for k in parts]),
+            np.concatenate([k.lower for k in parts]),
+            np.concatenate([k.upper for k in parts]),
+        )
+
+    def parameters(
+        self, problem: Problem, breaks: FloatArray, keep: KeepOutData | None = None
+    ) -> FloatArray:
+        """NLP parameter vector: interval lengths, the obstacles' parameters (``keep``, their
+        :meth:`keep_outs`, by default without margins), then (in a current) the times of the
+        dynamics' points."""
+        times = self.point_times(breaks)
+        keep = self.keep_outs(problem, breaks) if keep is None else keep
+        parts = [np.diff(breaks), keep[0]]
         if self.key.current is not None:
             at = times if self.key.scheme == "hermite-simpson" else times[1:]
             parts.append(self._point_inputs(problem, at).T.ravel())
         return np.concatenate(parts)
 
-    def bounds(self, problem: Problem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def bounds(
+        self,
+        problem: Problem,
+        breaks: FloatArray | None = None,
+        keep: KeepOutData | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """lbx, ubx, lbg, ubg: boundary states and actuator limits (at the control points), then
-        the rows: defects, clearances, and the limits on the controls' Bernstein coefficients.
+        the rows: defects, keep-outs, and the limits on the controls' Bernstein coefficients.
 
-        The rows are ordered [defects (n_dyn), clearances (n_obstacles * n_points), limits
-        (one per limited input and Bernstein coefficient: n_limited * n_limit_rows)]."""
+        The rows are ordered [defects (n_dyn), keep-outs (n_keep_out: each obstacle's rows,
+        ``keep``, by default :meth:`keep_outs` on ``breaks`` or the uniform mesh), limits (one
+        per limited input and Bernstein coefficient: n_limited * n_limit_rows)]."""
         lo_u, hi_u = problem.input_bounds()
         lo_u, hi_u = lo_u * (1 - LIMIT_MARGIN), hi_u * (1 - LIMIT_MARGIN)
         missing = [
@@ -320,22 +378,13 @@ class Transcription:
         for arr in (lo, hi):
             arr[first][:, 0] = problem.start
             arr[first][:, -1] = problem.goal
-        m = self.key.n_obstacles
-        clear = np.array([ob.clearance**2 for ob in problem.obstacles])
-        lbg = np.concatenate(
-            [
-                np.zeros(self.n_dyn),
-                np.repeat(clear, self.n_points),
-                np.tile(lo_u[rows], self.n_limit_rows),
-            ]
-        )
-        ubg = np.concatenate(
-            [
-                np.zeros(self.n_dyn),
-                np.full(m * self.n_points, inf),
-                np.tile(hi_u[rows], self.n_limit_rows),
-            ]
-        )
+        if keep is None:
+            if breaks is None:
+                breaks = np.linspace(0.0, problem.horizon, self.key.intervals + 1)
+            keep = self.keep_outs(problem, breaks)
+        _, lo_k, hi_k = keep
+        lbg = np.concatenate([np.zeros(self.n_dyn), lo_k, np.tile(lo_u[rows], self.n_limit_rows)])
+        ubg = np.concatenate([np.zeros(self.n_dyn), hi_k, np.tile(hi_u[rows], self.n_limit_rows)])
         return self._join(lo), self._join(hi), lbg, ubg
 
     def initial_guess(
@@ -453,15 +502,18 @@ class Transcription:
         for the full mesh from the screening mesh. Hermite-Simpson only (None otherwise).
 
         The defect multipliers are costates (:meth:`defect_costates`) and carry over as they
-        are; a pointwise constraint's multiplier (midpoint defects, clearances, Bernstein rows,
-        control bounds) scales with the interval length, so it is multiplied by h / h_coarse.
+        are; a pointwise constraint's multiplier (midpoint defects, keep-outs of one row per
+        point, Bernstein rows, control bounds) scales with the interval length, so it is
+        multiplied by h / h_coarse.
         """
         if self.key.scheme != "hermite-simpson" or coarse.key.scheme != "hermite-simpson":
             return None
         nc, nf = coarse.key.intervals, self.key.intervals
         m, nl = coarse.key.n_obstacles, len(coarse._limited)
-        if (m, nl) != (self.key.n_obstacles, len(self._limited)):
+        if (coarse.key.obstacles, nl) != (self.key.obstacles, len(self._limited)):
             return None
+        if not all(shape.pointwise for shape in self.key.obstacles):
+            return None  # rows not one per point: nothing to interpolate in time
         tc, tf = coarse_breaks, breaks
         mc, mf = (tc[:-1] + tc[1:]) / 2, (tf[:-1] + tf[1:]) / 2
         r = np.interp(mf, mc, np.diff(tc)) ** -1 * np.diff(tf)  # h / h_coarse per interval

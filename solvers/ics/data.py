@@ -31,7 +31,7 @@ from scipy.stats import qmc
 
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.model import Activation, IcsModel, fit_model
-from solvers.ics.scenario import GoalRegion, scenario_dict, scenario_hash, with_goal
+from solvers.ics.scenario import GoalRegion, circles_of, scenario_dict, scenario_hash, with_goal
 from solvers.ics.use import (
     Discretisation,
     ics_forward,
@@ -264,7 +264,7 @@ def forward_data(problem: Problem, region: GoalRegion, settings: TrainSettings) 
     K, M = settings.segments, 1
     cx, cy = region.centre
     p = with_goal(problem, cx, cy)
-    laws = tuple((ob.x.source, ob.y.source) for ob in p.obstacles)
+    laws = tuple((ob.x.source, ob.y.source) for ob in circles_of(p))
     fn = knot_integrator(p.vehicle, laws, K, settings.substeps, M)
     sh = _Shooting(p, IndirectOptions(segments=K, substeps=settings.substeps))
     w = _barrier_weight(settings.eps_final, j_ref, p.horizon)

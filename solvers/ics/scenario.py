@@ -11,8 +11,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.model.problem import Problem
+from solvers.certify.clearance import MovingCentre
+from solvers.model.problem import Problem, ProblemError
 from solvers.motion import Motion
+from solvers.obstacles.base import barriers, without_barrier
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +73,19 @@ def _law(law: Motion) -> str | float:
     return "".join(law.source.split())
 
 
+def circles_of(problem: Problem) -> tuple[MovingCentre, ...]:
+    """The problem's obstacles as the moving circles a costate model is learned among;
+    ProblemError (at ``obstacles``) if one has no costate term."""
+    circles = barriers(problem.obstacles)
+    if circles is None:
+        names = ", ".join(repr(n) for n in without_barrier(problem.obstacles))
+        raise ProblemError(
+            ("obstacles",),
+            f"method ics plans among moving circles only; obstacles {names} have no costate term",
+        )
+    return circles
+
+
 def scenario_dict(problem: Problem) -> dict[str, Any]:
     """The scenario in canonical form: what the costates depend on, except the goal.
 
@@ -78,7 +93,7 @@ def scenario_dict(problem: Problem) -> dict[str, Any]:
     numbers and expressions are compared without their white space."""
     v = problem.vehicle
     obstacles = sorted(
-        ([_law(ob.x), _law(ob.y), float(ob.clearance)] for ob in problem.obstacles),
+        ([_law(ob.x), _law(ob.y), float(ob.clearance)] for ob in circles_of(problem)),
         key=lambda o: json.dumps(o),
     )
     return {

@@ -16,7 +16,7 @@ from solvers.certify.limits import fit_within
 from solvers.direct.collocation import Trajectory
 from solvers.direct.planner import PlanOptions, PlanResult, assess
 from solvers.ics.model import IcsModel
-from solvers.ics.scenario import GoalRegion, scenario_hash
+from solvers.ics.scenario import GoalRegion, circles_of, scenario_hash
 from solvers.indirect.method import (
     IndirectOptions,
     IndirectResult,
@@ -146,7 +146,7 @@ def ics_forward(model: IcsModel, problem: Problem) -> IcsForward:
     y = model.predict(model_inputs(model, problem.goal_array))
     z_knots = unpack_outputs(problem.start_array, y, M)
     t1 = time.perf_counter()
-    laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    laws = tuple((ob.x.source, ob.y.source) for ob in circles_of(problem))
     fn = knot_integrator(problem.vehicle, laws, K, disc.substeps, M)
     b, w, a2 = _fixed_inputs(problem, disc)
     ends, energy, _ = fn(
@@ -200,7 +200,7 @@ def substep_trajectory(
     the vector field, the control pieces kept within the limits
     (solvers.certify.limits.fit_within)."""
     K, S, T = disc.segments, disc.substeps, problem.horizon
-    laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
+    laws = tuple((ob.x.source, ob.y.source) for ob in circles_of(problem))
     b, _, a2 = _fixed_inputs(problem, disc)
     n = K * S
     h = T / n

@@ -61,7 +61,7 @@ from numpy.typing import NDArray
 
 from solvers.budget import Budget
 from solvers.certify.limits import fit_within
-from solvers.certify.verify import CLEARANCE_RTOL, check_clearance
+from solvers.certify.verify import CLEARANCE_RTOL
 from solvers.direct.collocation import Trajectory, transcription
 from solvers.direct.planner import Guess, PlanOptions, PlanResult, Progress, assess, straight_line
 from solvers.indirect.newton import newton
@@ -338,7 +338,7 @@ def _back_off(
             run.budget.cut("indirect: clearance back-off")
             break
         traj = _hermite_trajectory(sh, sh.starts(w, run.start.scale), weight, 0.0)
-        reports = [check_clearance(traj.states, ob) for ob in problem.obstacles]
+        reports = [ob.certify(traj.states, math.inf) for ob in problem.obstacles]
         short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
         if not np.all(np.isfinite(short)) or not np.any(short > CLEARANCE_RTOL * sh.a):
             return _BackedOff(w, attempt, margins, traj)

@@ -52,6 +52,7 @@ from solvers.model.vehicle import (
     dynamics,
     uniform_dynamics,
 )
+from solvers.obstacles.base import barriers, without_barrier
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -379,8 +380,15 @@ class Shooting:
     def __init__(self, problem: Problem, segments: int, substeps: int) -> None:
         self.problem = problem
         self.K, self.substeps = segments, substeps
-        self.m = len(problem.obstacles)
-        self.a = np.array([ob.clearance for ob in problem.obstacles])
+        circles = barriers(problem.obstacles)
+        if circles is None:
+            raise ValueError(
+                "the indirect method has no costate term for obstacles "
+                + ", ".join(repr(n) for n in without_barrier(problem.obstacles))
+            )
+        self.circles = circles
+        self.m = len(circles)
+        self.a = np.array([ob.clearance for ob in circles])
         self.a2 = self.a**2
         _, hi = problem.input_bounds()
         self.b = np.where(np.isfinite(hi), hi, UNBOUNDED)
@@ -407,7 +415,7 @@ class Shooting:
     def point_samples(self, times: FloatArray) -> FloatArray:
         """The per-time input ``o`` of F at times (n,): the centres, then a uniform
         current's numbers, shape (sample_rows, n)."""
-        parts = [ob.position(times) for ob in self.problem.obstacles]
+        parts = [ob.position(times) for ob in self.circles]
         if self.water == UNIFORM:
             assert self.problem.water is not None
             parts.append(self.problem.water.uniform_inputs(times))

@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from solvers.model.current import CurrentError, WaterCurrent, check_current, flowing
 from solvers.model.vehicle import NEROV, STATE_NAMES, VehicleParams
-from solvers.motion import Motion, MotionLawError, TrackCoordinate, check_law
+
+if TYPE_CHECKING:
+    from solvers.obstacles.base import Obstacle
 
 FloatArray = NDArray[np.float64]
 
@@ -38,31 +41,6 @@ class ProblemError(ValueError):
 
 
 @dataclass(frozen=True)
-class Obstacle:
-    """A moving circular obstacle: centre (x(t), y(t)) and keep-out radius ``clearance`` (m).
-
-    Each coordinate is a :data:`solvers.motion.Motion`: a motion law or a sampled track's
-    interpolant; everything downstream sees them through one interface (``evaluate``,
-    ``source``, :func:`solvers.motion.enclosure.enclose`, :func:`solvers.motion.check_law`).
-    """
-
-    name: str
-    x: Motion
-    y: Motion
-    clearance: float
-
-    @property
-    def is_track(self) -> bool:
-        """Whether the centre is a sampled track (both coordinates) rather than laws."""
-        return isinstance(self.x, TrackCoordinate)
-
-    def position(self, t: FloatArray, order: int = 0) -> FloatArray:
-        """Centre (or its time derivative of the given order) at times t: shape (2, n)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.vstack([self.x.evaluate(tt, order), self.y.evaluate(tt, order)])
-
-
-@dataclass(frozen=True)
 class Problem:
     """A fixed-horizon minimum-energy planning problem.
 
@@ -70,7 +48,7 @@ class Problem:
     ----------
     start, goal : shape (6,) states [x, y, psi, u, v, r] at t = 0 and t = horizon.
     horizon : T > 0, s.
-    obstacles : the moving keep-out circles.
+    obstacles : the keep-outs, of any kind (:class:`solvers.obstacles.base.Obstacle`).
     limits : (b1, b2, b3) bounds on |X|, |Y|, |Z|; None = unbounded.
     vehicle : the model's coefficients.
     current : the water's velocity field V_c(x, y, t); None = still water. Start and goal
@@ -110,9 +88,10 @@ def check_problem(problem: Problem) -> None:
     Raises
     ------
     ProblemError
-        horizon not finite and > 0; non-finite boundary states; a motion law that is not
-        proven finite, bounded and continuous on [0, T] (:func:`solvers.motion.check_law`);
-        a start or goal inside an obstacle's keep-out at t = 0 or t = T; a current that is
+        horizon not finite and > 0; non-finite boundary states; duplicate obstacle names;
+        what an obstacle's own check rejects (:meth:`solvers.obstacles.base.Obstacle.check`:
+        e.g. a motion law not proven finite, bounded and continuous on [0, T], a start or goal
+        inside its keep-out at t = 0 or t = T); a current that is
         not finite or too fast on the region the plan may use
         (:func:`solvers.model.current.check_current`).
     """
@@ -129,30 +108,11 @@ def check_problem(problem: Problem) -> None:
         if b is not None and not (math.isfinite(b) and b > 0):
             raise ProblemError(("limits", "XYZ"[i]), f"expected a finite bound > 0, got {b}")
     names = [ob.name for ob in problem.obstacles]
+    ends = (("start", problem.start, 0.0), ("goal", problem.goal, T))
     for i, ob in enumerate(problem.obstacles):
         if names.count(ob.name) > 1:
             raise ProblemError(("obstacles", i, "name"), f"duplicate obstacle name {ob.name!r}")
-        if not (math.isfinite(ob.clearance) and ob.clearance > 0):
-            raise ProblemError(
-                ("obstacles", i, "clearance"),
-                f"expected a finite clearance > 0 m, got {ob.clearance}",
-            )
-        for axis, law in (("x", ob.x), ("y", ob.y)):
-            try:
-                check_law(law, T)
-            except MotionLawError as exc:
-                where = ("track",) if isinstance(law, TrackCoordinate) else (axis,)
-                raise ProblemError(("obstacles", i, *where), str(exc)) from exc
-        for key, state, t in (("start", problem.start, 0.0), ("goal", problem.goal, T)):
-            centre = ob.position(np.array([t]))[:, 0]
-            dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
-            if dist < ob.clearance:
-                raise ProblemError(
-                    (key,),
-                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside the keep-out of obstacle "
-                    f"{ob.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
-                    f"{ob.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
-                )
+        ob.check(i, T, ends)
     check_water(problem)
 
 
@@ -164,7 +124,7 @@ def check_water(
     (:func:`check_water_on`)."""
     points = [problem.start[:2], problem.goal[:2]]
     for ob in problem.obstacles:
-        points.extend(ob.position(np.array([0.0, problem.horizon])).T)
+        points.extend(ob.reach(problem.horizon).T)
     corners = np.array(points, dtype=float).T
     check_water_on(problem.water if current is None else current, corners, problem.horizon, where)
 

@@ -20,7 +20,7 @@ from solvers.certify.swept import swept_disks
 from solvers.direct.planner import plan_collocation
 from solvers.direct.search.options import PlanOptions
 from solvers.indirect.method import indirect_plan
-from solvers.model.problem import Obstacle, ProblemError, check_problem
+from solvers.model.problem import ProblemError, check_problem
 from solvers.motion import (
     MotionLawError,
     TrackCoordinate,
@@ -29,6 +29,7 @@ from solvers.motion import (
     track_coordinates,
 )
 from solvers.motion.enclosure import enclose
+from solvers.obstacles import Circle, moving_circle
 from tests.problems import case1
 
 
@@ -151,7 +152,7 @@ def test_track_motion_laws_checks() -> None:
         check_law(tx, 10.0)
     ex, _ = track_coordinates(t, t, t, "constant_velocity")
     check_law(ex, 10.0)
-    problem = replace(case1(), obstacles=(Obstacle("ob1", tx, tx, 1.0),))
+    problem = replace(case1(), obstacles=(moving_circle("ob1", tx, tx, 1.0),))
     with pytest.raises(ProblemError) as info:
         check_problem(problem)
     assert info.value.loc == ("obstacles", 0, "track")
@@ -166,13 +167,13 @@ def test_track_motion_laws_checks() -> None:
             track_coordinates(*bad)
 
 
-def _as_track(ob: Obstacle, times: np.ndarray) -> Obstacle:
+def _as_track(ob: Circle, times: np.ndarray) -> Circle:
     x, y = ob.position(times)
-    return Obstacle(ob.name, *track_coordinates(times, x, y), ob.clearance)
+    return moving_circle(ob.name, *track_coordinates(times, x, y), ob.clearance)
 
 
 def test_swept_disks_see_the_track_as_the_law() -> None:
-    ob = Obstacle("fast", compile_law("20*t"), compile_law("3 - 15*t"), 1.0)
+    ob = moving_circle("fast", compile_law("20*t"), compile_law("3 - 15*t"), 1.0)
     tr = _as_track(ob, np.linspace(0.0, 10.0, 7))
     times = np.linspace(0.0, 10.0, 31)
     (c1, r1), (c2, r2) = swept_disks(ob, times, 10.0), swept_disks(tr, times, 10.0)
@@ -210,7 +211,7 @@ def test_a_track_that_passes_too_close_is_refuted() -> None:
     o = law.obstacles[0].position(np.array([at]))[:, 0]
     # pull the samples near the closest approach 1.5 m towards the vehicle
     pull = 1.5 * ((p - o) / np.hypot(*(p - o)))[:, None] * np.exp(-((t - at) ** 2))
-    swerve = Obstacle("ob1", *track_coordinates(t, x + pull[0], y + pull[1]), 4.0)
+    swerve = moving_circle("ob1", *track_coordinates(t, x + pull[0], y + pull[1]), 4.0)
     report = check_clearance(plan.trajectory.states, swerve)
     assert not report.satisfied and report.min_distance < 3.9
 

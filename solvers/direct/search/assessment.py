@@ -1,7 +1,7 @@
 """The verdict on a plan: continuous-time verification, energy figures and the status.
 
 :func:`verify_plan` proves the clearance of every obstacle
-(:func:`solvers.certify.verify.check_clearance`) and re-simulates the controls
+(each obstacle's :meth:`~solvers.obstacles.base.Obstacle.certify`) and re-simulates the controls
 (:func:`solvers.certify.verify.resimulate`); :func:`assess` adds the boundary and actuator-limit
 checks and the energy figures, and keeps a plan offered as ``optimal`` only if every check
 passes. Shared by the collocation search, the indirect method and the ICS model's plans.
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from solvers.budget import Budget
 from solvers.certify.energy import energy
 from solvers.certify.limits import LimitReport, check_limits, limit_problems, relative_excess
-from solvers.certify.verify import ClearanceReport, ResimulationReport, check_clearance, resimulate
+from solvers.certify.verify import ClearanceReport, ResimulationReport, resimulate
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, Trajectory
 from solvers.direct.search.options import PlanOptions, PlanResult
@@ -41,7 +41,7 @@ def verify_plan(
     reports = []
     for ob in problem.obstacles:
         limit = math.inf if budget is None else max(budget.remaining(), VERIFY_FLOOR)
-        reports.append(check_clearance(traj.states, ob, time_limit=limit))
+        reports.append(ob.certify(traj.states, limit))
     return reports, resimulate(problem, traj.states, traj.controls, samples)
 
 

@@ -1,15 +1,16 @@
 """Initial guesses of the multi-start and the homotopy class of a path.
 
 The guesses are the straight line from start to goal (smoothstep in time) and a detour either
-side of each obstacle (a smooth bump towards a point 1.5 a + 0.5 m off the obstacle's centre,
-at the time the straight line passes closest), then their combinations. A path's homotopy
-class is the side it passes each moving obstacle on: floor(W / 2 pi) of its winding angle W.
+side of each obstacle (a smooth bump by the obstacle's own :meth:`~solvers.obstacles.base.
+Obstacle.detours`: for a circle, towards a point 1.5 a + 0.5 m off its centre at the time the
+straight line passes closest), then their combinations. A path's homotopy class is the side it
+passes each obstacle on (:meth:`~solvers.obstacles.base.Obstacle.winding`: for a circle,
+floor(W / 2 pi) of its winding angle W).
 """
 
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -88,23 +89,7 @@ def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
     t = np.linspace(0.0, T, 401)
     line = straight.path(problem, t)[:2]
     line_v = np.gradient(line, t, axis=1)
-    sides: list[list[tuple[float, float, float]]] = []
-    for ob in problem.obstacles:
-        o = ob.position(t)
-        k = int(np.argmin(np.hypot(*(line - o))))
-        rel = line_v[:, k] - ob.position(t[k : k + 1], 1)[:, 0]
-        if np.hypot(*rel) < 1e-9:
-            rel = line[:, -1] - line[:, 0]
-        if np.hypot(*rel) < 1e-9:
-            rel = np.array([1.0, 0.0])
-        normal = np.array([-rel[1], rel[0]]) / np.hypot(*rel)
-        reach = 1.5 * ob.clearance + 0.5
-        opts = []
-        for side in (1.0, -1.0):
-            target = o[:, k] + side * reach * normal
-            dx, dy = target - line[:, k]
-            opts.append((float(t[k]), float(dx), float(dy)))
-        sides.append(opts)
+    sides = [ob.detours(t, line, line_v) for ob in problem.obstacles]
     for j, ob in enumerate(problem.obstacles):
         for side_name, offset in zip(("left", "right"), sides[j], strict=True):
             guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
@@ -129,12 +114,7 @@ def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -
     (n,) to (>= 2, n) positions."""
     t = np.linspace(0.0, problem.horizon, _WINDING_SAMPLES)
     p = np.asarray(path(t))[:2]
-    out = []
-    for ob in problem.obstacles:
-        rel = p - ob.position(t)
-        angle = np.unwrap(np.arctan2(rel[1], rel[0]))
-        out.append(math.floor(float(angle[-1] - angle[0]) / (2 * math.pi)))
-    return tuple(out)
+    return tuple(ob.winding(t, p) for ob in problem.obstacles)
 
 
 #: samples of the winding computation (the angle about an obstacle must change by less than

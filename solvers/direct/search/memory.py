@@ -44,13 +44,13 @@ MemoryKey = tuple[StructureKey, Hashable]
 
 def scenario_key(problem: Problem) -> Hashable:
     """What must not change for a remembered solution to be reused: the horizon, the limits,
-    the current and the obstacles (motion laws and clearances). Start and goal may (a
-    replanning loop)."""
+    the current and the obstacles (each one's identity: e.g. motion laws and clearance).
+    Start and goal may (a replanning loop)."""
     return (
         problem.horizon,
         problem.limits,
         problem.water,
-        tuple((ob.x.source, ob.y.source, ob.clearance) for ob in problem.obstacles),
+        tuple((ob.kind, ob.identity()) for ob in problem.obstacles),
     )
 
 

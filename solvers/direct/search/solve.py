@@ -15,7 +15,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
-from solvers.certify.swept import swept_disks
 from solvers.direct.backend import (
     INFEASIBLE,
     TIME_LIMIT,
@@ -29,7 +28,6 @@ from solvers.direct.collocation import (
     Scheme,
     StructureKey,
     Trajectory,
-    Transcription,
     transcription,
 )
 from solvers.model.problem import Problem
@@ -118,10 +116,9 @@ def solve_on_mesh(
         budget.cut(stage, intervals=key.intervals, why="the time was up once its NLP was built")
         return None
     settings = replace(settings, max_wall_time=budget.remaining())
-    lbx, ubx, lbg, ubg = tr.bounds(problem)
-    p = tr.parameters(problem, breaks)
-    if margins.size:
-        lbg, p = keep_outs(problem, tr, breaks, margins, swept, lbg, p)
+    keep = tr.keep_outs(problem, breaks, margins if margins.size else None, swept)
+    lbx, ubx, lbg, ubg = tr.bounds(problem, breaks, keep)
+    p = tr.parameters(problem, breaks, keep)
     if warm is not None and is_warm:
         outcome = solve_nlp(
             key,
@@ -153,31 +150,3 @@ def can_start(key: StructureKey, settings: IpoptSettings, budget: Budget, stage:
         )
         return False
     return True
-
-
-def keep_outs(
-    problem: Problem,
-    tr: Transcription,
-    breaks: FloatArray,
-    margins: FloatArray,
-    swept: tuple[bool, ...],
-    lbg: FloatArray,
-    p: FloatArray,
-) -> tuple[FloatArray, FloatArray]:
-    """The clearance rows' bounds (a + margin + rho_i)^2 and the obstacle centres in the
-    parameters: the positions at the points, or the swept disks where flagged and fast."""
-    n_pts, m = tr.n_points, len(problem.obstacles)
-    radius = np.repeat(
-        (np.array([ob.clearance for ob in problem.obstacles]) + margins)[:, None], n_pts, axis=1
-    )
-    p = p.copy()
-    n_h = breaks.size - 1
-    for j, ob in enumerate(problem.obstacles):
-        if j < len(swept) and swept[j]:
-            centres, rho = swept_disks(ob, tr.point_times(breaks), problem.horizon)
-            p[n_h + 2 * j :: 2 * m] = centres[0]
-            p[n_h + 2 * j + 1 :: 2 * m] = centres[1]
-            radius[j] += rho
-    lbg = lbg.copy()
-    lbg[tr.n_dyn : tr.n_dyn + m * n_pts] = (radius**2).ravel()
-    return lbg, p

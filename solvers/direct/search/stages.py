@@ -114,8 +114,7 @@ def coarse_shortfall(problem: Problem, coarse: Candidate, points: FloatArray) ->
     pos = coarse.trajectory.states(points)[:2]
     worst = 0.0
     for ob in problem.obstacles:
-        d = np.hypot(*(pos - ob.position(points)))
-        worst = max(worst, float(np.max(1 - d / ob.clearance)))
+        worst = max(worst, float(np.max(1 - ob.distances(pos, points) / ob.clearance)))
     return worst
 
 

@@ -1,0 +1,158 @@
+"""The obstacle protocol: what a kind of obstacle provides to each stage of planning.
+
+Every stage that meets obstacles goes through :class:`Obstacle` and nothing else: the NLP's
+keep-out rows (:class:`KeepOutShape` builds them once per structure, :meth:`Obstacle.keep_out`
+gives their parameters and bounds per solve, in a slice of the NLP's parameter vector the
+obstacle owns), the indirect method's barrier (:meth:`Obstacle.barrier`, or None: the kind has
+no costate term and the method says so), the continuous-time certificate
+(:meth:`Obstacle.certify`), the multi-start's detours and homotopy classes
+(:meth:`Obstacle.detours`, :meth:`Obstacle.winding`), the admission checks
+(:meth:`Obstacle.check`) and what a picture draws (:meth:`Obstacle.sketch`).
+
+The kinds live one per module beside this one (:mod:`.circle`, :mod:`.track`). Nothing here
+imports a kind, the problem or a solver.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from solvers.certify.clearance import ClearanceReport, MovingCentre
+    from solvers.interpolant import PiecewisePolynomial
+
+FloatArray = NDArray[np.float64]
+#: A detour of the multi-start: the vehicle's path is pushed by (dx, dy) (m) at t_peak (s).
+Detour = tuple[float, float, float]
+#: A boundary state the admission checks look at: (field name, state (6,), time s).
+End = tuple[str, Sequence[float], float]
+
+
+class KeepOutShape(Protocol):
+    """What fixes a kind's keep-out rows in the NLP (hashable: part of the NLP's structure key).
+
+    ``rows`` builds, from the vehicle's positions at the NLP's n constraint points, the
+    kind's parameter symbols (a column, its slice of the NLP's parameter vector) and its
+    constraint rows (a column; bounds from :meth:`Obstacle.keep_out`).
+    ``pointwise`` rows are one per constraint point, in the points' order (their multipliers
+    can then be interpolated onto a finer mesh)."""
+
+    @property
+    def pointwise(self) -> bool: ...
+
+    def rows(self, pos: ca.SX) -> tuple[ca.SX, ca.SX]: ...
+
+
+@dataclass(frozen=True)
+class KeepOut:
+    """One solve's numbers for a kind's rows: its slice of the parameter vector and the rows'
+    lower and upper bounds (shapes as :meth:`KeepOutShape.rows` builds them)."""
+
+    parameters: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+
+@dataclass(frozen=True)
+class Sketch:
+    """What a picture or the page draws of an obstacle at given times.
+
+    Attributes
+    ----------
+    kind : the kind's name ("circle", "track").
+    name, clearance : the obstacle and its keep-out distance (m).
+    centres : shape (2, n), the keep-out circle's centre at the times (m).
+    samples : shape (3, k), the reported (t, x, y) within the times' range (a track), or
+        shape (3, 0).
+    """
+
+    kind: str
+    name: str
+    clearance: float
+    centres: FloatArray
+    samples: FloatArray
+
+
+class Obstacle(Protocol):
+    """One obstacle of a problem, of any kind. ``name`` is unique in the problem,
+    ``clearance`` (m) the distance the vehicle's reference point keeps from it."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def clearance(self) -> float: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def shape(self) -> KeepOutShape: ...
+
+    def check(self, index: int, horizon: float, ends: Sequence[End]) -> None:
+        """Raise ProblemError (at ``("obstacles", index, ...)`` or an end's field) if the
+        obstacle cannot be planned around on [0, horizon] from and to the ``ends``."""
+        ...
+
+    def identity(self) -> Hashable:
+        """What must stay the same for a remembered solution to be reused."""
+        ...
+
+    def reach(self, horizon: float) -> FloatArray:
+        """Points (2, k) (m) the obstacle covers on [0, horizon] (the region a current is
+        checked on)."""
+        ...
+
+    def distances(self, pos: FloatArray, times: FloatArray) -> FloatArray:
+        """Distance (n,) (m) of the positions pos (2, n) at times (n,) from the obstacle."""
+        ...
+
+    def keep_out(
+        self, times: FloatArray, horizon: float, margin: float = 0.0, swept: bool = False
+    ) -> KeepOut:
+        """The rows' numbers at the NLP's constraint points ``times`` (n,), the clearance
+        grown by ``margin`` (m); ``swept``: kept out of what the obstacle sweeps between
+        points where that is more than the clearance."""
+        ...
+
+    def barrier(self) -> MovingCentre | None:
+        """The indirect method's barrier: a circle of radius ``clearance`` about a moving
+        centre, or None if the kind has no costate term."""
+        ...
+
+    def certify(self, states: PiecewisePolynomial, time_limit: float) -> ClearanceReport:
+        """Rigorous continuous-time lower bound of the distance from the path (rows 0, 1 of
+        ``states``) to the obstacle, rounding included."""
+        ...
+
+    def detours(self, t: FloatArray, line: FloatArray, line_v: FloatArray) -> tuple[Detour, ...]:
+        """The multi-start's detours past the obstacle (left first, then right) of the
+        straight line ``line`` (2, n) with velocity ``line_v`` (2, n) at times ``t`` (n,)."""
+        ...
+
+    def winding(self, t: FloatArray, p: FloatArray) -> int:
+        """Which side the path p (2, n) at times t (n,) passes the obstacle: floor(W / 2 pi)
+        of its winding angle W about it."""
+        ...
+
+    def sketch(self, times: FloatArray) -> Sketch:
+        """What is drawn at ``times`` (n,)."""
+        ...
+
+
+def barriers(obstacles: Sequence[Obstacle]) -> tuple[MovingCentre, ...] | None:
+    """Every obstacle's indirect-method barrier (:meth:`Obstacle.barrier`), in order; None
+    when one of them has none (the indirect method cannot plan among them)."""
+    out = tuple(ob.barrier() for ob in obstacles)
+    return None if any(b is None for b in out) else out  # type: ignore[return-value]
+
+
+def without_barrier(obstacles: Sequence[Obstacle]) -> list[str]:
+    """The names of the obstacles that have no barrier (no costate term)."""
+    return [ob.name for ob in obstacles if ob.barrier() is None]
