@@ -158,9 +158,8 @@ def _no_costate_term(
     (:meth:`solvers.obstacles.base.Obstacle.barrier` is None): the collocation plan, with
     the indirect method's report saying why it did not run (for indirect, a warning too:
     the plan shown is not the method's)."""
-    why = (
-        "the indirect method did not run: it has no costate term for obstacles "
-        + ", ".join(repr(n) for n in names)
+    why = "the indirect method did not run: it has no costate term for obstacles " + ", ".join(
+        repr(n) for n in names
     )
     block = {"status": "not_run", "message": why}
     out = Outcome(method, result, problem, result, indirect=block)
