@@ -15,6 +15,7 @@ from solvers.direct.planner import MEMORY, REPEATS, PlanOptions, homotopy_class,
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.model.vehicle import dynamics
+from solvers.obstacles.circle import CIRCLE_SHAPE
 from tests.problems import case1, obstacle
 
 
@@ -258,7 +259,10 @@ def test_solution_memory_is_bounded() -> None:
     def remembered(cls: tuple[int, ...], obj: float) -> _Remembered:
         return _Remembered(cls, outcome(obj), np.zeros(1), (0.0,) * 6, (1.0,) * 6)
 
-    keys = [(StructureKey(vehicle, 1, n, "hermite-simpson"), "scenario") for n in (10, 20, 30)]
+    keys = [
+        (StructureKey(vehicle, (CIRCLE_SHAPE,), n, "hermite-simpson"), "scenario")
+        for n in (10, 20, 30)
+    ]
     for i in range(3):
         mem.put(keys[0], remembered((i,), float(10 - i)))
     assert [r.homotopy for r in mem.get(keys[0])] == [(2,), (1,)]  # best first, oldest gone
@@ -315,7 +319,7 @@ def test_shift_states_moves_the_boundary_states(scheme: str) -> None:
     res = plan_collocation(problem, PlanOptions(nodes=20, scheme=scheme))  # type: ignore[arg-type]
     assert res.nlp is not None and res.structure is not None
     breaks = res.trajectory.states.breaks
-    key = StructureKey(problem.vehicle, 1, breaks.size - 1, scheme)  # type: ignore[arg-type]
+    key = StructureKey(problem.vehicle, (CIRCLE_SHAPE,), breaks.size - 1, scheme)  # type: ignore[arg-type]
     tr = transcription(key)
     d0 = np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0])
     d1 = np.array([-0.5, 0.4, 0.1, 0.0, 0.0, 0.0])
