@@ -20,6 +20,15 @@ from pydantic import (
     model_validator,
 )
 
+from schemas.chart import (
+    MAX_ZONES,
+    FrameIn,
+    LatLon,
+    RegionIn,
+    ZoneIn,
+    check_radius,
+    localise,
+)
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
@@ -46,16 +55,41 @@ class _Strict(BaseModel):
 
 
 class State(_Strict):
-    """A full state: earth-frame pose (m, m, rad) and body-frame velocity (m/s, m/s, rad/s)."""
+    """A full state: earth-frame pose (m, m, rad) and body-frame velocity (m/s, m/s, rad/s).
+    With a frame, the position may be ``lat``, ``lon`` (degrees) instead of ``x``, ``y``."""
 
-    x: Finite
-    y: Finite
+    x: Finite | None = None
+    y: Finite | None = None
+    lat: Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False, strict=True)] | None = None
+    lon: Annotated[float, Field(ge=-180, le=180, allow_inf_nan=False, strict=True)] | None = None
     psi: Finite = 0.0
     u: Finite = 0.0
     v: Finite = 0.0
     r: Finite = 0.0
 
+    @model_validator(mode="after")
+    def _one_position(self) -> State:
+        local, chart = (self.x, self.y), (self.lat, self.lon)
+        if any(v is not None for v in local) and any(v is not None for v in chart):
+            raise ValueError("give the position as x and y or as lat and lon, not both")
+        for pair, names in ((local, "x and y"), (chart, "lat and lon")):
+            if (pair[0] is None) != (pair[1] is None):
+                raise ValueError(f"give both {names}")
+        if all(v is None for v in (*local, *chart)):
+            raise ValueError("missing the position: x and y (or lat and lon with a frame)")
+        return self
+
+    def localise(self, frame: FrameIn | None, where: str) -> None:
+        """Set x, y from lat, lon in ``frame`` (and drop lat, lon); ValueError naming
+        ``where`` without a frame."""
+        if self.lat is not None and self.lon is not None:
+            self.x, self.y = localise(frame, self.lat, self.lon, where)
+            self.lat = self.lon = None
+        elif frame is not None and self.x is not None and self.y is not None:
+            check_radius(self.x, self.y, where)
+
     def as_tuple(self) -> tuple[float, ...]:
+        assert self.x is not None and self.y is not None, "a chart position is localised"
         return (self.x, self.y, self.psi, self.u, self.v, self.r)
 
 
@@ -66,11 +100,17 @@ class TrackIn(_Strict):
     t: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
         description="sample times (s), strictly increasing"
     )
-    x: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
-        description="x of the centre at each time (m)"
+    x: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] | None = Field(
+        default=None, description="x of the centre at each time (m)"
     )
-    y: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] = Field(
-        description="y of the centre at each time (m)"
+    y: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] | None = Field(
+        default=None, description="y of the centre at each time (m)"
+    )
+    lat: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] | None = Field(
+        default=None, description="with a frame, instead of x and y: latitudes (degrees)"
+    )
+    lon: Annotated[list[Finite], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] | None = Field(
+        default=None, description="with a frame, instead of x and y: longitudes (degrees)"
     )
     extrapolate: Literal["constant_velocity"] | None = Field(
         default=None,
@@ -80,7 +120,13 @@ class TrackIn(_Strict):
 
     @model_validator(mode="after")
     def _samples(self) -> TrackIn:
-        for axis in ("x", "y"):
+        local = self.x is not None or self.y is not None
+        chart = self.lat is not None or self.lon is not None
+        if local == chart:
+            raise ValueError("give the positions as x and y or as lat and lon (one pair)")
+        for axis in ("x", "y") if local else ("lat", "lon"):
+            if getattr(self, axis) is None:
+                raise ValueError(f"missing the track's {axis}")
             if len(getattr(self, axis)) != len(self.t):
                 raise ValueError(
                     f"the track has {len(self.t)} times but {len(getattr(self, axis))} {axis} "
@@ -97,6 +143,18 @@ class TrackIn(_Strict):
     @property
     def extrapolates(self) -> bool:
         return self.extrapolate == CONSTANT_VELOCITY
+
+    def localise(self, frame: FrameIn | None, where: str) -> None:
+        """Set x, y from lat, lon in ``frame`` (and drop lat, lon); ValueError naming
+        ``where`` without a frame or beyond its radius."""
+        if self.lat is not None and self.lon is not None:
+            if frame is None:
+                raise ValueError(f"{where}: positions in lat/lon need a frame (frame.origin)")
+            xs, ys = frame.frame().to_local(self.lat, self.lon)
+            self.x, self.y, self.lat, self.lon = xs.tolist(), ys.tolist(), None, None
+        if frame is not None and self.x is not None and self.y is not None:
+            for k, (x, y) in enumerate(zip(self.x, self.y, strict=True)):
+                check_radius(x, y, f"{where}.{k}")
 
 
 class ObstacleMotionIn(Protocol):
@@ -129,7 +187,18 @@ class ObstacleIn(_Strict):
     track: TrackIn | None = Field(
         default=None, description="the centre as samples, instead of the laws x and y"
     )
+    position: LatLon | None = Field(
+        default=None, description="with a frame: a static centre on the chart, instead of x, y"
+    )
     clearance: Positive = Field(description="minimum allowed centre distance a (m)")
+
+    def localise(self, frame: FrameIn | None, where: str) -> None:
+        """Map a chart ``position`` or track into ``frame`` (ValueError naming ``where``)."""
+        if self.position is not None:
+            self.x, self.y = localise(frame, self.position.lat, self.position.lon, where)
+            self.position = None
+        if self.track is not None:
+            self.track.localise(frame, f"{where}.track")
 
     @field_validator("x", "y")
     @classmethod
@@ -140,6 +209,10 @@ class ObstacleIn(_Strict):
 
     @model_validator(mode="after")
     def _laws_or_track(self) -> ObstacleIn:
+        if self.position is not None:
+            if self.track is not None or self.x is not None or self.y is not None:
+                raise ValueError("give one of the motion laws x and y, a track or a position")
+            return self
         laws = (self.x is not None, self.y is not None)
         if self.track is not None and any(laws):
             raise ValueError("give either the motion laws x and y or a track, not both")
@@ -301,6 +374,11 @@ AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both", "ics")
 class Scenario(_Strict):
     """Everything of a planning problem but its goal (also what an ICS model is trained for)."""
 
+    frame: FrameIn | None = Field(
+        default=None,
+        description="a chart frame: positions may then be lat/lon, zones [lon, lat]; the plane "
+        "is NED at the origin (x north, y east, m)",
+    )
     start: State
     horizon: Positive = Field(description="T (s)")
     obstacles: Annotated[list[ObstacleIn], Field(max_length=MAX_OBSTACLES)] = Field(
@@ -315,6 +393,20 @@ class Scenario(_Strict):
             if ob.name is None:
                 ob.name = f"ob{i + 1}"
         return self
+
+    @field_validator("start", "goal", check_fields=False)
+    @classmethod
+    def _state_on_chart(cls, value: State, info: ValidationInfo) -> State:
+        value.localise(info.data.get("frame"), str(info.field_name))
+        return value
+
+    @field_validator("obstacles")
+    @classmethod
+    def _obstacles_on_chart(cls, value: list[ObstacleIn], info: ValidationInfo) -> list[ObstacleIn]:
+        frame = info.data.get("frame")
+        for i, ob in enumerate(value):
+            ob.localise(frame, f"obstacles.{i}")
+        return value
 
 
 class HorizonRange(_Strict):
@@ -371,6 +463,20 @@ class PlanRequest(Scenario):
     method: Method = "both"
     options: Options = Field(default_factory=Options)
     tracking: TrackingIn | None = None
+    zones: Annotated[list[ZoneIn], Field(max_length=MAX_ZONES)] = Field(
+        default_factory=list,
+        description="static polygons to keep out of (GeoJSON; [lon, lat] with a frame)",
+    )
+    region: RegionIn | None = Field(
+        default=None, description="the operating region the whole plan stays inside"
+    )
+
+    @model_validator(mode="after")
+    def _zone_names(self) -> PlanRequest:
+        for i, zone in enumerate(self.zones):
+            if zone.name is None:
+                zone.name = f"zone{i + 1}"
+        return self
 
     @model_validator(mode="after")
     def _free_horizon_method(self) -> PlanRequest:
@@ -433,6 +539,15 @@ class TrajectorySamples(BaseModel):
     u: list[float]
     v: list[float]
     r: list[float]
+    lat: list[float] | None = Field(
+        default=None, description="with a frame: the positions' latitudes (degrees, WGS84)"
+    )
+    lon: list[float] | None = Field(default=None, description="with a frame: longitudes (degrees)")
+    heading: list[float] | None = Field(
+        default=None,
+        description="with a frame: the heading on the chart (degrees clockwise from true north): "
+        "psi plus the meridian convergence",
+    )
 
 
 class Controls(BaseModel):
@@ -502,6 +617,15 @@ class TrackingOut(BaseModel):
     u: list[float]
     v: list[float]
     r: list[float]
+    lat: list[float] | None = Field(
+        default=None, description="with a frame: the positions' latitudes (degrees, WGS84)"
+    )
+    lon: list[float] | None = Field(default=None, description="with a frame: longitudes (degrees)")
+    heading: list[float] | None = Field(
+        default=None,
+        description="with a frame: the heading on the chart (degrees clockwise from true north): "
+        "psi plus the meridian convergence",
+    )
     X: list[float]
     Y: list[float]
     Z: list[float]
@@ -527,6 +651,15 @@ class Costates(BaseModel):
     u: list[float]
     v: list[float]
     r: list[float]
+    lat: list[float] | None = Field(
+        default=None, description="with a frame: the positions' latitudes (degrees, WGS84)"
+    )
+    lon: list[float] | None = Field(default=None, description="with a frame: longitudes (degrees)")
+    heading: list[float] | None = Field(
+        default=None,
+        description="with a frame: the heading on the chart (degrees clockwise from true north): "
+        "psi plus the meridian convergence",
+    )
 
 
 class PlanResponse(BaseModel):

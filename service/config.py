@@ -113,6 +113,14 @@ class Settings(BaseSettings):
         description="most samples of one obstacle track (the schema's own bound is 100000)",
     )
 
+    max_zone_vertices: int = Field(
+        default=2000,
+        ge=4,
+        le=5000,
+        description="most vertices of one zone or the region, all rings (the schema's own "
+        "bound is 5000 a ring)",
+    )
+
     # Access (service.auth): API keys, the per-key request rate, anonymous service.
     api_keys_file: str | None = Field(
         default=None,

@@ -30,8 +30,9 @@ from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
-from schemas.plan import ObstacleIn
+from schemas.plan import ObstacleIn, PlanRequest
 from service.problems import obstacles_of
+from service.zones import zones_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
 from solvers.obstacles import Sketch
 
@@ -183,6 +184,24 @@ def _current_arrows(
     )
 
 
+def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
+    """The request's zones (filled, with their clearance's outline) and the region's
+    boundary, from each one's sketch."""
+    if not request.get("zones") and not request.get("region"):
+        return
+    req = PlanRequest.model_validate(dict(request))
+    for zone in zones_of(req, set()):
+        sk = zone.sketch(np.zeros(0))
+        if sk.kind == "region":
+            for ring in sk.rings:
+                ax.plot(ring[0], ring[1], color="#555555", lw=1.2, ls="-.", label="region")
+            continue
+        for k, (ring, hole) in enumerate(zip(sk.rings, sk.holes, strict=True)):
+            ax.fill(ring[0], ring[1], color="white" if hole else "#8a8a8a",
+                    alpha=1.0 if hole else 0.6, lw=0.8, edgecolor="#444444",
+                    label=sk.name if k == 0 else None)  # fmt: skip
+
+
 def _view(
     px: FloatArray, py: FloatArray, pad: float, others: list[tuple[FloatArray, FloatArray]]
 ) -> tuple[float, float, float, float]:
@@ -283,6 +302,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             color=_VEHICLE_COLOR,
             zorder=7,
         )
+    _zones(ax, request)
     start, goal = request["start"], request["goal"]
     ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
     ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
@@ -305,8 +325,15 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    frame = request.get("frame")
+    if frame:  # the NED plane at the origin
+        ax.set_xlabel("x north (m)")
+        ax.set_ylabel("y east (m)")
+        o = frame["origin"]
+        ax.set_title(f"origin {o['lat']:.6f}, {o['lon']:.6f} (WGS84)", fontsize=9)
+    else:
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 

@@ -15,6 +15,7 @@ from schemas.plan import (
 )
 from service.config import get_settings
 from service.ics_store import check_ics_request, load_ready
+from service.zones import zones_of
 from solvers.direct.planner import PlanOptions
 from solvers.freetime import FreeTime
 from solvers.indirect.options import IndirectOptions
@@ -54,6 +55,8 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
         assert ob.x is not None and ob.y is not None  # the schema asks for both
         return compile_law(ob.x), compile_law(ob.y)
     tr = ob.track
+    if tr.x is None or tr.y is None:  # a chart track not localised: no frame here
+        raise ProblemError(("obstacles", index, "track"), "positions in lat/lon need a frame")
     try:
         return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate)
     except MotionLawError as exc:
@@ -114,7 +117,8 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             f"method {req.method!r} is not available yet; available: "
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
-    obstacles = obstacles_of(req.obstacles)
+    moving = obstacles_of(req.obstacles)
+    obstacles = (*moving, *zones_of(req, {ob.name for ob in moving}))
     if check and req.method == "ics":
         check_ics_request(req)
     problem = Problem(

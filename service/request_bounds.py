@@ -15,6 +15,7 @@ from typing import Any
 
 from fastapi import Request
 
+from schemas.chart import MultiPolygonGeometry, PolygonGeometry
 from schemas.plan import Current, ObstacleMotionIn, PlanRequest
 from service.config import Settings, get_settings
 from solvers.model.problem import ProblemError
@@ -101,7 +102,8 @@ def check_obstacles(
             _at_most((*loc, "t"), n, settings.max_track_samples, "max_track_samples")
             for axis in ("t", "x", "y"):
                 values = getattr(ob.track, axis)
-                _magnitude((*loc, axis), max(values, key=abs), settings)
+                if values is not None:  # lat/lon (not localised: no frame) are bounded
+                    _magnitude((*loc, axis), max(values, key=abs), settings)
 
 
 def check_current_length(
@@ -132,6 +134,22 @@ def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     for i, ob in enumerate(req.obstacles):
         _magnitude(("obstacles", i, "clearance"), ob.clearance, settings, positive=True)
     check_obstacles(req.obstacles, settings)
+    areas: list[tuple[tuple[str | int, ...], PolygonGeometry | MultiPolygonGeometry]] = [
+        (("zones", i, "geometry"), z.geometry) for i, z in enumerate(req.zones)
+    ]
+    if req.region is not None:
+        areas.append((("region", "geometry"), req.region.geometry))
+    for area_loc, geometry in areas:
+        vertices = sum(len(ring) for poly in geometry.polygons() for ring in poly)
+        _at_most(area_loc, vertices, settings.max_zone_vertices, "max_zone_vertices")
+        if req.frame is None:  # metres (with a frame: degrees, bounded by the radius)
+            biggest = max(abs(c) for poly in geometry.polygons() for ring in poly for p in ring
+                          for c in p)  # fmt: skip
+            _magnitude(area_loc, biggest, settings)
+    for i, zone in enumerate(req.zones):
+        _magnitude(("zones", i, "clearance"), zone.clearance, settings, positive=True)
+    if req.region is not None:
+        _magnitude(("region", "margin"), req.region.margin, settings)
     _at_most(("options", "nodes"), req.options.nodes, settings.max_nodes, "max_nodes")
     _at_most(("options", "samples"), req.options.samples, settings.max_samples, "max_samples")
     plant = req.tracking.current if req.tracking is not None else None

@@ -39,7 +39,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         "status": result.status,
         "message": result.message,
         "method": req.method,
-        "trajectory": series(times, STATE_NAMES, xs),
+        "trajectory": {**series(times, STATE_NAMES, xs), **chart_samples(req, xs)},
         "controls": series(times, INPUT_NAMES, us),
         "energy": {
             "objective": float(e.objective),
@@ -67,6 +67,17 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         "warnings": [*heading_warnings(req), *track_warnings(req), *result.warnings],
         "horizon": req.horizon_upper,
     }
+
+
+def chart_samples(req: PlanRequest, xs: np.ndarray) -> Body:
+    """With a frame: the states' (6, n) positions in lat and lon (degrees) and the heading
+    on the chart (degrees clockwise from true north); null without."""
+    if req.frame is None:
+        return {"lat": None, "lon": None, "heading": None}
+    frame = req.frame.frame()
+    lat, lon = frame.to_geo(xs[0], xs[1])
+    heading = frame.true_heading(xs[2], lat, lon)
+    return {"lat": lat.tolist(), "lon": lon.tolist(), "heading": heading.tolist()}
 
 
 def series(times: list[float], names: tuple[str, ...], values: np.ndarray) -> Body:
@@ -102,7 +113,13 @@ def no_plan_body(req: PlanRequest, waited: float) -> Body:
         "status": "time_limit",
         "message": message,
         "method": req.method,
-        "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
+        "trajectory": {
+            "t": [],
+            **{n: [] for n in STATE_NAMES},
+            "lat": None,
+            "lon": None,
+            "heading": None,
+        },
         "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
         "energy": None,
         "clearance": [],

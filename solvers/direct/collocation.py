@@ -143,6 +143,7 @@ class Transcription:
         self._limited = [i for i, on in enumerate(key.limited) if on]
         self.param_slices: list[slice] = []  # each obstacle's, in p after the intervals' h
         self.row_slices: list[slice] = []  # each obstacle's, in the keep-out rows
+        self.variable_slices: list[slice] = []  # each obstacle's, in its own variables (K)
         if key.scheme == "hermite-simpson":
             self._build_hermite_simpson(n)
         elif key.scheme == "radau":
@@ -159,16 +160,20 @@ class Transcription:
         """Every obstacle's parameters and rows (:meth:`KeepOutShape.rows`), stacked in the
         obstacles' order; records each one's slices of p (after the interval lengths) and of
         the keep-out rows."""
-        params, rows = [], []
-        i_p = i_g = 0
+        params, rows, variables = [], [], []
+        i_p = i_g = i_v = 0
         for shape in self.key.obstacles:
-            p, g = shape.rows(pos)
-            params.append(p)
-            rows.append(g)
-            self.param_slices.append(slice(i_p, i_p + int(p.numel())))
-            self.row_slices.append(slice(i_g, i_g + int(g.numel())))
-            i_p, i_g = i_p + int(p.numel()), i_g + int(g.numel())
+            part = shape.rows(pos)
+            n_p, n_g, n_v = (int(x.numel()) for x in (part.parameters, part.rows, part.variables))
+            params.append(part.parameters)
+            rows.append(part.rows)
+            variables.append(part.variables)
+            self.param_slices.append(slice(i_p, i_p + n_p))
+            self.row_slices.append(slice(i_g, i_g + n_g))
+            self.variable_slices.append(slice(i_v, i_v + n_v))
+            i_p, i_g, i_v = i_p + n_p, i_g + n_g, i_v + n_v
         self.n_keep_out = i_g
+        self.keep_out_variables = ca.vertcat(*variables) if variables else ca.SX(0, 1)
         if not rows:
             return ca.SX(0, 1), ca.SX(0, 1)
         return ca.vertcat(*params), ca.vertcat(*rows)
@@ -218,7 +223,7 @@ class Transcription:
         g_lim = 2 * Um[rows, :] - 0.5 * (U[rows, :n] + U[rows, 1:])  # middle Bernstein coeffs
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
-        self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
+        self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um), self.keep_out_variables)
         self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
         self._sizes = {
             "X": (N_STATES, n + 1),
@@ -226,6 +231,7 @@ class Transcription:
             "Xm": (N_STATES, n),
             "Um": (N_INPUTS, n),
         }
+        self._add_keep_out_block()
 
     def _build_radau(self, n: int, d: int) -> None:
         tau = np.array([0.0, *ca.collocation_points(d, "radau")])
@@ -263,9 +269,16 @@ class Transcription:
         g_lim = ca.horzcat(*[U[rows, d * k : d * k + d] @ to_bernstein for k in range(n)])
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
-        self.w = ca.vertcat(ca.vec(Z), ca.vec(U))
+        self.w = ca.vertcat(ca.vec(Z), ca.vec(U), self.keep_out_variables)
         self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
+        self._add_keep_out_block()
+
+    def _add_keep_out_block(self) -> None:
+        """The obstacles' own variables, last in w (block "K", unbounded), if any."""
+        n_k = int(self.keep_out_variables.numel())
+        if n_k:
+            self._sizes["K"] = (n_k, 1)
 
     # ------------------------------------------------------------------ data maps
     def _split(self, w: FloatArray) -> dict[str, FloatArray]:
@@ -392,17 +405,27 @@ class Transcription:
         breaks: FloatArray,
         states: Callable[[FloatArray], FloatArray],
         controls: Callable[[FloatArray], FloatArray],
+        problem: Problem | None = None,
     ) -> FloatArray:
-        """NLP start vector from callables t (n,) -> states (6, n) and controls (3, n)."""
+        """NLP start vector from callables t (n,) -> states (6, n) and controls (3, n); the
+        obstacles' own variables from ``problem``'s obstacles on those states
+        (:meth:`~solvers.obstacles.base.Obstacle.keep_out_start`), zeros without it."""
         pts = self.point_times(breaks)
         ctl = self.control_times(breaks)
         xs = states(pts)
         us = controls(ctl)
+        parts: dict[str, FloatArray]
         if self.key.scheme == "hermite-simpson":
             n1 = breaks.size
             parts = {"X": xs[:, :n1], "U": us[:, :n1], "Xm": xs[:, n1:], "Um": us[:, n1:]}
         else:
             parts = {"Z": xs, "U": us}
+        if "K" in self._sizes:
+            k = np.zeros(self._sizes["K"][0])
+            if problem is not None:
+                for ob, sl in zip(problem.obstacles, self.variable_slices, strict=True):
+                    k[sl] = ob.keep_out_start(pts, xs[:2])
+            parts["K"] = k[:, None]
         return self._join(parts)
 
     def shift_states(

@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    from shapely.geometry.base import BaseGeometry
+
     from solvers.certify.clearance import ClearanceReport, MovingCentre
     from solvers.interpolant import PiecewisePolynomial
 
@@ -34,19 +36,29 @@ Detour = tuple[float, float, float]
 End = tuple[str, Sequence[float], float]
 
 
+@dataclass(frozen=True)
+class KeepOutRows:
+    """A kind's part of the NLP, symbolic: its parameters (a column: its slice of the NLP's
+    parameter vector), its constraint rows (a column; bounds from :meth:`Obstacle.keep_out`)
+    and its own decision variables (a column, possibly empty: e.g. separating directions;
+    started by :meth:`Obstacle.keep_out_start`)."""
+
+    parameters: ca.SX
+    rows: ca.SX
+    variables: ca.SX
+
+
 class KeepOutShape(Protocol):
     """What fixes a kind's keep-out rows in the NLP (hashable: part of the NLP's structure key).
 
-    ``rows`` builds, from the vehicle's positions at the NLP's n constraint points, the
-    kind's parameter symbols (a column, its slice of the NLP's parameter vector) and its
-    constraint rows (a column; bounds from :meth:`Obstacle.keep_out`).
-    ``pointwise`` rows are one per constraint point, in the points' order (their multipliers
-    can then be interpolated onto a finer mesh)."""
+    ``rows`` builds its :class:`KeepOutRows` from the vehicle's positions pos (2, n) at the
+    NLP's n constraint points. ``pointwise`` rows are one per constraint point, in the points'
+    order, and no variables (their multipliers can then be interpolated onto a finer mesh)."""
 
     @property
     def pointwise(self) -> bool: ...
 
-    def rows(self, pos: ca.SX) -> tuple[ca.SX, ca.SX]: ...
+    def rows(self, pos: ca.SX) -> KeepOutRows: ...
 
 
 @dataclass(frozen=True)
@@ -70,6 +82,8 @@ class Sketch:
     centres : shape (2, n), the keep-out circle's centre at the times (m).
     samples : shape (3, k), the reported (t, x, y) within the times' range (a track), or
         shape (3, 0).
+    rings : a static polygon's rings (each part's exterior, then its holes), each shape
+        (2, k) (m); ``holes`` says which are holes.
     """
 
     kind: str
@@ -77,6 +91,8 @@ class Sketch:
     clearance: float
     centres: FloatArray
     samples: FloatArray
+    rings: tuple[FloatArray, ...] = ()
+    holes: tuple[bool, ...] = ()
 
 
 class Obstacle(Protocol):
@@ -121,6 +137,11 @@ class Obstacle(Protocol):
         points where that is more than the clearance."""
         ...
 
+    def keep_out_start(self, times: FloatArray, pos: FloatArray) -> FloatArray:
+        """Start values of the kind's own NLP variables for a path at positions pos (2, n) at
+        the constraint points ``times`` (n,); shape (0,) when it has none."""
+        ...
+
     def barrier(self) -> MovingCentre | None:
         """The indirect method's barrier: a circle of radius ``clearance`` about a moving
         centre, or None if the kind has no costate term."""
@@ -136,9 +157,19 @@ class Obstacle(Protocol):
         straight line ``line`` (2, n) with velocity ``line_v`` (2, n) at times ``t`` (n,)."""
         ...
 
-    def winding(self, t: FloatArray, p: FloatArray) -> int:
-        """Which side the path p (2, n) at times t (n,) passes the obstacle: floor(W / 2 pi)
-        of its winding angle W about it."""
+    def winding(self, t: FloatArray, p: FloatArray) -> tuple[int, ...]:
+        """Which side the path p (2, n) at times t (n,) passes the obstacle (or each of its
+        parts): floor(W / 2 pi) of its winding angle W about it."""
+        ...
+
+    def anchors(self) -> FloatArray:
+        """A static obstacle's points, one inside each of its parts, that a path's sides
+        are measured about (shape (2, k), m); shape (2, 0) for a moving one or the region."""
+        ...
+
+    def outline(self) -> BaseGeometry | None:
+        """A static obstacle's area for the multi-start's routes around it (shapely, m),
+        None for a moving one."""
         ...
 
     def sketch(self, times: FloatArray) -> Sketch:

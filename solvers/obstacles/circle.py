@@ -15,13 +15,14 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from shapely.geometry.base import BaseGeometry
 
 from solvers.certify.clearance import ClearanceReport, MovingCentre, check_clearance
 from solvers.certify.swept import swept_disks
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import ProblemError
 from solvers.motion import Motion, MotionLawError, check_law
-from solvers.obstacles.base import Detour, End, FloatArray, KeepOut, Sketch
+from solvers.obstacles.base import Detour, End, FloatArray, KeepOut, KeepOutRows, Sketch
 
 
 @dataclass(frozen=True)
@@ -33,9 +34,9 @@ class CircleShape:
 
     pointwise: bool = True
 
-    def rows(self, pos: ca.SX) -> tuple[ca.SX, ca.SX]:
+    def rows(self, pos: ca.SX) -> KeepOutRows:
         centres = ca.SX.sym("O", 2, pos.shape[1])
-        return ca.vec(centres), ca.sum1((pos - centres) ** 2).T
+        return KeepOutRows(ca.vec(centres), ca.sum1((pos - centres) ** 2).T, ca.SX(0, 1))
 
 
 CIRCLE_SHAPE = CircleShape()
@@ -111,6 +112,9 @@ class Circle:
         radius = np.full(times.size, self.clearance + margin) + rho
         return KeepOut(centres.T.ravel(), radius**2, np.full(times.size, np.inf))
 
+    def keep_out_start(self, times: FloatArray, pos: FloatArray) -> FloatArray:
+        return np.zeros(0)
+
     def barrier(self) -> MovingCentre | None:
         return self
 
@@ -136,11 +140,17 @@ class Circle:
             out.append((float(t[k]), float(dx), float(dy)))
         return tuple(out)
 
-    def winding(self, t: FloatArray, p: FloatArray) -> int:
+    def winding(self, t: FloatArray, p: FloatArray) -> tuple[int, ...]:
         """floor(W / 2 pi) of the winding angle W of p(t) - o(t) about the moving centre."""
         rel = p - self.position(t)
         angle = np.unwrap(np.arctan2(rel[1], rel[0]))
-        return math.floor(float(angle[-1] - angle[0]) / (2 * math.pi))
+        return (math.floor(float(angle[-1] - angle[0]) / (2 * math.pi)),)
+
+    def outline(self) -> BaseGeometry | None:
+        return None
+
+    def anchors(self) -> FloatArray:
+        return np.zeros((2, 0))
 
     def sketch(self, times: FloatArray) -> Sketch:
         return Sketch(self.kind, self.name, self.clearance, self.position(times), np.zeros((3, 0)))

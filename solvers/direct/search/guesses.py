@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.direct.collocation import Trajectory
+from solvers.direct.search.routes import routes
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
 
@@ -38,15 +39,20 @@ def _bump(t: FloatArray, t_peak: float, horizon: float) -> FloatArray:
 
 @dataclass(frozen=True)
 class Guess:
-    """An initial path: the earth-frame position p(t) = line(t) + sum of offset_j bump_j(t)."""
+    """An initial path: the earth-frame position p(t) = line(t) + sum of offset_j bump_j(t),
+    where line is the straight line from start to goal, or the polyline through ``waypoints``
+    (a route around static zones), at the smoothstep of t / T of its length."""
 
     label: str
     offsets: tuple[tuple[float, float, float], ...] = ()  # (t_peak, dx, dy)
+    waypoints: tuple[tuple[float, float], ...] = ()  # (x, y), m, start to goal
 
     def path(self, problem: Problem, t: FloatArray) -> FloatArray:
         T = problem.horizon
         s = _smoothstep(np.clip(t / T, 0, 1))
         p = problem.start_array[:3, None] + (problem.goal_array - problem.start_array)[:3, None] * s
+        if len(self.waypoints) > 2:
+            p[:2] = _along(np.asarray(self.waypoints, dtype=float), s)
         for t_peak, dx, dy in self.offsets:
             b = _bump(t, t_peak, T)
             p[0] += dx * b
@@ -62,6 +68,13 @@ class Guess:
         u = c * dp[0] + sn * dp[1]
         v = -sn * dp[0] + c * dp[1]
         return np.vstack([p, u, v, dp[2]])
+
+
+def _along(points: FloatArray, s: FloatArray) -> FloatArray:
+    """Positions (2, n) at the fractions s (n,) of the length of the polyline points (k, 2)."""
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    at = s * cum[-1]
+    return np.vstack([np.interp(at, cum, points[:, 0]), np.interp(at, cum, points[:, 1])])
 
 
 def straight_line(problem: Problem) -> Trajectory:
@@ -82,22 +95,26 @@ def straight_line(problem: Problem) -> Trajectory:
 
 
 def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
-    """The straight line, then a detour either side of each obstacle, then combinations."""
+    """The straight line, the routes around static zones (:mod:`.routes`), then a detour
+    either side of each moving obstacle, then combinations."""
     straight = Guess("straight")
     guesses = [straight]
+    guesses += [Guess(label, waypoints=line) for label, line in routes(problem, max_starts - 1)]
     T = problem.horizon
     t = np.linspace(0.0, T, 401)
     line = straight.path(problem, t)[:2]
     line_v = np.gradient(line, t, axis=1)
-    sides = [ob.detours(t, line, line_v) for ob in problem.obstacles]
-    for j, ob in enumerate(problem.obstacles):
+    every = [(ob, ob.detours(t, line, line_v)) for ob in problem.obstacles]
+    detouring = [ob for ob, d in every if d]  # a zone has none: the routes go around it
+    sides = [d for _, d in every if d]
+    for j, ob in enumerate(detouring):
         for side_name, offset in zip(("left", "right"), sides[j], strict=True):
             guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
-    if len(problem.obstacles) > 1:
-        for combo in itertools.product(*[range(2) for _ in problem.obstacles]):
+    if len(detouring) > 1:
+        for combo in itertools.product(*[range(2) for _ in detouring]):
             label = ",".join(
                 f"{ob.name}:{'left' if c == 0 else 'right'}"
-                for ob, c in zip(problem.obstacles, combo, strict=True)
+                for ob, c in zip(detouring, combo, strict=True)
             )
             offsets = tuple(sides[j][c] for j, c in enumerate(combo))
             guesses.append(Guess(label, offsets))
@@ -114,7 +131,7 @@ def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -
     (n,) to (>= 2, n) positions."""
     t = np.linspace(0.0, problem.horizon, _WINDING_SAMPLES)
     p = np.asarray(path(t))[:2]
-    return tuple(ob.winding(t, p) for ob in problem.obstacles)
+    return tuple(k for ob in problem.obstacles for k in ob.winding(t, p))
 
 
 #: samples of the winding computation (the angle about an obstacle must change by less than

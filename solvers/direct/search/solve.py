@@ -129,7 +129,7 @@ def solve_on_mesh(
             (warm.lam_x, warm.lam_g),
         )
     else:
-        w0 = tr.initial_guess(breaks, states_fn, controls_fn)
+        w0 = tr.initial_guess(breaks, states_fn, controls_fn, problem)
         outcome = solve_nlp(key, settings, w0, p, (lbx, ubx, lbg, ubg))
     return key, outcome, tr.trajectory(outcome.w, breaks, problem)
 

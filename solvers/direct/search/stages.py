@@ -133,7 +133,7 @@ def lifted_start(
     )
     if duals is None:
         return None
-    w0 = tr.initial_guess(breaks, coarse.trajectory.states, coarse.trajectory.controls)
+    w0 = tr.initial_guess(breaks, coarse.trajectory.states, coarse.trajectory.controls, problem)
     return replace(coarse.outcome, w=w0, lam_x=duals[0], lam_g=duals[1])
 
 
