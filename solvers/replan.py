@@ -1,0 +1,337 @@
+"""Receding steps of a live replanning session: a shrinking horizon from a measured state.
+
+A session plans once from its request (``t = 0``); every update then brings the vehicle's
+measured state at a mission time ``t`` and what is known now (obstacles, goal). A step plans
+the *window* problem (:func:`window_problem`): from the measured state at ``t`` to the goal at
+the original arrival time T, on the local time ``tau = t' - t`` in [0, T - t] (the obstacles'
+laws and tracks shifted by ``t``, a steady current as it is). The step is warm
+(:func:`warm_step`): the previous plan, shifted to ``t`` and moved onto the measured state,
+is the primal start; its multipliers, interpolated in time onto the new mesh
+(:meth:`solvers.direct.collocation.Transcription.lift_multipliers`), the dual start; one IPOPT
+run, then the same verification as any plan (clearance in continuous time, re-simulation,
+limits): only a verified step is ``optimal``.
+
+When no new plan is proven in time, the previous plan's remainder may be kept
+(:func:`kept_verdict`): its pieces from ``t`` on (:func:`restrict`), proven clear of the
+*updated* obstacles, each keep-out grown by the distance between the measured position and the
+plan's position at ``t`` (a vehicle that stays within that offset of the plan is clear), its
+controls proven within the limits, and ending at the current goal. Nothing here imports the
+service.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.budget import Budget
+from solvers.certify.energy import Energy, energy
+from solvers.certify.limits import check_limits, limit_problems
+from solvers.certify.verify import ClearanceReport, check_clearance
+from solvers.direct.backend import IpoptSettings, NlpOutcome, ipopt_solver
+from solvers.direct.collocation import Scheme, StructureKey, Trajectory, transcription
+from solvers.direct.search.assessment import assess
+from solvers.direct.search.options import PlanOptions, PlanResult
+from solvers.direct.search.refine import verify_and_refine
+from solvers.direct.search.solve import Candidate, solve_on_mesh, zero_controls
+from solvers.interpolant import PiecewisePolynomial
+from solvers.model.problem import Obstacle, Problem
+from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
+
+FloatArray = NDArray[np.float64]
+
+#: The remainder of a plan shorter than this (s) is not kept (the arrival time is reached).
+MIN_REMAINDER = 1e-6
+#: Relative and absolute tolerance on the remainder's end against the goal (as ``assess``).
+GOAL_TOLERANCE = 1e-6
+
+
+class ReplanError(ValueError):
+    """An update that cannot be planned as a window (t outside the mission, a current that
+    changes in time); ``loc`` names the field."""
+
+    def __init__(self, loc: tuple[str | int, ...], message: str) -> None:
+        super().__init__(message)
+        self.loc = loc
+        self.message = message
+
+    def __reduce__(self) -> tuple[type[ReplanError], tuple[tuple[str | int, ...], str]]:
+        return (type(self), (self.loc, self.message))
+
+
+@dataclass(frozen=True)
+class WarmPlan:
+    """A session's last proven plan, in its own local time.
+
+    Attributes
+    ----------
+    t0 : the mission time (s) of the plan's first instant (its local time 0).
+    breaks : shape (N + 1,), its mesh in local time, from 0 to T - t0 (s).
+    outcome : the IPOPT solution it was read from (w, lam_x, lam_g).
+    key : its NLP structure.
+    margins : shape (m,), the clearance margins (m) it was solved with, per obstacle.
+    swept : per obstacle, whether swept keep-outs constrained it.
+    trajectory : its states (6 rows) and controls (3 rows) interpolants on ``breaks``.
+    """
+
+    t0: float
+    breaks: FloatArray
+    outcome: NlpOutcome
+    key: StructureKey
+    margins: FloatArray
+    swept: tuple[bool, ...]
+    trajectory: Trajectory = field(repr=False)
+
+    @property
+    def end(self) -> float:
+        """The mission time (s) the plan arrives (T)."""
+        return self.t0 + float(self.breaks[-1])
+
+
+def warm_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
+    """The warm plan of an ``optimal`` collocation result of ``problem`` (planned from mission
+    time ``t0``), None for any other result."""
+    if result.status != "optimal" or result.nlp is None or result.structure is None:
+        return None
+    given = result.solver.get("clearance_margins", {})
+    margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles], float)
+    names = result.solver.get("swept_keep_outs", [])
+    swept = tuple(ob.name in names for ob in problem.obstacles)
+    breaks = np.asarray(result.trajectory.states.breaks, dtype=float)
+    return WarmPlan(t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory)
+
+
+# ---------------------------------------------------------------------------- the window
+def shift_motion(motion: Motion, t: float) -> Motion:
+    """One coordinate of an obstacle's motion on the local time tau = t' - t: a law with
+    t' replaced by (tau + t) (CasADi's substitution, so nothing is parsed again), a track
+    with its sample times moved by -t (the same interpolant: its slopes do not change)."""
+    if t == 0.0 or motion.is_constant:
+        return motion
+    if isinstance(motion, TrackCoordinate):
+        return replace(motion, times=motion.times - t, source=f"{motion.source} from {t!r}")
+    sym = t_symbol()
+    expr = ca.substitute(motion.expr, sym, sym + t)
+    return MotionLaw(f"({motion.source}) at t + {t!r}", expr, False)
+
+
+def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Problem:
+    """The problem of a step at mission time ``t`` (s): from ``state`` (6,) to the goal at
+    T, on the local time [0, T - t]. ``problem`` is the mission's (local time = mission time,
+    with the update's obstacles and goal). ReplanError when t is not in [0, T) or the current
+    changes in time (a steady field is the same at every t)."""
+    T = problem.horizon
+    if not (math.isfinite(t) and 0.0 <= t < T - MIN_REMAINDER):
+        raise ReplanError(("t",), f"expected a time in [0, {T:g}) s (the arrival time), got {t}")
+    water = problem.water
+    if water is not None and not water.steady and t > 0.0:
+        raise ReplanError(
+            ("request", "current"),
+            "replanning needs a current that does not change in time (its window would "
+            "start at another t)",
+        )
+    obstacles = tuple(
+        Obstacle(ob.name, shift_motion(ob.x, t), shift_motion(ob.y, t), ob.clearance)
+        for ob in problem.obstacles
+    )
+    return replace(
+        problem,
+        start=tuple(float(v) for v in state),
+        horizon=T - t,
+        obstacles=obstacles,
+    )
+
+
+# ---------------------------------------------------------------------------- the warm step
+def warm_step(
+    window: Problem,
+    warm: WarmPlan,
+    t: float,
+    options: PlanOptions,
+    budget: Budget,
+    ipopt_options: tuple[tuple[str, str | int | float], ...] = (),
+) -> PlanResult | None:
+    """Plan ``window`` (the step at mission time ``t``) warm from ``warm`` on a uniform mesh
+    of ``options.nodes`` intervals: one IPOPT run within ``budget``, then the verification of
+    any plan (and at most ``options.max_refinements`` back-offs or refinements). None when
+    the run could not start in time (the cut is in ``budget``)."""
+    t_start = time.perf_counter()
+    dt = t - warm.t0
+    scheme: Scheme = options.scheme
+    breaks = np.linspace(0.0, window.horizon, options.nodes + 1)
+    key = StructureKey.of(window, options.nodes, scheme)
+    # built (or found) here whatever the budget: a worker new to the session pays for it
+    # once (that step is late: the session answers without it), the next steps are warm
+    ipopt_solver(key, IpoptSettings(warm_start=True, ipopt_options=ipopt_options))
+    start = _warm_start(window, warm, key, breaks, dt)
+    solved = solve_on_mesh(
+        window, scheme, breaks, zero_controls, zero_controls, warm.margins, budget,
+        "replanning step", start, swept=warm.swept, ipopt_options=ipopt_options,
+    )  # fmt: skip
+    if solved is None:
+        return None
+    key, outcome, traj = solved
+    solver: dict[str, Any] = {
+        "backend": "ipopt",
+        "scheme": scheme,
+        "warm_start": "previous plan" + (", with its multipliers" if start.lam_g.size else ""),
+        "iterations": outcome.iterations,
+        "status_ipopt": outcome.return_status,
+        "clearance_margins": {
+            ob.name: float(m) for ob, m in zip(window.obstacles, warm.margins, strict=True)
+        },
+        "swept_keep_outs": [
+            ob.name for ob, on in zip(window.obstacles, warm.swept, strict=False) if on
+        ],
+    }
+    if not outcome.converged:
+        message = f"the warm IPOPT run ended {outcome.return_status}"
+        status = "time_limit" if budget.expired() else "not_converged"
+        return assess(
+            window, options, status, message, traj, breaks, solver, [], t_start, outcome,
+            None, key, budget,
+        )  # fmt: skip
+    candidate = Candidate("previous plan", outcome, key, breaks, traj, warm.margins, warm.swept)
+    checked = verify_and_refine(window, options, candidate, budget)
+    final = checked.candidate
+    solver["mesh_refinements"] = checked.refinements
+    solver["refinement_history"] = checked.history
+    solver["clearance_margins"] = {
+        ob.name: float(m) for ob, m in zip(window.obstacles, final.margins, strict=True)
+    }
+    status = (
+        "optimal" if checked.verified else ("time_limit" if budget.ran_out else "not_converged")
+    )
+    return assess(
+        window, options, status, "", final.trajectory, final.breaks, solver,
+        list(checked.warnings), t_start, final.outcome, (checked.reports, checked.resim),
+        final.key, budget,
+    )  # fmt: skip
+
+
+def _warm_start(
+    window: Problem, warm: WarmPlan, key: StructureKey, breaks: FloatArray, dt: float
+) -> NlpOutcome:
+    """The primal-dual start of a step: the previous plan's states and controls at
+    tau + dt, the states moved onto the measured start (the difference fading out linearly
+    over the window), and its multipliers interpolated onto the new mesh (empty when the
+    scheme has no such interpolation: then IPOPT starts its own multipliers)."""
+    tr = transcription(key)
+    states, controls = warm.trajectory.states, warm.trajectory.controls
+    end = float(warm.breaks[-1])
+    d0 = window.start_array - np.asarray(states(np.array([min(dt, end)])))[:, 0]
+
+    def shifted_states(tau: FloatArray) -> FloatArray:
+        s = np.clip(tau / window.horizon, 0.0, 1.0)[None, :]
+        return np.asarray(states(np.minimum(tau + dt, end))) + d0[:, None] * (1 - s)
+
+    def shifted_controls(tau: FloatArray) -> FloatArray:
+        return np.asarray(controls(np.minimum(tau + dt, end)))
+
+    w0 = tr.initial_guess(breaks, shifted_states, shifted_controls)
+    duals = None
+    if warm.key.n_obstacles == key.n_obstacles and warm.key.limited == key.limited:
+        duals = tr.lift_multipliers(
+            transcription(warm.key),
+            warm.breaks,
+            breaks + dt,
+            warm.outcome.lam_x,
+            warm.outcome.lam_g,
+        )
+    if duals is None:
+        empty = np.zeros(0)
+        return replace(warm.outcome, w=w0, lam_x=empty, lam_g=empty)
+    return replace(warm.outcome, w=w0, lam_x=duals[0], lam_g=duals[1])
+
+
+# ---------------------------------------------------------------------------- keeping a plan
+def restrict(poly: PiecewisePolynomial, a: float) -> PiecewisePolynomial:
+    """``poly`` on [a, tf] as a piecewise polynomial of the local time tau = t - a on
+    [0, tf - a]: the piece holding ``a`` re-expanded from there (its coefficients in
+    s' = (t - a) / (t_k+1 - a)), the later pieces as they are. ``a`` in [t0, tf)."""
+    b = poly.breaks
+    k = int(np.clip(np.searchsorted(b, a, side="right") - 1, 0, b.size - 2))
+    if b[k + 1] - a <= 1e-12 * max(1.0, abs(a)) and k + 1 < b.size - 1:
+        k += 1  # a is at the end of its piece: start with the next one
+    h = b[k + 1] - b[k]
+    s0 = (a - b[k]) / h
+    c = 1.0 - s0
+    first = poly.coeffs[k]  # (dim, deg + 1), in s = s0 + c s'
+    deg = first.shape[1] - 1
+    out = np.zeros_like(first)
+    basis = np.zeros(deg + 1)
+    basis[0] = 1.0  # (s0 + c s')**j in powers of s', j = 0
+    for j in range(deg + 1):
+        out += first[:, j : j + 1] * basis[None, :]
+        basis = np.concatenate([[0.0], basis[:-1]]) * c + basis * s0  # times (s0 + c s')
+    breaks = np.concatenate([[0.0], b[k + 1 :] - a])
+    coeffs = np.concatenate([out[None], poly.coeffs[k + 1 :]], axis=0)
+    return PiecewisePolynomial(breaks, coeffs)
+
+
+@dataclass
+class Kept:
+    """The verdict on keeping the previous plan's remainder at a step.
+
+    Attributes
+    ----------
+    proven : whether the remainder is proven clear of the updated keep-outs (grown by
+        ``offset``), within the limits and ending at the goal.
+    reason : why not (empty when proven).
+    offset : the measured position's distance (m) from the plan's position at t.
+    states, controls : the remainder in the window's local time (None when there is none).
+    clearance : one report per obstacle (``required`` = its clearance + ``offset``).
+    energy : the remainder's energy figures (None without a remainder).
+    """
+
+    proven: bool
+    reason: str
+    offset: float = math.nan
+    states: PiecewisePolynomial | None = None
+    controls: PiecewisePolynomial | None = None
+    clearance: list[ClearanceReport] = field(default_factory=list)
+    energy: Energy | None = None
+
+
+def kept_verdict(warm: WarmPlan | None, window: Problem, t: float, time_limit: float) -> Kept:
+    """Whether the remainder of ``warm`` from mission time ``t`` may be kept for ``window``
+    (see the module); the clearance proofs get ``time_limit`` s in all (a proof cut short
+    does not prove)."""
+    if warm is None:
+        return Kept(False, "there is no previous plan to keep")
+    local = t - warm.t0
+    end = float(warm.breaks[-1])
+    if not (0.0 <= local < end - MIN_REMAINDER):
+        return Kept(False, f"the previous plan does not cover t = {t:g} s")
+    states = restrict(warm.trajectory.states, local)
+    controls = restrict(warm.trajectory.controls, local)
+    x0 = states(np.array([0.0]))[:, 0]
+    offset = float(math.hypot(window.start[0] - x0[0], window.start[1] - x0[1]))
+    kept = Kept(False, "", offset, states, controls)
+    goal_gap = float(np.max(np.abs(states(np.array([end - local]))[:, 0] - window.goal_array)))
+    if goal_gap > GOAL_TOLERANCE * max(1.0, float(np.max(np.abs(window.goal_array)))):
+        kept.reason = f"the previous plan ends {goal_gap:.3g} away from the goal (it changed)"
+        return kept
+    deadline = time.perf_counter() + time_limit
+    for ob in window.obstacles:
+        grown = replace(ob, clearance=ob.clearance + offset)
+        left = max(0.0, deadline - time.perf_counter())
+        kept.clearance.append(check_clearance(states, grown, time_limit=left))
+    failures = [f for f in (r.failure() for r in kept.clearance) if f is not None]
+    _, limits = window.input_bounds()
+    failures.extend(limit_problems(check_limits(controls, limits)))
+    kept.energy = energy(states, controls, window.water)
+    if failures:
+        kept.reason = (
+            f"the previous plan's remainder (keep-outs grown by the offset {offset:.3g} m "
+            "from the measured position) is not proven: " + "; ".join(failures)
+        )
+        return kept
+    kept.proven = True
+    return kept
