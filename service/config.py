@@ -134,6 +134,19 @@ class Settings(BaseSettings):
         default=20, ge=1, description="requests one API key may make at once (the bucket's size)"
     )
 
+    # Live replanning (WS /replan, service.routes.replan).
+    replan_idle_timeout: float = Field(
+        default=60.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="seconds a /replan session may go without a message before it is closed",
+    )
+    replan_sessions_per_key: int = Field(
+        default=4,
+        ge=1,
+        description="open /replan sessions one API key (or the anonymous service) may hold",
+    )
+
 
 @lru_cache
 def get_settings() -> Settings:

@@ -18,7 +18,7 @@ from service.config import Settings, get_settings
 from service.ics_store import IcsStore
 from service.jobs import JobService
 from service.openapi import for_clients
-from service.routes import ics, jobs, pages, plan, plot, track
+from service.routes import ics, jobs, pages, plan, plot, replan, track
 from service.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -139,6 +139,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.router, dependencies=keyed)
     app.include_router(jobs.batch_router, dependencies=keyed)
     app.include_router(ics.router, dependencies=keyed)
+    app.include_router(replan.router)  # its own access check (a WebSocket)
 
     @app.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:

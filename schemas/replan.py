@@ -1,0 +1,75 @@
+"""The messages a client sends on ``WS /replan``: a tagged union on ``type``.
+
+* ``auth`` ``{"key"}``: the API key, as the first message (for browsers, which cannot set the
+  ``Authorization`` header of a WebSocket);
+* ``start`` ``{"request", "deadline"}``: a /plan request (a fixed horizon; method collocation
+  or both) and the seconds within which every update is answered;
+* ``update`` ``{"t", "state", "obstacles", "goal"}``: the measured state at mission time t
+  (s) and, optionally, what is known now (the last obstacles and goal stand otherwise);
+* ``close``.
+
+What the server sends is documented in docs/api-additions.md ("WS /replan").
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, TypeAdapter
+
+from schemas.plan import MAX_OBSTACLES, ObstacleIn, PlanRequest, State, _Strict
+
+#: The longest deadline a session may ask for (s).
+MAX_DEADLINE = 10.0
+
+
+class AuthMessage(_Strict):
+    """The API key, sent as the first message instead of the ``Authorization`` header."""
+
+    type: Literal["auth"]
+    key: Annotated[str, Field(min_length=1, max_length=512)]
+
+
+class StartMessage(_Strict):
+    """Start a session: plan ``request`` as POST /plan does (its own max_wall_time) and
+    answer ``seq`` 0; every later update is answered within ``deadline`` seconds."""
+
+    type: Literal["start"]
+    request: PlanRequest
+    deadline: Annotated[float, Field(gt=0, le=MAX_DEADLINE, allow_inf_nan=False)] = Field(
+        default=0.1, description="seconds within which each update is answered"
+    )
+
+
+class UpdateMessage(_Strict):
+    """The vehicle's measured state at mission time ``t`` (s, counted like the request's
+    motion laws) and, if given, the obstacles and the goal known now."""
+
+    type: Literal["update"]
+    t: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    state: State
+    obstacles: Annotated[list[ObstacleIn], Field(max_length=MAX_OBSTACLES)] | None = None
+    goal: State | None = None
+
+
+class CloseMessage(_Strict):
+    """End the session."""
+
+    type: Literal["close"]
+
+
+ClientMessage = Annotated[
+    AuthMessage | StartMessage | UpdateMessage | CloseMessage, Field(discriminator="type")
+]
+#: Validates one client message (JSON text) into its model.
+CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
+
+__all__ = [
+    "CLIENT_MESSAGE",
+    "MAX_DEADLINE",
+    "AuthMessage",
+    "ClientMessage",
+    "CloseMessage",
+    "StartMessage",
+    "UpdateMessage",
+]

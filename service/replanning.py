@@ -1,0 +1,193 @@
+"""What a worker runs for a live replanning session (``WS /replan``), and the bodies it sends.
+
+:func:`start_task` plans a session's request as POST /plan does and returns the response body
+with the session's warm plan (the collocation plan, when ``optimal``); :func:`step_task` plans
+one update's window (:mod:`solvers.replan`): warm from the previous plan, or from the guesses
+when there is none. Both run in a worker process; the API process keeps the last warm plan, so
+any worker can take the next step (a worker that dies or is recycled loses nothing).
+:func:`window_body` is the plan part of an update's answer, with mission times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from schemas.plan import PlanRequest
+from service.planning import answer_of
+from service.problems import build_problem, method_options
+from service.responses import Body, json_safe, series
+from solvers.budget import Budget
+from solvers.certify.energy import Energy
+from solvers.certify.verify import ClearanceReport
+from solvers.direct.backend import IpoptSettings, ipopt_solver
+from solvers.direct.collocation import StructureKey, transcription
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.interpolant import PiecewisePolynomial
+from solvers.model.problem import Problem
+from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.plan import plan
+from solvers.replan import WarmPlan, warm_of, warm_step
+
+#: The solver figures an update's answer carries (the full report of /plan is much larger).
+STEP_FIGURES = (
+    "warm_start",
+    "iterations",
+    "status_ipopt",
+    "intervals",
+    "mesh_refinements",
+    "dynamics_max_position_gap",
+    "control_limit_excess",
+    "verify_time",
+    "solve_time",
+    "total_time",
+    "clearance_margins",
+)
+
+
+@dataclass(frozen=True)
+class StepTask:
+    """One update for a worker: the window problem (local time 0 = mission time ``t``), the
+    previous warm plan (None: plan from the guesses), the planner's options (``nodes`` the
+    step's mesh), the worker's budget (``seconds`` from ``since``, epoch s) and how many
+    output samples the answer has."""
+
+    window: Problem
+    t: float
+    warm: WarmPlan | None
+    options: PlanOptions
+    seconds: float
+    since: float
+    samples: int
+
+
+@dataclass(frozen=True)
+class StepAnswer:
+    """A worker's answer to a step: the plan's status and message, the plan body
+    (:func:`window_body`; None when no run could start), the new warm plan when ``optimal``,
+    and what the budget cut."""
+
+    status: str
+    message: str
+    body: Body | None
+    warm: WarmPlan | None
+    cuts: list[dict[str, Any]]
+
+
+def step_options(req: PlanRequest) -> PlanOptions:
+    """The planner's options of a session's steps: the request's mesh and scheme, one
+    refinement round (a back-off on the same mesh), nothing remembered across requests."""
+    o = req.options
+    return PlanOptions(
+        nodes=o.nodes,
+        scheme=o.scheme,
+        samples=o.samples,
+        max_wall_time=o.max_wall_time,
+        max_starts=o.max_starts,
+        max_refinements=min(o.max_refinements, 1),
+        dynamics_tolerance=o.dynamics_tolerance,
+        reuse_solutions=False,
+        screening=o.screening,
+    )
+
+
+def start_task(req: PlanRequest, received: float) -> tuple[Body, WarmPlan | None]:
+    """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
+    by the caller; its budget counted from ``received``, epoch s): the response body and
+    the warm plan of its collocation plan (None unless ``optimal``). The steps' NLP and
+    warm IPOPT solver are built here, so the first update finds them."""
+    budget = Budget(req.options.max_wall_time, since=received)
+    problem = build_problem(req, check=False)
+    outcome = plan(problem, method_options(req), budget)
+    body = answer_of(req, outcome, budget)
+    warm = warm_of(outcome.tracked, problem, 0.0)
+    prepare(problem, step_options(req))
+    return body, warm
+
+
+def prepare(problem: Problem, options: PlanOptions) -> None:
+    """Build (or find) the NLP and the warm IPOPT solver of the steps' structure."""
+    key = StructureKey.of(problem, options.nodes, options.scheme)
+    transcription(key)
+    ipopt_solver(key, IpoptSettings(warm_start=True))
+
+
+def step_task(task: StepTask) -> StepAnswer:
+    """Plan one update's window in a worker (see :class:`StepTask`)."""
+    budget = Budget(task.seconds, since=task.since)
+    result: PlanResult | None
+    if task.warm is None:
+        result = plan_collocation(task.window, task.options, None, budget)
+    else:
+        result = warm_step(task.window, task.warm, task.t, task.options, budget)
+    if result is None:
+        why = "; ".join(str(c.get("why", c.get("stage", ""))) for c in budget.cuts)
+        return StepAnswer("time_limit", f"no IPOPT run could start in time ({why})", None, None, [])
+    solver = {k: result.solver[k] for k in STEP_FIGURES if k in result.solver}
+    body = window_body(
+        task.t,
+        task.window,
+        result.trajectory.states,
+        result.trajectory.controls,
+        result.energy,
+        result.clearance,
+        task.samples,
+    )
+    body["solver"] = json_safe(solver)
+    body["warnings"] = list(result.warnings)
+    warm = warm_of(result, task.window, task.t)
+    return StepAnswer(result.status, result.message, body, warm, list(budget.cuts))
+
+
+def window_body(
+    t: float,
+    window: Problem,
+    states: PiecewisePolynomial,
+    controls: PiecewisePolynomial,
+    figures: Energy | None,
+    clearance: list[ClearanceReport],
+    samples: int,
+) -> Body:
+    """The plan part of an update's answer: the trajectory and controls at ``samples``
+    uniform times from ``t`` to the arrival time T (mission times, s), the energy figures
+    of the window's plan, and the clearance reports with mission times (``at_time``)."""
+    tau = np.linspace(0.0, window.horizon, samples)
+    times = (tau + t).tolist()
+    body: Body = {
+        "trajectory": series(times, STATE_NAMES, states(tau)),
+        "controls": series(times, INPUT_NAMES, controls(tau)),
+        "energy": None,
+        "clearance": [
+            {
+                "name": str(r.name),
+                "required": float(r.required),
+                "min_distance": _finite(r.min_distance),
+                "at_time": _finite(r.at_time + t),
+                "satisfied": bool(r.satisfied),
+                "lower_bound": _finite(r.lower_bound),
+                "proven": bool(r.proven),
+            }
+            for r in clearance
+        ],
+        "horizon": t + window.horizon,
+    }
+    if figures is not None:
+        body["energy"] = {
+            "objective": float(figures.objective),
+            "paper_work": float(figures.paper_work),
+            "mechanical_work": float(figures.mechanical_work),
+            "positive_work": float(figures.positive_work),
+        }
+    return body
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def with_nodes(options: PlanOptions, nodes: int) -> PlanOptions:
+    """The steps' options on another mesh size (a benchmark's lever)."""
+    return replace(options, nodes=nodes)
