@@ -170,9 +170,13 @@ def warm_step(
     # once (that step is late: the session answers without it), the next steps are warm
     ipopt_solver(key, IpoptSettings(warm_start=True, ipopt_options=ipopt_options))
     start = _warm_start(window, warm, key, breaks, dt)
+    m = len(window.obstacles)
+    same = warm.margins.size == m  # the obstacles' number changed: no margins carried over
+    margins = warm.margins if same else np.zeros(m)
+    swept = warm.swept if same else ()
     solved = solve_on_mesh(
-        window, scheme, breaks, zero_controls, zero_controls, warm.margins, budget,
-        "replanning step", start, swept=warm.swept, ipopt_options=ipopt_options,
+        window, scheme, breaks, zero_controls, zero_controls, margins, budget,
+        "replanning step", start, swept=swept, ipopt_options=ipopt_options,
     )  # fmt: skip
     if solved is None:
         return None
@@ -184,11 +188,9 @@ def warm_step(
         "iterations": outcome.iterations,
         "status_ipopt": outcome.return_status,
         "clearance_margins": {
-            ob.name: float(m) for ob, m in zip(window.obstacles, warm.margins, strict=True)
+            ob.name: float(v) for ob, v in zip(window.obstacles, margins, strict=True)
         },
-        "swept_keep_outs": [
-            ob.name for ob, on in zip(window.obstacles, warm.swept, strict=False) if on
-        ],
+        "swept_keep_outs": [ob.name for ob, on in zip(window.obstacles, swept, strict=False) if on],
     }
     if not outcome.converged:
         message = f"the warm IPOPT run ended {outcome.return_status}"
@@ -197,7 +199,7 @@ def warm_step(
             window, options, status, message, traj, breaks, solver, [], t_start, outcome,
             None, key, budget,
         )  # fmt: skip
-    candidate = Candidate("previous plan", outcome, key, breaks, traj, warm.margins, warm.swept)
+    candidate = Candidate("previous plan", outcome, key, breaks, traj, margins, swept)
     checked = verify_and_refine(window, options, candidate, budget)
     final = checked.candidate
     solver["mesh_refinements"] = checked.refinements
