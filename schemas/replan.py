@@ -21,6 +21,9 @@ from schemas.plan import MAX_OBSTACLES, ObstacleIn, PlanRequest, State, _Strict
 
 #: The longest deadline a session may ask for (s).
 MAX_DEADLINE = 10.0
+#: The default mesh of a step (intervals over the remaining window): bench/replan.py measured
+#: 100, 60, 40 and 30 intervals; 40 halves the step of 100 on case 1, all steps verified.
+DEFAULT_STEP_NODES = 40
 
 
 class AuthMessage(_Strict):
@@ -38,6 +41,11 @@ class StartMessage(_Strict):
     request: PlanRequest
     deadline: Annotated[float, Field(gt=0, le=MAX_DEADLINE, allow_inf_nan=False)] = Field(
         default=0.1, description="seconds within which each update is answered"
+    )
+    step_nodes: Annotated[int, Field(ge=4, le=2000)] | None = Field(
+        default=None,
+        description="mesh intervals of each update's plan (default: the request's "
+        f"options.nodes, at most {DEFAULT_STEP_NODES})",
     )
 
 
@@ -66,6 +74,7 @@ CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
 
 __all__ = [
     "CLIENT_MESSAGE",
+    "DEFAULT_STEP_NODES",
     "MAX_DEADLINE",
     "AuthMessage",
     "ClientMessage",

@@ -40,6 +40,7 @@ from service.replanning import window_body as plan_part
 from service.request_bounds import check_request_bounds
 from service.responses import backstop_seconds, no_plan_body, to_json
 from service.workers import Overdue, WorkerPool
+from solvers.direct.planner import PlanOptions
 from solvers.model.problem import Problem, ProblemError, check_problem
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 from solvers.replan import Kept, ReplanError, WarmPlan, kept_verdict, window_problem
@@ -94,6 +95,7 @@ class Session:
         self.request: PlanRequest | None = None  # with the last obstacles and goal
         self.mission: Problem | None = None  # its problem, on mission time
         self.deadline = 0.1
+        self.steps: PlanOptions | None = None  # the planner's options of the steps
         self.warm: WarmPlan | None = None  # the last proven plan
         self.last_t = 0.0
         self.seq = 0
@@ -225,15 +227,16 @@ class Session:
             await self.error(f"{loc_text(('request', *exc.loc))}: {exc.message}")
             return
         limit = backstop_seconds(req.options.max_wall_time)
+        steps = step_options(req, msg.step_nodes)
         try:
-            body, warm = await self.pool.run_within(limit, start_task, req, received)
+            body, warm = await self.pool.run_within(limit, start_task, req, received, steps)
         except Overdue:
             body, warm = no_plan_body(req, limit), None
         except ServiceBusy:
             self.started = False
             await self.error("all solver workers are busy; send the start again later")
             return
-        self.request, self.mission, self.deadline = req, mission, msg.deadline
+        self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = warm, 0.0, 0
         latency = time.monotonic() - t0
         head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
@@ -314,7 +317,7 @@ class Session:
     ) -> tuple[StepAnswer | None, str]:
         """The step in a worker with what is left of the deadline; tried once more when the
         worker was lost (the pool replaces it). (answer, "") or (None, why not)."""
-        assert self.request is not None
+        assert self.request is not None and self.steps is not None
         reason = "no time was left for a solve"
         for _ in range(2):
             left = deadline_at - time.monotonic() - SEND_MARGIN
@@ -324,7 +327,7 @@ class Session:
                 window,
                 t,
                 self.warm,
-                step_options(self.request),
+                self.steps,
                 WORKER_SHARE * left,
                 time.time(),
                 self.request.options.samples,

@@ -11,12 +11,13 @@ any worker can take the next step (a worker that dies or is recycled loses nothi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from schemas.plan import PlanRequest
+from schemas.replan import DEFAULT_STEP_NODES
 from service.planning import answer_of
 from service.problems import build_problem, method_options
 from service.responses import Body, json_safe, series
@@ -77,12 +78,13 @@ class StepAnswer:
     cuts: list[dict[str, Any]]
 
 
-def step_options(req: PlanRequest) -> PlanOptions:
-    """The planner's options of a session's steps: the request's mesh and scheme, one
-    refinement round (a back-off on the same mesh), nothing remembered across requests."""
+def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
+    """The planner's options of a session's steps: ``nodes`` intervals (default: the
+    request's, at most DEFAULT_STEP_NODES), the request's scheme, one refinement round (a
+    back-off on the same mesh), nothing remembered across requests."""
     o = req.options
     return PlanOptions(
-        nodes=o.nodes,
+        nodes=nodes if nodes is not None else min(o.nodes, DEFAULT_STEP_NODES),
         scheme=o.scheme,
         samples=o.samples,
         max_wall_time=o.max_wall_time,
@@ -94,17 +96,19 @@ def step_options(req: PlanRequest) -> PlanOptions:
     )
 
 
-def start_task(req: PlanRequest, received: float) -> tuple[Body, WarmPlan | None]:
+def start_task(
+    req: PlanRequest, received: float, steps: PlanOptions
+) -> tuple[Body, WarmPlan | None]:
     """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
     by the caller; its budget counted from ``received``, epoch s): the response body and
-    the warm plan of its collocation plan (None unless ``optimal``). The steps' NLP and
-    warm IPOPT solver are built here, so the first update finds them."""
+    the warm plan of its collocation plan (None unless ``optimal``). The NLP and warm IPOPT
+    solver of the steps (options ``steps``) are built here, so the first update finds them."""
     budget = Budget(req.options.max_wall_time, since=received)
     problem = build_problem(req, check=False)
     outcome = plan(problem, method_options(req), budget)
     body = answer_of(req, outcome, budget)
     warm = warm_of(outcome.tracked, problem, 0.0)
-    prepare(problem, step_options(req))
+    prepare(problem, steps)
     return body, warm
 
 
@@ -186,8 +190,3 @@ def window_body(
 
 def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
-
-
-def with_nodes(options: PlanOptions, nodes: int) -> PlanOptions:
-    """The steps' options on another mesh size (a benchmark's lever)."""
-    return replace(options, nodes=nodes)

@@ -39,7 +39,7 @@ from solvers.direct.collocation import Scheme, StructureKey, Trajectory, transcr
 from solvers.direct.search.assessment import assess
 from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.direct.search.refine import verify_and_refine
-from solvers.direct.search.solve import Candidate, solve_on_mesh, zero_controls
+from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Obstacle, Problem
 from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
@@ -156,11 +156,13 @@ def warm_step(
     options: PlanOptions,
     budget: Budget,
     ipopt_options: tuple[tuple[str, str | int | float], ...] = (),
+    duals: bool = True,
 ) -> PlanResult | None:
     """Plan ``window`` (the step at mission time ``t``) warm from ``warm`` on a uniform mesh
     of ``options.nodes`` intervals: one IPOPT run within ``budget``, then the verification of
     any plan (and at most ``options.max_refinements`` back-offs or refinements). None when
-    the run could not start in time (the cut is in ``budget``)."""
+    the run could not start in time (the cut is in ``budget``). ``duals`` false: IPOPT
+    starts its own multipliers (a benchmark's lever)."""
     t_start = time.perf_counter()
     dt = t - warm.t0
     scheme: Scheme = options.scheme
@@ -168,14 +170,14 @@ def warm_step(
     key = StructureKey.of(window, options.nodes, scheme)
     # built (or found) here whatever the budget: a worker new to the session pays for it
     # once (that step is late: the session answers without it), the next steps are warm
-    ipopt_solver(key, IpoptSettings(warm_start=True, ipopt_options=ipopt_options))
-    start = _warm_start(window, warm, key, breaks, dt)
+    ipopt_solver(key, IpoptSettings(warm_start=duals, ipopt_options=ipopt_options))
+    states_fn, controls_fn, start = _warm_start(window, warm, key, breaks, dt, duals)
     m = len(window.obstacles)
     same = warm.margins.size == m  # the obstacles' number changed: no margins carried over
     margins = warm.margins if same else np.zeros(m)
     swept = warm.swept if same else ()
     solved = solve_on_mesh(
-        window, scheme, breaks, zero_controls, zero_controls, margins, budget,
+        window, scheme, breaks, states_fn, controls_fn, margins, budget,
         "replanning step", start, swept=swept, ipopt_options=ipopt_options,
     )  # fmt: skip
     if solved is None:
@@ -184,7 +186,7 @@ def warm_step(
     solver: dict[str, Any] = {
         "backend": "ipopt",
         "scheme": scheme,
-        "warm_start": "previous plan" + (", with its multipliers" if start.lam_g.size else ""),
+        "warm_start": "previous plan" + (", with its multipliers" if start is not None else ""),
         "iterations": outcome.iterations,
         "status_ipopt": outcome.return_status,
         "clearance_margins": {
@@ -218,13 +220,13 @@ def warm_step(
 
 
 def _warm_start(
-    window: Problem, warm: WarmPlan, key: StructureKey, breaks: FloatArray, dt: float
-) -> NlpOutcome:
-    """The primal-dual start of a step: the previous plan's states and controls at
-    tau + dt, the states moved onto the measured start (the difference fading out linearly
-    over the window), and its multipliers interpolated onto the new mesh (empty when the
-    scheme has no such interpolation: then IPOPT starts its own multipliers)."""
-    tr = transcription(key)
+    window: Problem, warm: WarmPlan, key: StructureKey, breaks: FloatArray, dt: float, duals: bool
+) -> tuple[TimeFunction, TimeFunction, NlpOutcome | None]:
+    """The start of a step: the previous plan's states and controls at tau + dt (times
+    (n,) -> (6, n) and (3, n)), the states moved onto the measured start (the difference
+    fading out linearly over the window); and the primal-dual point of those with its
+    multipliers interpolated onto the new mesh (None when ``duals`` is off or they cannot
+    be: another number of obstacles or limits, a scheme without the interpolation)."""
     states, controls = warm.trajectory.states, warm.trajectory.controls
     end = float(warm.breaks[-1])
     d0 = window.start_array - np.asarray(states(np.array([min(dt, end)])))[:, 0]
@@ -236,20 +238,17 @@ def _warm_start(
     def shifted_controls(tau: FloatArray) -> FloatArray:
         return np.asarray(controls(np.minimum(tau + dt, end)))
 
+    if not (duals and warm.key.n_obstacles == key.n_obstacles and warm.key.limited == key.limited):
+        return shifted_states, shifted_controls, None
+    tr = transcription(key)
+    lifted = tr.lift_multipliers(
+        transcription(warm.key), warm.breaks, breaks + dt, warm.outcome.lam_x, warm.outcome.lam_g
+    )
+    if lifted is None:
+        return shifted_states, shifted_controls, None
     w0 = tr.initial_guess(breaks, shifted_states, shifted_controls)
-    duals = None
-    if warm.key.n_obstacles == key.n_obstacles and warm.key.limited == key.limited:
-        duals = tr.lift_multipliers(
-            transcription(warm.key),
-            warm.breaks,
-            breaks + dt,
-            warm.outcome.lam_x,
-            warm.outcome.lam_g,
-        )
-    if duals is None:
-        empty = np.zeros(0)
-        return replace(warm.outcome, w=w0, lam_x=empty, lam_g=empty)
-    return replace(warm.outcome, w=w0, lam_x=duals[0], lam_g=duals[1])
+    point = replace(warm.outcome, w=w0, lam_x=lifted[0], lam_g=lifted[1])
+    return shifted_states, shifted_controls, point
 
 
 # ---------------------------------------------------------------------------- keeping a plan

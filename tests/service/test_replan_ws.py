@@ -173,6 +173,7 @@ def test_a_session_replans_from_the_measured_state(server: ReplanServer) -> None
             if answer["status"] == "optimal":
                 assert_plan_from(answer, t, state)
                 assert all(c["satisfied"] for c in answer["clearance"])
+                assert answer["solver"]["intervals"] == 40  # the steps' default mesh
                 plan = answer
             elif answer["status"] == "kept":  # the previous plan's remainder, sent again
                 again = state_at(plan, t)

@@ -1,0 +1,248 @@
+"""Live replanning: the latency of a step over WS /replan against its baselines, in one run.
+
+    .venv/bin/python bench/replan.py --levers        # in process: what makes a step fast
+    .venv/bin/python bench/replan.py [--updates 90]  # through a server: WS against HTTP
+
+Two scenarios: case 1 of the paper (``examples/case1.json``) and two obstacles (case 1 with a
+second vessel crossing). A stream of updates every 0.1 s of mission time: the measured state
+is the last plan's state at t with Gaussian noise (sd 1 cm on x and y, 5 mm/s on u and v).
+
+``--levers`` (this process, no HTTP): the warm step of :mod:`solvers.replan` on the same
+stream under each lever, p50 and p99 of its wall time, IPOPT iterations and the share of
+``optimal`` steps: the mesh (100, 60, 40, 30 intervals), the dual start (the previous plan's
+multipliers interpolated onto the new mesh, or IPOPT's own), the barrier (IPOPT's adaptive
+one from mu_init 1e-6, the warm default, or a monotone one) and a small iteration cap (4).
+
+Default (a server with one worker, ``bench/serving.py``): per scenario one WS session
+(deadline 0.1 s) and, after each of its answers, the same update as a POST /plan of its
+window (start the measured state, horizon T - t, the laws in t + t0) with
+``reuse_solutions: "scenario"`` (baseline a); p50 and p99 latency as the client sees it, the
+status shares of the session, the share of optimal /plan answers. A script, not a test:
+nothing here asserts a target (p50 <= 20 ms, p99 <= the deadline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("AUVPLAN_CODEGEN", "off")
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+sys.path.insert(0, str(BENCH))
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+STATE = ("x", "y", "psi", "u", "v", "r")
+DEADLINE = 0.1
+SECOND = {"name": "ob2", "x": "12 - 1.2*t", "y": "1 + 0.6*t", "clearance": 2.0}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def scenario(name: str) -> dict[str, Any]:
+    """A /plan body (method collocation): ``case1`` or ``two`` (a second obstacle)."""
+    body: dict[str, Any] = json.loads((ROOT / "examples" / "case1.json").read_text())
+    body["method"] = "collocation"
+    body["options"] = {"nodes": 100, "samples": 101, "max_wall_time": 30}
+    if name == "two":
+        body["obstacles"] = [*body["obstacles"], dict(SECOND)]
+    return body
+
+
+def percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if values else float("nan")
+
+
+def noisy(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The measured state: sd 1 cm on x, y and 5 mm/s on u, v."""
+    return state + np.r_[rng.normal(0, 0.01, 2), 0.0, rng.normal(0, 0.005, 2), 0.0]
+
+
+def times(updates: int) -> list[float]:
+    return [round(0.1 * (k + 1), 6) for k in range(updates)]
+
+
+# ---------------------------------------------------------------------------- levers
+LEVERS: list[tuple[str, dict[str, Any]]] = [
+    ("100 intervals, primal + dual, adaptive mu (warm default)", {"nodes": 100}),
+    ("100 intervals, primal only", {"nodes": 100, "duals": False}),
+    ("100 intervals, monotone mu", {"nodes": 100, "ipopt": (("mu_strategy", "monotone"),)}),
+    ("100 intervals, max_iter 4", {"nodes": 100, "ipopt": (("max_iter", 4),)}),
+    ("60 intervals", {"nodes": 60}),
+    ("40 intervals", {"nodes": 40}),
+    ("30 intervals", {"nodes": 30}),
+    ("40 intervals, monotone mu", {"nodes": 40, "ipopt": (("mu_strategy", "monotone"),)}),
+]
+
+
+def lever_stream(name: str, lever: dict[str, Any], updates: int) -> dict[str, Any]:
+    """One stream of warm steps in this process under ``lever``."""
+    from schemas.plan import PlanRequest
+    from service.problems import build_problem
+    from service.replanning import step_options
+    from solvers.budget import Budget
+    from solvers.direct.planner import plan_collocation
+    from solvers.model.problem import ProblemError, check_problem
+    from solvers.replan import warm_of, warm_step, window_problem
+
+    req = PlanRequest.model_validate(scenario(name))
+    mission = build_problem(req)
+    first = plan_collocation(mission, step_options(req, req.options.nodes), None, Budget(30))
+    warm = warm_of(first, mission, 0.0)
+    assert warm is not None, first.message
+    options = step_options(req, lever["nodes"])
+    rng = np.random.default_rng(7)
+    walls, iterations, statuses = [], [], []
+    for k, t in enumerate(times(updates)):
+        state = noisy(warm.trajectory.states(np.array([t - warm.t0]))[:, 0], rng)
+        t0 = time.perf_counter()
+        window = window_problem(mission, t, tuple(state))
+        try:
+            check_problem(window)
+        except ProblemError:  # the noise put the measured state inside a keep-out
+            statuses.append("inside")
+            continue
+        result = warm_step(
+            window, warm, t, options, Budget(1.0), lever.get("ipopt", ()), lever.get("duals", True)
+        )
+        wall = time.perf_counter() - t0
+        status = result.status if result is not None else "no run"
+        if k >= 2:  # the first steps build the NLP and the solver
+            walls.append(wall)
+            iterations.append(result.solver.get("iterations", 0) if result else 0)
+            statuses.append(status)
+        if result is not None and status == "optimal":
+            warm = warm_of(result, window, t) or warm
+    return {
+        "p50_ms": 1e3 * percentile(walls, 50),
+        "p99_ms": 1e3 * percentile(walls, 99),
+        "iterations_p50": percentile(iterations, 50),
+        "optimal_share": statuses.count("optimal") / max(len(statuses), 1),
+        "inside_share": statuses.count("inside") / max(len(statuses), 1),
+        "steps": len(statuses),
+    }
+
+
+def levers(updates: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("case1", "two"):
+        for label, lever in LEVERS:
+            row = lever_stream(name, lever, updates)
+            out[f"{name}: {label}"] = row
+            log(
+                f"{name:6s} {label:58s} p50 {row['p50_ms']:6.1f} ms  p99 {row['p99_ms']:6.1f} ms"
+                f"  it {row['iterations_p50']:3.0f}  optimal {100 * row['optimal_share']:5.1f} %"
+            )
+    return out
+
+
+# ---------------------------------------------------------------------------- the stream
+def window_request(body: dict[str, Any], t: float, state: dict[str, float]) -> dict[str, Any]:
+    """The update as a POST /plan of its window: start ``state``, horizon T - t, each law
+    written in (t + t0); ``reuse_solutions: "scenario"``."""
+    out = json.loads(json.dumps(body))
+    out["start"] = state
+    out["horizon"] = body["horizon"] - t
+    for ob in out["obstacles"]:
+        for axis in ("x", "y"):
+            ob[axis] = re.sub(r"\bt\b", f"(t + {t})", str(ob[axis]))
+    out["options"] = {**out["options"], "reuse_solutions": "scenario"}
+    return out
+
+
+def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[str, Any]:
+    """One WS session of ``updates`` updates and, after each answer, the same update as a
+    POST /plan of its window."""
+    import httpx
+    from websockets.sync.client import connect
+
+    body = scenario(name)
+    rng = np.random.default_rng(11)
+    ws_lat, http_lat, statuses, http_status, solver_ms = [], [], [], [], []
+    late = 0
+    start: dict[str, Any] = {"type": "start", "request": body, "deadline": DEADLINE}
+    if step_nodes is not None:
+        start["step_nodes"] = step_nodes
+    uri = url.replace("http", "ws") + "/replan"
+    with (
+        connect(uri, proxy=None, max_size=2**24) as ws,
+        httpx.Client(base_url=url, timeout=60) as client,
+    ):
+        ws.send(json.dumps(start))
+        plan = json.loads(ws.recv(timeout=120))
+        assert plan["status"] == "optimal", plan["message"]
+        for t in times(updates):
+            traj = plan["trajectory"]
+            exact = np.array([np.interp(t, traj["t"], traj[n]) for n in STATE])
+            state = dict(zip(STATE, noisy(exact, rng).tolist(), strict=True))
+            sent = time.perf_counter()
+            ws.send(json.dumps({"type": "update", "t": t, "state": state}))
+            answer = json.loads(ws.recv(timeout=60))
+            ws_lat.append(time.perf_counter() - sent)
+            statuses.append(answer["status"])
+            late += bool(answer["late"])
+            if answer["status"] in ("optimal", "kept"):
+                plan = answer
+            if "total_time" in answer.get("solver", {}):
+                solver_ms.append(1e3 * answer["solver"]["total_time"])
+            sent = time.perf_counter()
+            r = client.post("/plan", json=window_request(body, t, state))
+            http_lat.append(time.perf_counter() - sent)
+            ok = r.status_code == 200
+            http_status.append(str(r.json().get("status")) if ok else str(r.status_code))
+        ws.send(json.dumps({"type": "close"}))
+    n = len(statuses)
+    return {
+        "updates": n,
+        "ws_p50_ms": 1e3 * percentile(ws_lat[2:], 50),
+        "ws_p99_ms": 1e3 * percentile(ws_lat[2:], 99),
+        "ws_step_solver_p50_ms": percentile(solver_ms, 50),
+        "shares": {s: statuses.count(s) / n for s in ("optimal", "kept", "no_plan")},
+        "late": late,
+        "http_p50_ms": 1e3 * percentile(http_lat[2:], 50),
+        "http_p99_ms": 1e3 * percentile(http_lat[2:], 99),
+        "http_optimal_share": http_status.count("optimal") / n,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--levers", action="store_true", help="the levers, in this process")
+    ap.add_argument("--updates", type=int, default=90, help="updates per stream (0.1 s apart)")
+    ap.add_argument("--step-nodes", type=int, default=None, help="the sessions' step mesh")
+    ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0]
+    if args.levers:
+        res: dict[str, Any] = {"levers": levers(args.updates)}
+    else:
+        from serving import server
+
+        res = {"stream": {}}
+        with server(1, AUVPLAN_WARM_UP="1", AUVPLAN_RATE_LIMIT="0") as url:
+            for name in ("case1", "two"):
+                row = stream(url, name, args.updates, args.step_nodes)
+                res["stream"][name] = row
+                log(f"{name}: {json.dumps(row)}")
+    res["load_average"] = {"start": load, "end": os.getloadavg()[0]}
+    print(json.dumps(res, indent=1))
+    if args.out is not None:
+        args.out.write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
