@@ -29,6 +29,7 @@ import os
 import re
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -173,6 +174,7 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
     rng = np.random.default_rng(11)
     ws_lat, http_lat, statuses, http_status, solver_ms = [], [], [], [], []
     late = 0
+    reasons: list[str] = []
     start: dict[str, Any] = {"type": "start", "request": body, "deadline": DEADLINE}
     if step_nodes is not None:
         start["step_nodes"] = step_nodes
@@ -194,6 +196,8 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
             ws_lat.append(time.perf_counter() - sent)
             statuses.append(answer["status"])
             late += bool(answer["late"])
+            if answer["status"] != "optimal":
+                reasons.append(f"{answer['status']}: {answer['message'][:90]}")
             if answer["status"] in ("optimal", "kept"):
                 plan = answer
             if "total_time" in answer.get("solver", {}):
@@ -212,6 +216,7 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
         "ws_step_solver_p50_ms": percentile(solver_ms, 50),
         "shares": {s: statuses.count(s) / n for s in ("optimal", "kept", "no_plan")},
         "late": late,
+        "reasons": dict(Counter(reasons).most_common(6)),
         "http_p50_ms": 1e3 * percentile(http_lat[2:], 50),
         "http_p99_ms": 1e3 * percentile(http_lat[2:], 99),
         "http_optimal_share": http_status.count("optimal") / n,

@@ -18,8 +18,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from dataclasses import replace
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
@@ -43,12 +45,23 @@ from service.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
 from solvers.model.problem import Problem, ProblemError, check_problem
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
-from solvers.replan import Kept, ReplanError, WarmPlan, kept_verdict, window_problem
+from solvers.replan import (
+    Kept,
+    ReplanError,
+    WarmPlan,
+    check_boundaries,
+    kept_verdict,
+    window_problem,
+)
 
 #: Seconds of a deadline kept for building and sending the answer.
-SEND_MARGIN = 0.004
+SEND_MARGIN = 0.006
 #: The share of the time left that a worker's budget gets (the rest: its answer's way back).
 WORKER_SHARE = 0.85
+#: The share of the deadline, at most KEPT_RESERVE s, kept after the step for the proof that
+#: the previous plan's remainder may be kept (case 1: 5-10 ms of one core).
+KEPT_SHARE = 0.3
+KEPT_RESERVE = 0.05
 #: The methods a session starts with (its steps are collocation plans).
 METHODS = ("collocation", "both")
 
@@ -266,34 +279,39 @@ class Session:
                 raise ReplanError(("t",), f"expected t >= {self.last_t:g} s (the last update's)")
             req, mission = self._updated(msg)
             window = window_problem(mission, t, msg.state.as_tuple())
-            check_problem(window)
+            if mission is self.mission:  # its laws are proven: only the ends are new
+                check_boundaries(window)
+            else:
+                check_problem(window)
         except (ProblemError, ReplanError) as exc:
             if tuple(exc.loc[:1]) != ("start",):
                 await self.error(f"{loc_text(exc.loc)}: {exc.message} (the session is unchanged)")
                 return
             # the measured state is inside a keep-out: what is known stands, nothing is planned
             self.request, self.mission, self.last_t = req, mission, t
-            why = f"the measured state at t = {t:g} s: {exc.message.replace('t = 0 s', 'now')}"
+            why = f"the measured state at t = {t:g} s: {exc.message.replace('at t = 0 s', 'now')}"
             await self._answer(t, received, skipped, "no_plan", why, None)
             return
         self.request, self.mission, self.last_t = req, mission, t
-        loop = asyncio.get_running_loop()
-        proof_time = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-        kept_job = loop.run_in_executor(None, kept_verdict, self.warm, window, t, proof_time)
-        answer, reason = await self._solve(window, t, deadline_at)
+        # the step first, stopped in time for the proof of the previous plan's remainder
+        reserve = min(KEPT_SHARE * self.deadline, KEPT_RESERVE)
+        answer, reason = await self._solve(window, t, deadline_at - reserve)
         if answer is not None and answer.status == "optimal" and answer.warm is not None:
-            kept_job.add_done_callback(_retrieve)
             self.warm = answer.warm
             await self._answer(t, received, skipped, "optimal", answer.message, answer.body)
             return
         if answer is not None:
             reason = f"the new plan is {answer.status}: {answer.message}"
+            self._learn_margins(answer)
         left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
+        job = asyncio.get_running_loop().run_in_executor(
+            None, kept_verdict, self.warm, window, t, left
+        )
         kept: Kept | None = None
         try:
-            kept = await asyncio.wait_for(asyncio.shield(kept_job), left)
+            kept = await asyncio.wait_for(asyncio.shield(job), left)
         except TimeoutError:
-            kept_job.add_done_callback(_retrieve)
+            job.add_done_callback(_retrieve)
         if kept is not None and kept.proven:
             assert kept.states is not None and kept.controls is not None
             samples = req.options.samples
@@ -311,6 +329,15 @@ class Session:
         not_kept = kept.reason if kept is not None else "its proof did not finish in time"
         message = f"no plan: {reason}; the previous plan is not kept: {not_kept}"
         await self._answer(t, received, skipped, "no_plan", message, None)
+
+    def _learn_margins(self, answer: StepAnswer) -> None:
+        """Keep the larger clearance margins a failed step asks for (the next step's NLP
+        starts from them; its plan is proven all the same)."""
+        warm = self.warm
+        if warm is None or answer.margins is None or len(answer.margins) != warm.margins.size:
+            return
+        grown = np.maximum(warm.margins, np.asarray(answer.margins, dtype=float))
+        self.warm = replace(warm, margins=grown)
 
     async def _solve(
         self, window: Problem, t: float, deadline_at: float
@@ -335,7 +362,7 @@ class Session:
             try:
                 return await self.pool.run_within(left, step_task, task), ""
             except Overdue:
-                return None, f"no plan came from the worker within {self.deadline:g} s"
+                return None, f"the step did not end in the {left:.3g} s of the deadline left to it"
             except ServiceBusy:
                 reason = "the solver workers were busy or one was lost"
         return None, reason

@@ -69,13 +69,15 @@ class StepTask:
 class StepAnswer:
     """A worker's answer to a step: the plan's status and message, the plan body
     (:func:`window_body`; None when no run could start), the new warm plan when ``optimal``,
-    and what the budget cut."""
+    what the budget cut, and for a step whose proof failed the clearance margins (m, per
+    obstacle) the next step should be solved with."""
 
     status: str
     message: str
     body: Body | None
     warm: WarmPlan | None
     cuts: list[dict[str, Any]]
+    margins: list[float] | None = None
 
 
 def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
@@ -143,7 +145,8 @@ def step_task(task: StepTask) -> StepAnswer:
     body["solver"] = json_safe(solver)
     body["warnings"] = list(result.warnings)
     warm = warm_of(result, task.window, task.t)
-    return StepAnswer(result.status, result.message, body, warm, list(budget.cuts))
+    margins = result.solver.get("next_margins")
+    return StepAnswer(result.status, result.message, body, warm, list(budget.cuts), margins)
 
 
 def window_body(

@@ -41,13 +41,15 @@ from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.direct.search.refine import verify_and_refine
 from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.interpolant import PiecewisePolynomial
-from solvers.model.problem import Obstacle, Problem
+from solvers.model.problem import Obstacle, Problem, ProblemError
 from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
 
 FloatArray = NDArray[np.float64]
 
 #: The remainder of a plan shorter than this (s) is not kept (the arrival time is reached).
 MIN_REMAINDER = 1e-6
+#: The share of a step's budget its IPOPT run may take (the rest: the verification).
+IPOPT_SHARE = 0.7
 #: Relative and absolute tolerance on the remainder's end against the goal (as ``assess``).
 GOAL_TOLERANCE = 1e-6
 
@@ -148,6 +150,24 @@ def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Prob
     )
 
 
+def check_boundaries(window: Problem) -> None:
+    """The checks of :func:`solvers.model.problem.check_problem` that a window adds to its
+    mission's, for laws already proven on the mission's horizon (a window's laws are the
+    same functions on [t, T]): the measured start clear of every keep-out at its time 0,
+    the goal clear at its end. ProblemError at ``start`` or ``goal``."""
+    for key, state, tau in (("start", window.start, 0.0), ("goal", window.goal, window.horizon)):
+        for ob in window.obstacles:
+            centre = ob.position(np.array([tau]))[:, 0]
+            dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
+            if dist < ob.clearance:
+                raise ProblemError(
+                    (key,),
+                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside the keep-out of "
+                    f"obstacle {ob.name!r} at {'the arrival time' if tau else 'now'}: distance "
+                    f"{dist:.6g} m < clearance {ob.clearance:g} m",
+                )
+
+
 # ---------------------------------------------------------------------------- the warm step
 def warm_step(
     window: Problem,
@@ -176,10 +196,17 @@ def warm_step(
     same = warm.margins.size == m  # the obstacles' number changed: no margins carried over
     margins = warm.margins if same else np.zeros(m)
     swept = warm.swept if same else ()
+    # the IPOPT run stops in time for the verification to end within the budget
+    solve_seconds = IPOPT_SHARE * budget.remaining()
+    if solve_seconds <= 0.0:
+        budget.cut("replanning step", why="the time was up")
+        return None
+    solve_budget = Budget(solve_seconds)
     solved = solve_on_mesh(
-        window, scheme, breaks, states_fn, controls_fn, margins, budget,
+        window, scheme, breaks, states_fn, controls_fn, margins, solve_budget,
         "replanning step", start, swept=swept, ipopt_options=ipopt_options,
     )  # fmt: skip
+    budget.cuts.extend(solve_budget.cuts)
     if solved is None:
         return None
     key, outcome, traj = solved
@@ -209,14 +236,32 @@ def warm_step(
     solver["clearance_margins"] = {
         ob.name: float(m) for ob, m in zip(window.obstacles, final.margins, strict=True)
     }
-    status = (
-        "optimal" if checked.verified else ("time_limit" if budget.ran_out else "not_converged")
-    )
+    failed = "time_limit" if budget.ran_out else "not_converged"
+    status = "optimal" if checked.verified else failed
+    message = ""
+    if not checked.verified:
+        problems = [f for f in (r.failure() for r in checked.reports) if f is not None]
+        if checked.resim.max_position_gap > options.dynamics_tolerance:
+            problems.append(f"re-simulation drift {checked.resim.max_position_gap:.3g} m")
+        message = "the step's plan is not verified: " + ("; ".join(problems) or "limits")
+        solver["next_margins"] = next_margins(final.margins, checked.reports).tolist()
     return assess(
-        window, options, status, "", final.trajectory, final.breaks, solver,
+        window, options, status, message, final.trajectory, final.breaks, solver,
         list(checked.warnings), t_start, final.outcome, (checked.reports, checked.resim),
         final.key, budget,
     )  # fmt: skip
+
+
+def next_margins(margins: FloatArray, reports: list[ClearanceReport]) -> FloatArray:
+    """The clearance margins (m, per obstacle) for the next step after a step whose proof
+    failed: each short obstacle's margin grown by 1.2 times its shortfall, as the back-off of
+    :func:`solvers.direct.search.refine.plan_refinement` (a hint for the next NLP: a plan is
+    still proven before it is ``optimal``)."""
+    out = np.array(margins, dtype=float, copy=True)
+    for i, r in enumerate(reports):
+        if not r.satisfied and math.isfinite(r.min_distance) and i < out.size:
+            out[i] += 1.2 * max(r.required - r.min_distance, 1e-7 * r.required)
+    return out
 
 
 def _warm_start(
