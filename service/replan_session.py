@@ -55,7 +55,7 @@ from solvers.replan import (
 )
 
 #: Seconds of a deadline kept for building and sending the answer.
-SEND_MARGIN = 0.006
+SEND_MARGIN = 0.008
 #: The share of the time left that a worker's budget gets (the rest: its answer's way back).
 WORKER_SHARE = 0.85
 #: The share of the deadline, at most KEPT_RESERVE s, kept after the step for the proof that
@@ -304,8 +304,9 @@ class Session:
             reason = f"the new plan is {answer.status}: {answer.message}"
             self._learn_margins(answer)
         left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
+        # the proof stops itself short of the wait (its thread shares the interpreter)
         job = asyncio.get_running_loop().run_in_executor(
-            None, kept_verdict, self.warm, window, t, left
+            None, kept_verdict, self.warm, window, t, 0.7 * left
         )
         kept: Kept | None = None
         try:
