@@ -231,6 +231,7 @@ def warm_step(
     candidate = Candidate("previous plan", outcome, key, breaks, traj, margins, swept)
     checked = verify_and_refine(window, options, candidate, budget)
     final = checked.candidate
+    solver["verify_time"] = checked.verify_time
     solver["mesh_refinements"] = checked.refinements
     solver["refinement_history"] = checked.history
     solver["clearance_margins"] = {
