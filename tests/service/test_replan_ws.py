@@ -287,7 +287,15 @@ def test_errors_leave_the_session_open_and_unchanged(server: ReplanServer) -> No
             ws.send(text)
             answer = receive(ws)
             assert answer["type"] == "error" and where in answer["detail"], answer
-        plan = start(ws)
+        for change, where in (
+            ({"method": "indirect"}, "request.method: "),
+            ({"horizon": {"min": 8, "max": 12}}, "request.horizon: "),
+            ({"goal": {"x": 21, "y": -9}}, "request.goal: "),  # in the keep-out at T
+        ):
+            ws.send(json.dumps({"type": "start", "request": {**case1(), **change}}))
+            answer = receive(ws)
+            assert answer["type"] == "error" and answer["detail"].startswith(where), answer
+        plan = start(ws)  # a start that failed leaves the session to start
         ws.send(json.dumps({"type": "start", "request": case1()}))
         assert "started already" in receive(ws)["detail"]
         state = state_at(plan, 1.0)
