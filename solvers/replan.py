@@ -41,8 +41,9 @@ from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.direct.search.refine import verify_and_refine
 from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.interpolant import PiecewisePolynomial
-from solvers.model.problem import Obstacle, Problem, ProblemError
+from solvers.model.problem import Problem, ProblemError
 from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
+from solvers.obstacles import Circle, moving_circle
 
 FloatArray = NDArray[np.float64]
 
@@ -138,9 +139,13 @@ def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Prob
             "replanning needs a current that does not change in time (its window would "
             "start at another t)",
         )
+    for i, ob in enumerate(problem.obstacles):
+        if not isinstance(ob, Circle):
+            raise ReplanError(("obstacles", i), f"an obstacle of kind {ob.kind!r} has no window")
     obstacles = tuple(
-        Obstacle(ob.name, shift_motion(ob.x, t), shift_motion(ob.y, t), ob.clearance)
+        moving_circle(ob.name, shift_motion(ob.x, t), shift_motion(ob.y, t), ob.clearance)
         for ob in problem.obstacles
+        if isinstance(ob, Circle)
     )
     return replace(
         problem,
@@ -157,6 +162,7 @@ def check_boundaries(window: Problem) -> None:
     the goal clear at its end. ProblemError at ``start`` or ``goal``."""
     for key, state, tau in (("start", window.start, 0.0), ("goal", window.goal, window.horizon)):
         for ob in window.obstacles:
+            assert isinstance(ob, Circle)  # a window holds circles only (window_problem)
             centre = ob.position(np.array([tau]))[:, 0]
             dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
             if dist < ob.clearance:
@@ -367,6 +373,7 @@ def kept_verdict(warm: WarmPlan | None, window: Problem, t: float, time_limit: f
         return kept
     deadline = time.perf_counter() + time_limit
     for ob in window.obstacles:
+        assert isinstance(ob, Circle)  # a window holds circles only (window_problem)
         grown = replace(ob, clearance=ob.clearance + offset)
         left = max(0.0, deadline - time.perf_counter())
         kept.clearance.append(check_clearance(states, grown, time_limit=left))
