@@ -116,6 +116,10 @@ class Obstacle(Protocol):
         obstacle cannot be planned around on [0, horizon] from and to the ``ends``."""
         ...
 
+    def widened(self, by: float) -> Obstacle:
+        """The same obstacle with its clearance grown by ``by`` (m)."""
+        ...
+
     def identity(self) -> Hashable:
         """What must stay the same for a remembered solution to be reused."""
         ...

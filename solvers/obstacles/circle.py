@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Self
 
 import casadi as ca
 import numpy as np
@@ -89,6 +90,9 @@ class Circle:
                     f"{self.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
                     f"{self.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )
+
+    def widened(self, by: float) -> Self:
+        return replace(self, clearance=self.clearance + by)
 
     def identity(self) -> Hashable:
         return (self.x.source, self.y.source, self.clearance)

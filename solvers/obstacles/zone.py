@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Self
 
 import casadi as ca
 import numpy as np
@@ -164,6 +165,9 @@ class Zone:
         if d == 0:
             return f"inside {self.kind} {self.name!r}"
         return f"{d:.6g} m from {self.kind} {self.name!r}"
+
+    def widened(self, by: float) -> Self:
+        return replace(self, clearance=self.clearance + by)
 
     def identity(self) -> Hashable:
         return (self.geometry.wkb, self.clearance)
