@@ -9,6 +9,7 @@ plannable there (not proven again), the answer serialised to JSON bytes in the w
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from solvers.budget import Budget
 from solvers.direct.planner import Progress
 from solvers.model.vehicle import STATE_NAMES
 from solvers.plan import Outcome, plan
+from solvers.report import CurrentReport
 
 __all__ = ["answer_plan", "build_problem", "plan_body", "plan_options", "run_plan"]
 
@@ -69,14 +71,13 @@ def plan_body(
 def answer_of(req: PlanRequest, outcome: Outcome, budget: Budget) -> Body:
     """The response body of the solvers' outcome: the plan sampled, the indirect method's
     report and cross-check, the costates, tracking (simulated here, on what is left of the
-    budget), the budget's report and the warnings in their order."""
+    budget), the solver report (the plan's, with the indirect method's beside it, the current,
+    the budget now, method ics's and the free time's) and the warnings in their order."""
     shown = req.at_horizon(outcome.horizon) if req.free_horizon else req
     if outcome.method != req.method:  # method ics answered by the indirect method
         shown = shown.model_copy(update={"method": outcome.method})
     body = plan_body_of(shown, outcome.plan)
     body["warnings"] = [*outcome.leading_warnings, *body["warnings"], *outcome.warnings]
-    if outcome.indirect is not None:
-        body["solver"]["indirect"] = outcome.indirect
     body["cross_check"] = outcome.cross_check
     if outcome.costates is not None:
         # sampled at the same options.samples uniform times as the trajectory
@@ -86,12 +87,16 @@ def answer_of(req: PlanRequest, outcome: Outcome, budget: Budget) -> Body:
             zip(STATE_NAMES, np.asarray(solution.costates, dtype=float).tolist(), strict=True)
         )
     attach_tracking(body, shown, outcome.problem, outcome.tracked, budget)
-    if outcome.problem.water is not None:
-        w = outcome.problem.water
-        body["solver"]["current"] = {"x": w.x, "y": w.y, "uniform": w.uniform, "steady": w.steady}
-    body["solver"]["budget"] = budget.report()
-    body["solver"] = json_safe(body["solver"])
-    for key, value in outcome.solver.items():
-        body["solver"][key] = json_safe(value)
+    w = outcome.problem.water
+    own = outcome.plan.report
+    report = replace(
+        own,
+        indirect_check=outcome.indirect,
+        current=None if w is None else CurrentReport(w.x, w.y, w.uniform, w.steady),
+        budget=budget.report(),
+        ics=outcome.ics if outcome.ics is not None else own.ics,
+        free_time=outcome.free_time,
+    )
+    body["solver"] = json_safe(report.as_dict())
     body["warnings"].extend(outcome.later_warnings)
     return body

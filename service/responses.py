@@ -21,6 +21,7 @@ from schemas.plan import PlanRequest
 from service.problems import track_warnings
 from solvers.direct.planner import PlanResult
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.report import BackstopReport, SolverReport
 
 Body = dict[str, Any]
 
@@ -62,7 +63,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         ],
         "cross_check": None,
         "costates": None,
-        "solver": result.solver,
+        "solver": result.report.as_dict(),
         "tracking": None,
         "warnings": [*heading_warnings(req), *track_warnings(req), *result.warnings],
         "horizon": req.horizon_upper,
@@ -108,7 +109,9 @@ def no_plan_body(req: PlanRequest, waited: float) -> Body:
         "clearance": [],
         "cross_check": None,
         "costates": None,
-        "solver": {"backstop": {"waited": waited, "max_wall_time": req.options.max_wall_time}},
+        "solver": SolverReport(
+            backstop=BackstopReport(waited, req.options.max_wall_time)
+        ).as_dict(),
         "tracking": None,
         "warnings": [message],
         "horizon": None,

@@ -19,6 +19,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from solvers.report import BudgetReport
+
 #: Largest accepted budget (s): the request schema's bound on options.max_wall_time.
 MAX_SECONDS = 600.0
 
@@ -68,11 +70,6 @@ class Budget:
         """The time is up, or some stage was cut for want of time."""
         return bool(self.cuts) or self.expired()
 
-    def report(self) -> dict[str, Any]:
-        """The budget's figures for the response's solver block."""
-        return {
-            "max_wall_time": self.seconds,
-            "elapsed": self.elapsed(),
-            "ran_out": self.ran_out,
-            "cut": list(self.cuts),
-        }
+    def report(self) -> BudgetReport:
+        """The budget's figures for the response's solver block (now)."""
+        return BudgetReport(self.seconds, self.elapsed(), self.ran_out, list(self.cuts))

@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -35,6 +34,7 @@ from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collo
 from solvers.indirect.method import IndirectResult
 from solvers.model.problem import Problem
 from solvers.model.vehicle import dynamics
+from solvers.report import EvaluationReport, FreeTimeReport
 
 #: Relative tolerance of the chosen T (of the range's upper end): the search stops when T* is
 #: bracketed within about this fraction.
@@ -74,14 +74,14 @@ class Evaluation:
     total_cost: float
     wall_time: float
 
-    def report(self) -> dict[str, Any]:
-        return {
-            "horizon": self.horizon,
-            "status": self.plan.status,
-            "objective": float(self.plan.energy.objective),
-            "total_cost": self.total_cost,
-            "wall_time": self.wall_time,
-        }
+    def report(self) -> EvaluationReport:
+        return EvaluationReport(
+            self.horizon,
+            self.plan.status,
+            float(self.plan.energy.objective),
+            self.total_cost,
+            self.wall_time,
+        )
 
 
 @dataclass
@@ -105,18 +105,18 @@ class FreeTimeResult:
     complete: bool
     evaluations: list[Evaluation] = field(default_factory=list)
 
-    def report(self, free: FreeTime) -> dict[str, Any]:
+    def report(self, free: FreeTime) -> FreeTimeReport:
         """The search's figures for the response's ``solver.free_time``."""
-        return {
-            "range": [free.lower, free.upper],
-            "time_weight": free.time_weight,
-            "horizon": self.horizon,
-            "why": self.why,
-            "complete": self.complete,
-            "search": "Brent (bounded) on the verified collocation objective",
-            "tolerance": T_TOLERANCE * free.upper,
-            "evaluations": [e.report() for e in self.evaluations],
-        }
+        return FreeTimeReport(
+            range=[free.lower, free.upper],
+            time_weight=free.time_weight,
+            horizon=self.horizon,
+            why=self.why,
+            complete=self.complete,
+            search="Brent (bounded) on the verified collocation objective",
+            tolerance=T_TOLERANCE * free.upper,
+            evaluations=[e.report() for e in self.evaluations],
+        )
 
 
 class _OutOfTime(Exception):

@@ -21,7 +21,7 @@ body; it never calls a solver itself.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -35,6 +35,14 @@ from solvers.indirect.options import IndirectOptions, IndirectResult
 from solvers.indirect.prepare import start_estimate
 from solvers.model.problem import Problem
 from solvers.obstacles.base import without_barrier
+from solvers.report import (
+    FreeTimeReport,
+    IcsReport,
+    IndirectBlock,
+    IndirectReport,
+    TransversalityReport,
+    WarmStartReport,
+)
 
 Method = Literal["collocation", "indirect", "both", "ics"]
 
@@ -88,12 +96,14 @@ class Outcome:
     plan : the plan the answer shows (its status, trajectory, controls, figures, report).
     problem : the problem ``plan`` solves (at the chosen T for a free arrival time).
     tracked : the plan a tracking simulation follows (the collocation plan, or ICS's own).
-    indirect : for method both, the indirect method's status, message and report.
+    indirect : for method both (and a method indirect that did not run), the indirect
+        method's status, message and report (the response's ``solver.indirect``).
     cross_check : for method both, the two methods against each other.
     costates : the indirect solution whose costates the answer samples (finite only).
     leading_warnings : warnings before the request's own (method ics's fallback).
     warnings : warnings after the plan's own.
-    solver : report entries beside the plan's (``ics``, ``free_time``).
+    ics : method ics's report when it fell back (the model, why it was not used).
+    free_time : a free arrival time's search.
     later_warnings : warnings after tracking's (the free arrival time's).
     """
 
@@ -101,12 +111,13 @@ class Outcome:
     plan: PlanResult
     problem: Problem
     tracked: PlanResult
-    indirect: dict[str, Any] | None = None
+    indirect: IndirectBlock | None = None
     cross_check: dict[str, float | None] | None = None
     costates: IndirectResult | None = None
     leading_warnings: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    solver: dict[str, Any] = field(default_factory=dict)
+    ics: IcsReport | None = None
+    free_time: FreeTimeReport | None = None
     later_warnings: list[str] = field(default_factory=list)
 
     @property
@@ -161,7 +172,7 @@ def _no_costate_term(
     why = "the indirect method did not run: it has no costate term for obstacles " + ", ".join(
         repr(n) for n in names
     )
-    block = {"status": "not_run", "message": why}
+    block = IndirectBlock("not_run", why)
     out = Outcome(method, result, problem, result, indirect=block)
     out.warnings.append(
         f"no indirect cross-check: {why}"
@@ -183,7 +194,7 @@ def _without_indirect(
         f"the indirect method did not start: of max_wall_time ({budget.seconds:g} s), "
         f"{left:.2g} s were left, its first Newton iteration needs about {needed:.2g} s"
     )
-    block = {"status": "time_limit", "message": why}
+    block = IndirectBlock("time_limit", why)
     if method == "both":
         out = Outcome(method, result, problem, result, indirect=block)
         out.warnings.append(f"no indirect cross-check: {why}")
@@ -211,18 +222,17 @@ def _with_indirect(
     indirect, solution = indirect_plan(
         problem, warm, options.plan, options.indirect, progress=progress, budget=budget
     )
+    report = _indirect_of(indirect)
     if indirect.status == "optimal":
         # H(T) = dJ/dT: the transversality check of a free arrival time
-        indirect.solver["hamiltonian_at_T"] = final_hamiltonian(problem, solution)
+        report.hamiltonian_at_T = final_hamiltonian(problem, solution)
     costates = solution if np.all(np.isfinite(solution.costates)) else None
     if options.method == "indirect":
-        indirect.solver["collocation_warm_start"] = {
-            "status": result.status,
-            "objective": result.energy.objective,
-            "used": warm is not None,
-        }
+        report.collocation_warm_start = WarmStartReport(
+            result.status, result.energy.objective, warm is not None
+        )
         return Outcome("indirect", indirect, problem, result, costates=costates)
-    block = {"status": indirect.status, "message": indirect.message, **indirect.solver}
+    block = IndirectBlock(indirect.status, indirect.message, indirect.report)
     out = Outcome("both", result, problem, result, indirect=block, costates=costates)
     if indirect.status == "optimal":
         out.cross_check = cross_check(
@@ -252,8 +262,14 @@ def cross_check(
         "indirect_objective": ji,
         "relative_gap": abs(ji - jc) / max(abs(jc), 1e-300),
         "max_position_gap": float(np.max(np.hypot(*(a - b)))),
-        **transversality(indirect.solver.get("hamiltonian_at_T"), time_weight),
+        **transversality(_indirect_of(indirect).hamiltonian_at_T, time_weight),
     }
+
+
+def _indirect_of(plan: PlanResult) -> IndirectReport:
+    """The indirect method's report of its plan (every plan of the method has one)."""
+    assert plan.report.indirect is not None
+    return plan.report.indirect
 
 
 def transversality(hamiltonian: float | None, time_weight: float) -> dict[str, float | None]:
@@ -281,12 +297,13 @@ def _ics_or_fallback(
         reason = f"the polished solve is {found.status} ({found.message})"
         found = None
     if found is not None:
-        found.solver["ics"]["used"] = True
-        found.solver["ics"]["polish"] = ics.polish
+        assert found.report.ics is not None  # every plan of ics_plan has it
+        found.report.ics.used = True
+        found.report.ics.polish = ics.polish
         return Outcome("ics", found, problem, found)
-    info: dict[str, Any] = {"model": ics.name, "used": False, "reason": reason}
+    info = IcsReport(model=ics.name, used=False, reason=reason)
     if fwd is not None and np.isfinite(fwd.terminal_error):
-        info["terminal_error"] = fwd.terminal_error
+        info.terminal_error = fwd.terminal_error
     fallback = replace(options, method="indirect", ics=None)
     out = plan(problem, fallback, budget, progress)
     out.leading_warnings.insert(
@@ -294,7 +311,7 @@ def _ics_or_fallback(
         f"ICS model {ics.name} not used: {reason}; planned by the indirect method "
         "(collocation warm start) instead",
     )
-    out.solver["ics"] = info
+    out.ics = info
     return out
 
 
@@ -326,34 +343,29 @@ def _free_time(
     hamiltonian = _hamiltonian(out)
     if hamiltonian is not None:
         check, warning = _transversality_check(hamiltonian, chosen, free)
-        report["transversality"] = check
+        report.transversality = check
         out.later_warnings.extend(warning)
-    out.solver["free_time"] = report
+    out.free_time = report
     out.later_warnings.extend(_free_time_warnings(chosen, free))
     return out
 
 
 def _hamiltonian(out: Outcome) -> float | None:
     """The converged indirect method's H(T) in an outcome (None without one)."""
-    block = out.indirect if out.indirect is not None else out.plan.solver
-    value = block.get("hamiltonian_at_T")
+    report = out.indirect.report if out.indirect is not None else out.plan.report
+    value = report.indirect.hamiltonian_at_T if report and report.indirect else None
     return None if value is None else float(value)
 
 
 def _transversality_check(
     hamiltonian: float, chosen: FreeTimeResult, free: FreeTime
-) -> tuple[dict[str, Any], list[str]]:
+) -> tuple[TransversalityReport, list[str]]:
     """The indirect method's H(T) against -time_weight (the search's report entry), and a
     warning where an interior optimum misses it."""
     residual = transversality(hamiltonian, free.time_weight)["transversality_residual"]
     assert residual is not None
     interior = chosen.why == "interior"
-    check = {
-        "hamiltonian_at_T": hamiltonian,
-        "target": -free.time_weight,
-        "residual": residual,
-        "applies": interior,
-    }
+    check = TransversalityReport(hamiltonian, -free.time_weight, residual, interior)
     if interior and abs(residual) > TRANSVERSALITY_TOLERANCE * max(free.time_weight, 1e-12):
         return check, [
             f"transversality: the indirect method's H(T) = {hamiltonian:.6g} at the chosen "

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
@@ -43,8 +42,14 @@ from solvers.direct.search.options import (
 )
 from solvers.direct.search.refine import BACKOFF_ONLY, MAX_DIP_WINDOWS, verify_and_refine
 from solvers.direct.search.solve import BUILD_SHARE, Candidate, solve_on_mesh, zero_controls
-from solvers.direct.search.stages import MAX_VERIFIED_CANDIDATES, MultiStart
+from solvers.direct.search.stages import (
+    MAX_VERIFIED_CANDIDATES,
+    MultiStart,
+    margins_by_name,
+    swept_names,
+)
 from solvers.model.problem import Problem
+from solvers.report import ChosenReport, SearchReport, SolverReport
 
 __all__ = [
     "BACKOFF_ONLY",
@@ -102,7 +107,7 @@ def plan_collocation(
     budget = budget if budget is not None else Budget(options.max_wall_time)
     if options.reuse_solutions is not True:
         result = MultiStart(problem, options, budget, progress).run()
-        result.solver["history_dependent"] = options.reuse_solutions == "scenario"
+        _search_of(result).history_dependent = options.reuse_solutions == "scenario"
         return result
     key = repeat_key(problem, options)
     item = REPEATS.get(key)
@@ -112,7 +117,7 @@ def plan_collocation(
             return confirmed
     fresh = replace(options, reuse_solutions=False)
     result = MultiStart(problem, fresh, budget, progress).run()
-    result.solver["history_dependent"] = False
+    _search_of(result).history_dependent = False
     if (
         result.status == "optimal"
         and result.nlp is not None
@@ -125,14 +130,17 @@ def plan_collocation(
 
 def _repeat_of(problem: Problem, result: PlanResult) -> Repeat:
     """What REPEATS keeps of a verified plan: its mesh, NLP solution, margins, start, swept."""
-    assert result.nlp is not None  # the caller checked
-    margins = np.array(
-        [result.solver["clearance_margins"][ob.name] for ob in problem.obstacles], float
-    )
-    guess = str(result.solver.get("chosen_start", ""))
-    names = result.solver.get("swept_keep_outs", [])
-    swept = tuple(ob.name in names for ob in problem.obstacles)
-    return Repeat(result.trajectory.states.breaks, result.nlp, margins, guess, swept)
+    chosen = result.report.chosen
+    assert result.nlp is not None and chosen is not None  # the caller checked: optimal
+    margins = np.array([chosen.clearance_margins[ob.name] for ob in problem.obstacles], float)
+    swept = tuple(ob.name in chosen.swept_keep_outs for ob in problem.obstacles)
+    return Repeat(result.trajectory.states.breaks, result.nlp, margins, chosen.chosen_start, swept)
+
+
+def _search_of(result: PlanResult) -> SearchReport:
+    """The search's report of a collocation plan (every plan of the search has one)."""
+    assert result.report.search is not None
+    return result.report.search
 
 
 def confirm(
@@ -163,25 +171,25 @@ def confirm(
         "iterations": outcome.iterations,
         "wall_time": outcome.wall_time,
     }
-    names = [ob.name for ob in problem.obstacles]
-    solver: dict[str, Any] = {
-        "backend": "ipopt",
-        "linear_solver": "mumps",
-        "scheme": options.scheme,
-        "repeat": True,
-        "history_dependent": False,
-        "starts_tried": 1,
-        "starts_skipped": [],
-        "starts_converged": 1,
-        "starts": [attempt],
-        "verify_time": checked.verify_time,
-        "mesh_refinements": 0,
-        "refinement_history": checked.history,
-        "clearance_margins": {n: float(m) for n, m in zip(names, item.margins, strict=True)},
-        "chosen_start": item.guess,
-        "swept_keep_outs": [n for n, on in zip(names, item.swept, strict=False) if on],
-    }
+    search = SearchReport(
+        scheme=options.scheme,
+        starts_tried=1,
+        starts_skipped=[],
+        starts_converged=1,
+        starts=[attempt],
+        repeat=True,
+        history_dependent=False,
+    )
+    chosen = ChosenReport(
+        0,
+        checked.history,
+        margins_by_name(problem, item.margins),
+        item.guess,
+        swept_names(problem, item.swept),
+    )
     return assess(
-        problem, options, "optimal", "", traj, item.breaks, solver, list(checked.warnings),
+        problem, options, "optimal", "", traj, item.breaks,
+        SolverReport(search=search, chosen=chosen), list(checked.warnings),
         t_start, outcome, (checked.reports, checked.resim), key, budget,
+        verify_time=checked.verify_time,
     )  # fmt: skip

@@ -29,6 +29,7 @@ from solvers.indirect.system import control_rate, costate_system, rk4_stepper
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
 from solvers.model.vehicle import N_STATES, VehicleParams
+from solvers.report import ForwardReport, IcsReport, SolverReport
 
 FloatArray = NDArray[np.float64]
 N_Z = 2 * N_STATES
@@ -273,11 +274,11 @@ def forward_trajectory_plan(
     disc = Discretisation.from_dict(model.meta["discretisation"])
     weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
     traj = substep_trajectory(problem, disc, fwd, weight)
-    solver = {
-        "backend": "ics (learned knot costates, one fixed-step RK4 pass)",
-        "terminal_error": fwd.terminal_error,
-        "ics": ics_figures(model, fwd),
-    }
+    report = SolverReport(
+        forward=ForwardReport("ics (learned knot costates, one fixed-step RK4 pass)"),
+        ics=ics_report(model, fwd),
+        terminal_error=fwd.terminal_error,
+    )
     message = (
         f"approximate: integrated once from the learned costates, it ends "
         f"{fwd.terminal_error:.3g} m from the goal (not verified as optimal)"
@@ -289,21 +290,22 @@ def forward_trajectory_plan(
         message,
         traj,
         traj.states.breaks,
-        solver,
+        report,
         [],
         t_start,
     )
 
 
-def ics_figures(model: IcsModel, fwd: IcsForward) -> dict[str, Any]:
-    return {
-        "model": model.meta.get("id"),
-        "prediction_time": fwd.predict_time,
-        "integration_time": fwd.integrate_time,
-        "terminal_error": fwd.terminal_error,
-        "knot_gap": fwd.knot_gap,
-        "knots": int(model.meta["discretisation"]["knots"]),
-    }
+def ics_report(model: IcsModel, fwd: IcsForward) -> IcsReport:
+    """The model's report of its prediction ``fwd``."""
+    return IcsReport(
+        model=model.meta.get("id"),
+        prediction_time=fwd.predict_time,
+        integration_time=fwd.integrate_time,
+        terminal_error=fwd.terminal_error,
+        knot_gap=fwd.knot_gap,
+        knots=int(model.meta["discretisation"]["knots"]),
+    )
 
 
 def polish(
@@ -345,6 +347,6 @@ def ics_plan(
     if not polished:
         return forward_trajectory_plan(model, problem, plan_options, fwd), fwd, None
     plan, res = polish(model, problem, plan_options, fwd, plan_options.max_wall_time, budget)
-    plan.solver["ics"] = ics_figures(model, fwd)
-    plan.solver["terminal_error"] = float(np.hypot(*(res.states[:2, -1] - problem.goal_array[:2])))
+    plan.report.ics = ics_report(model, fwd)
+    plan.report.terminal_error = float(np.hypot(*(res.states[:2, -1] - problem.goal_array[:2])))
     return plan, fwd, None

@@ -87,6 +87,7 @@ from solvers.indirect.system import control_rate
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
 from solvers.model.vehicle import N_INPUTS, N_STATES
+from solvers.report import IndirectReport, SolverReport
 
 FloatArray = NDArray[np.float64]
 
@@ -315,7 +316,8 @@ def _plan_margins(problem: Problem, plan: PlanResult | None) -> FloatArray:
     one problem and the back-off round is needed only where the relaxed barrier cuts in
     deeper than the collocation's constraint points did (case 1: 0.25 mm against the plan's
     0.8 mm margin, so no re-solve). Only margins up to MARGIN_FROM_PLAN of the clearance."""
-    given = plan.solver.get("clearance_margins", {}) if plan is not None else {}
+    chosen = plan.report.chosen if plan is not None else None
+    given = chosen.clearance_margins if chosen is not None else {}
     margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles])
     a = np.array([ob.clearance for ob in problem.obstacles])
     # a larger margin (the collocation's answer to an obstacle too fast for its mesh) is no
@@ -523,23 +525,24 @@ def indirect_plan(
     res = solve_indirect(
         problem, collocation, options, guess=guess, progress=progress, budget=budget
     )
-    solver: dict[str, Any] = {
-        "backend": "newton (line search as casadi's rootfinder, sparse LU)",
-        "bvp": "multiple shooting, fixed-step RK4",
-        "segments": (options or IndirectOptions()).segments,
-        "substeps": (options or IndirectOptions()).substeps,
-        "newton_iterations": res.iterations,
-        "bvp_residual": res.residual_norm,
-        "warm_start": res.warm_start,
-        "obstacle_formulation": res.formulation,
-        "continuation": res.history,
-        "clearance_margins": {
+    opts = options or IndirectOptions()
+    report = IndirectReport(
+        backend="newton (line search as casadi's rootfinder, sparse LU)",
+        bvp="multiple shooting, fixed-step RK4",
+        segments=opts.segments,
+        substeps=opts.substeps,
+        newton_iterations=res.iterations,
+        bvp_residual=res.residual_norm,
+        warm_start=res.warm_start,
+        obstacle_formulation=res.formulation,
+        continuation=res.history,
+        clearance_margins={
             ob.name: float(m)
             for ob, m in zip(problem.obstacles, res.clearance_margins, strict=True)
         },
-        "indirect_solve_time": res.solve_time,
-        "codegen": res.codegen,
-    }
+        indirect_solve_time=res.solve_time,
+        codegen=res.codegen,
+    )
     trajectory = res.trajectory
     if res.converged:
         status, message = "optimal", ""
@@ -571,7 +574,7 @@ def indirect_plan(
         message,
         trajectory,
         trajectory.states.breaks,
-        solver,
+        SolverReport(indirect=report),
         [],
         t_start,
         budget=budget,

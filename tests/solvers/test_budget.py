@@ -24,7 +24,7 @@ def test_budget_clock() -> None:
     assert budget.remaining() == pytest.approx(0.5) and not budget.allows(0.6)
     assert not budget.ran_out
     budget.cut("a stage", why="test")
-    assert budget.ran_out and budget.report()["cut"][0]["stage"] == "a stage"
+    assert budget.ran_out and budget.report().cut[0]["stage"] == "a stage"
     now[0] += 1.0
     assert budget.expired() and budget.remaining() == 0.0
 

@@ -93,15 +93,15 @@ def test_a_kind_without_costate_term_is_planned_by_collocation_and_said_so() -> 
     both = MethodOptions("both", PlanOptions(), IndirectOptions())
     out = plan(problem, both, Budget(60.0))
     assert out.plan.status == "optimal"
-    assert out.indirect is not None and out.indirect["status"] == "not_run"
-    assert "no costate term for obstacles 'ob1'" in out.indirect["message"]
+    assert out.indirect is not None and out.indirect.status == "not_run"
+    assert "no costate term for obstacles 'ob1'" in out.indirect.message
     assert any("no indirect cross-check" in w for w in out.warnings)
     assert out.costates is None and out.cross_check is None
     # the same plan as a circle's collocation plan: only the indirect method saw the kind
     plain = plan(case1(), replace(both, method="collocation"), Budget(60.0))
     assert out.plan.energy.objective == plain.plan.energy.objective
     alone = plan(problem, replace(both, method="indirect"), Budget(60.0))
-    assert alone.indirect is not None and alone.indirect["status"] == "not_run"
+    assert alone.indirect is not None and alone.indirect.status == "not_run"
     assert any("shown is the collocation plan" in w for w in alone.warnings)
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +23,7 @@ from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, Trajectory
 from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.model.problem import Problem
+from solvers.report import NlpReport, SolverReport, VerificationReport
 
 FloatArray = NDArray[np.float64]
 
@@ -56,13 +56,14 @@ def assess(
     message: str,
     traj: Trajectory,
     breaks: FloatArray,
-    solver: dict[str, Any],
+    report: SolverReport,
     warnings: list[str],
     t_start: float,
     outcome: NlpOutcome | None = None,
     verified: tuple[list[ClearanceReport], ResimulationReport] | None = None,
     key: StructureKey | None = None,
     budget: Budget | None = None,
+    verify_time: float = 0.0,
 ) -> PlanResult:
     """Verify a candidate plan (unless ``verified`` is given), compute its energy figures and
     diagnostics, and decide its status: a candidate offered as ``optimal`` keeps that status
@@ -73,11 +74,12 @@ def assess(
     grid of the indirect method); ``outcome`` and ``key`` describe the collocation NLP when
     there is one. A plan that fails verification is ``time_limit`` when ``budget`` ran out
     (without a budget: when more than max_wall_time passed since ``t_start``), else
-    ``not_converged``.
+    ``not_converged``. ``report`` (the stages before) gains the NLP's, the verification's
+    and the budget's figures; ``verify_time`` (s) is what verifying the plan took before.
     """
     t_verify = time.perf_counter()
     reports, resim = verified or verify_plan(problem, traj, breaks, options.samples, budget)
-    verify_time = solver.get("verify_time", 0.0) + time.perf_counter() - t_verify
+    verify_time += time.perf_counter() - t_verify
     figures = energy(traj.states, traj.controls, problem.water)
     start_err = float(np.max(np.abs(traj.states(0.0) - problem.start_array)))
     goal_err = float(np.max(np.abs(traj.states(problem.horizon) - problem.goal_array)))
@@ -101,21 +103,23 @@ def assess(
             )
     elif limit_excess > 0.0:
         warnings.extend(limit_problems(limit_reports))
-    solver.update(nlp_figures(outcome, breaks))
-    solver.update(
-        {
-            "boundary_error": max(start_err, goal_err),
-            **resimulation_figures(resim),
-            "control_limit_excess": limit_excess,
-            "verify_time": verify_time,
-            "solve_time": time.perf_counter() - t_start - verify_time,
-            "total_time": time.perf_counter() - t_start,
-        }
+    report.nlp = nlp_report(outcome, breaks)
+    report.verification = VerificationReport(
+        boundary_error=max(start_err, goal_err),
+        dynamics_max_position_gap=resim.max_position_gap,
+        dynamics_max_heading_gap=resim.max_heading_gap,
+        dynamics_max_velocity_gap=resim.max_velocity_gap,
+        dynamics_final_state_error=resim.final_state_error,
+        integrator=resim.integrator,
+        control_limit_excess=limit_excess,
+        verify_time=verify_time,
+        solve_time=time.perf_counter() - t_start - verify_time,
+        total_time=time.perf_counter() - t_start,
     )
     if budget is not None:
-        solver["budget"] = budget.report()
+        report.budget = budget.report()
     return PlanResult(
-        status, message, traj, figures, reports, resim, solver, warnings, outcome, key
+        status, message, traj, figures, reports, resim, report, warnings, outcome, key
     )
 
 
@@ -142,26 +146,15 @@ def failed_checks(
     return problems
 
 
-def nlp_figures(outcome: NlpOutcome | None, breaks: FloatArray) -> dict[str, Any]:
-    """The ``solver`` entries of the collocation NLP a plan came from (none without one)."""
+def nlp_report(outcome: NlpOutcome | None, breaks: FloatArray) -> NlpReport | None:
+    """The report of the collocation NLP a plan came from (None without one)."""
     if outcome is None:
-        return {}
-    return {
-        "status_ipopt": outcome.return_status,
-        "iterations": outcome.iterations,
-        "nlp_objective": outcome.objective,
-        "constraint_violation": outcome.constraint_violation,
-        "intervals": int(breaks.size - 1),
-        "mesh": breaks.tolist() if breaks.size <= 2001 else None,
-    }
-
-
-def resimulation_figures(resim: ResimulationReport) -> dict[str, Any]:
-    """The ``solver`` entries of the re-simulation."""
-    return {
-        "dynamics_max_position_gap": resim.max_position_gap,
-        "dynamics_max_heading_gap": resim.max_heading_gap,
-        "dynamics_max_velocity_gap": resim.max_velocity_gap,
-        "dynamics_final_state_error": resim.final_state_error,
-        "integrator": resim.integrator,
-    }
+        return None
+    return NlpReport(
+        status_ipopt=outcome.return_status,
+        iterations=outcome.iterations,
+        nlp_objective=outcome.objective,
+        constraint_violation=outcome.constraint_violation,
+        intervals=int(breaks.size - 1),
+        mesh=breaks.tolist() if breaks.size <= 2001 else None,
+    )

@@ -11,6 +11,7 @@ from solvers.certify.energy import Energy
 from solvers.certify.verify import ClearanceReport, ResimulationReport
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import Scheme, StructureKey, Trajectory
+from solvers.report import SolverReport
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,15 @@ class PlanResult:
     energy: Energy
     clearance: list[ClearanceReport]
     resimulation: ResimulationReport
-    solver: dict[str, Any]
+    report: SolverReport
     warnings: list[str] = field(default_factory=list)
     nlp: NlpOutcome | None = None
     structure: StructureKey | None = None
+
+    @property
+    def solver(self) -> dict[str, Any]:
+        """The report as the response's ``solver`` object (a fresh dict: read, not written)."""
+        return self.report.as_dict()
 
 
 #: Called with a small dict (phase, starts done, IPOPT iterations so far) as a plan proceeds.

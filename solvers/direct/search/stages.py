@@ -50,6 +50,7 @@ from solvers.direct.search.solve import (
     zero_controls,
 )
 from solvers.model.problem import Problem
+from solvers.report import ChosenReport, SearchReport, SolverReport
 
 FloatArray = NDArray[np.float64]
 
@@ -385,24 +386,22 @@ class MultiStart:
         return checked
 
     # ------------------------------------------------------------------------ the outcome
-    def summary(self) -> dict[str, Any]:
-        """The response's ``solver`` block as far as the search goes."""
+    def summary(self) -> SearchReport:
+        """The search's report as far as it goes."""
         distinct = max(
             distinct_objectives([c.outcome.objective for c in self.candidates]),
             distinct_objectives([c.outcome.objective for c in self.coarse]),
         )
-        return {
-            "backend": "ipopt",
-            "linear_solver": "mumps",
-            "scheme": self.options.scheme,
-            "starts_tried": len(self.attempts),
-            "starts_skipped": self.skipped,
-            "starts_converged": len(self.candidates) + len(self.coarse),
-            "distinct_local_optima": distinct,
-            "screening_intervals": self.screen_intervals,
-            "screened_out": self.screened_out,
-            "starts": self.attempts,
-        }
+        return SearchReport(
+            scheme=self.options.scheme,
+            starts_tried=len(self.attempts),
+            starts_skipped=self.skipped,
+            starts_converged=len(self.candidates) + len(self.coarse),
+            starts=self.attempts,
+            distinct_local_optima=distinct,
+            screening_intervals=self.screen_intervals,
+            screened_out=self.screened_out,
+        )
 
     def result(self, chosen: Verified, checked: list[Verified], on_coarse: bool) -> PlanResult:
         """The plan of the chosen candidate, assessed (its verification reused)."""
@@ -414,10 +413,9 @@ class MultiStart:
                 f"the best start ({checked[0].candidate.guess}) failed verification; the plan "
                 f"is the next best that passed ({current.guess})"
             )
-        solver = self.summary()
-        solver["verify_time"] = sum(c.verify_time for c in checked)
-        solver["candidates_verified"] = len(checked)
-        solver.update(chosen_figures(problem, chosen))
+        search = self.summary()
+        search.candidates_verified = len(checked)
+        report = SolverReport(search=search, chosen=chosen_report(problem, chosen))
         if budget.ran_out and not on_coarse:
             cuts = "; ".join(c["stage"] for c in budget.cuts)
             warnings.append(
@@ -426,9 +424,9 @@ class MultiStart:
                 else "the time ran out"
             )
         result = assess(
-            problem, options, "optimal", "", current.trajectory, current.breaks, solver,
+            problem, options, "optimal", "", current.trajectory, current.breaks, report,
             warnings, self.t_start, current.outcome, (chosen.reports, chosen.resim),
-            current.key, budget,
+            current.key, budget, verify_time=sum(c.verify_time for c in checked),
         )  # fmt: skip
         if on_coarse:
             verdict = "verified" if result.status == "optimal" else "not verified"
@@ -445,7 +443,7 @@ class MultiStart:
         one there), clearly not optimal; no start ran at all (out of time): the straight
         line."""
         problem, options, budget = self.problem, self.options, self.budget
-        solver, warnings = self.summary(), list[str]()
+        report, warnings = SolverReport(search=self.summary()), list[str]()
         if not self.failures:
             traj = straight_line(problem)
             return assess(
@@ -457,7 +455,7 @@ class MultiStart:
                 "the straight-line initial guess (not a solution)",
                 traj,
                 traj.states.breaks,
-                solver,
+                report,
                 warnings,
                 self.t_start,
                 budget=budget,
@@ -472,7 +470,7 @@ class MultiStart:
             problem, options, status,
             f"no start converged (IPOPT: {o.return_status}); the iterate shown violates "
             f"constraints by up to {o.constraint_violation:.3g}",
-            traj, best.breaks, solver, warnings, self.t_start, o, None, best.key, budget,
+            traj, best.breaks, report, warnings, self.t_start, o, None, best.key, budget,
         )  # fmt: skip
 
     def remember(self, chosen: Verified) -> None:
@@ -494,17 +492,27 @@ class MultiStart:
             MEMORY.put_destination(mkey, label, cls)
 
 
-def chosen_figures(problem: Problem, chosen: Verified) -> dict[str, Any]:
-    """The ``solver`` entries of the chosen candidate: refinements, margins, start, swept."""
+def chosen_report(problem: Problem, chosen: Verified) -> ChosenReport:
+    """The report of the chosen candidate: refinements, margins, start, swept."""
     current = chosen.candidate
+    return ChosenReport(
+        chosen.refinements,
+        chosen.history,
+        margins_by_name(problem, current.margins),
+        current.guess,
+        swept_names(problem, current.swept),
+    )
+
+
+def margins_by_name(problem: Problem, margins: FloatArray) -> dict[str, float]:
+    """Clearance margins (m, one per obstacle) by obstacle name."""
     names = [ob.name for ob in problem.obstacles]
-    return {
-        "mesh_refinements": chosen.refinements,
-        "refinement_history": chosen.history,
-        "clearance_margins": {n: float(m) for n, m in zip(names, current.margins, strict=True)},
-        "chosen_start": current.guess,
-        "swept_keep_outs": [n for n, on in zip(names, current.swept, strict=False) if on],
-    }
+    return {n: float(m) for n, m in zip(names, margins, strict=True)}
+
+
+def swept_names(problem: Problem, swept: tuple[bool, ...]) -> list[str]:
+    """The names of the obstacles constrained by their swept disks."""
+    return [ob.name for ob, on in zip(problem.obstacles, swept, strict=False) if on]
 
 
 def _objective(c: Candidate) -> float:
