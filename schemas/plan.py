@@ -20,6 +20,7 @@ from pydantic import (
     model_validator,
 )
 
+from schemas.report import SolverReport
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
@@ -542,7 +543,7 @@ class PlanResponse(BaseModel):
     clearance: list[ClearanceOut]
     cross_check: CrossCheck | None = None
     costates: Costates | None = None
-    solver: dict[str, Any]
+    solver: SolverReport
     tracking: TrackingOut | None = None
     warnings: list[str]
     horizon: float | None = Field(

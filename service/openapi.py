@@ -16,24 +16,6 @@ _REF = "#/components/schemas/"
 _BINARY = {"type": "string", "format": "binary"}
 _LOCATED = ("/jobs", "/ics/models")  # 202s with a Location header (a batch has many jobs)
 
-# The diagnostics of a solve: the keys every solve reports are typed, the rest vary by method.
-SOLVER_SCHEMA: dict[str, Any] = {
-    "title": "SolverReport",
-    "type": "object",
-    "description": "diagnostics of the solve; keys beyond these vary by method",
-    "properties": {
-        "backend": {"type": "string", "description": "the NLP solver (ipopt)"},
-        "iterations": {"type": "integer", "description": "IPOPT iterations of the chosen solve"},
-        "solve_time": {"type": "number", "description": "wall time of the solves (s)"},
-        "total_time": {"type": "number", "description": "wall time of the request (s)"},
-        "history_dependent": {
-            "type": "boolean",
-            "description": "whether an earlier request's solution seeded this one",
-        },
-    },
-    "additionalProperties": True,
-}
-
 
 def _example(name: str) -> dict[str, Any]:
     body: dict[str, Any] = json.loads((EXAMPLES_DIR / f"{name}.json").read_text())
@@ -84,10 +66,6 @@ def _type_jobs(schemas: dict[str, Any]) -> None:
             props["result"] = _nullable_ref("PlanResponse", "the /plan response body, once done")
         if "error" in props:
             props["error"] = _nullable_ref("Problem", "problem details, when failed")
-    plan = schemas.get("PlanResponse", {}).get("properties", {})
-    if "solver" in plan:
-        plan["solver"] = {"$ref": _REF + "SolverReport"}
-        schemas["SolverReport"] = SOLVER_SCHEMA
 
 
 def _fix_operation(method: str, path: str, op: dict[str, Any], examples: dict[Any, Any]) -> None:

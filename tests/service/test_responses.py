@@ -42,8 +42,10 @@ def _strictly_equal(a: Any, b: Any, where: str = "body") -> None:
 
 def _as_pydantic_would(body: dict[str, Any]) -> dict[str, Any]:
     """The body through PlanResponse and back, as the service answered before it skipped
-    that step (its JSON types: a float field holds a float)."""
-    out: dict[str, Any] = json.loads(json.dumps(PlanResponse.model_validate(body).model_dump()))
+    that step (its JSON types: a float field holds a float; the solver report's keys that do
+    not apply are absent, not null)."""
+    model = PlanResponse.model_validate(body)
+    out: dict[str, Any] = json.loads(json.dumps(model.model_dump(exclude_unset=True)))
     return out
 
 
