@@ -27,6 +27,7 @@ from solvers.indirect import method as indirect
 from solvers.indirect.method import indirect_plan
 from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
+from solvers.report import SolverReport
 from tests.problems import case1, obstacle
 
 # ------------------------------------------------------------------ exact oracle
@@ -249,7 +250,7 @@ def test_a_plan_beyond_its_limits_is_not_optimal() -> None:
         "",
         bumped,
         traj.states.breaks,
-        {},
+        SolverReport(),
         [],
         time.perf_counter(),
     )
