@@ -2,11 +2,12 @@
 
 The bodies have exactly the fields, order and types of :class:`schemas.plan.PlanResponse`
 (the OpenAPI document's schema; ``tests/service/test_responses.py`` validates them against
-it): the service builds them itself from the solvers' results, so they are not validated
-again by pydantic on the way out. Numbers are coerced to the schema's types here (``float``
-where the schema says number, ``bool`` for booleans), numpy arrays become lists of floats.
-:func:`to_json` makes the bytes a worker sends back (pydantic-core's serialiser, in the worker,
-so the event loop only passes them on).
+it; the ``solver`` report's keys that do not apply are absent): the service builds them
+itself from the solvers' results, so they are not validated again by pydantic on the way
+out. Numbers are coerced to the schema's types here (``float`` where the schema says number,
+``bool`` for booleans), numpy arrays become lists of floats. :func:`to_json` makes the bytes a
+worker sends back (pydantic-core's serialiser, in the worker, so the event loop only passes
+them on).
 """
 
 from __future__ import annotations

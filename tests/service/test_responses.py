@@ -59,11 +59,18 @@ def response_schema(base_url: str) -> jsonschema_rs.Validator:
     return jsonschema_rs.Draft202012Validator(schema)
 
 
-@pytest.mark.parametrize("method", ["collocation", "both"])
+#: Beside the method: a free arrival time and a current (the report's free_time, current).
+FREE_IN_CURRENT = {"horizon": {"min": 5, "max": 8}, "time_weight": 1e3, "current": {"x": 0.1}}
+
+
+@pytest.mark.parametrize(
+    ("method", "more"),
+    [("collocation", {}), ("both", {}), ("indirect", {}), ("both", FREE_IN_CURRENT)],
+)
 def test_plan_answer_is_what_the_schema_says(
-    base_url: str, response_schema: jsonschema_rs.Validator, method: str
+    base_url: str, response_schema: jsonschema_rs.Validator, method: str, more: dict[str, Any]
 ) -> None:
-    body = {**SMALL, "method": method, "tracking": {"dt": 0.05}}
+    body = {**SMALL, "method": method, "tracking": {"dt": 0.05}, **more}
     resp = httpx.post(base_url + "/plan", json=body, timeout=120)
     assert resp.status_code == 200, resp.text
     assert resp.headers["content-type"] == "application/json"
@@ -72,7 +79,7 @@ def test_plan_answer_is_what_the_schema_says(
     assert not errors, errors[:5]
     assert data["status"] == "optimal", data["message"]
     _strictly_equal(data, _as_pydantic_would(data))
-    assert (data["cross_check"] is None) == (method == "collocation")
+    assert (data["cross_check"] is None) == (method != "both")
     assert data["tracking"] is not None and data["tracking"]["reference"] == "smooth"
 
 
@@ -126,3 +133,41 @@ def test_an_invalid_request_still_names_the_field(base_url: str) -> None:
     resp = httpx.post(base_url + "/plan", json=body, timeout=30)
     assert resp.status_code == 422
     assert resp.json()["errors"][0]["loc"] == "options.nodes"
+
+
+def test_the_schema_mirrors_the_solver_report() -> None:
+    """Every figure of the solvers' report has its field in the response schema, in the order
+    the report writes it (so a body through the schema keeps its key order)."""
+    from dataclasses import fields
+
+    from schemas import report as out
+    from solvers import report as rep
+
+    flat = [
+        rep.SearchReport,
+        rep.ChosenReport,
+        rep.IndirectReport,
+        rep.NlpReport,
+        rep.VerificationReport,
+    ]
+    order = list(out.PlanFigures.model_fields)
+    for stage in flat:
+        names = [f.name for f in fields(stage)]
+        assert set(names) <= set(order), (stage, set(names) - set(order))
+        if stage is not rep.SearchReport:  # its backend and linear_solver come first
+            assert sorted(names, key=order.index) == names, stage
+    nested = {
+        rep.BudgetReport: out.BudgetOut,
+        rep.IcsReport: out.IcsOut,
+        rep.EvaluationReport: out.EvaluationOut,
+        rep.TransversalityReport: out.TransversalityOut,
+        rep.FreeTimeReport: out.FreeTimeOut,
+        rep.CurrentReport: out.CurrentOut,
+        rep.BackstopReport: out.BackstopOut,
+        rep.WarmStartReport: out.WarmStartOut,
+    }
+    for stage, model in nested.items():
+        assert [f.name for f in fields(stage)] == list(model.model_fields), stage
+    assert {"budget", "ics", "terminal_error"} <= set(out.PlanFigures.model_fields)
+    extra = ["indirect", "current", "free_time", "backstop"]
+    assert list(out.SolverReport.model_fields)[-4:] == extra
