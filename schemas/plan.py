@@ -29,6 +29,7 @@ from schemas.chart import (
     check_radius,
     localise,
 )
+from schemas.report import SolverReport
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
@@ -675,7 +676,7 @@ class PlanResponse(BaseModel):
     clearance: list[ClearanceOut]
     cross_check: CrossCheck | None = None
     costates: Costates | None = None
-    solver: dict[str, Any]
+    solver: SolverReport
     tracking: TrackingOut | None = None
     warnings: list[str]
     horizon: float | None = Field(

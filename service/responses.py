@@ -2,11 +2,12 @@
 
 The bodies have exactly the fields, order and types of :class:`schemas.plan.PlanResponse`
 (the OpenAPI document's schema; ``tests/service/test_responses.py`` validates them against
-it): the service builds them itself from the solvers' results, so they are not validated
-again by pydantic on the way out. Numbers are coerced to the schema's types here (``float``
-where the schema says number, ``bool`` for booleans), numpy arrays become lists of floats.
-:func:`to_json` makes the bytes a worker sends back (pydantic-core's serialiser, in the worker,
-so the event loop only passes them on).
+it; the ``solver`` report's keys that do not apply are absent): the service builds them
+itself from the solvers' results, so they are not validated again by pydantic on the way
+out. Numbers are coerced to the schema's types here (``float`` where the schema says number,
+``bool`` for booleans), numpy arrays become lists of floats. :func:`to_json` makes the bytes a
+worker sends back (pydantic-core's serialiser, in the worker, so the event loop only passes
+them on).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from schemas.plan import PlanRequest
 from service.problems import track_warnings
 from solvers.direct.planner import PlanResult
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.report import BackstopReport, SolverReport
 
 Body = dict[str, Any]
 
@@ -62,7 +64,7 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         ],
         "cross_check": None,
         "costates": None,
-        "solver": result.solver,
+        "solver": result.report.as_dict(),
         "tracking": None,
         "warnings": [*heading_warnings(req), *track_warnings(req), *result.warnings],
         "horizon": req.horizon_upper,
@@ -125,7 +127,9 @@ def no_plan_body(req: PlanRequest, waited: float) -> Body:
         "clearance": [],
         "cross_check": None,
         "costates": None,
-        "solver": {"backstop": {"waited": waited, "max_wall_time": req.options.max_wall_time}},
+        "solver": SolverReport(
+            backstop=BackstopReport(waited, req.options.max_wall_time)
+        ).as_dict(),
         "tracking": None,
         "warnings": [message],
         "horizon": None,

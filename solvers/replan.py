@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -40,11 +39,13 @@ from solvers.direct.search.assessment import assess
 from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.direct.search.refine import verify_and_refine
 from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
+from solvers.direct.search.stages import margins_by_name, swept_names
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem, ProblemError
 from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
 from solvers.obstacles import Circle, Obstacle, moving_circle
 from solvers.obstacles.zone import Zone
+from solvers.report import ChosenReport, SolverReport, StepReport
 
 FloatArray = NDArray[np.float64]
 
@@ -224,33 +225,30 @@ def warm_step(
     if solved is None:
         return None
     key, outcome, traj = solved
-    solver: dict[str, Any] = {
-        "backend": "ipopt",
-        "scheme": scheme,
-        "warm_start": "previous plan" + (", with its multipliers" if start is not None else ""),
-        "iterations": outcome.iterations,
-        "status_ipopt": outcome.return_status,
-        "clearance_margins": {
-            ob.name: float(v) for ob, v in zip(window.obstacles, margins, strict=True)
-        },
-        "swept_keep_outs": [ob.name for ob, on in zip(window.obstacles, swept, strict=False) if on],
-    }
+    step = StepReport(
+        scheme, "previous plan" + (", with its multipliers" if start is not None else "")
+    )
+    chosen = ChosenReport(
+        0, [], margins_by_name(window, margins), "previous plan", swept_names(window, swept)
+    )
+    report = SolverReport(step=step, chosen=chosen)
     if not outcome.converged:
         message = f"the warm IPOPT run ended {outcome.return_status}"
         status = "time_limit" if budget.expired() else "not_converged"
         return assess(
-            window, options, status, message, traj, breaks, solver, [], t_start, outcome,
+            window, options, status, message, traj, breaks, report, [], t_start, outcome,
             None, key, budget,
         )  # fmt: skip
     candidate = Candidate("previous plan", outcome, key, breaks, traj, margins, swept)
     checked = verify_and_refine(window, options, candidate, budget)
     final = checked.candidate
-    solver["verify_time"] = checked.verify_time
-    solver["mesh_refinements"] = checked.refinements
-    solver["refinement_history"] = checked.history
-    solver["clearance_margins"] = {
-        ob.name: float(m) for ob, m in zip(window.obstacles, final.margins, strict=True)
-    }
+    report.chosen = ChosenReport(
+        checked.refinements,
+        checked.history,
+        margins_by_name(window, final.margins),
+        "previous plan",
+        swept_names(window, final.swept),
+    )
     failed = "time_limit" if budget.ran_out else "not_converged"
     status = "optimal" if checked.verified else failed
     message = ""
@@ -259,11 +257,11 @@ def warm_step(
         if checked.resim.max_position_gap > options.dynamics_tolerance:
             problems.append(f"re-simulation drift {checked.resim.max_position_gap:.3g} m")
         message = "the step's plan is not verified: " + ("; ".join(problems) or "limits")
-        solver["next_margins"] = next_margins(final.margins, checked.reports).tolist()
+        step.next_margins = next_margins(final.margins, checked.reports).tolist()
     return assess(
-        window, options, status, message, final.trajectory, final.breaks, solver,
+        window, options, status, message, final.trajectory, final.breaks, report,
         list(checked.warnings), t_start, final.outcome, (checked.reports, checked.resim),
-        final.key, budget,
+        final.key, budget, verify_time=checked.verify_time,
     )  # fmt: skip
 
 
