@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 
 from tests.problems import example
@@ -166,6 +167,34 @@ def test_a_plan_in_a_current_through_the_container(base_url: str) -> None:
     assert flowing["solver"]["current"] == {"x": "0.2", "y": "0.2", "uniform": True, "steady": True}
     assert flowing["solver"]["indirect"]["codegen"] is True
     assert flowing["energy"]["objective"] < 0.7 * plans["case1"]["energy"]["objective"]
+
+
+def test_the_harbour_and_a_replanning_stream_through_the_container(base_url: str) -> None:
+    """examples/harbour.json (a frame, zones, the region, a vessel) answers optimal from the
+    image (pyproj and shapely in it), and a WS /replan session starts and steps."""
+    from websockets.sync.client import connect
+
+    resp = httpx.post(f"{base_url}/plan", json=example("harbour"), timeout=240)
+    assert resp.status_code == 200, resp.text[:300]
+    body = resp.json()
+    assert body["status"] == "optimal", body["message"]
+    assert body["trajectory"]["lat"] is not None
+    assert {c["name"] for c in body["clearance"]} >= {"breakwater", "pier", "island", "region"}
+    request = example("case1")
+    request["method"] = "collocation"
+    with connect(base_url.replace("http", "ws", 1) + "/replan", open_timeout=30) as ws:
+        ws.send(json.dumps({"type": "start", "request": request, "deadline": 5.0}))
+        first = json.loads(ws.recv(timeout=120))
+        assert first["type"] == "plan" and first["seq"] == 0, first
+        assert first["status"] == "optimal", first
+        tr = first["trajectory"]
+        state = {k: float(np.interp(1.0, tr["t"], tr[k])) for k in ("x", "y", "psi", "u", "v", "r")}
+        ws.send(json.dumps({"type": "update", "t": 1.0, "state": state}))
+        step = json.loads(ws.recv(timeout=60))
+        assert (
+            step["type"] == "plan" and step["seq"] == 1 and step["status"] in ("optimal", "kept")
+        ), step
+        ws.send(json.dumps({"type": "close"}))
 
 
 def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
