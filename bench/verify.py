@@ -41,12 +41,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from schemas.plan import PlanRequest
 from service.planning import build_problem
 from solvers.certify import clearance, energy, verify
-from solvers.direct.collocation import Trajectory
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.data import TrainSettings, train
 from solvers.ics.scenario import GoalRegion, with_goal
 from solvers.ics.use import Discretisation, _barrier_weight, ics_forward, substep_trajectory
 from solvers.model.problem import Problem
+from solvers.result import Trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Where the baseline revision's modules are written to be imported (importlib, from files).

@@ -30,11 +30,12 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from solvers.budget import Budget
-from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.indirect.method import IndirectResult
 from solvers.model.problem import Problem
 from solvers.model.vehicle import dynamics
 from solvers.report import EvaluationReport, FreeTimeReport
+from solvers.result import PlanResult, Progress
 
 #: Relative tolerance of the chosen T (of the range's upper end): the search stops when T* is
 #: bracketed within about this fraction.

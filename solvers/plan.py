@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 from solvers.budget import Budget
-from solvers.direct.planner import PlanOptions, PlanResult, Progress, plan_collocation
+from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.freetime import FreeTime, FreeTimeResult, choose_horizon, final_hamiltonian
 from solvers.ics.model import IcsModel
 from solvers.ics.use import ics_plan
@@ -43,6 +43,7 @@ from solvers.report import (
     TransversalityReport,
     WarmStartReport,
 )
+from solvers.result import PlanResult, Progress
 
 Method = Literal["collocation", "indirect", "both", "ics"]
 

@@ -30,13 +30,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
+from solvers.certify.assessment import assess
 from solvers.certify.energy import Energy, energy
 from solvers.certify.limits import check_limits, limit_problems
 from solvers.certify.verify import ClearanceReport
 from solvers.direct.backend import IpoptSettings, NlpOutcome, ipopt_solver
-from solvers.direct.collocation import Scheme, StructureKey, Trajectory, transcription
-from solvers.direct.search.assessment import assess
-from solvers.direct.search.options import PlanOptions, PlanResult
+from solvers.direct.collocation import Scheme, StructureKey, transcription
+from solvers.direct.search.options import PlanOptions
 from solvers.direct.search.refine import verify_and_refine
 from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.direct.search.stages import margins_by_name, swept_names
@@ -46,6 +46,7 @@ from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
 from solvers.obstacles import Circle, Obstacle, moving_circle
 from solvers.obstacles.zone import Zone
 from solvers.report import ChosenReport, SolverReport, StepReport
+from solvers.result import PlanResult, Trajectory
 
 FloatArray = NDArray[np.float64]
 

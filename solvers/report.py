@@ -208,7 +208,7 @@ class ForwardReport:
 
 @dataclass
 class VerificationReport:
-    """The checks of the returned plan (:func:`solvers.direct.search.assessment.assess`).
+    """The checks of the returned plan (:func:`solvers.certify.assessment.assess`).
 
     Attributes
     ----------

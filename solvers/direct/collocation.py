@@ -60,6 +60,7 @@ from solvers.model.vehicle import (
     uniform_dynamics,
 )
 from solvers.obstacles.base import KeepOutShape
+from solvers.result import Trajectory
 
 FloatArray = NDArray[np.float64]
 Scheme = Literal["hermite-simpson", "radau"]
@@ -107,22 +108,6 @@ class StructureKey:
             limited,
             current_structure(problem.water),
         )
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A transcribed solution read back through the scheme's own interpolant.
-
-    Attributes
-    ----------
-    states : PiecewisePolynomial of dim 6 over the mesh.
-    controls : PiecewisePolynomial of dim 3 over the mesh.
-    objective : the scheme's own quadrature of integral (X^2 + Y^2 + Z^2) dt.
-    """
-
-    states: PiecewisePolynomial
-    controls: PiecewisePolynomial
-    objective: float
 
 
 class Transcription:

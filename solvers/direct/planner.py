@@ -20,8 +20,9 @@ from dataclasses import replace
 import numpy as np
 
 from solvers.budget import Budget
-from solvers.direct.search.assessment import VERIFY_FLOOR, assess, verify_plan
-from solvers.direct.search.guesses import Guess, homotopy_class, initial_guesses, straight_line
+from solvers.certify.assessment import VERIFY_FLOOR, assess, verify_plan
+from solvers.direct.guess import Guess, straight_line
+from solvers.direct.search.guesses import homotopy_class, initial_guesses
 from solvers.direct.search.memory import (
     MEMORY,
     REPEATS,
@@ -36,8 +37,6 @@ from solvers.direct.search.options import (
     SCREEN_MARGIN,
     SCREEN_MIN_NODES,
     PlanOptions,
-    PlanResult,
-    Progress,
     screening_intervals,
 )
 from solvers.direct.search.refine import BACKOFF_ONLY, MAX_DIP_WINDOWS, verify_and_refine
@@ -50,6 +49,7 @@ from solvers.direct.search.stages import (
 )
 from solvers.model.problem import Problem
 from solvers.report import ChosenReport, SearchReport, SolverReport
+from solvers.result import PlanResult, Progress
 
 __all__ = [
     "BACKOFF_ONLY",

@@ -12,9 +12,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
+from solvers.certify.assessment import assess
 from solvers.certify.limits import fit_within
-from solvers.direct.collocation import Trajectory
-from solvers.direct.planner import PlanOptions, PlanResult, assess
+from solvers.direct.planner import PlanOptions
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, circles_of, scenario_hash
 from solvers.indirect.method import (
@@ -30,6 +30,7 @@ from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
 from solvers.model.vehicle import N_STATES, VehicleParams
 from solvers.report import ForwardReport, IcsReport, SolverReport
+from solvers.result import PlanResult, Trajectory
 
 FloatArray = NDArray[np.float64]
 N_Z = 2 * N_STATES

@@ -60,10 +60,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
+from solvers.certify.assessment import assess
 from solvers.certify.limits import fit_within
 from solvers.certify.verify import CLEARANCE_RTOL
-from solvers.direct.collocation import Trajectory, transcription
-from solvers.direct.planner import Guess, PlanOptions, PlanResult, Progress, assess, straight_line
+from solvers.direct.collocation import transcription
+from solvers.direct.guess import Guess, straight_line
+from solvers.direct.planner import PlanOptions
 from solvers.indirect.newton import newton
 from solvers.indirect.options import (
     BARRIER_DELTA_PER_EPS,
@@ -88,6 +90,7 @@ from solvers.interpolant import PiecewisePolynomial, hermite_pieces
 from solvers.model.problem import Problem
 from solvers.model.vehicle import N_INPUTS, N_STATES
 from solvers.report import IndirectReport, SolverReport
+from solvers.result import PlanResult, Progress, Trajectory
 
 FloatArray = NDArray[np.float64]
 

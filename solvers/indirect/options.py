@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.direct.collocation import Trajectory
+from solvers.result import Trajectory
 
 FloatArray = NDArray[np.float64]
 

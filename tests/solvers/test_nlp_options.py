@@ -20,9 +20,10 @@ import pytest
 from solvers.certify.limits import check_limits
 from solvers.direct import backend
 from solvers.direct.backend import AS_SHIPPED, IpoptSettings, solve_nlp
-from solvers.direct.collocation import StructureKey, Trajectory, transcription
+from solvers.direct.collocation import StructureKey, transcription
 from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.model.problem import Problem
+from solvers.result import Trajectory
 from tests.problems import example, obstacle
 
 #: Relative objective difference allowed between the adopted options and IPOPT as shipped.

@@ -13,10 +13,11 @@ from solvers.budget import Budget
 from solvers.certify.verify import ClearanceReport, ResimulationReport
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, transcription
+from solvers.direct.guess import straight_line
 from solvers.direct.planner import plan_collocation
 from solvers.direct.search import stages
-from solvers.direct.search.guesses import homotopy_class, straight_line
-from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions, PlanResult
+from solvers.direct.search.guesses import homotopy_class
+from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions
 from solvers.direct.search.refine import (
     BACKOFF_ONLY,
     MAX_DIP_WINDOWS,
@@ -27,6 +28,7 @@ from solvers.direct.search.refine import (
 from solvers.direct.search.solve import Candidate
 from solvers.direct.search.stages import MultiStart, choose, coarse_shortfall, screen_classes
 from solvers.model.problem import Problem
+from solvers.result import PlanResult
 from tests.problems import case1, example, obstacle
 
 

@@ -1,17 +1,12 @@
-"""What a collocation plan is asked (:class:`PlanOptions`) and what it returns
-(:class:`PlanResult`), and the screening mesh the options imply."""
+"""What a collocation plan is asked (:class:`PlanOptions`; what it returns is
+:class:`solvers.result.PlanResult`), and the screening mesh the options imply."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Literal
 
-from solvers.certify.energy import Energy
-from solvers.certify.verify import ClearanceReport, ResimulationReport
-from solvers.direct.backend import NlpOutcome
-from solvers.direct.collocation import Scheme, StructureKey, Trajectory
-from solvers.report import SolverReport
+from solvers.direct.collocation import Scheme
 
 
 @dataclass(frozen=True)
@@ -62,28 +57,3 @@ def screening_intervals(options: PlanOptions) -> int:
     if not options.screening or options.nodes < SCREEN_MIN_NODES:
         return 0
     return max(10, options.nodes // 5)
-
-
-@dataclass
-class PlanResult:
-    """Outcome of :func:`plan_collocation`; the schemas turn it into the HTTP response."""
-
-    status: str
-    message: str
-    trajectory: Trajectory
-    energy: Energy
-    clearance: list[ClearanceReport]
-    resimulation: ResimulationReport
-    report: SolverReport
-    warnings: list[str] = field(default_factory=list)
-    nlp: NlpOutcome | None = None
-    structure: StructureKey | None = None
-
-    @property
-    def solver(self) -> dict[str, Any]:
-        """The report as the response's ``solver`` object (a fresh dict: read, not written)."""
-        return self.report.as_dict()
-
-
-#: Called with a small dict (phase, starts done, IPOPT iterations so far) as a plan proceeds.
-Progress = Callable[[dict[str, Any]], None]

@@ -24,13 +24,9 @@ from solvers.direct.backend import (
     ipopt_solver,
     solve_nlp,
 )
-from solvers.direct.collocation import (
-    Scheme,
-    StructureKey,
-    Trajectory,
-    transcription,
-)
+from solvers.direct.collocation import Scheme, StructureKey, transcription
 from solvers.model.problem import Problem
+from solvers.result import Trajectory
 
 FloatArray = NDArray[np.float64]
 #: Maps times (n,) to values (rows, n): a guess's states or controls, or an interpolant.

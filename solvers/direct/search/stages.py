@@ -28,18 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solvers.budget import Budget
+from solvers.certify.assessment import assess
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, transcription
-from solvers.direct.search.assessment import assess
-from solvers.direct.search.guesses import Guess, homotopy_class, initial_guesses, straight_line
+from solvers.direct.guess import Guess, straight_line
+from solvers.direct.search.guesses import homotopy_class, initial_guesses
 from solvers.direct.search.memory import MEMORY, MemoryKey, Remembered, moved_to, scenario_key
-from solvers.direct.search.options import (
-    SCREEN_MARGIN,
-    PlanOptions,
-    PlanResult,
-    Progress,
-    screening_intervals,
-)
+from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions, screening_intervals
 from solvers.direct.search.refine import Verified, verify_and_refine
 from solvers.direct.search.solve import (
     Candidate,
@@ -51,6 +46,7 @@ from solvers.direct.search.solve import (
 )
 from solvers.model.problem import Problem
 from solvers.report import ChosenReport, SearchReport, SolverReport
+from solvers.result import PlanResult, Progress
 
 FloatArray = NDArray[np.float64]
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,11 +20,14 @@ from solvers.budget import Budget
 from solvers.certify.energy import energy
 from solvers.certify.limits import LimitReport, check_limits, limit_problems, relative_excess
 from solvers.certify.verify import ClearanceReport, ResimulationReport, resimulate
-from solvers.direct.backend import NlpOutcome
-from solvers.direct.collocation import StructureKey, Trajectory
-from solvers.direct.search.options import PlanOptions, PlanResult
 from solvers.model.problem import Problem
 from solvers.report import NlpReport, SolverReport, VerificationReport
+from solvers.result import PlanResult, Trajectory
+
+if TYPE_CHECKING:
+    from solvers.direct.backend import NlpOutcome
+    from solvers.direct.collocation import StructureKey
+    from solvers.direct.search.options import PlanOptions
 
 FloatArray = NDArray[np.float64]
 

@@ -1,0 +1,61 @@
+"""What a plan is: the trajectory as its method's own interpolant (:class:`Trajectory`), the
+result of any method (:class:`PlanResult`: status, figures, certificate, the typed report of
+:mod:`solvers.report`), and the progress callback. Every method returns these; nothing here
+imports a method (the NLP's types are named for annotations only).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from solvers.interpolant import PiecewisePolynomial
+
+if TYPE_CHECKING:
+    from solvers.certify.energy import Energy
+    from solvers.certify.verify import ClearanceReport, ResimulationReport
+    from solvers.direct.backend import NlpOutcome
+    from solvers.direct.collocation import StructureKey
+    from solvers.report import SolverReport
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A transcribed solution read back through the scheme's own interpolant.
+
+    Attributes
+    ----------
+    states : PiecewisePolynomial of dim 6 over the mesh.
+    controls : PiecewisePolynomial of dim 3 over the mesh.
+    objective : the scheme's own quadrature of integral (X^2 + Y^2 + Z^2) dt.
+    """
+
+    states: PiecewisePolynomial
+    controls: PiecewisePolynomial
+    objective: float
+
+
+@dataclass
+class PlanResult:
+    """Outcome of :func:`plan_collocation`; the schemas turn it into the HTTP response."""
+
+    status: str
+    message: str
+    trajectory: Trajectory
+    energy: Energy
+    clearance: list[ClearanceReport]
+    resimulation: ResimulationReport
+    report: SolverReport
+    warnings: list[str] = field(default_factory=list)
+    nlp: NlpOutcome | None = None
+    structure: StructureKey | None = None
+
+    @property
+    def solver(self) -> dict[str, Any]:
+        """The report as the response's ``solver`` object (a fresh dict: read, not written)."""
+        return self.report.as_dict()
+
+
+#: Called with a small dict (phase, starts done, IPOPT iterations so far) as a plan proceeds.
+Progress = Callable[[dict[str, Any]], None]
