@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 import time
 from dataclasses import replace
 from typing import Any
@@ -53,6 +54,9 @@ from solvers.replan import (
     kept_verdict,
     window_problem,
 )
+
+#: The replica a session runs on (the host's name: a container's id), in its first answer.
+SERVER = socket.gethostname()
 
 #: Seconds of a deadline kept for building and sending the answer.
 SEND_MARGIN = 0.008
@@ -253,7 +257,9 @@ class Session:
         self.warm, self.last_t, self.seq = warm, 0.0, 0
         latency = time.monotonic() - t0
         head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
-        await self.send({**head, "late": False, "deadline": self.deadline, **body})
+        await self.send(
+            {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
+        )
 
     def _updated(self, msg: UpdateMessage) -> tuple[PlanRequest, Problem]:
         """The request and mission problem with the update's obstacles and goal (the last

@@ -61,7 +61,9 @@ if [ "$ENGINE" = podman ] && [ -z "${CONTAINERS_CONF:-}" ] && [ "$(id -u)" = 0 ]
 fi
 PORT=${AUVPLAN_PUBLISH_PORT:-$("$PYTHON" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')}
 export AUVPLAN_PUBLISH_PORT=$PORT
-echo "engine: $ENGINE, compose: ${COMPOSE[*]}, project $PROJECT, API on 127.0.0.1:$PORT"
+PROXY_PORT=${AUVPLAN_PROXY_PORT:-$("$PYTHON" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')}
+export AUVPLAN_PROXY_PORT=$PROXY_PORT
+echo "engine: $ENGINE, compose: ${COMPOSE[*]}, project $PROJECT, API on 127.0.0.1:$PORT, proxy on 127.0.0.1:$PROXY_PORT"
 
 teardown() {
   local status=$?
@@ -106,6 +108,16 @@ if [ "$ENGINE" = podman ]; then
     && BUILD+=(-v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
 fi
 "${BUILD[@]}" >/tmp/auvplan-build.log 2>&1 || { tail -30 /tmp/auvplan-build.log; die "build failed"; }
+# the proxy (nginx on the same base image) in front of the two API replicas
+PROXY_BUILD=("$ENGINE" build -t auvplan-proxy:latest)
+if [ "$ENGINE" = podman ]; then
+  PROXY_BUILD=(podman build --format docker --network host -t auvplan-proxy:latest)
+  [ -r /etc/ssl/certs/ca-certificates.crt ] \
+    && PROXY_BUILD+=(-v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
+fi
+PROXY_BUILD+=(scripts/containers/proxy)
+"${PROXY_BUILD[@]}" >/tmp/auvplan-proxy-build.log 2>&1 \
+  || { tail -30 /tmp/auvplan-proxy-build.log; die "proxy build failed"; }
 SIZE=$("$ENGINE" image inspect "$IMAGE" --format '{{.Size}}' | awk '{printf "%.0f MB", $1/1e6}')
 took build
 
@@ -118,11 +130,16 @@ until "$PYTHON" -c "import json,sys,urllib.request; sys.exit(json.load(urllib.re
   [ $SECONDS -lt $deadline ] || die "the API did not become healthy in 240 s"
   sleep 1
 done
+until "$PYTHON" -c "import json,sys,urllib.request; sys.exit(json.load(urllib.request.urlopen('http://127.0.0.1:$PROXY_PORT/health', timeout=3))['status'] != 'ok')" 2>/dev/null; do
+  [ $SECONDS -lt $deadline ] || die "the proxy did not answer /health in 240 s"
+  sleep 1
+done
 took up
 
 begin tests
 # shellcheck disable=SC2086
 AUVPLAN_BASE_URL=http://127.0.0.1:$PORT AUVPLAN_CONTAINER_ENGINE=$ENGINE \
+  AUVPLAN_PROXY_URL=http://127.0.0.1:$PROXY_PORT \
   AUVPLAN_COMPOSE_PROJECT=$PROJECT "$PYTHON" -m pytest -p no:cacheprovider -q $TESTS
 status=$?
 took tests

@@ -216,3 +216,33 @@ def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
     assert job["status"] == "done", job
     assert job["result"]["status"] in ("optimal", "acceptable"), job["result"]["status"]
     assert container("auvplan") == cid
+
+
+def test_sessions_through_the_proxy_land_on_both_replicas() -> None:
+    """WS /replan through nginx (docker-compose.yml's proxy): sessions opened on one port are
+    spread over the two API replicas, each answered by the replica it opened on, and a step
+    of each comes back on its own connection."""
+    from websockets.sync.client import connect
+
+    proxy = os.environ.get("AUVPLAN_PROXY_URL")
+    if not proxy:
+        pytest.skip("no proxy (AUVPLAN_PROXY_URL)")
+    request = example("case1")
+    request["method"] = "collocation"
+    request["options"] = {**request.get("options", {}), "nodes": 40}
+    servers = []
+    for _ in range(4):
+        with connect(proxy.replace("http", "ws", 1) + "/replan", open_timeout=30) as ws:
+            ws.send(json.dumps({"type": "start", "request": request, "deadline": 5.0}))
+            first = json.loads(ws.recv(timeout=180))
+            assert first["type"] == "plan" and first["status"] == "optimal", first
+            tr = first["trajectory"]
+            state = {
+                k: float(np.interp(1.0, tr["t"], tr[k])) for k in ("x", "y", "psi", "u", "v", "r")
+            }
+            ws.send(json.dumps({"type": "update", "t": 1.0, "state": state}))
+            step = json.loads(ws.recv(timeout=60))
+            assert step["type"] == "plan" and step["seq"] == 1, step
+            servers.append(first["server"])
+            ws.send(json.dumps({"type": "close"}))
+    assert len(set(servers)) == 2, servers

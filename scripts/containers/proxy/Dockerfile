@@ -1,0 +1,14 @@
+# nginx in front of two API replicas (docker-compose.yml's proxy): Debian's package on the same
+# base image as the service, WebSocket upgrades passed through, a session kept on the replica
+# its connection opened on (nginx forwards a connection, not its messages).
+FROM python:3.11-slim
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+# hadolint ignore=DL3008
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends nginx \
+    && rm -rf /var/lib/apt/lists/* \
+    && nginx -v
+COPY nginx.conf /etc/nginx/nginx.conf
+RUN nginx -t
+EXPOSE 8080
+CMD ["nginx", "-g", "daemon off;"]
