@@ -15,7 +15,7 @@ from typing import Any
 
 from fastapi import Request
 
-from schemas.chart import MultiPolygonGeometry, PolygonGeometry
+from schemas.chart import MultiPolygonGeometry, PolygonGeometry, RegionIn, ZoneIn
 from schemas.plan import Current, ObstacleMotionIn, PlanRequest
 from service.config import Settings, get_settings
 from solvers.model.problem import ProblemError
@@ -114,6 +114,29 @@ def check_current_length(
         _law_length((*loc, axis), getattr(current, axis), settings)
 
 
+def check_zones(
+    zones: Sequence[ZoneIn], region: RegionIn | None, on_chart: bool, settings: Settings
+) -> None:
+    """The positions of each zone and of the region (all rings), their magnitudes in metres
+    (``on_chart``: degrees, bounded by the frame's radius instead), clearances and margin."""
+    areas: list[tuple[tuple[str | int, ...], PolygonGeometry | MultiPolygonGeometry]] = [
+        (("zones", i, "geometry"), z.geometry) for i, z in enumerate(zones)
+    ]
+    if region is not None:
+        areas.append((("region", "geometry"), region.geometry))
+    for loc, geometry in areas:
+        vertices = sum(len(ring) for poly in geometry.polygons() for ring in poly)
+        _at_most(loc, vertices, settings.max_zone_vertices, "max_zone_vertices")
+        if not on_chart:
+            biggest = max(abs(c) for poly in geometry.polygons() for ring in poly for p in ring
+                          for c in p)  # fmt: skip
+            _magnitude(loc, biggest, settings)
+    for i, zone in enumerate(zones):
+        _magnitude(("zones", i, "clearance"), zone.clearance, settings, positive=True)
+    if region is not None:
+        _magnitude(("region", "margin"), region.margin, settings)
+
+
 def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     """Raise :class:`BoundExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
     lower, upper = req.horizon_bounds
@@ -134,22 +157,7 @@ def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     for i, ob in enumerate(req.obstacles):
         _magnitude(("obstacles", i, "clearance"), ob.clearance, settings, positive=True)
     check_obstacles(req.obstacles, settings)
-    areas: list[tuple[tuple[str | int, ...], PolygonGeometry | MultiPolygonGeometry]] = [
-        (("zones", i, "geometry"), z.geometry) for i, z in enumerate(req.zones)
-    ]
-    if req.region is not None:
-        areas.append((("region", "geometry"), req.region.geometry))
-    for area_loc, geometry in areas:
-        vertices = sum(len(ring) for poly in geometry.polygons() for ring in poly)
-        _at_most(area_loc, vertices, settings.max_zone_vertices, "max_zone_vertices")
-        if req.frame is None:  # metres (with a frame: degrees, bounded by the radius)
-            biggest = max(abs(c) for poly in geometry.polygons() for ring in poly for p in ring
-                          for c in p)  # fmt: skip
-            _magnitude(area_loc, biggest, settings)
-    for i, zone in enumerate(req.zones):
-        _magnitude(("zones", i, "clearance"), zone.clearance, settings, positive=True)
-    if req.region is not None:
-        _magnitude(("region", "margin"), req.region.margin, settings)
+    check_zones(req.zones, req.region, req.frame is not None, settings)
     _at_most(("options", "nodes"), req.options.nodes, settings.max_nodes, "max_nodes")
     _at_most(("options", "samples"), req.options.samples, settings.max_samples, "max_samples")
     plant = req.tracking.current if req.tracking is not None else None

@@ -73,9 +73,9 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
 
 def chart_samples(req: PlanRequest, xs: np.ndarray) -> Body:
     """With a frame: the states' (6, n) positions in lat and lon (degrees) and the heading
-    on the chart (degrees clockwise from true north); null without."""
+    on the chart (degrees clockwise from true north); nothing without one."""
     if req.frame is None:
-        return {"lat": None, "lon": None, "heading": None}
+        return {}
     frame = req.frame.frame()
     lat, lon = frame.to_geo(xs[0], xs[1])
     heading = frame.true_heading(xs[2], lat, lon)
@@ -115,13 +115,7 @@ def no_plan_body(req: PlanRequest, waited: float) -> Body:
         "status": "time_limit",
         "message": message,
         "method": req.method,
-        "trajectory": {
-            "t": [],
-            **{n: [] for n in STATE_NAMES},
-            "lat": None,
-            "lon": None,
-            "heading": None,
-        },
+        "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
         "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
         "energy": None,
         "clearance": [],

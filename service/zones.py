@@ -6,14 +6,21 @@ from __future__ import annotations
 
 import json
 from functools import lru_cache
+from typing import Protocol
 
 import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from schemas.chart import MAX_RADIUS, FrameIn, MultiPolygonGeometry, PolygonGeometry
-from schemas.plan import PlanRequest
+from schemas.chart import (
+    MAX_RADIUS,
+    FrameIn,
+    MultiPolygonGeometry,
+    PolygonGeometry,
+    RegionIn,
+    ZoneIn,
+)
 from solvers.model.frame import Frame
 from solvers.model.problem import ProblemError
 from solvers.obstacles.zone import Region, Zone
@@ -21,7 +28,20 @@ from solvers.obstacles.zone import Region, Zone
 Loc = tuple[str | int, ...]
 
 
-def zones_of(req: PlanRequest, names: set[str]) -> tuple[Zone, ...]:
+class HasZones(Protocol):
+    """A request with a chart's static parts: a /plan request or the page's /zones."""
+
+    @property
+    def frame(self) -> FrameIn | None: ...
+
+    @property
+    def zones(self) -> list[ZoneIn]: ...
+
+    @property
+    def region(self) -> RegionIn | None: ...
+
+
+def zones_of(req: HasZones, names: set[str]) -> tuple[Zone, ...]:
     """The request's zones, then its region (as a Zone kind); ProblemError at the field for
     an invalid geometry or a name already used (``names``: the moving obstacles')."""
     out: list[Zone] = []

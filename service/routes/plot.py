@@ -1,5 +1,5 @@
-"""Pictures and page helpers: POST /plot, POST /obstacles, POST /current, GET /examples,
-GET /examples/{name}."""
+"""Pictures and page helpers: POST /plot, POST /obstacles, POST /zones, POST /current,
+GET /examples, GET /examples/{name}."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from schemas.chart import MAX_ZONES, FrameIn, RegionIn, ZoneIn
 from schemas.plan import MAX_OBSTACLES, Current, PlanRequest, TrackIn
 from service.auth import Caller
 from service.dependencies import AppSettings, Pool, admit
@@ -23,7 +24,9 @@ from service.request_bounds import (
     BoundExceeded,
     check_current_length,
     check_obstacles,
+    check_zones,
 )
+from service.zones import zones_of
 from solvers.model.problem import ProblemError
 from solvers.motion import compile_law
 
@@ -103,6 +106,31 @@ class ObstaclesResponse(BaseModel):
     obstacles: list[ObstaclePath]
 
 
+class ZonesRequest(_Strict):
+    """A request's chart parts: its frame, zones and region (as in a /plan request)."""
+
+    frame: FrameIn | None = None
+    zones: Annotated[list[ZoneIn], Field(max_length=MAX_ZONES)] = Field(default_factory=list)
+    region: RegionIn | None = None
+
+
+class RingOut(BaseModel):
+    x: list[float] = Field(description="x of the ring's positions (m, north with a frame)")
+    y: list[float] = Field(description="y (m, east with a frame)")
+    hole: bool
+
+
+class ZoneOut(BaseModel):
+    name: str
+    kind: Literal["zone", "region"]
+    clearance: float = Field(description="a zone's clearance, the region's margin (m)")
+    rings: list[RingOut]
+
+
+class ZonesResponse(BaseModel):
+    zones: list[ZoneOut]
+
+
 class CurrentRequest(_Strict):
     """A water current and the grid points and times at which to sample it."""
 
@@ -179,6 +207,22 @@ async def obstacles(req: ObstaclesRequest, settings: AppSettings) -> Any:
             coords[axis] = values.tolist()
         out.append({"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords})
     return JSONResponse({"t": times.tolist(), "obstacles": out})
+
+
+@router.post("/zones", response_model=ZonesResponse, tags=["page"])
+async def zones(req: ZonesRequest, settings: AppSettings) -> Any:
+    """The zones and the region in the plane the plans are drawn in (m; with a frame, its
+    NED plane), each ring as x and y lists (for the live page: they do not move)."""
+    check_zones(req.zones, req.region, req.frame is not None, settings)
+    out = []
+    for zone in zones_of(req, set()):
+        sk = zone.sketch(np.zeros(0))
+        rings = [
+            {"x": r[0].tolist(), "y": r[1].tolist(), "hole": h}
+            for r, h in zip(sk.rings, sk.holes, strict=True)
+        ]
+        out.append({"name": sk.name, "kind": sk.kind, "clearance": sk.clearance, "rings": rings})
+    return JSONResponse({"zones": out})
 
 
 @router.post("/current", response_model=CurrentResponse, tags=["page"])

@@ -24,6 +24,7 @@ const state = {
   request: null, // the body that was planned
   plan: null, // the /plan response
   obstacles: null, // the /obstacles response at dense uniform times
+  zones: [], // the /zones response's zones and region (static, in the plan's plane)
   current: null, // the /current response on the scene's grid (null in still water)
   T: 0,
   t: 0,
@@ -232,6 +233,9 @@ async function plan() {
     const T = Number(result.horizon ?? body.horizon);
     const obstacles = await obstaclePaths(body.obstacles || [], T);
     if (!obstacles) return;
+    const zones = await zoneRings(body);
+    if (!zones) return;
+    state.zones = zones;
     state.request = body;
     state.plan = result;
     state.obstacles = obstacles;
@@ -287,6 +291,37 @@ async function obstaclePaths(obstacles, T) {
     return null;
   }
   return resp.json();
+}
+
+// the request's zones and region in the plan's plane (the server maps a chart's [lon, lat]
+// into it); [] without any, null if it cannot (the error is shown)
+async function zoneRings(body) {
+  if (!(body.zones || []).length && !body.region) return [];
+  const resp = await api("/zones", {
+    method: "POST",
+    headers: { "content-type": "application/json" },
+    body: JSON.stringify({ frame: body.frame ?? null, zones: body.zones || [],
+      region: body.region ?? null }),
+  });
+  if (!resp.ok) {
+    showError(await problemOf(resp));
+    return null;
+  }
+  return (await resp.json()).zones;
+}
+
+// zones filled (holes cut out) and the region's edge dashed: they stand still at every time
+function drawZones(svg, v) {
+  for (const z of state.zones) {
+    const d = z.rings.map((r) => pathData(r.x, r.y, v) + " Z").join(" ");
+    if (z.kind === "region") {
+      el("path", { d, class: "region", fill: "none", stroke: "#555", "stroke-width": 1.2,
+        "stroke-dasharray": "8 4 2 4" }, svg);
+    } else {
+      el("path", { d, class: "zone", fill: "#8a8a8a", "fill-opacity": 0.55,
+        "fill-rule": "evenodd", stroke: "#444", "stroke-width": 0.8 }, svg);
+    }
+  }
 }
 
 // the current's velocity at the centres of a grid over the scene, at times over [0, T] (the
@@ -440,6 +475,7 @@ function drawScene() {
   const T = state.T;
   const n = state.obstacles.t.length;
   drawGrid(svg, v);
+  drawZones(svg, v);
   const arrows = drawCurrent(svg, v);
 
   // obstacle paths, and keep-out circles at the marked times
@@ -484,9 +520,12 @@ function drawScene() {
       .textContent = `${fmt(t, 3)} s`;
   });
   const req = state.request;
-  for (const [p, label] of [[req.start, "start"], [req.goal, "goal"]]) {
-    const cx = v.x(p.x);
-    const cy = v.y(p.y);
+  // a chart position (lat, lon) is drawn where the plan starts and ends, in its plane
+  const last = traj.x.length - 1;
+  const ends = [[req.start, "start", 0], [req.goal, "goal", last]];
+  for (const [p, label, i] of ends) {
+    const cx = v.x(p.x ?? traj.x[i]);
+    const cy = v.y(p.y ?? traj.y[i]);
     marker("diamond", cx, cy, 6, { fill: "#000" }, svg);
     el("text", { x: cx - 14, y: cy + 20, "font-size": 12 }, svg).textContent = label;
   }
@@ -725,6 +764,12 @@ function showResults() {
   head.appendChild(document.createTextNode(`  method ${p.method}`));
   box.appendChild(head);
   box.appendChild(html("p", p.message, "message"));
+  const frame = state.request && state.request.frame;
+  if (frame) {  // a chart: the plane is NED at this origin (x north, y east)
+    const o = frame.origin;
+    box.appendChild(html("p", `chart origin ${fmt(o.lat, 8)}, ${fmt(o.lon, 8)} (WGS84); x north, y east`,
+      "origin"));
+  }
 
   box.appendChild(html("h2", "Energy"));
   const e = p.energy;

@@ -236,3 +236,74 @@ def test_docs_page_try_it_out_answers_200(base_url: str) -> None:
             assert status.inner_text().strip().startswith("200"), status.inner_text()
         finally:
             browser.close()
+
+
+def test_zones_endpoint_maps_the_chart_into_the_plane(base_url: str) -> None:
+    """POST /zones (for the page): the harbour's zones and region as rings in the plan's NED
+    plane, the same positions pyproj gives for their [lon, lat]."""
+    from solvers.model.frame import Frame
+
+    req = example("harbour")
+    body = {"frame": req["frame"], "zones": req["zones"], "region": req["region"]}
+    resp = httpx.post(base_url + "/zones", json=body, timeout=30)
+    assert resp.status_code == 200, resp.text[:300]
+    zones = resp.json()["zones"]
+    assert [z["name"] for z in zones] == ["breakwater", "pier", "island", "region"]
+    assert zones[-1]["kind"] == "region" and zones[0]["kind"] == "zone"
+    o = req["frame"]["origin"]
+    lon, lat = req["zones"][1]["geometry"]["coordinates"][0][0]
+    x, y = Frame(o["lat"], o["lon"]).to_local([lat], [lon])
+    pier = zones[1]["rings"][0]
+    assert (
+        min(abs(px - x[0]) + abs(py - y[0]) for px, py in zip(pier["x"], pier["y"], strict=True))
+        < 1e-6
+    )
+    bad = {
+        "zones": [
+            {
+                "geometry": {
+                    "type": "Polygon",
+                    "coordinates": [[[0, 0], [1, 1], [1, 0], [0, 1], [0, 0]]],
+                },
+                "clearance": 1,
+            }
+        ]
+    }
+    problem = assert_problem(httpx.post(base_url + "/zones", json=bad, timeout=30), 422)
+    assert "zones[0].geometry" in problem["detail"]
+
+
+def test_page_draws_the_harbour_zones(base_url: str, tmp_path: Path) -> None:
+    """The harbour on the page: its zones and region drawn, the plan optimal, the origin
+    listed, no script errors."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} is not installed")
+    errors: list[str] = []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 1000})
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.on("console", lambda msg: errors.append(msg.text) if msg.type == "error" else None)
+            page.goto(base_url + "/")
+            page.wait_for_function(
+                "document.querySelector('#example option[value=harbour]') !== null"
+            )
+            page.select_option("#example", "harbour")
+            page.click("#load")
+            page.wait_for_function(
+                "document.querySelector('#scenario').value.includes('breakwater')"
+            )
+            page.select_option("#method", "collocation")
+            page.click("#plan")
+            page.wait_for_function(
+                "document.querySelectorAll('#scene path.zone').length === 3", timeout=120_000
+            )
+            assert page.query_selector("#scene path.region") is not None
+            assert "optimal" in page.inner_text("#summary")
+            assert "chart origin 59.9075" in page.inner_text("#summary")
+            page.screenshot(path=str(tmp_path / "harbour.png"), full_page=True)
+        finally:
+            browser.close()
+    assert not errors, errors

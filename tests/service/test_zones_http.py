@@ -59,7 +59,7 @@ def test_the_harbour_plans_optimal_out_through_the_gap(base_url: str) -> None:
 def test_a_plan_without_a_frame_has_no_chart_positions(base_url: str) -> None:
     body = httpx.post(base_url + "/plan", json=_with_zone(SQUARE), timeout=120).json()
     assert body["status"] == "optimal", body["message"]
-    assert body["trajectory"]["lat"] is None and body["trajectory"]["heading"] is None
+    assert not {"lat", "lon", "heading"} & body["trajectory"].keys()
     (zone,) = body["clearance"]
     assert zone["name"] == "pier" and zone["satisfied"]
     assert zone["lower_bound"] <= zone["min_distance"]
