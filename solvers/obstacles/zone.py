@@ -37,6 +37,10 @@ from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import ProblemError
 from solvers.obstacles.base import Detour, End, FloatArray, KeepOut, KeepOutRows, Sketch
 
+#: vertices are snapped to this share of a zone's extent before it is cut into pieces, and the
+#: pieces must cover it to this share of its area.
+SNAP = 1e-9
+COVER = 1e-7
 #: the routes of the multi-start pass a zone this many times its clearance off (plus 0.5 m).
 ROUTE_SPACING = 1.3
 #: the operating region's outside, for the certificate: a square this far beyond the region.
@@ -73,12 +77,42 @@ class ZoneShape:
 def convex_pieces(geometry: BaseGeometry) -> list[Polygon]:
     """Convex polygons whose union is the (Multi)Polygon: its constrained Delaunay triangles
     (holes respected), merged across shared edges while the union stays convex (Hertel and
-    Mehlhorn's greedy rule; at most four times the fewest pieces)."""
+    Mehlhorn's greedy rule; at most four times the fewest pieces).
+
+    The vertices are snapped first to a grid of SNAP of the geometry's extent (a vertex a
+    hair from another, 1e-192 m, made the triangulation drop pieces), and the pieces are
+    checked to cover it to COVER of its area: merged pieces that do not are replaced by the
+    triangles, and triangles that do not are a ZoneError."""
+    x0, y0, x1, y1 = geometry.bounds
+    grid = SNAP * max(x1 - x0, y1 - y0, 1.0)
     pieces: list[Polygon] = []
     for poly in getattr(geometry, "geoms", [geometry]):
-        tris = list(shapely.constrained_delaunay_triangles(poly).geoms)
-        pieces.extend(_merge_convex([shapely.normalize(t) for t in tris]))
+        snapped = shapely.set_precision(poly, grid)
+        parts = getattr(snapped, "geoms", [snapped])
+        for part in parts:
+            if part.geom_type != "Polygon" or part.is_empty:
+                continue
+            tris = [
+                shapely.normalize(t) for t in shapely.constrained_delaunay_triangles(part).geoms
+            ]
+            merged = _merge_convex(list(tris))
+            pieces.extend(merged if _covers(merged, part) else _checked(tris, part))
     return pieces
+
+
+class ZoneError(ValueError):
+    """A zone whose polygon cannot be cut into convex pieces."""
+
+
+def _covers(pieces: list[Polygon], poly: BaseGeometry) -> bool:
+    union = shapely.union_all(pieces) if pieces else Polygon()
+    return bool(union.symmetric_difference(poly).area <= COVER * max(poly.area, 1e-300))
+
+
+def _checked(tris: list[Polygon], poly: BaseGeometry) -> list[Polygon]:
+    if not _covers(tris, poly):
+        raise ZoneError("the polygon could not be cut into triangles that cover it")
+    return tris
 
 
 def _merge_convex(pieces: list[Polygon]) -> list[Polygon]:
@@ -151,7 +185,9 @@ class Zone:
 
     # ------------------------------------------------------------------ admission
     def check(self, index: int, horizon: float, ends: Sequence[End]) -> None:
-        """The start and the goal at least ``clearance`` from the zone."""
+        """The zone cut into convex pieces (:func:`convex_pieces`), the start and the goal
+        at least ``clearance`` from it."""
+        self._check_pieces()
         for key, state, _ in ends:
             d = float(shapely.distance(self.certified_geometry, shapely.Point(state[0], state[1])))
             if d < self.clearance:
@@ -160,6 +196,12 @@ class Zone:
                     f"the {key} ({state[0]:g}, {state[1]:g}) is {self._where(d)}: "
                     f"{self.kind} {self.name!r} requires {self.clearance:g} m",
                 )
+
+    def _check_pieces(self) -> None:
+        try:
+            _ = self.pieces
+        except ZoneError as exc:
+            raise ProblemError((*self.field, "geometry"), str(exc)) from exc
 
     def _where(self, d: float) -> str:
         if d == 0:
@@ -276,7 +318,9 @@ class Region(Zone):
         return outside.buffer(ROUTE_SPACING * self.clearance + 0.5, quad_segs=2)
 
     def check(self, index: int, horizon: float, ends: Sequence[End]) -> None:
-        """The start and the goal inside the region, at least the margin from its edge."""
+        """The region cut into convex pieces, the start and the goal inside it, at least the
+        margin from its edge."""
+        self._check_pieces()
         for key, state, _ in ends:
             point = shapely.Point(state[0], state[1])
             if not self.geometry.covers(point):

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon, box
 
 from solvers.certify.polygon import box_edge_bounds, check_polygon_clearance, polygon_edges
-from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.direct.planner import PlanOptions, homotopy_class, plan_collocation
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.frame import Frame
 from solvers.model.problem import Problem, ProblemError, check_problem
@@ -93,8 +93,8 @@ def test_certified_bound_never_exceeds_the_dense_distance(
 def test_convex_pieces_cover_the_polygon_exactly(poly: Polygon) -> None:
     pieces = convex_pieces(poly)
     union = shapely.union_all(pieces)
-    assert abs(union.area - poly.area) <= 1e-9 * poly.area
-    assert union.symmetric_difference(poly).area <= 1e-9 * poly.area
+    # the vertices snapped to 1e-9 of the extent: the pieces cover the zone to 1e-7 of its area
+    assert union.symmetric_difference(poly).area <= 1e-7 * poly.area
     for piece in pieces:
         assert abs(piece.convex_hull.area - piece.area) <= 1e-9 * piece.area
 
@@ -159,9 +159,10 @@ def test_a_narrow_channel_the_straight_line_misses_is_found() -> None:
     p = res.trajectory.states(np.linspace(0, 14, 2001))[:2]
     inside = (p[0] > 8) & (p[0] < 12)
     assert np.all((p[1][inside] > 5) & (p[1][inside] < 9))  # through the channel
-    assert any(a.get("label", "").startswith("route") for a in res.solver["starts"]) or (
-        res.solver["chosen_start"].startswith("route")
-    )
+    # the routes of the visibility graph were among the starts and reached the channel's class
+    chosen = list(homotopy_class(problem, res.trajectory.states))
+    routed = [a for a in res.solver["starts"] if a["guess"].startswith("route")]
+    assert routed and any(a.get("homotopy_class") == chosen for a in routed), res.solver["starts"]
 
 
 def test_the_region_keeps_the_plan_inside() -> None:
