@@ -1,7 +1,7 @@
 """What a worker runs for POST /plan: a validated request -> Problem -> plan -> response body.
 
 :func:`plan_body` plans a request and returns the response body (plain JSON data, the fields
-of :class:`schemas.plan.PlanResponse`); :func:`run_plan` is the same from a request body (a
+of :class:`schemas.response.PlanResponse`); :func:`run_plan` is the same from a request body (a
 job's stored payload, the plot worker, the warm-up); :func:`answer_plan` is what POST /plan
 sends to a worker: the request the route validated (not validated again), its problem proven
 plannable there (not proven again), the answer serialised to JSON bytes in the worker.

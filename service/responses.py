@@ -1,6 +1,6 @@
 """Response bodies of POST /plan, built once as plain JSON data and serialised once.
 
-The bodies have exactly the fields, order and types of :class:`schemas.plan.PlanResponse`
+The bodies have exactly the fields, order and types of :class:`schemas.response.PlanResponse`
 (the OpenAPI document's schema; ``tests/service/test_responses.py`` validates them against
 it; the ``solver`` report's keys that do not apply are absent): the service builds them
 itself from the solvers' results, so they are not validated again by pydantic on the way

@@ -48,7 +48,7 @@ def run_tracking(
     current: WaterCurrent | None = None,
 ) -> Body:
     """Simulate the Slotine-Li controller on a reference; the response block (the fields of
-    :class:`schemas.plan.TrackingOut`, in its order). ``current`` is the water the reference
+    :class:`schemas.response.TrackingOut`, in its order). ``current`` is the water the reference
     was planned in (the controller's model; None = still water)."""
     kd = (spec.kd,) * 3 if isinstance(spec.kd, float) else spec.kd
     off = spec.initial_offset

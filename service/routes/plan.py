@@ -13,7 +13,8 @@ from typing import Any
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from schemas.plan import PlanRequest, PlanResponse
+from schemas.plan import PlanRequest
+from schemas.response import PlanResponse
 from service.auth import Caller
 from service.dependencies import AppSettings, Pool, admit
 from service.planning import answer_plan

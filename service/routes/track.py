@@ -8,7 +8,7 @@ from typing import Any
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from schemas.plan import TrackingOut
+from schemas.response import TrackingOut
 from schemas.tracking import TrackRequest
 from service.dependencies import Pool
 from service.routes.plan import ERRORS

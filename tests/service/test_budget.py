@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from schemas.plan import PlanResponse
+from schemas.response import PlanResponse
 from tests.problems import example
 from tests.servers import Server
 

@@ -11,7 +11,8 @@ import httpx
 import jsonschema_rs
 import pytest
 
-from schemas.plan import PlanRequest, PlanResponse
+from schemas.plan import PlanRequest
+from schemas.response import PlanResponse
 from service import planning, problems
 from service.responses import json_safe, no_plan_body, to_json
 
