@@ -89,6 +89,12 @@ class CrossCheck(BaseModel):
         description="H(T) + time_weight (= d total_cost / dT): 0 at a free arrival time's "
         "interior optimum",
     )
+    checked_by_collocation_only: list[str] | None = Field(
+        default=None,
+        description="obstacles of a kind the indirect method has no costate term for (zones, "
+        "the region): the plan's keep-out of them is the collocation's and its certificate's "
+        "alone, and the indirect method did not run",
+    )
 
 
 class TrackingOut(BaseModel):

@@ -21,7 +21,7 @@ body; it never calls a solver itself.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -113,7 +113,7 @@ class Outcome:
     problem: Problem
     tracked: PlanResult
     indirect: IndirectBlock | None = None
-    cross_check: dict[str, float | None] | None = None
+    cross_check: dict[str, Any] | None = None
     costates: IndirectResult | None = None
     leading_warnings: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -175,6 +175,16 @@ def _no_costate_term(
     )
     block = IndirectBlock("not_run", why)
     out = Outcome(method, result, problem, result, indirect=block)
+    if method == "both":  # the cross-check says what it could not check, and by what
+        out.cross_check = {
+            "collocation_objective": float(result.energy.objective),
+            "indirect_objective": None,
+            "relative_gap": None,
+            "max_position_gap": None,
+            "hamiltonian_at_T": None,
+            "transversality_residual": None,
+            "checked_by_collocation_only": names,
+        }
     out.warnings.append(
         f"no indirect cross-check: {why}"
         if method == "both"

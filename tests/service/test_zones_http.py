@@ -54,6 +54,13 @@ def test_the_harbour_plans_optimal_out_through_the_gap(base_url: str) -> None:
     assert not line.intersects(bw)
     # the indirect method has no costate term for zones: said, not silently skipped
     assert any("no costate term" in w for w in body["warnings"])
+    assert body["cross_check"]["checked_by_collocation_only"] == [
+        "breakwater",
+        "pier",
+        "island",
+        "region",
+    ]
+    assert body["cross_check"]["indirect_objective"] is None
 
 
 def test_a_plan_without_a_frame_has_no_chart_positions(base_url: str) -> None:
