@@ -96,7 +96,9 @@ def test_a_kind_without_costate_term_is_planned_by_collocation_and_said_so() -> 
     assert out.indirect is not None and out.indirect.status == "not_run"
     assert "no costate term for obstacles 'ob1'" in out.indirect.message
     assert any("no indirect cross-check" in w for w in out.warnings)
-    assert out.costates is None and out.cross_check is None
+    assert out.costates is None and out.cross_check is not None
+    assert out.cross_check["checked_by_collocation_only"] == ["ob1"]
+    assert out.cross_check["indirect_objective"] is None
     # the same plan as a circle's collocation plan: only the indirect method saw the kind
     plain = plan(case1(), replace(both, method="collocation"), Budget(60.0))
     assert out.plan.energy.objective == plain.plan.energy.objective
