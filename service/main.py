@@ -18,7 +18,7 @@ from service.config import Settings, get_settings
 from service.ics_store import IcsStore
 from service.jobs import JobService
 from service.openapi import for_clients
-from service.routes import ics, jobs, pages, plan, plot, replan, track
+from service.routes import export, ics, jobs, pages, plan, plot, replan, track
 from service.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -138,6 +138,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", pages.static_files(), name="static")
     app.include_router(jobs.router, dependencies=keyed)
     app.include_router(jobs.batch_router, dependencies=keyed)
+    app.include_router(export.router, dependencies=keyed)
     app.include_router(ics.router, dependencies=keyed)
     app.include_router(replan.router)  # its own access check (a WebSocket)
 
