@@ -81,7 +81,12 @@ expected-statuses = ["2xx", "404", "409", "422", "503"]
 """
 
 #: Operations whose schema-valid requests are plan requests (a solve in a worker).
-_PLAN_BODIES = {("POST", "/plan"), ("POST", "/plot"), ("POST", "/jobs")}
+_PLAN_BODIES = {
+    ("POST", "/plan"),
+    ("POST", "/plot"),
+    ("POST", "/jobs"),
+    ("POST", "/export/{format}"),
+}
 _LEAKS = re.compile(r"Traceback|File \"|\.py\b|site-packages|" + re.escape(str(ROOT)))
 
 
