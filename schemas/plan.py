@@ -29,6 +29,7 @@ from schemas.chart import (
     check_radius,
     localise,
 )
+from schemas.contacts import ContactIn
 from schemas.report import SolverReport
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
@@ -117,6 +118,15 @@ class TrackIn(_Strict):
         default=None,
         description="beyond the samples, continue at the end velocities (else a track that "
         "does not cover [0, T] is refused)",
+    )
+    end_velocity: tuple[Finite, Finite] | None = Field(
+        default=None,
+        description="(vx, vy) (m/s, x north, y east) at the last sample: the interpolant's "
+        "slope there and the velocity beyond it (an AIS contact's course and speed)",
+    )
+    notes: Annotated[list[Annotated[str, Field(max_length=300)]], Field(max_length=64)] = Field(
+        default_factory=list,
+        description="remarks carried into the answer's warnings (what an AIS contact skipped)",
     )
 
     @model_validator(mode="after")
@@ -471,6 +481,41 @@ class PlanRequest(Scenario):
     region: RegionIn | None = Field(
         default=None, description="the operating region the whole plan stays inside"
     )
+    contacts: Annotated[list[ContactIn], Field(max_length=MAX_OBSTACLES)] = Field(
+        default_factory=list,
+        description="vessels known from raw AIS sentences (needs a frame): each becomes a "
+        "track obstacle, continued at its last report's course and speed",
+    )
+
+    @field_validator("contacts")
+    @classmethod
+    def _contacts_on_chart(cls, value: list[ContactIn], info: ValidationInfo) -> list[ContactIn]:
+        frame = info.data.get("frame")
+        if value and frame is None:
+            raise ValueError("AIS positions are latitudes and longitudes: give frame.origin")
+        for i, contact in enumerate(value):
+            assert frame is not None
+            contact.locate(frame.frame(), f"contacts.{i}")
+        return value
+
+    @model_validator(mode="after")
+    def _contacts_as_tracks(self) -> PlanRequest:
+        """Each contact becomes a track obstacle (then ``contacts`` is emptied, so a request
+        validated again, a job's, is the same)."""
+        taken = {ob.name for ob in self.obstacles}
+        if len(self.obstacles) + len(self.contacts) > MAX_OBSTACLES:
+            raise ValueError(f"contacts: at most {MAX_OBSTACLES} obstacles and contacts in all")
+        for i, contact in enumerate(self.contacts):
+            name = contact.name or f"contact{i + 1}"
+            if name in taken:
+                raise ValueError(f"contacts.{i}.name: the name {name!r} is already used")
+            taken.add(name)
+            tr = contact.track
+            track = TrackIn(t=tr.t, x=tr.x, y=tr.y, extrapolate="constant_velocity",
+                            end_velocity=tr.end_velocity, notes=tr.notes)  # fmt: skip
+            self.obstacles.append(ObstacleIn(name=name, track=track, clearance=contact.clearance))
+        self.contacts = []
+        return self
 
     @model_validator(mode="after")
     def _zone_names(self) -> PlanRequest:

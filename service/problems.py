@@ -58,7 +58,7 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
     if tr.x is None or tr.y is None:  # a chart track not localised: no frame here
         raise ProblemError(("obstacles", index, "track"), "positions in lat/lon need a frame")
     try:
-        return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate)
+        return track_coordinates(tr.t, tr.x, tr.y, tr.extrapolate, tr.end_velocity)
     except MotionLawError as exc:
         raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
 
@@ -84,10 +84,13 @@ def water_current(current: Current | None, where: str = "current") -> WaterCurre
 
 
 def track_warnings(req: PlanRequest) -> list[str]:
-    """A warning for each track continued at constant velocity over part of [0, T]."""
-    out = []
+    """A warning for each track continued at constant velocity over part of [0, T], and each
+    track's notes (an AIS contact's skipped sentences)."""
+    out: list[str] = []
     for i, ob in enumerate(req.obstacles):
         tr = ob.track
+        if tr is not None:
+            out.extend(f"obstacle {ob.name or f'ob{i + 1}'!r}: {note}" for note in tr.notes)
         if tr is None or not tr.extrapolates:
             continue
         t0, t1, T = tr.t[0], tr.t[-1], req.horizon_upper

@@ -17,7 +17,8 @@ sample's error spreads (decaying about 4-fold per sample) instead of staying loc
 
 Beyond the samples the coordinate is undefined (NaN), or, with ``extrapolate``, continued at
 constant velocity from the end: p(t) = v_0 + m_0 (t - t_0) before t_0, v_n + m_n (t - t_n)
-after t_n (C1 at the joins as well).
+after t_n (C1 at the joins as well). A track may fix its end velocity m_n (an AIS contact's
+reported course and speed): the spline is then clamped at t_n instead of not-a-knot.
 
 :meth:`TrackCoordinate.enclose` bounds that function (as a function of real t) and its time
 derivative over boxes of time with the outward-rounded interval arithmetic of
@@ -30,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -267,7 +269,11 @@ def _horner(c: list[_Pair], s: _Pair) -> _Pair:
 
 
 def track_coordinates(
-    t: ArrayLike, x: ArrayLike, y: ArrayLike, extrapolate: str | None = None
+    t: ArrayLike,
+    x: ArrayLike,
+    y: ArrayLike,
+    extrapolate: str | None = None,
+    end_velocity: tuple[float, float] | None = None,
 ) -> tuple[TrackCoordinate, TrackCoordinate]:
     """The x and y coordinates of a sampled track.
 
@@ -276,6 +282,10 @@ def track_coordinates(
     t, x, y : shape (n,), n >= 2: sample times (s, strictly increasing, finite) and
         positions (m, finite).
     extrapolate : None, or ``"constant_velocity"``.
+    end_velocity : (vx, vy) (m/s, finite), or None: the slopes at the last sample are these
+        (the spline clamped there instead of not-a-knot), so a track extrapolated beyond its
+        last sample continues at exactly this velocity (an AIS contact's reported course and
+        speed). A track on a line at this velocity is still reproduced exactly.
 
     Raises
     ------
@@ -296,17 +306,24 @@ def track_coordinates(
             f"the track's times must be strictly increasing: t[{i + 1}] = {ts[i + 1]:g} s "
             f"follows t[{i}] = {ts[i]:g} s"
         )
+    if end_velocity is not None and not all(math.isfinite(v) for v in end_velocity):
+        raise MotionLawError("the track's end velocity must be finite")
     out = []
-    for axis, values in (("x", x), ("y", y)):
+    for k, (axis, values) in enumerate((("x", x), ("y", y))):
         vs = np.asarray(values, dtype=np.float64).reshape(-1)
         if vs.size != ts.size:
             raise MotionLawError(f"the track has {ts.size} times but {vs.size} {axis} values")
         if not np.all(np.isfinite(vs)):
             raise MotionLawError(f"the track's {axis} values must be finite")
-        slopes = np.asarray(CubicSpline(ts, vs, bc_type="not-a-knot")(ts, 1), dtype=np.float64)
-        digest = hashlib.sha256(
-            b"".join([ts.tobytes(), vs.tobytes(), str(extrapolate).encode()])
-        ).hexdigest()[:32]
+        end: Any = "not-a-knot" if end_velocity is None else (1, float(end_velocity[k]))
+        spline = CubicSpline(ts, vs, bc_type=("not-a-knot", end))
+        slopes = np.asarray(spline(ts, 1), dtype=np.float64)
+        if end_velocity is not None:
+            slopes[-1] = float(end_velocity[k])  # exactly, not to the spline's rounding
+        parts = [ts.tobytes(), vs.tobytes(), str(extrapolate).encode()]
+        if end_velocity is not None:
+            parts.append(np.asarray(end_velocity, dtype=np.float64).tobytes())
+        digest = hashlib.sha256(b"".join(parts)).hexdigest()[:32]
         ts_, vs_ = ts.copy(), vs.copy()
         for arr in (ts_, vs_, slopes):
             arr.setflags(write=False)

@@ -226,3 +226,28 @@ def test_the_indirect_method_sees_the_track_as_the_law() -> None:
     assert a.status == b.status
     assert b.energy.objective == pytest.approx(a.energy.objective, rel=1e-9, abs=0)
     assert a.clearance[0].satisfied == b.clearance[0].satisfied
+
+
+def test_an_end_velocity_is_the_slope_there_and_the_line_beyond() -> None:
+    """A track clamped at its last sample (an AIS contact's course and speed): the slope there
+    is exactly the given velocity, the extrapolation its line, a line at that velocity is still
+    reproduced, and the rigorous enclosure holds the interpolant (exact rational evaluation)."""
+    t = np.array([-30.0, -18.0, -10.0, 0.0])
+    x, y = np.array([0.0, 5.0, 7.0, 12.0]), np.array([3.0, 1.0, -2.0, -4.0])
+    cx, cy = track_coordinates(t, x, y, "constant_velocity", end_velocity=(0.7, -1.3))
+    assert (cx.slopes[-1], cy.slopes[-1]) == (0.7, -1.3)
+    later = np.array([0.0, 5.0, 40.0])
+    assert cx.evaluate(later) == pytest.approx(12.0 + 0.7 * later, abs=1e-12)
+    assert cy.evaluate(later) == pytest.approx(-4.0 - 1.3 * later, abs=1e-12)
+    assert cx.source != track_coordinates(t, x, y, "constant_velocity")[0].source
+    lx, _ = track_coordinates(t, 2.0 + 0.5 * t, y, "constant_velocity", end_velocity=(0.5, 0.0))
+    tt = np.linspace(-40.0, 30.0, 141)
+    assert lx.evaluate(tt) == pytest.approx(2.0 + 0.5 * tt, abs=1e-12)
+    e = enclose(cx, np.array([-30.0, -12.0, -1.0]), np.array([-12.0, 0.0, 20.0]), True)
+    for i, (a, b) in enumerate([(-30.0, -12.0), (-12.0, 0.0), (-1.0, 20.0)]):
+        for j in range(25):
+            p = Fraction(a) + (Fraction(b) - Fraction(a)) * Fraction(j, 24)
+            if p <= 0:
+                v, dv = exact(cx, p)
+                assert Fraction(e.lo[i]) <= v <= Fraction(e.hi[i])
+                assert Fraction(e.dlo[i]) <= dv <= Fraction(e.dhi[i])
