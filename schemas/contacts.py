@@ -118,7 +118,7 @@ class ContactIn(_Strict):
 def _parse(k: int, sentence: str) -> NMEAMessage:
     try:
         return NMEAMessage.from_string(sentence)
-    except (AISBaseException, ValueError, IndexError) as exc:
+    except (AISBaseException, ValueError, IndexError, TypeError, KeyError) as exc:
         raise ValueError(f"ais[{k}].sentence: not an AIS NMEA sentence ({exc})") from None
 
 
@@ -171,12 +171,15 @@ def decode_contact(ais: list[AisSentence]) -> Decoded:
         try:
             msg = parts[0] if len(parts) == 1 else NMEAMessage.assemble_from_iterable(parts)
             data: dict[str, Any] = dict(msg.decode().asdict())
-        except (AISBaseException, ValueError, IndexError) as exc:
+        except (AISBaseException, ValueError, IndexError, TypeError, KeyError) as exc:
             skipped.append(f"ais[{k}]: not decodable ({exc}), skipped")
             continue
         kind = int(data.get("msg_type") or 0)
         if kind not in POSITION_TYPES:
             skipped.append(f"ais[{k}]: message type {kind} carries no position, skipped")
+            continue
+        if not isinstance(data.get("mmsi"), int):
+            skipped.append(f"ais[{k}]: a type {kind} message too short to decode, skipped")
             continue
         if mmsi is not None and data["mmsi"] != mmsi:
             raise ValueError(f"ais[{k}]: MMSI {data['mmsi']} after {mmsi}: a contact is one vessel")

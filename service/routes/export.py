@@ -107,7 +107,11 @@ async def export_plan(
     return _file(fmt, content)
 
 
-@router.get("/jobs/{job_id}/export/{format}", responses=_RESPONSES, response_class=Response)
+@router.get(
+    "/jobs/{job_id}/export/{format}",
+    responses={**_RESPONSES, 404: {"description": "no such job"}},
+    response_class=Response,
+)
 async def export_job(
     job_id: str, fmt: FormatPath, options: Options, jobs: Jobs, pool: Pool, owner: Caller
 ) -> Response:
