@@ -33,6 +33,7 @@ from solvers.model.frame import Frame
 
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 
 #: Message types that report a position (ITU-R M.1371: Class A 1-3, Class B 18 and 19).
 POSITION_TYPES = (1, 2, 3, 18, 19)
@@ -41,6 +42,13 @@ MAX_SENTENCES = 2000
 KNOT = 1852.0 / 3600.0  # m/s
 #: AIS "not available" values: latitude 91, longitude 181 (deg), speed 102.3 kn, course 360.
 LAT_NA, LON_NA, SPEED_NA, COURSE_NA = 91.0, 181.0, 102.3, 360.0
+#: A report's position sigma (m) by its accuracy flag: high (< 10 m at 95 %, DGNSS) and low
+#: (> 10 m; taken as 25 m at 95 %); a 2-D normal error's 95 % radius is 2.45 sigma.
+SIGMA_ACCURATE = 10.0 / 2.45
+SIGMA_INACCURATE = 25.0 / 2.45
+#: How fast (m/s) a contact's sigma grows beyond its last report, by default: its course and
+#: speed over ground are known to 0.1 deg and 0.1 kn, a turn or a change of speed is not.
+DEFAULT_GROWTH = 0.1
 
 
 class _Strict(BaseModel):
@@ -88,6 +96,17 @@ class ContactIn(_Strict):
     )
     ais: Annotated[list[AisSentence], Field(min_length=1, max_length=MAX_SENTENCES)]
     clearance: Positive = Field(description="minimum allowed centre distance (m)")
+    sigma: NonNegative | None = Field(
+        default=None,
+        le=1000.0,
+        description="the reported positions' standard deviation (m); default from each "
+        "report's accuracy flag (4.08 m high, 10.2 m low)",
+    )
+    growth: NonNegative = Field(
+        default=DEFAULT_GROWTH,
+        le=100.0,
+        description="how fast sigma grows beyond the last report (m/s)",
+    )
     _decoded: Decoded | None = PrivateAttr(default=None)
     _track: ContactTrack | None = PrivateAttr(default=None)
 
@@ -104,7 +123,7 @@ class ContactIn(_Strict):
     def locate(self, frame: Frame, where: str) -> None:
         """Make the contact's track in ``frame``; ValueError naming ``where`` and the sentence
         for a position beyond the frame's radius."""
-        track = contact_track(self.decoded, frame)
+        track = contact_track(self.decoded, frame, self.sigma, self.growth)
         for r, x, y in zip(self.decoded.reports, track.x, track.y, strict=False):
             check_radius(x, y, f"{where}.ais[{r.index}]")
         self._track = track
@@ -220,16 +239,21 @@ SINGLE_REPORT_STEP = 60.0
 @dataclass(frozen=True)
 class ContactTrack:
     """A contact as a track in a frame's plane: times (s), x, y (m), the velocity (m/s) beyond
-    the last report (None: the track's own end velocity), and the notes for the answer."""
+    the last report (None: the track's own end velocity), sigma (m) per time and its growth
+    (m/s) beyond, and the notes for the answer."""
 
     t: list[float]
     x: list[float]
     y: list[float]
     end_velocity: tuple[float, float] | None
     notes: list[str]
+    sigma: list[float]
+    growth: float
 
 
-def contact_track(decoded: Decoded, frame: Frame) -> ContactTrack:
+def contact_track(
+    decoded: Decoded, frame: Frame, sigma: float | None = None, growth: float = DEFAULT_GROWTH
+) -> ContactTrack:
     """The track of a decoded contact in ``frame``: its reports' positions, and beyond the
     last one its course and speed over ground (course true, turned into the plane's grid by
     the meridian convergence there)."""
@@ -238,6 +262,10 @@ def contact_track(decoded: Decoded, frame: Frame) -> ContactTrack:
     lon = [r.lon for r in reports]
     xs, ys = frame.to_local(lat, lon)
     t, x, y = [r.t for r in reports], xs.tolist(), ys.tolist()
+    sigmas = [
+        sigma if sigma is not None else SIGMA_ACCURATE if r.accurate else SIGMA_INACCURATE
+        for r in reports
+    ]
     last = reports[-1]
     notes = list(decoded.skipped)
     velocity: tuple[float, float] | None = None
@@ -255,4 +283,5 @@ def contact_track(decoded: Decoded, frame: Frame) -> ContactTrack:
         t.append(last.t + SINGLE_REPORT_STEP)
         x.append(x[0] + velocity[0] * SINGLE_REPORT_STEP)
         y.append(y[0] + velocity[1] * SINGLE_REPORT_STEP)
-    return ContactTrack(t, x, y, velocity, notes)
+        sigmas.append(sigmas[0] + growth * SINGLE_REPORT_STEP)
+    return ContactTrack(t, x, y, velocity, notes, sigmas, growth)

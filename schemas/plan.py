@@ -44,6 +44,8 @@ UNION_TAG = "~"
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 
 MAX_OBSTACLES = 16
+#: k of an uncertain track's keep-out clearance + k sigma(t) (options.uncertainty_factor).
+DEFAULT_UNCERTAINTY_FACTOR = 2.0
 #: Largest options.max_wall_time (s).
 MAX_WALL_TIME = MAX_SECONDS
 MAX_TRACKING_STEPS = 200_000
@@ -124,6 +126,16 @@ class TrackIn(_Strict):
         description="(vx, vy) (m/s, x north, y east) at the last sample: the interpolant's "
         "slope there and the velocity beyond it (an AIS contact's course and speed)",
     )
+    sigma: (
+        Annotated[list[NonNegative], Field(min_length=2, max_length=MAX_TRACK_SAMPLES)] | None
+    ) = Field(
+        default=None,
+        description="the positions' standard deviation at each time (m): the keep-out is "
+        "clearance + k sigma(t), k = options.uncertainty_factor, sigma linear between times",
+    )
+    growth: NonNegative = Field(
+        default=0.0, le=100.0, description="how fast sigma grows beyond the last sample (m/s)"
+    )
     notes: Annotated[list[Annotated[str, Field(max_length=300)]], Field(max_length=64)] = Field(
         default_factory=list,
         description="remarks carried into the answer's warnings (what an AIS contact skipped)",
@@ -143,6 +155,11 @@ class TrackIn(_Strict):
                     f"the track has {len(self.t)} times but {len(getattr(self, axis))} {axis} "
                     "values; expected one of each per time"
                 )
+        if self.sigma is not None and len(self.sigma) != len(self.t):
+            raise ValueError(
+                f"the track has {len(self.t)} times but {len(self.sigma)} sigma values; "
+                "expected one per time"
+            )
         for i in range(1, len(self.t)):
             if not self.t[i] > self.t[i - 1]:
                 raise ValueError(
@@ -257,6 +274,12 @@ class VehicleIn(_Strict):
 
 class Options(_Strict):
     """Solver settings."""
+
+    uncertainty_factor: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = Field(
+        default=DEFAULT_UNCERTAINTY_FACTOR,
+        description="k: an uncertain track's keep-out is clearance + k sigma(t) (0: the "
+        "reported positions alone)",
+    )
 
     nodes: Annotated[int, Field(ge=4, le=2000)] = Field(
         default=100, description="mesh intervals of the initial uniform mesh"
@@ -512,7 +535,8 @@ class PlanRequest(Scenario):
             taken.add(name)
             tr = contact.track
             track = TrackIn(t=tr.t, x=tr.x, y=tr.y, extrapolate="constant_velocity",
-                            end_velocity=tr.end_velocity, notes=tr.notes)  # fmt: skip
+                            end_velocity=tr.end_velocity, notes=tr.notes, sigma=tr.sigma,
+                            growth=tr.growth)  # fmt: skip
             self.obstacles.append(ObstacleIn(name=name, track=track, clearance=contact.clearance))
         self.contacts = []
         return self

@@ -30,7 +30,7 @@ from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
-from schemas.plan import ObstacleIn, PlanRequest
+from schemas.plan import DEFAULT_UNCERTAINTY_FACTOR, ObstacleIn, PlanRequest
 from service.problems import obstacles_of
 from service.zones import zones_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
@@ -85,11 +85,16 @@ def interpolate(t: Sequence[float], values: Sequence[float], at: FloatArray) -> 
     return np.asarray(np.interp(at, ts, vs), dtype=float)
 
 
-def obstacle_sketches(obstacles: Sequence[Mapping[str, Any]], times: FloatArray) -> list[Sketch]:
+def obstacle_sketches(
+    obstacles: Sequence[Mapping[str, Any]],
+    times: FloatArray,
+    factor: float = DEFAULT_UNCERTAINTY_FACTOR,
+) -> list[Sketch]:
     """What each obstacle (a request's, as sent or as validated) draws at ``times``: its own
-    :meth:`~solvers.obstacles.base.Obstacle.sketch`."""
+    :meth:`~solvers.obstacles.base.Obstacle.sketch` (an uncertain track's radii widened by
+    ``factor``, the request's options.uncertainty_factor)."""
     validated = [ObstacleIn.model_validate(dict(ob)) for ob in obstacles]
-    return [ob.sketch(times) for ob in obstacles_of(validated)]
+    return [ob.sketch(times) for ob in obstacles_of(validated, factor)]
 
 
 def obstacle_positions(
@@ -226,9 +231,13 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
     marks = np.asarray(mark_times(horizon))
     obstacles: list[Mapping[str, Any]] = list(request.get("obstacles") or [])
     dense = np.linspace(0.0, horizon, OBSTACLE_SAMPLES)
-    sketches = obstacle_sketches(obstacles, dense)
+    factor = float(
+        (request.get("options") or {}).get("uncertainty_factor", DEFAULT_UNCERTAINTY_FACTOR)
+    )
+    sketches = obstacle_sketches(obstacles, dense, factor)
     paths = [(s.centres[0], s.centres[1]) for s in sketches]
-    at_marks = obstacle_positions(obstacles, marks)
+    marked = obstacle_sketches(obstacles, marks, factor)
+    at_marks = [(s.centres[0], s.centres[1]) for s in marked]
     px, py = np.asarray(traj["x"], dtype=float), np.asarray(traj["y"], dtype=float)
     vx, vy = interpolate(traj["t"], traj["x"], marks), interpolate(traj["t"], traj["y"], marks)
     clearances = [s.clearance for s in sketches]
@@ -237,7 +246,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
     for i, ((ox, oy), (mx, my), sk) in enumerate(zip(paths, at_marks, sketches, strict=True)):
         color = _OBSTACLE_COLORS[i % len(_OBSTACLE_COLORS)]
         label = f"{sk.name} path (a = {clearances[i]:g} m)"
-        static = bool(np.ptp(mx) == 0.0 and np.ptp(my) == 0.0)
+        static = bool(np.ptp(mx) == 0.0 and np.ptp(my) == 0.0 and marked[i].radii is None)
         ax.plot(ox, oy, color=color, lw=0.8, alpha=0.6, label=label)
         if sk.samples.shape[1]:  # a track's reported positions, as small dots on its path
             ax.plot(sk.samples[1], sk.samples[2], ".", color=color, ms=3, alpha=0.8)
@@ -245,7 +254,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             ax.add_patch(
                 Circle(
                     (float(mx[k]), float(my[k])),
-                    clearances[i],
+                    marked[i].radius(k),
                     fill=True,
                     facecolor=color,
                     alpha=0.07,
@@ -255,7 +264,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             ax.add_patch(
                 Circle(
                     (float(mx[k]), float(my[k])),
-                    clearances[i],
+                    marked[i].radius(k),
                     fill=False,
                     edgecolor=color,
                     ls="--",

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 from schemas.plan import (
     AVAILABLE_METHODS,
+    DEFAULT_UNCERTAINTY_FACTOR,
     Current,
     ObstacleIn,
     ObstacleMotionIn,
@@ -29,7 +30,7 @@ from solvers.model.problem import (
 )
 from solvers.model.vehicle import NEROV, VehicleParams
 from solvers.motion import Motion, MotionLawError, compile_law, track_coordinates
-from solvers.obstacles import Obstacle, moving_circle
+from solvers.obstacles import Obstacle, Widening, moving_circle
 from solvers.plan import IcsUse, MethodOptions
 
 
@@ -63,11 +64,25 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
         raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
 
 
-def obstacles_of(obstacles: Sequence[ObstacleIn]) -> tuple[Obstacle, ...]:
+def widening_of(ob: ObstacleIn, factor: float) -> Widening | None:
+    """k sigma(t) of an obstacle's track with ``sigma`` or ``growth`` (None otherwise)."""
+    tr = ob.track
+    if tr is None or (tr.sigma is None and tr.growth == 0):
+        return None
+    sigma = tr.sigma if tr.sigma is not None else [0.0] * len(tr.t)
+    return Widening(tuple(tr.t), tuple(sigma), tr.growth, factor)
+
+
+def obstacles_of(
+    obstacles: Sequence[ObstacleIn], factor: float = DEFAULT_UNCERTAINTY_FACTOR
+) -> tuple[Obstacle, ...]:
     """The solvers' obstacles of validated request obstacles, in order (unnamed ones are
-    ``ob<i+1>``); ProblemError if one is unusable."""
+    ``ob<i+1>``), an uncertain track's keep-out widened by ``factor`` (k) sigma(t);
+    ProblemError if one is unusable."""
     return tuple(
-        moving_circle(ob.name or f"ob{i + 1}", *obstacle_motion(ob, i), ob.clearance)
+        moving_circle(
+            ob.name or f"ob{i + 1}", *obstacle_motion(ob, i), ob.clearance, widening_of(ob, factor)
+        )
         for i, ob in enumerate(obstacles)
     )
 
@@ -120,7 +135,7 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             f"method {req.method!r} is not available yet; available: "
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
-    moving = obstacles_of(req.obstacles)
+    moving = obstacles_of(req.obstacles, req.options.uncertainty_factor)
     obstacles = (*moving, *zones_of(req, {ob.name for ob in moving}))
     if check and req.method == "ics":
         check_ics_request(req)

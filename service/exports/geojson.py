@@ -48,7 +48,7 @@ def _keep_outs(frame: Frame | None, sketches: Sequence[Sketch], times: np.ndarra
         if sk.centres.shape[1] != times.size:
             continue  # a static zone: drawn from the request's geometry
         for k, t in enumerate(times):
-            circle = shapely.Point(sk.centres[:, k]).buffer(sk.clearance, quad_segs=16)
+            circle = shapely.Point(sk.centres[:, k]).buffer(sk.radius(k), quad_segs=16)
             xy = shapely.get_coordinates(circle.exterior)
             ring = _positions(frame, xy[:, 0], xy[:, 1])
             out.append(
@@ -58,6 +58,7 @@ def _keep_outs(frame: Frame | None, sketches: Sequence[Sketch], times: np.ndarra
                     name=sk.name,
                     t=float(t),
                     clearance=sk.clearance,
+                    radius=sk.radius(k),
                 )
             )
     return out

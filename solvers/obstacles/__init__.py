@@ -1,7 +1,8 @@
 """Obstacles: one protocol (:mod:`.base`), one module per kind.
 
 * :mod:`.circle` -- a circle whose centre moves by motion laws (the paper's obstacles);
-* :mod:`.track` -- the same circle about a sampled track's interpolant.
+* :mod:`.track` -- the same circle about a sampled track's interpolant;
+* :mod:`.uncertain` -- a track's circle widened by its positions' uncertainty;
 
 :func:`moving_circle` picks the kind from the motions it is given.
 """
@@ -12,12 +13,22 @@ from solvers.motion import Motion, TrackCoordinate
 from solvers.obstacles.base import KeepOut, KeepOutShape, Obstacle, Sketch
 from solvers.obstacles.circle import Circle
 from solvers.obstacles.track import TrackedCircle
+from solvers.obstacles.uncertain import UncertainCircle, Widening
 
 
-def moving_circle(name: str, x: Motion, y: Motion, clearance: float) -> Circle:
+def moving_circle(
+    name: str, x: Motion, y: Motion, clearance: float, widening: Widening | None = None
+) -> Circle:
     """A keep-out circle of radius ``clearance`` (m) about (x(t), y(t)): a TrackedCircle when
-    the motions are a track's, a Circle (motion laws) otherwise."""
+    the motions are a track's (an UncertainCircle with a ``widening`` that is not zero), a
+    Circle (motion laws) otherwise."""
     if isinstance(x, TrackCoordinate):
+        if (
+            widening is not None
+            and widening.factor > 0
+            and (widening.growth > 0 or max(widening.sigma) > 0)
+        ):
+            return UncertainCircle(name, x, y, clearance, widening)
         return TrackedCircle(name, x, y, clearance)
     return Circle(name, x, y, clearance)
 
@@ -29,5 +40,7 @@ __all__ = [
     "Obstacle",
     "Sketch",
     "TrackedCircle",
+    "UncertainCircle",
+    "Widening",
     "moving_circle",
 ]

@@ -84,6 +84,8 @@ class Sketch:
         shape (3, 0).
     rings : a static polygon's rings (each part's exterior, then its holes), each shape
         (2, k) (m); ``holes`` says which are holes.
+    radii : shape (n,), the keep-out's radius at the times when it changes in time (an
+        uncertain track's), else None (the radius is ``clearance``).
     """
 
     kind: str
@@ -93,6 +95,11 @@ class Sketch:
     samples: FloatArray
     rings: tuple[FloatArray, ...] = ()
     holes: tuple[bool, ...] = ()
+    radii: FloatArray | None = None
+
+    def radius(self, k: int) -> float:
+        """The keep-out's radius at the k-th time (m)."""
+        return self.clearance if self.radii is None else float(self.radii[k])
 
 
 class Obstacle(Protocol):

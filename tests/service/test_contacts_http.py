@@ -17,6 +17,7 @@ from pyais.encode import data_to_payload, get_ais_type
 from pyais.util import compute_checksum
 from pyproj import Geod
 
+from schemas.contacts import DEFAULT_GROWTH, SIGMA_ACCURATE
 from schemas.plan import PlanRequest
 from service.problems import build_problem, track_warnings
 from solvers.model.frame import Frame
@@ -170,11 +171,33 @@ def test_a_plan_among_contacts_with_a_bad_sentence_skipped(base_url: str) -> Non
     warnings = " | ".join(body["warnings"])
     assert "obstacle 'west': ais[1]: bad checksum, skipped" in warnings
     assert "ais[2]: message type 5 carries no position, skipped" in warnings
-    # an independent scan against the ship's reported motion (on x = 12 at 2 m/s westward)
+    # the keep-out at the closest approach: clearance + k sigma(t*), sigma from the accuracy
+    # flag growing beyond the last report (t = 0) at the default growth
+    t_star = entry["at_time"]
+    sigma = SIGMA_ACCURATE + DEFAULT_GROWTH * max(t_star, 0.0)
+    assert entry["required"] == pytest.approx(3.0 + 2.0 * sigma, rel=1e-9)
+    # an independent scan against the ship's reported motion (on x = 12 at 1.955 m/s west)
     tr = body["trajectory"]
     t = np.array(tr["t"])
     d = np.hypot(np.array(tr["x"]) - 12.0, np.array(tr["y"]) - (40.0 - 1.955 * t))
-    assert np.min(d) >= 3.0 - POSITION_STEP
+    r = 3.0 + 2.0 * (SIGMA_ACCURATE + DEFAULT_GROWTH * t)
+    assert np.min(d - r) >= -POSITION_STEP
+
+
+def test_uncertainty_factor_zero_plans_against_the_reports_alone(base_url: str) -> None:
+    body = request([{"name": "west", "ais": westbound(), "clearance": 3}])
+    body["options"] = {"uncertainty_factor": 0}
+    answer = httpx.post(base_url + "/plan", json=body, timeout=180).json()
+    assert answer["status"] == "optimal", answer["message"]
+    assert answer["clearance"][0]["required"] == 3.0
+    # drawn, and exported with the keep-out widening in time (k = 2 by default)
+    body["options"] = {}
+    image = httpx.post(base_url + "/plot", json=body, timeout=180)
+    assert image.status_code == 200 and image.content[:4] == b"\x89PNG"
+    doc = httpx.post(base_url + "/export/geojson", json=body, timeout=180).json()
+    radii = [f["properties"]["radius"] for f in doc["features"]
+             if f["properties"]["kind"] == "keep_out"]  # fmt: skip
+    assert radii == sorted(radii) and radii[-1] - radii[0] == pytest.approx(2 * 0.1 * 40, rel=1e-9)
 
 
 def _with(ais: list[Any], **contact: Any) -> dict[str, Any]:
