@@ -171,7 +171,8 @@ def test_a_plan_in_a_current_through_the_container(base_url: str) -> None:
 
 def test_the_harbour_and_a_replanning_stream_through_the_container(base_url: str) -> None:
     """examples/harbour.json (a frame, zones, the region, a vessel) answers optimal from the
-    image (pyproj and shapely in it), and a WS /replan session starts and steps."""
+    image (pyproj and shapely in it) and exports as a WPL mission, and a WS /replan session
+    starts and steps."""
     from websockets.sync.client import connect
 
     resp = httpx.post(f"{base_url}/plan", json=example("harbour"), timeout=240)
@@ -180,6 +181,9 @@ def test_the_harbour_and_a_replanning_stream_through_the_container(base_url: str
     assert body["status"] == "optimal", body["message"]
     assert body["trajectory"]["lat"] is not None
     assert {c["name"] for c in body["clearance"]} >= {"breakwater", "pier", "island", "region"}
+    # exported for an autopilot from the image (the harbour remembered: planned again fast)
+    wpl = httpx.post(f"{base_url}/export/mavlink-wpl", json=example("harbour"), timeout=240)
+    assert wpl.status_code == 200 and wpl.text.startswith("QGC WPL 110\n"), wpl.text[:300]
     request = example("case1")
     request["method"] = "collocation"
     with connect(base_url.replace("http", "ws", 1) + "/replan", open_timeout=30) as ws:
