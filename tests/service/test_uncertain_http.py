@@ -71,3 +71,23 @@ def test_a_sigma_of_the_wrong_length_is_a_422(base_url: str) -> None:
     body["options"]["uncertainty_factor"] = -1
     problem = assert_problem(httpx.post(base_url + "/plan", json=body, timeout=30), 422)
     assert any(e["loc"] == "options.uncertainty_factor" for e in problem["errors"]), problem
+
+
+def test_a_start_inside_the_widened_keep_out_is_a_422(base_url: str) -> None:
+    """A static track 5 m from the start with clearance 2 m: clear as reported, inside once
+    widened by k sigma = 2 x 2 m."""
+    body = copy.deepcopy(example("case1"))
+    body["method"] = "collocation"
+    body["obstacles"] = [
+        {
+            "name": "buoy",
+            "track": {"t": [0.0, 10.0], "x": [-5.0, -5.0], "y": [0.0, 0.0], "sigma": [2.0, 2.0]},
+            "clearance": 2.0,
+        }
+    ]
+    problem = assert_problem(httpx.post(base_url + "/plan", json=body, timeout=60), 422)
+    assert any(e["loc"] == "start" and "widened keep-out" in e["msg"] for e in problem["errors"]), (
+        problem
+    )
+    body["options"]["uncertainty_factor"] = 0  # as reported: plannable
+    assert _plan(base_url, body)["status"] == "optimal"
