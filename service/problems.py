@@ -64,7 +64,7 @@ def obstacle_motion(ob: ObstacleMotionIn, index: int) -> tuple[Motion, Motion]:
         raise ProblemError(("obstacles", index, "track"), str(exc)) from exc
 
 
-def widening_of(ob: ObstacleIn, factor: float) -> Widening | None:
+def widening_of(ob: ObstacleMotionIn, factor: float) -> Widening | None:
     """k sigma(t) of an obstacle's track with ``sigma`` or ``growth`` (None otherwise)."""
     tr = ob.track
     if tr is None or (tr.sigma is None and tr.growth == 0):

@@ -13,12 +13,18 @@ from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from schemas.plan import MAX_OBSTACLES, Current, PlanRequest, TrackIn
+from schemas.plan import (
+    DEFAULT_UNCERTAINTY_FACTOR,
+    MAX_OBSTACLES,
+    Current,
+    PlanRequest,
+    TrackIn,
+)
 from service.auth import Caller
 from service.dependencies import AppSettings, Pool, admit
 from service.plot_worker import run_plot
 from service.plotting import MEDIA_TYPES, current_samples
-from service.problems import obstacle_motion, water_current
+from service.problems import obstacle_motion, water_current, widening_of
 from service.request_bounds import (
     BoundExceeded,
     check_current_length,
@@ -89,6 +95,10 @@ class ObstaclesRequest(_Strict):
     times: Annotated[list[Finite], Field(min_length=1, max_length=MAX_TIMES)] = Field(
         description="times (s) at which to evaluate every obstacle's centre"
     )
+    uncertainty_factor: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = Field(
+        default=DEFAULT_UNCERTAINTY_FACTOR,
+        description="k of an uncertain track's keep-out clearance + k sigma(t) (as /plan's)",
+    )
 
 
 class ObstaclePath(BaseModel):
@@ -96,6 +106,11 @@ class ObstaclePath(BaseModel):
     clearance: float | None
     x: list[float]
     y: list[float]
+    radius: list[float] | None = Field(
+        default=None,
+        description="an uncertain track's keep-out radius clearance + k sigma(t) at the times "
+        "(m); null when it is the clearance",
+    )
 
 
 class ObstaclesResponse(BaseModel):
@@ -177,7 +192,13 @@ async def obstacles(req: ObstaclesRequest, settings: AppSettings) -> Any:
                     else f"{what} at t = {times[k]:g} s",
                 )
             coords[axis] = values.tolist()
-        out.append({"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords})
+        widening = widening_of(ob, req.uncertainty_factor)
+        radius = None
+        if widening is not None and ob.clearance is not None and widening.factor > 0:
+            radius = (ob.clearance + widening.at(times)).tolist()
+        out.append(
+            {"name": ob.name or f"ob{i + 1}", "clearance": ob.clearance, **coords, "radius": radius}
+        )
     return JSONResponse({"t": times.tolist(), "obstacles": out})
 
 

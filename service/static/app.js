@@ -230,7 +230,7 @@ async function plan() {
     }
     // a free arrival time: the chosen T is the answer's
     const T = Number(result.horizon ?? body.horizon);
-    const obstacles = await obstaclePaths(body.obstacles || [], T);
+    const obstacles = await obstaclePaths(body.obstacles || [], T, (body.options || {}).uncertainty_factor);
     if (!obstacles) return;
     state.request = body;
     state.plan = result;
@@ -269,7 +269,7 @@ function drawTrackSamples(ob, T, v, color) {
 }
 
 // dense uniform times (T/4 multiples included exactly) for smooth obstacle paths
-async function obstaclePaths(obstacles, T) {
+async function obstaclePaths(obstacles, T, factor) {
   const quarters = Math.min(5000, Math.max(500, Math.ceil(T / 0.01)));
   const n = 4 * quarters + 1;
   const times = Array.from({ length: n }, (_, i) => (T * i) / (n - 1));
@@ -277,10 +277,12 @@ async function obstaclePaths(obstacles, T) {
   const laws = obstacles.map((o) => (o.track
     ? { name: o.name, track: o.track, clearance: o.clearance }
     : { name: o.name, x: o.x, y: o.y, clearance: o.clearance }));
+  const body = { obstacles: laws, times };
+  if (typeof factor === "number") body.uncertainty_factor = factor;
   const resp = await api("/obstacles", {
     method: "POST",
     headers: { "content-type": "application/json" },
-    body: JSON.stringify({ obstacles: laws, times }),
+    body: JSON.stringify(body),
   });
   if (!resp.ok) {
     showError(await problemOf(resp));
@@ -454,14 +456,16 @@ function drawScene() {
     el("path", { d: pathData(o.x, o.y, v), class: "obstacle-path", fill: "none", stroke: color,
       "stroke-width": 1, "stroke-opacity": 0.55 }, svg);
     drawTrackSamples((state.request.obstacles || [])[k], T, v, color);
-    const isStatic = o.x.every((x) => x === o.x[0]) && o.y.every((y) => y === o.y[0]);
+    // an uncertain track's keep-out widens in time (radius per time): never drawn once only
+    const isStatic = !o.radius && o.x.every((x) => x === o.x[0]) && o.y.every((y) => y === o.y[0]);
     MARK_FRACTIONS.forEach((f, j) => {
       if (isStatic && j > 0) return;
       const i = Math.round(f * (n - 1));
       const cx = v.x(o.x[i]);
       const cy = v.y(o.y[i]);
       if (o.clearance) {
-        el("circle", { cx, cy, r: o.clearance * v.s, fill: color, "fill-opacity": 0.05, stroke: color,
+        const r = o.radius ? o.radius[i] : o.clearance;
+        el("circle", { cx, cy, r: r * v.s, fill: color, "fill-opacity": 0.05, stroke: color,
           "stroke-dasharray": "5 4", "stroke-width": 1 }, svg);
       }
       marker(isStatic ? "circle" : MARK_SHAPES[j], cx, cy, 4.5, { fill: "#fff", stroke: color, "stroke-width": 1.6 }, svg);

@@ -91,3 +91,15 @@ def test_a_start_inside_the_widened_keep_out_is_a_422(base_url: str) -> None:
     )
     body["options"]["uncertainty_factor"] = 0  # as reported: plannable
     assert _plan(base_url, body)["status"] == "optimal"
+
+
+def test_the_page_gets_the_widening_radius_from_obstacles(base_url: str) -> None:
+    track = {"t": [0.0, 10.0], "x": [0.0, 5.0], "y": [0.0, 0.0], "sigma": [0.5, 1.0], "growth": 0.2}
+    req = {"obstacles": [{"name": "c", "track": {**track, "extrapolate": "constant_velocity"},
+                          "clearance": 2.0}], "times": [0.0, 5.0, 10.0, 20.0]}  # fmt: skip
+    body = httpx.post(base_url + "/obstacles", json=req, timeout=30).json()
+    (ob,) = body["obstacles"]
+    assert ob["radius"] == pytest.approx([3.0, 3.5, 4.0, 4.0 + 2 * 0.2 * 10])
+    req["uncertainty_factor"] = 0
+    (ob,) = httpx.post(base_url + "/obstacles", json=req, timeout=30).json()["obstacles"]
+    assert ob["radius"] is None
