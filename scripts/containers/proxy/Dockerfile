@@ -9,6 +9,6 @@ RUN apt-get update \
     && rm -rf /var/lib/apt/lists/* \
     && nginx -v
 COPY nginx.conf /etc/nginx/nginx.conf
-RUN nginx -t
 EXPOSE 8080
-CMD ["nginx", "-g", "daemon off;"]
+# nginx resolves its upstreams once, at start: wait until both replicas' names resolve
+CMD ["sh", "-c", "until getent hosts auvplan >/dev/null && getent hosts auvplan-2 >/dev/null; do sleep 1; done; exec nginx -g 'daemon off;'"]
