@@ -223,9 +223,10 @@ def test_the_api_killed_with_a_job_acknowledged_finishes_it_after_a_restart(
 
 
 def test_sessions_through_the_proxy_land_on_both_replicas() -> None:
-    """WS /replan through nginx (docker-compose.yml's proxy): sessions opened on one port are
-    spread over the two API replicas, each answered by the replica it opened on, and a step
-    of each comes back on its own connection."""
+    """WS /replan through nginx (docker-compose.yml's proxy; after the API container above was
+    killed and started again, perhaps at another address): sessions opened on one port land on
+    both API replicas (at random: up to 12 sessions until both are seen), each answered by the
+    replica it opened on, and a step of each comes back on its own connection."""
     from websockets.sync.client import connect
 
     proxy = os.environ.get("AUVPLAN_PROXY_URL")
@@ -234,19 +235,20 @@ def test_sessions_through_the_proxy_land_on_both_replicas() -> None:
     request = example("case1")
     request["method"] = "collocation"
     request["options"] = {**request.get("options", {}), "nodes": 40}
-    servers = []
-    for _ in range(4):
+    servers: list[str] = []
+    for _ in range(12):
         with connect(proxy.replace("http", "ws", 1) + "/replan", open_timeout=30) as ws:
             ws.send(json.dumps({"type": "start", "request": request, "deadline": 5.0}))
             first = json.loads(ws.recv(timeout=180))
             assert first["type"] == "plan" and first["status"] == "optimal", first
             tr = first["trajectory"]
-            state = {
-                k: float(np.interp(1.0, tr["t"], tr[k])) for k in ("x", "y", "psi", "u", "v", "r")
-            }
+            names = ("x", "y", "psi", "u", "v", "r")
+            state = {k: float(np.interp(1.0, tr["t"], tr[k])) for k in names}
             ws.send(json.dumps({"type": "update", "t": 1.0, "state": state}))
             step = json.loads(ws.recv(timeout=60))
             assert step["type"] == "plan" and step["seq"] == 1, step
             servers.append(first["server"])
             ws.send(json.dumps({"type": "close"}))
+        if len(set(servers)) == 2:
+            break
     assert len(set(servers)) == 2, servers
