@@ -16,8 +16,10 @@ one from mu_init 1e-6, the warm default, or a monotone one) and a small iteratio
 Default (a server with one worker, ``bench/serving.py``): per scenario one WS session
 (deadline 0.1 s) and, after each of its answers, the same update as a POST /plan of its
 window (start the measured state, horizon T - t, the laws in t + t0) with
-``reuse_solutions: "scenario"`` (baseline a); p50 and p99 latency as the client sees it, the
-status shares of the session, the share of optimal /plan answers. A script, not a test:
+``reuse_solutions: "scenario"`` (baseline a); then the same updates through a hand-written
+warm-started CasADi Opti loop in this process (baseline b, :class:`OptiLoop`: 40 intervals
+like the steps, no proof); p50 and p99 latency as the client sees it, the status shares of
+the session, the share of optimal /plan answers and of converged Opti steps. A script, not a test:
 nothing here asserts a target (p50 <= 20 ms, p99 <= the deadline).
 """
 
@@ -175,6 +177,7 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
     ws_lat, http_lat, statuses, http_status, solver_ms = [], [], [], [], []
     late = 0
     reasons: list[str] = []
+    sent_states: list[tuple[float, np.ndarray]] = []
     start: dict[str, Any] = {"type": "start", "request": body, "deadline": DEADLINE}
     if step_nodes is not None:
         start["step_nodes"] = step_nodes
@@ -190,6 +193,7 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
             traj = plan["trajectory"]
             exact = np.array([np.interp(t, traj["t"], traj[n]) for n in STATE])
             state = dict(zip(STATE, noisy(exact, rng).tolist(), strict=True))
+            sent_states.append((t, np.array([state[k] for k in STATE])))
             sent = time.perf_counter()
             ws.send(json.dumps({"type": "update", "t": t, "state": state}))
             answer = json.loads(ws.recv(timeout=60))
@@ -220,6 +224,103 @@ def stream(url: str, name: str, updates: int, step_nodes: int | None) -> dict[st
         "http_p50_ms": 1e3 * percentile(http_lat[2:], 50),
         "http_p99_ms": 1e3 * percentile(http_lat[2:], 99),
         "http_optimal_share": http_status.count("optimal") / n,
+        **opti_loop(body, sent_states),
+    }
+
+
+# ---------------------------------------------------------------------------- baseline (b)
+class OptiLoop:
+    """A hand-written warm-started CasADi Opti replanning loop (baseline b): the Hermite-
+    Simpson NLP of the scenario on ``nodes`` intervals built once, the measured state, the
+    window's length and the obstacles' centres at its points as parameters; each update
+    solved by IPOPT warm from the last solution (primal and multipliers). It checks the
+    clearance at its points only: no continuous-time proof, no re-simulation."""
+
+    def __init__(self, body: dict[str, Any], nodes: int = 40) -> None:
+        import casadi as ca
+        from peers import IPOPT_OPTIONS
+
+        from solvers.model.vehicle import N_INPUTS, N_STATES, NEROV, dynamics
+        from solvers.motion import compile_law
+
+        self.n, self.T = nodes, float(body["horizon"])
+        self.laws = [(compile_law(o["x"]), compile_law(o["y"]), float(o["clearance"]))
+                     for o in body["obstacles"]]  # fmt: skip
+        goal = [float(body["goal"].get(k, 0.0)) for k in STATE]
+        f, n = dynamics(NEROV), nodes
+        opti = ca.Opti()
+        self.x0, self.length = opti.parameter(N_STATES), opti.parameter()
+        m = len(self.laws)
+        self.centres = opti.parameter(2 * m, 2 * n + 1)  # nodes, then midpoints
+        h = self.length / n
+        X, U = opti.variable(N_STATES, n + 1), opti.variable(N_INPUTS, n + 1)
+        Xm, Um = opti.variable(N_STATES, n), opti.variable(N_INPUTS, n)
+        F, Fm = f.map(n + 1)(X, U, 0), f.map(n)(Xm, Um, 0)
+        opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
+        opti.subject_to(X[:, 1:] == X[:, :-1] + h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
+        L, Lm = ca.sum1(U**2), ca.sum1(Um**2)
+        opti.minimize(h / 6 * ca.sum2(L[:, :-1] + 4 * Lm + L[:, 1:]))
+        opti.subject_to(X[:, 0] == self.x0)
+        opti.subject_to(X[:, -1] == ca.DM(goal))
+        limits = body.get("limits") or {}
+        for i, key in enumerate("XYZ"):
+            if limits.get(key) is not None:
+                for Uc in (U, Um):
+                    opti.subject_to(opti.bounded(-limits[key], Uc[i, :], limits[key]))
+        pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
+        for j, (_, _, a) in enumerate(self.laws):
+            opti.subject_to(ca.sum1((pos - self.centres[2 * j : 2 * j + 2, :]) ** 2) >= a**2)
+        options = {**IPOPT_OPTIONS, "warm_start_init_point": "yes", "mu_init": 1e-6}
+        opti.solver("ipopt", {"expand": True, "print_time": False}, options)
+        self.opti, self.X, self.Xm = opti, X, Xm
+        self.solution: Any = None
+
+    def centres_at(self, t: float, length: float) -> np.ndarray:
+        n = self.n
+        tau = np.linspace(0.0, length, n + 1)
+        pts = np.concatenate([tau, tau[:-1] + length / (2 * n)]) + t
+        rows = []
+        for lx, ly, _ in self.laws:
+            rows += [lx.evaluate(pts), ly.evaluate(pts)]
+        return np.vstack(rows)
+
+    def step(self, t: float, state: np.ndarray) -> tuple[float, bool]:
+        """Solve the window from (t, state); (wall time s, whether IPOPT converged)."""
+        opti, length = self.opti, self.T - t
+        t0 = time.perf_counter()
+        opti.set_value(self.x0, state)
+        opti.set_value(self.length, length)
+        opti.set_value(self.centres, self.centres_at(t, length))
+        if self.solution is not None:
+            opti.set_initial(self.solution.value_variables())
+            opti.set_initial(opti.lam_g, self.solution.value(opti.lam_g))
+        else:
+            s = np.linspace(0, 1, self.n + 1)
+            goal = np.array([0.0] * 6)
+            opti.set_initial(self.X, np.outer(state, 1 - s) + np.outer(goal, s))
+        try:
+            self.solution = opti.solve()
+            ok = True
+        except RuntimeError:
+            self.solution, ok = None, False
+        return time.perf_counter() - t0, ok
+
+
+def opti_loop(body: dict[str, Any], updates: list[tuple[float, np.ndarray]]) -> dict[str, Any]:
+    """Baseline (b) on the same updates as a session: p50 and p99 of its steps after the
+    first two, and the share that converged."""
+    loop = OptiLoop(body)
+    loop.step(0.0, np.array([float(body["start"].get(k, 0.0)) for k in STATE]))
+    walls, oks = [], []
+    for k, (t, state) in enumerate(updates):
+        wall, ok = loop.step(t, state)
+        if k >= 2:
+            walls.append(wall)
+            oks.append(ok)
+    return {
+        "opti_p50_ms": 1e3 * percentile(walls, 50),
+        "opti_p99_ms": 1e3 * percentile(walls, 99),
+        "opti_converged_share": sum(oks) / max(len(oks), 1),
     }
 
 
