@@ -14,6 +14,7 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from schemas.chart import MAX_ZONES, FrameIn, RegionIn, ZoneIn
+from schemas.contacts import ContactIn
 from schemas.plan import (
     DEFAULT_UNCERTAINTY_FACTOR,
     MAX_OBSTACLES,
@@ -102,6 +103,32 @@ class ObstaclesRequest(_Strict):
         default=DEFAULT_UNCERTAINTY_FACTOR,
         description="k of an uncertain track's keep-out clearance + k sigma(t) (as /plan's)",
     )
+    frame: FrameIn | None = Field(default=None, description="the chart frame of ``contacts``")
+    contacts: Annotated[list[ContactIn], Field(max_length=MAX_OBSTACLES)] = Field(
+        default_factory=list,
+        description="AIS contacts (as in a /plan request): placed after the obstacles, as "
+        "the tracks /plan makes of them",
+    )
+
+    @model_validator(mode="after")
+    def _contacts_as_tracks(self) -> ObstaclesRequest:
+        """The contacts as /plan decodes them (its own validator), appended as tracks."""
+        if not self.contacts:
+            return self
+        plan = PlanRequest.model_validate(
+            {
+                "frame": None if self.frame is None else self.frame.model_dump(),
+                "start": {"x": 0.0, "y": 0.0},
+                "goal": {"x": 0.0, "y": 0.0},
+                "horizon": 1.0,
+                "contacts": [c.model_dump() for c in self.contacts],
+            }
+        )
+        for ob in plan.obstacles:
+            track = ob.track
+            self.obstacles.append(LawObstacle(name=ob.name, track=track, clearance=ob.clearance))
+        self.contacts = []
+        return self
 
 
 class ObstaclePath(BaseModel):

@@ -231,7 +231,8 @@ async function plan() {
     }
     // a free arrival time: the chosen T is the answer's
     const T = Number(result.horizon ?? body.horizon);
-    const obstacles = await obstaclePaths(body.obstacles || [], T, (body.options || {}).uncertainty_factor);
+    const obstacles = await obstaclePaths(body.obstacles || [], T,
+      (body.options || {}).uncertainty_factor, { contacts: body.contacts, frame: body.frame });
     if (!obstacles) return;
     const zones = await zoneRings(body);
     if (!zones) return;
@@ -273,7 +274,7 @@ function drawTrackSamples(ob, T, v, color) {
 }
 
 // dense uniform times (T/4 multiples included exactly) for smooth obstacle paths
-async function obstaclePaths(obstacles, T, factor) {
+async function obstaclePaths(obstacles, T, factor, chart = {}) {
   const quarters = Math.min(5000, Math.max(500, Math.ceil(T / 0.01)));
   const n = 4 * quarters + 1;
   const times = Array.from({ length: n }, (_, i) => (T * i) / (n - 1));
@@ -283,6 +284,11 @@ async function obstaclePaths(obstacles, T, factor) {
     : { name: o.name, x: o.x, y: o.y, clearance: o.clearance }));
   const body = { obstacles: laws, times };
   if (typeof factor === "number") body.uncertainty_factor = factor;
+  // AIS contacts come back after the obstacles, as the tracks /plan makes of them
+  if ((chart.contacts || []).length) {
+    body.contacts = chart.contacts;
+    body.frame = chart.frame ?? null;
+  }
   const resp = await api("/obstacles", {
     method: "POST",
     headers: { "content-type": "application/json" },

@@ -270,3 +270,26 @@ def test_a_report_skipped_is_warned_not_refused() -> None:
     assert track is not None and track.t == [-20, 10]
     assert any("ais[1]: position not available" in n for n in track.notes)
     assert math.isfinite(track.end_velocity[0])  # type: ignore[index]
+
+
+def test_the_page_places_contacts_as_the_plan_tracks_them(base_url: str) -> None:
+    """POST /obstacles (the live page's) with AIS contacts: each comes back after the
+    obstacles, at the encoded positions and beyond the last report on its course and speed."""
+    body = {
+        "obstacles": [{"name": "buoy", "x": 5, "y": 5}],
+        "times": [-10.0, 0.0, 5.0],
+        "frame": {"origin": ORIGIN},
+        "contacts": [{"name": "ferry", "ais": westbound(), "clearance": 5.0}],
+    }
+    resp = httpx.post(base_url + "/obstacles", json=body, timeout=30)
+    assert resp.status_code == 200, resp.text[:300]
+    obs = resp.json()["obstacles"]
+    assert [o["name"] for o in obs] == ["buoy", "ferry"]
+    ferry = obs[1]
+    expected = [(12.0, 60.0), (12.0, 40.0), (12.0, 30.0)]  # y = 40 - 2 t (west at 2 m/s)
+    for (x, y), ox, oy in zip(expected, ferry["x"], ferry["y"], strict=True):
+        assert math.hypot(ox - x, oy - y) < 3 * POSITION_STEP
+    problem = assert_problem(
+        httpx.post(base_url + "/obstacles", json={**body, "frame": None}, timeout=30), 422
+    )
+    assert "frame" in str(problem)
