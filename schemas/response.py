@@ -141,15 +141,6 @@ class Costates(BaseModel):
     u: list[float]
     v: list[float]
     r: list[float]
-    lat: list[float] | None = Field(
-        default=None, description="with a frame: the positions' latitudes (degrees, WGS84)"
-    )
-    lon: list[float] | None = Field(default=None, description="with a frame: longitudes (degrees)")
-    heading: list[float] | None = Field(
-        default=None,
-        description="with a frame: the heading on the chart (degrees clockwise from true north): "
-        "psi plus the meridian convergence",
-    )
 
 
 class PlanResponse(BaseModel):
