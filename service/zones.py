@@ -52,11 +52,20 @@ def zones_of(req: HasZones, names: set[str]) -> tuple[Zone, ...]:
             raise ProblemError(("zones", i, "name"), f"the name {name!r} is already used")
         taken.add(name)
         geometry = polygon_of(zone.geometry, req.frame, ("zones", i, "geometry"))
-        out.append(Zone(name, geometry, zone.clearance, ("zones", i)))
+        out.append(_zone(Zone, name, geometry, zone.clearance, ("zones", i)))
     if req.region is not None:
         geometry = polygon_of(req.region.geometry, req.frame, ("region", "geometry"))
-        out.append(Region("region", geometry, req.region.margin, ("region",)))
+        out.append(_zone(Region, "region", geometry, req.region.margin, ("region",)))
     return tuple(out)
+
+
+@lru_cache(maxsize=64)
+def _zone(
+    kind: type[Zone], name: str, geometry: BaseGeometry, clearance: float, field: Loc
+) -> Zone:
+    """One zone object per geometry and clearance in a process: its convex pieces (computed
+    when first asked, at admission) are not cut again for the worker's build or a repeat."""
+    return kind(name, geometry, clearance, field)
 
 
 def polygon_of(
