@@ -25,7 +25,6 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 
-import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
@@ -41,10 +40,7 @@ from solvers.direct.search.refine import verify_and_refine
 from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.direct.search.stages import margins_by_name, swept_names
 from solvers.interpolant import PiecewisePolynomial
-from solvers.model.problem import Problem, ProblemError
-from solvers.motion import Motion, MotionLaw, TrackCoordinate, t_symbol
-from solvers.obstacles import Circle, Obstacle, moving_circle
-from solvers.obstacles.zone import Zone
+from solvers.model.problem import Problem
 from solvers.report import ChosenReport, SolverReport, StepReport
 from solvers.result import PlanResult, Trajectory
 
@@ -114,24 +110,13 @@ def warm_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
 
 
 # ---------------------------------------------------------------------------- the window
-def shift_motion(motion: Motion, t: float) -> Motion:
-    """One coordinate of an obstacle's motion on the local time tau = t' - t: a law with
-    t' replaced by (tau + t) (CasADi's substitution, so nothing is parsed again), a track
-    with its sample times moved by -t (the same interpolant: its slopes do not change)."""
-    if t == 0.0 or motion.is_constant:
-        return motion
-    if isinstance(motion, TrackCoordinate):
-        return replace(motion, times=motion.times - t, source=f"{motion.source} from {t!r}")
-    sym = t_symbol()
-    expr = ca.substitute(motion.expr, sym, sym + t)
-    return MotionLaw(f"({motion.source}) at t + {t!r}", expr, False)
-
-
 def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Problem:
     """The problem of a step at mission time ``t`` (s): from ``state`` (6,) to the goal at
-    T, on the local time [0, T - t]. ``problem`` is the mission's (local time = mission time,
-    with the update's obstacles and goal). ReplanError when t is not in [0, T) or the current
-    changes in time (a steady field is the same at every t)."""
+    T, on the local time [0, T - t], every obstacle its own window (:meth:`Obstacle.window`:
+    the same kind, clearance and widening, its time shifted by t). ``problem`` is the
+    mission's (local time = mission time, with the update's obstacles and goal).
+    ReplanError when t is not in [0, T) or the current changes in time (a steady field is
+    the same at every t)."""
     T = problem.horizon
     if not (math.isfinite(t) and 0.0 <= t < T - MIN_REMAINDER):
         raise ReplanError(("t",), f"expected a time in [0, {T:g}) s (the arrival time), got {t}")
@@ -142,46 +127,23 @@ def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Prob
             "replanning needs a current that does not change in time (its window would "
             "start at another t)",
         )
-    obstacles: list[Obstacle] = []
-    for i, ob in enumerate(problem.obstacles):
-        if isinstance(ob, Circle):
-            obstacles.append(
-                moving_circle(ob.name, shift_motion(ob.x, t), shift_motion(ob.y, t), ob.clearance)
-            )
-        elif isinstance(ob, Zone):  # static: the same in every window
-            obstacles.append(ob)
-        else:
-            raise ReplanError(("obstacles", i), f"an obstacle of kind {ob.kind!r} has no window")
     return replace(
         problem,
         start=tuple(float(v) for v in state),
         horizon=T - t,
-        obstacles=tuple(obstacles),
+        obstacles=tuple(ob.window(t) for ob in problem.obstacles),
     )
 
 
 def check_boundaries(window: Problem) -> None:
     """The checks of :func:`solvers.model.problem.check_problem` that a window adds to its
-    mission's, for laws already proven on the mission's horizon (a window's laws are the
-    same functions on [t, T]): the measured start clear of every keep-out at its time 0,
-    the goal clear at its end. ProblemError at ``start`` or ``goal``."""
+    mission's, for obstacles already proven on the mission's horizon (a window's laws are
+    the same functions on [t, T]): each obstacle's own check of the measured start at its
+    time 0 and of the goal at its end (:meth:`Obstacle.check_ends`). ProblemError at
+    ``start`` or ``goal``."""
     ends = (("start", window.start, 0.0), ("goal", window.goal, window.horizon))
-    for i, zone in enumerate(window.obstacles):
-        if not isinstance(zone, Circle):  # a zone's own check (it is static)
-            zone.check(i, window.horizon, ends)
-    for key, state, tau in ends:
-        for ob in window.obstacles:
-            if not isinstance(ob, Circle):
-                continue
-            centre = ob.position(np.array([tau]))[:, 0]
-            dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
-            if dist < ob.clearance:
-                raise ProblemError(
-                    (key,),
-                    f"the {key} ({state[0]:g}, {state[1]:g}) is inside the keep-out of "
-                    f"obstacle {ob.name!r} at {'the arrival time' if tau else 'now'}: distance "
-                    f"{dist:.6g} m < clearance {ob.clearance:g} m",
-                )
+    for ob in window.obstacles:
+        ob.check_ends(ends)
 
 
 # ---------------------------------------------------------------------------- the warm step

@@ -79,6 +79,14 @@ class MotionLaw:
         # shared symbol; the default would need a CasADi pickle context and a foreign symbol.
         return _restore_law, (self.source, self.expr.serialize(), self.is_constant)
 
+    def shifted(self, t: float) -> MotionLaw:
+        """The law on the local time tau = t' - t: t' replaced by (tau + t) (CasADi's
+        substitution, so nothing is parsed again); a constant law is itself."""
+        if t == 0.0 or self.is_constant:
+            return self
+        expr = ca.substitute(self.expr, T_SYMBOL, T_SYMBOL + t)
+        return MotionLaw(f"({self.source}) at t + {t!r}", expr, False)
+
     def derivatives(self) -> tuple[ca.SX, ca.SX, ca.SX]:
         """The law and its first two time derivatives.
 

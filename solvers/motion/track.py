@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -85,6 +85,13 @@ class TrackCoordinate:
 
     def __hash__(self) -> int:
         return hash(self.source)
+
+    def shifted(self, t: float) -> TrackCoordinate:
+        """The coordinate on the local time tau = t' - t: its sample times moved by -t (the
+        same values and node slopes, so the same interpolant)."""
+        if t == 0.0 or self.is_constant:
+            return self
+        return replace(self, times=self.times - t, source=f"{self.source} from {t!r}")
 
     @property
     def start(self) -> float:

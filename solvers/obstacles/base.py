@@ -7,7 +7,8 @@ obstacle owns), the indirect method's barrier (:meth:`Obstacle.barrier`, or None
 no costate term and the method says so), the continuous-time certificate
 (:meth:`Obstacle.certify`), the multi-start's detours and homotopy classes
 (:meth:`Obstacle.detours`, :meth:`Obstacle.winding`), the admission checks
-(:meth:`Obstacle.check`) and what a picture draws (:meth:`Obstacle.sketch`).
+(:meth:`Obstacle.check`, :meth:`Obstacle.check_ends`), a replanning window's copy
+(:meth:`Obstacle.window`) and what a picture draws (:meth:`Obstacle.sketch`).
 
 The kinds live one per module beside this one (:mod:`.circle`, :mod:`.track`). Nothing here
 imports a kind, the problem or a solver.
@@ -121,6 +122,18 @@ class Obstacle(Protocol):
     def check(self, index: int, horizon: float, ends: Sequence[End]) -> None:
         """Raise ProblemError (at ``("obstacles", index, ...)`` or an end's field) if the
         obstacle cannot be planned around on [0, horizon] from and to the ``ends``."""
+        ...
+
+    def check_ends(self, ends: Sequence[End]) -> None:
+        """Raise ProblemError at an end's field if that end is inside the keep-out at its
+        time: the part of :meth:`check` a replanning window adds to its mission's (whose
+        laws and geometry are proven already)."""
+        ...
+
+    def window(self, t: float) -> Obstacle:
+        """The same obstacle (its kind, clearance, widening and all) on the local time
+        tau = t' - t of a replanning window that starts at mission time ``t`` (s); a static
+        obstacle is itself."""
         ...
 
     def widened(self, by: float) -> Obstacle:

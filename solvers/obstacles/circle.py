@@ -80,6 +80,10 @@ class Circle:
                 check_law(law, horizon)
             except MotionLawError as exc:
                 raise ProblemError(("obstacles", index, *self._law_field(axis)), str(exc)) from exc
+        self.check_ends(ends)
+
+    def check_ends(self, ends: Sequence[End]) -> None:
+        """No end inside the keep-out at its time."""
         for key, state, t in ends:
             centre = self.position(np.array([t]))[:, 0]
             dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
@@ -90,6 +94,11 @@ class Circle:
                     f"{self.name!r} at t = {t:g} s: distance {dist:.6g} m < clearance "
                     f"{self.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )
+
+    def window(self, t: float) -> Self:
+        """Both motions shifted to the local time tau = t' - t (:meth:`MotionLaw.shifted`,
+        :meth:`TrackCoordinate.shifted`)."""
+        return replace(self, x=self.x.shifted(t), y=self.y.shifted(t))
 
     def widened(self, by: float) -> Self:
         return replace(self, clearance=self.clearance + by)

@@ -46,6 +46,12 @@ class Widening:
     growth: float
     factor: float
 
+    def shifted(self, t: float) -> Widening:
+        """The same k sigma on the local time tau = t' - t (its sample times moved by -t)."""
+        if t == 0.0:
+            return self
+        return replace(self, times=tuple(float(ti - t) for ti in self.times))
+
     def at(self, t: FloatArray) -> FloatArray:
         """k sigma(t) (m) at times t (n,), in floating point."""
         ts, s = np.asarray(self.times), np.asarray(self.sigma)
@@ -148,8 +154,9 @@ class UncertainCircle(TrackedCircle):
         """r(t) = a + k sigma(t) (m) at times t (n,)."""
         return np.asarray(self.clearance + self.widening.at(np.asarray(t, dtype=float)))
 
-    def check(self, index: int, horizon: float, ends: Sequence[End]) -> None:
-        super().check(index, horizon, ends)
+    def check_ends(self, ends: Sequence[End]) -> None:
+        """No end inside the widened keep-out r(t) at its time."""
+        super().check_ends(ends)
         for key, state, t in ends:
             centre = self.position(np.array([t]))[:, 0]
             dist = math.hypot(state[0] - centre[0], state[1] - centre[1])
@@ -161,6 +168,10 @@ class UncertainCircle(TrackedCircle):
                     f"obstacle {self.name!r} at t = {t:g} s: distance {dist:.6g} m < "
                     f"{r:.6g} m (clearance {self.clearance:g} m + k sigma)",
                 )
+
+    def window(self, t: float) -> Self:
+        """The track and its widening shifted to the local time tau = t' - t."""
+        return replace(super().window(t), widening=self.widening.shifted(t))
 
     def identity(self) -> Hashable:
         return (*super().identity(), self.widening)  # type: ignore[misc]

@@ -188,6 +188,10 @@ class Zone:
         """The zone cut into convex pieces (:func:`convex_pieces`), the start and the goal
         at least ``clearance`` from it."""
         self._check_pieces()
+        self.check_ends(ends)
+
+    def check_ends(self, ends: Sequence[End]) -> None:
+        """The start and the goal at least ``clearance`` from the zone."""
         for key, state, _ in ends:
             d = float(shapely.distance(self.certified_geometry, shapely.Point(state[0], state[1])))
             if d < self.clearance:
@@ -207,6 +211,10 @@ class Zone:
         if d == 0:
             return f"inside {self.kind} {self.name!r}"
         return f"{d:.6g} m from {self.kind} {self.name!r}"
+
+    def window(self, t: float) -> Self:
+        """A static zone is the same in every window."""
+        return self
 
     def widened(self, by: float) -> Self:
         return replace(self, clearance=self.clearance + by)
@@ -321,6 +329,10 @@ class Region(Zone):
         """The region cut into convex pieces, the start and the goal inside it, at least the
         margin from its edge."""
         self._check_pieces()
+        self.check_ends(ends)
+
+    def check_ends(self, ends: Sequence[End]) -> None:
+        """The start and the goal inside the region, at least the margin from its edge."""
         for key, state, _ in ends:
             point = shapely.Point(state[0], state[1])
             if not self.geometry.covers(point):

@@ -21,7 +21,6 @@ from solvers.replan import (
     ReplanError,
     kept_verdict,
     restrict,
-    shift_motion,
     warm_of,
     warm_step,
     window_problem,
@@ -31,7 +30,7 @@ from tests.servers import ROOT
 
 def test_a_shifted_law_is_the_law_later() -> None:
     law = compile_law("3 + sin(2*t) - 0.1*t**2")
-    shifted = shift_motion(law, 1.75)
+    shifted = law.shifted(1.75)
     tau = np.linspace(0.0, 5.0, 57)
     for order in (0, 1, 2):
         assert np.allclose(
@@ -47,7 +46,7 @@ def test_a_shifted_law_is_the_law_later() -> None:
 def test_a_shifted_track_is_the_track_later() -> None:
     t = np.linspace(0.0, 10.0, 21)
     x, _ = track_coordinates(t, np.cos(t), np.sin(0.5 * t), "constant_velocity")
-    sx = shift_motion(x, 2.5)
+    sx = x.shifted(2.5)
     tau = np.linspace(0.0, 9.0, 91)
     for order in (0, 1):
         assert np.allclose(sx.evaluate(tau, order), x.evaluate(tau + 2.5, order), atol=1e-12)
