@@ -24,6 +24,10 @@ MAX_DEADLINE = 10.0
 #: The default mesh of a step (intervals over the remaining window): bench/replan.py measured
 #: 100, 60, 40 and 30 intervals; 40 halves the step of 100 on case 1, all steps verified.
 DEFAULT_STEP_NODES = 40
+#: The extra clearance (m) a session's steps plan with, so that a plan can be kept from a
+#: measured state up to this far off it (its proof is the plan's own, without a new search).
+DEFAULT_KEEP_MARGIN = 0.1
+MAX_KEEP_MARGIN = 10.0
 
 
 class AuthMessage(_Strict):
@@ -46,6 +50,11 @@ class StartMessage(_Strict):
         default=None,
         description="mesh intervals of each update's plan (default: the request's "
         f"options.nodes, at most {DEFAULT_STEP_NODES})",
+    )
+    keep_margin: Annotated[float, Field(ge=0, le=MAX_KEEP_MARGIN, allow_inf_nan=False)] = Field(
+        default=DEFAULT_KEEP_MARGIN,
+        description="extra clearance (m) each update's plan keeps, so that it can be kept "
+        "(status kept) from a measured state up to this far off it",
     )
 
 
@@ -74,6 +83,7 @@ CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
 
 __all__ = [
     "CLIENT_MESSAGE",
+    "DEFAULT_KEEP_MARGIN",
     "DEFAULT_STEP_NODES",
     "MAX_DEADLINE",
     "AuthMessage",

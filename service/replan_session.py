@@ -1,16 +1,26 @@
 """One live replanning session of ``WS /replan``: its state in one object, :class:`Session`.
 
-Two tasks share a session: the receiver reads and validates every message (an error answer
-for a malformed one, the session stays open), and the stepper plans. An update that arrives
-while a step runs waits in one slot: a newer update replaces it, and the answer to the one
-planned says in ``skipped`` how many were passed over. Each update is answered within its
-deadline, counted from its arrival: the step runs in a worker with what is left of it
-(:func:`service.replanning.step_task`) while the API process proves, beside it, whether the
-previous plan's remainder may be kept (:func:`solvers.replan.kept_verdict`); the answer is
+Three tasks share a session: the reader takes every message off the socket and stamps its
+arrival (before any earlier message is parsed), the receiver parses and validates (an error
+answer for a malformed one, the session stays open), and the stepper plans. An update that
+arrives while a step runs waits in one slot: a newer update replaces it, and the answer to
+the one planned says in ``skipped`` how many were passed over.
+
+Each update is answered within its deadline, counted from its arrival: the step runs in a
+worker with what is left of it (:func:`service.replanning.step_task`) while the API process
+proves, beside it, whether the previous plan's remainder may be kept
+(:func:`solvers.replan.kept_verdict`: an obstacle that did not change is proven by the
+plan's stored certificate, in microseconds; only what changed is proven again). The answer is
 ``optimal`` (a new plan, verified), ``kept`` (no new plan in time, the remainder proven) or
-``no_plan`` (neither, with the reason). The last warm plan lives here, not in a worker, so
-any worker can take the next step: a worker that dies is replaced by the pool, the step is
-tried once more if time is left, and the session goes on.
+``no_plan`` (neither, with the reason), sent at the deadline at the latest. A step still
+running then is not lost: when it ends verified, its plan becomes the session's plan, which
+the next update keeps or starts from. The steps keep a small extra margin
+(``keep_margin``) so that a plan can be kept from a measured state that is a little off it.
+
+The session's NLP is built when it starts, in every worker (beside the start plan); a step
+never refuses to build. The last warm plan lives here, not in a worker, so any worker can
+take the next step: a worker that dies is replaced by the pool, the step is tried once more
+if time is left, and the session goes on.
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 from schemas.plan import PlanRequest
 from schemas.replan import (
     CLIENT_MESSAGE,
+    DEFAULT_KEEP_MARGIN,
     AuthMessage,
     ClientMessage,
     CloseMessage,
@@ -38,9 +49,16 @@ from schemas.replan import (
 from service.config import Settings
 from service.errors import ServiceBusy
 from service.problems import build_problem
-from service.replanning import StepAnswer, StepTask, start_task, step_options, step_task
+from service.replanning import (
+    StepAnswer,
+    StepTask,
+    prepare_task,
+    start_task,
+    step_options,
+    step_task,
+)
 from service.replanning import window_body as plan_part
-from service.request_bounds import check_request_bounds
+from service.request_bounds import check_request_bounds, check_state_bounds
 from service.responses import backstop_seconds, no_plan_body, to_json
 from service.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
@@ -62,10 +80,12 @@ SERVER = socket.gethostname()
 SEND_MARGIN = 0.008
 #: The share of the time left that a worker's budget gets (the rest: its answer's way back).
 WORKER_SHARE = 0.85
-#: The share of the deadline, at most KEPT_RESERVE s, kept after the step for the proof that
-#: the previous plan's remainder may be kept (case 1: 5-10 ms of one core).
-KEPT_SHARE = 0.3
-KEPT_RESERVE = 0.05
+#: The share of what is left of the deadline that the proof of the previous plan's remainder
+#: may take for what it proves again (an obstacle that did not change costs nothing).
+KEPT_SHARE = 0.7
+#: Seconds a step may go on in its worker past its answer (its plan, verified, is then taken
+#: on by the session: the next update keeps it or starts from it).
+LATE_BUDGET = 2.0
 #: The methods a session starts with (its steps are collocation plans).
 METHODS = ("collocation", "both")
 
@@ -121,6 +141,10 @@ class Session:
         self._start: tuple[StartMessage, float] | None = None
         self._pending: tuple[UpdateMessage, float] | None = None
         self._skipped = 0
+        self.keep_margin = DEFAULT_KEEP_MARGIN
+        self.adopted = 0  # plans of steps that ended past their deadline, taken on
+        self._order = 0  # steps submitted so far; the session's plan is from step _warm_order
+        self._warm_order = 0
         self._wake = asyncio.Event()
         self._send_lock = asyncio.Lock()
 
@@ -149,30 +173,45 @@ class Session:
             text = data.decode("utf-8", "replace")
         return str(text)
 
+    async def _read(self, inbox: asyncio.Queue[tuple[str | None, float]]) -> None:
+        """Take every message off the socket as it comes, stamped with its arrival
+        (monotonic s), before the receiver parses any earlier one."""
+        while True:
+            try:
+                text = await self.receive()
+            except (WebSocketDisconnect, RuntimeError):
+                text = None
+            await inbox.put((text, time.monotonic()))
+            if text is None:
+                return
+
     async def run(self) -> None:
         """Serve the session until the client closes it, leaves, or is idle too long."""
-        stepper = asyncio.create_task(self._steps())
+        inbox: asyncio.Queue[tuple[str | None, float]] = asyncio.Queue()
+        tasks = [asyncio.create_task(self._steps()), asyncio.create_task(self._read(inbox))]
         try:
             idle = self.settings.replan_idle_timeout
             while True:
                 try:
-                    text = await asyncio.wait_for(self.receive(), idle)
+                    text, arrived = await asyncio.wait_for(inbox.get(), idle)
                 except TimeoutError:
                     if self.busy:
                         continue  # a long start plan is no idleness of the client
                     await self.close(f"idle: no message for {idle:g} s")
                     return
-                except WebSocketDisconnect:
-                    return
-                if text is None or not await self.handle(text):
+                if text is None or not await self.handle(text, arrived):
                     return
         finally:
-            stepper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await stepper
+            for task in tasks:
+                task.cancel()
+            for task in tasks:
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
 
-    async def handle(self, text: str) -> bool:
-        """Act on one client message; False when the session ends."""
+    async def handle(self, text: str, arrived: float | None = None) -> bool:
+        """Act on one client message (arrived at monotonic ``arrived`` s); False when the
+        session ends."""
+        arrived = time.monotonic() if arrived is None else arrived
         if len(text) > self.settings.max_body_bytes:
             await self.error(f"message larger than {self.settings.max_body_bytes} bytes")
             return True
@@ -198,7 +237,7 @@ class Session:
         else:
             if self._pending is not None:
                 self._skipped += 1
-            self._pending = (msg, time.monotonic())
+            self._pending = (msg, arrived)
             self._wake.set()
         return True
 
@@ -227,7 +266,8 @@ class Session:
                     self.busy = False
 
     async def _do_start(self, msg: StartMessage, received: float) -> None:
-        """Plan the session's request (seq 0), as POST /plan does."""
+        """Plan the session's request (seq 0), as POST /plan does; the steps' NLP is built
+        beside it in the other workers."""
         req = msg.request
         t0 = time.monotonic()
         try:
@@ -245,6 +285,10 @@ class Session:
             return
         limit = backstop_seconds(req.options.max_wall_time)
         steps = step_options(req, msg.step_nodes)
+        self.keep_margin = msg.keep_margin
+        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
+            job = asyncio.ensure_future(self.pool.run_within(limit, prepare_task, req, steps))
+            job.add_done_callback(_retrieve)
         try:
             body, warm = await self.pool.run_within(limit, start_task, req, received, steps)
         except Overdue:
@@ -254,12 +298,59 @@ class Session:
             await self.error("all solver workers are busy; send the start again later")
             return
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
-        self.warm, self.last_t, self.seq = warm, 0.0, 0
+        self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0
         head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
         await self.send(
             {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
         )
+        if self.warm is not None and self.keep_margin > 0 and self.pool.workers > 1:
+            self._settle(mission)  # in a worker the first step does not need
+
+    def _settle(self, mission: Problem) -> None:
+        """Plan the mission once more, from its start, with the steps' keep margin, beside
+        the session (taken on when verified, as a late step): the start plan keeps only the
+        clearance, so a measured state a little off it could not keep it."""
+        assert self.request is not None and self.steps is not None
+        self._order += 1
+        order = self._order
+        task = StepTask(
+            window_problem(mission, 0.0, mission.start),
+            0.0,
+            self.warm,
+            self.steps,
+            min(LATE_BUDGET, self.request.options.max_wall_time),
+            time.time(),
+            self.request.options.samples,
+            tuple(ob.identity() for ob in mission.obstacles),
+        )
+        job = asyncio.ensure_future(self.pool.run(step_task, task))
+        job.add_done_callback(lambda f: self._adopt(f, order))
+
+    def _floored(self, warm: WarmPlan | None) -> WarmPlan | None:
+        """The plan with the steps' margins at least the session's keep margin."""
+        if warm is None or not warm.margins.size:
+            return warm
+        return replace(warm, margins=np.maximum(warm.margins, self.keep_margin))
+
+    def _measured(self, msg: UpdateMessage) -> tuple[float, ...]:
+        """The update's state as a start is checked (the same limits and wording, at
+        ``state``), on the session's chart when it has one; ProblemError naming the field."""
+        assert self.request is not None
+        check_state_bounds(msg.state, self.settings, ("state",))
+        if msg.goal is not None:
+            check_state_bounds(msg.goal, self.settings, ("goal",))
+        frame = self.request.frame
+        try:
+            msg.state.localise(frame, "state")
+            if msg.goal is not None:
+                msg.goal.localise(frame, "goal")
+            for i, ob in enumerate(msg.obstacles or []):
+                ob.localise(frame, f"obstacles.{i}")
+                ob.name = ob.name or f"ob{i + 1}"
+        except ValueError as exc:
+            raise ProblemError(("state",), str(exc)) from exc
+        return msg.state.as_tuple()
 
     def _updated(self, msg: UpdateMessage) -> tuple[PlanRequest, Problem]:
         """The request and mission problem with the update's obstacles and goal (the last
@@ -283,8 +374,9 @@ class Session:
         try:
             if t < self.last_t:
                 raise ReplanError(("t",), f"expected t >= {self.last_t:g} s (the last update's)")
+            state = self._measured(msg)
             req, mission = self._updated(msg)
-            window = window_problem(mission, t, msg.state.as_tuple())
+            window = window_problem(mission, t, state)
             if mission is self.mission:  # its laws are proven: only the ends are new
                 check_boundaries(window)
             else:
@@ -299,43 +391,58 @@ class Session:
             await self._answer(t, received, skipped, "no_plan", why, None)
             return
         self.request, self.mission, self.last_t = req, mission, t
-        # the step first, stopped in time for the proof of the previous plan's remainder
-        reserve = min(KEPT_SHARE * self.deadline, KEPT_RESERVE)
-        answer, reason = await self._solve(window, t, deadline_at - reserve)
+        ids = [ob.identity() for ob in mission.obstacles]
+        # the step in a worker and, beside it, the proof of the previous plan's remainder
+        step = asyncio.ensure_future(self._solve(window, t, deadline_at, ids))
+        left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
+        job = asyncio.get_running_loop().run_in_executor(
+            None, kept_verdict, self.warm, window, t, KEPT_SHARE * left, ids
+        )
+        answer, reason = await step
         if answer is not None and answer.status == "optimal" and answer.warm is not None:
-            self.warm = answer.warm
+            job.add_done_callback(_retrieve)
+            self.warm = self._floored(answer.warm)
             await self._answer(t, received, skipped, "optimal", answer.message, answer.body)
             return
         if answer is not None:
             reason = f"the new plan is {answer.status}: {answer.message}"
             self._learn_margins(answer)
-        left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-        # the proof stops itself short of the wait (its thread shares the interpreter)
-        job = asyncio.get_running_loop().run_in_executor(
-            None, kept_verdict, self.warm, window, t, 0.7 * left
-        )
         kept: Kept | None = None
         try:
+            left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
             kept = await asyncio.wait_for(asyncio.shield(job), left)
         except TimeoutError:
             job.add_done_callback(_retrieve)
         if kept is not None and kept.proven:
-            assert kept.states is not None and kept.controls is not None
-            samples = req.options.samples
-            body = plan_part(
-                t, window, kept.states, kept.controls, kept.energy, kept.clearance, samples
-            )
-            body["solver"] = {"kept_offset": kept.offset}
-            message = (
-                f"no new plan proven in time ({reason}); the previous plan's remainder is "
-                f"proven clear of the updated keep-outs grown by {kept.offset:.3g} m (the "
-                "measured position's distance from it)"
-            )
-            await self._answer(t, received, skipped, "kept", message, body)
+            await self._answer_kept(t, window, req, kept, reason, received, skipped)
             return
         not_kept = kept.reason if kept is not None else "its proof did not finish in time"
         message = f"no plan: {reason}; the previous plan is not kept: {not_kept}"
         await self._answer(t, received, skipped, "no_plan", message, None)
+
+    async def _answer_kept(
+        self,
+        t: float,
+        window: Problem,
+        req: PlanRequest,
+        kept: Kept,
+        reason: str,
+        received: float,
+        skipped: int,
+    ) -> None:
+        """Answer ``kept``: the previous plan's remainder with its proof."""
+        assert kept.states is not None and kept.controls is not None
+        samples = req.options.samples
+        body = plan_part(
+            t, window, kept.states, kept.controls, kept.energy, kept.clearance, samples
+        )
+        body["solver"] = {"kept_offset": kept.offset, "kept_reused_proofs": kept.reused}
+        message = (
+            f"no new plan proven in time ({reason}); the previous plan's remainder is "
+            f"proven clear of the updated keep-outs grown by {kept.offset:.3g} m (the "
+            "measured position's distance from it)"
+        )
+        await self._answer(t, received, skipped, "kept", message, body)
 
     def _learn_margins(self, answer: StepAnswer) -> None:
         """Keep the larger clearance margins a failed step asks for (the next step's NLP
@@ -346,13 +453,28 @@ class Session:
         grown = np.maximum(warm.margins, np.asarray(answer.margins, dtype=float))
         self.warm = replace(warm, margins=grown)
 
+    def _adopt(self, later: asyncio.Future[Any], order: int) -> None:
+        """A step (the ``order``-th submitted) that ended past its deadline: its plan, when
+        verified and of a later step than the session's, becomes the session's (the next
+        update keeps it or starts from it)."""
+        if later.cancelled() or later.exception() is not None:
+            return
+        answer = later.result()
+        if not isinstance(answer, StepAnswer) or answer.status != "optimal" or not answer.warm:
+            return
+        if order > self._warm_order:
+            self.warm, self._warm_order = self._floored(answer.warm), order
+            self.adopted += 1
+
     async def _solve(
-        self, window: Problem, t: float, deadline_at: float
+        self, window: Problem, t: float, deadline_at: float, ids: list[Any]
     ) -> tuple[StepAnswer | None, str]:
         """The step in a worker with what is left of the deadline; tried once more when the
         worker was lost (the pool replaces it). (answer, "") or (None, why not)."""
         assert self.request is not None and self.steps is not None
         reason = "no time was left for a solve"
+        self._order += 1
+        order = self._order
         for _ in range(2):
             left = deadline_at - time.monotonic() - SEND_MARGIN
             if left <= 0.002:
@@ -362,14 +484,21 @@ class Session:
                 t,
                 self.warm,
                 self.steps,
-                WORKER_SHARE * left,
+                max(WORKER_SHARE * left, min(LATE_BUDGET, self.request.options.max_wall_time)),
                 time.time(),
                 self.request.options.samples,
+                tuple(ids),
             )
             try:
-                return await self.pool.run_within(left, step_task, task), ""
-            except Overdue:
-                return None, f"the step did not end in the {left:.3g} s of the deadline left to it"
+                answer = await self.pool.run_within(left, step_task, task)
+                if answer.status == "optimal" and answer.warm is not None:
+                    self._warm_order = max(self._warm_order, order)
+                return answer, ""
+            except Overdue as exc:
+                if exc.later is not None:
+                    exc.later.add_done_callback(lambda f: self._adopt(f, order))
+                why = f"the step did not end in the {left:.3g} s of the deadline left to it"
+                return None, why + (" (its plan is used once it ends)" if exc.later else "")
             except ServiceBusy:
                 reason = "the solver workers were busy or one was lost"
         return None, reason

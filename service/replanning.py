@@ -53,8 +53,9 @@ STEP_FIGURES = (
 class StepTask:
     """One update for a worker: the window problem (local time 0 = mission time ``t``), the
     previous warm plan (None: plan from the guesses), the planner's options (``nodes`` the
-    step's mesh), the worker's budget (``seconds`` from ``since``, epoch s) and how many
-    output samples the answer has."""
+    step's mesh), the worker's budget (``seconds`` from ``since``, epoch s), how many
+    output samples the answer has and the mission identities of the window's obstacles
+    (under which the plan's certificate is stored)."""
 
     window: Problem
     t: float
@@ -63,6 +64,7 @@ class StepTask:
     seconds: float
     since: float
     samples: int
+    identities: tuple[Any, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -115,10 +117,18 @@ def start_task(
 
 
 def prepare(problem: Problem, options: PlanOptions) -> None:
-    """Build (or find) the NLP and the warm IPOPT solver of the steps' structure."""
+    """Build (or find) the NLP and the IPOPT solvers of the steps' structure: the warm one
+    every step from a previous plan uses, and the cold one of a step without multipliers."""
     key = StructureKey.of(problem, options.nodes, options.scheme)
     transcription(key)
     ipopt_solver(key, IpoptSettings(warm_start=True))
+    ipopt_solver(key, IpoptSettings(warm_start=False))
+
+
+def prepare_task(req: PlanRequest, options: PlanOptions) -> None:
+    """:func:`prepare` in a worker for a session's request (validated by the caller): what
+    a session sends to the workers beside the one that plans its start."""
+    prepare(build_problem(req, check=False), options)
 
 
 def step_task(task: StepTask) -> StepAnswer:
@@ -144,7 +154,7 @@ def step_task(task: StepTask) -> StepAnswer:
     )
     body["solver"] = json_safe(solver)
     body["warnings"] = list(result.warnings)
-    warm = warm_of(result, task.window, task.t)
+    warm = warm_of(result, task.window, task.t, task.identities or None)
     margins = result.solver.get("next_margins")
     return StepAnswer(result.status, result.message, body, warm, list(budget.cuts), margins)
 

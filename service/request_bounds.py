@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from fastapi import Request
+from pydantic import BaseModel
 
 from schemas.chart import MultiPolygonGeometry, PolygonGeometry, RegionIn, ZoneIn
 from schemas.plan import Current, ObstacleMotionIn, PlanRequest
@@ -137,6 +138,14 @@ def check_zones(
         _magnitude(("region", "margin"), region.margin, settings)
 
 
+def check_state_bounds(state: BaseModel, settings: Settings, loc: tuple[str | int, ...]) -> None:
+    """Every number of a state (a request's start or goal, a replanning update's measured
+    state) within AUVPLAN_MAX_MAGNITUDE; the error names ``loc`` and the field."""
+    for name, value in state.model_dump().items():
+        if isinstance(value, int | float):
+            _magnitude((*loc, name), value, settings)
+
+
 def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     """Raise :class:`BoundExceeded` (a ProblemError: 422) if ``req`` is over a limit."""
     lower, upper = req.horizon_bounds
@@ -147,9 +156,10 @@ def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     _at_most(
         ("horizon", "max") if ranged else ("horizon",), upper, settings.max_horizon, "max_horizon"
     )
-    for key in ("start", "goal", "limits"):
-        for name, value in getattr(req, key).model_dump().items():
-            _magnitude((key, name), value, settings, positive=key == "limits")
+    for key in ("start", "goal"):
+        check_state_bounds(getattr(req, key), settings, (key,))
+    for name, value in req.limits.model_dump().items():
+        _magnitude(("limits", name), value, settings, positive=True)
     if not isinstance(req.vehicle, str):
         for name, values in req.vehicle.model_dump().items():
             for i, value in enumerate(values):

@@ -108,11 +108,16 @@ class WorkerTimeout(Exception):
 
 
 class Overdue(Exception):
-    """A task had not ended within the time its caller would wait (it was not stopped)."""
+    """A task had not ended within the time its caller would wait (it was not stopped).
 
-    def __init__(self, limit: float) -> None:
+    ``later``: when a worker had the task already, a future of its result (as
+    :meth:`WorkerPool.run` would return it) for a caller that still wants it once it ends;
+    None when the task was withdrawn before it started."""
+
+    def __init__(self, limit: float, later: asyncio.Future[Any] | None = None) -> None:
         super().__init__(f"the task had not ended after {limit:g} s")
         self.limit = limit
+        self.later = later
 
 
 class WorkerLost(Exception):
@@ -249,14 +254,30 @@ class WorkerPool:
         waiting = asyncio.wrap_future(future)
         done, _ = await asyncio.wait({waiting}, timeout=limit)
         if not done:
-            future.cancel()  # only succeeds if no worker has it yet
-            waiting.add_done_callback(_discard)
-            raise Overdue(limit)
+            if future.cancel():  # only succeeds if no worker has it yet
+                waiting.add_done_callback(_discard)
+                raise Overdue(limit)
+            later: asyncio.Future[Any] = loop.create_future()
+            waiting.add_done_callback(lambda w: self._settle(w, later))
+            raise Overdue(limit, later)
         try:
             return self._unwrap(waiting.result())
         except BrokenProcessPool as exc:
             self._replace(executor)
             raise ServiceBusy(self.retry_after) from exc
+
+    def _settle(self, waiting: asyncio.Future[Any], later: asyncio.Future[Any]) -> None:
+        """Pass an overdue task's outcome to its ``later`` future (unread: retrieved here)."""
+        if waiting.cancelled():
+            later.cancel()
+        elif waiting.exception() is not None:
+            later.set_exception(waiting.exception())  # type: ignore[arg-type]
+        else:
+            try:
+                later.set_result(self._unwrap(waiting.result()))
+            except Exception as exc:
+                later.set_exception(exc)
+        later.add_done_callback(_discard)
 
     async def run_limited(self, limit: float, fn: Callable[..., T], *args: Any) -> T:
         """Run fn(*args) in a worker for at most ``limit`` seconds.

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 
 from solvers.budget import Budget
 from solvers.certify.assessment import assess
+from solvers.certify.clearance import CLEARANCE_RTOL
 from solvers.certify.energy import Energy, energy
 from solvers.certify.limits import check_limits, limit_problems
 from solvers.certify.verify import ClearanceReport
@@ -41,6 +43,7 @@ from solvers.direct.search.solve import Candidate, TimeFunction, solve_on_mesh
 from solvers.direct.search.stages import margins_by_name, swept_names
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
+from solvers.obstacles import Obstacle
 from solvers.report import ChosenReport, SolverReport, StepReport
 from solvers.result import PlanResult, Trajectory
 
@@ -80,6 +83,8 @@ class WarmPlan:
     margins : shape (m,), the clearance margins (m) it was solved with, per obstacle.
     swept : per obstacle, whether swept keep-outs constrained it.
     trajectory : its states (6 rows) and controls (3 rows) interpolants on ``breaks``.
+    proofs : per obstacle, its certificate over the whole plan (:class:`StoredProof`): what
+        :func:`kept_verdict` re-uses for a remainder when the obstacle did not change.
     """
 
     t0: float
@@ -89,6 +94,7 @@ class WarmPlan:
     margins: FloatArray
     swept: tuple[bool, ...]
     trajectory: Trajectory = field(repr=False)
+    proofs: tuple[StoredProof, ...] = ()
 
     @property
     def end(self) -> float:
@@ -96,9 +102,58 @@ class WarmPlan:
         return self.t0 + float(self.breaks[-1])
 
 
-def warm_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
+@dataclass(frozen=True)
+class StoredProof:
+    """One obstacle's certificate of a whole plan, kept for its remainders.
+
+    Attributes
+    ----------
+    identity : the obstacle's data on *mission* time (:meth:`Obstacle.identity` of the
+        mission's obstacle, not of a window's shifted copy): the proof holds for the same data.
+    margin : a rigorous lower bound (m) of distance - required distance over the plan
+        (lower_bound - required of its :class:`ClearanceReport`, rounded down).
+    clearance : the obstacle's base clearance a (m), the scale of the proof's tolerance.
+    """
+
+    identity: Hashable
+    margin: float
+    clearance: float
+
+    def covers(self, offset: float) -> bool:
+        """Whether the proof holds with the keep-out grown by ``offset`` (m) on any part of
+        the plan: the certificate's own rule, margin >= -CLEARANCE_RTOL (a + offset),
+        applied to the margin less the offset."""
+        return self.margin - offset >= -CLEARANCE_RTOL * (self.clearance + offset)
+
+
+def stored_proofs(
+    reports: list[ClearanceReport], problem: Problem, identities: Sequence[Hashable]
+) -> tuple[StoredProof, ...]:
+    """The proofs of a verified plan's reports (one per obstacle of ``problem``, in order),
+    under the mission identities of its obstacles; () when they do not line up."""
+    if len(reports) != len(problem.obstacles) or len(identities) != len(reports):
+        return ()
+    out = []
+    for r, ob, ident in zip(reports, problem.obstacles, identities, strict=True):
+        margin = float(r.lower_bound) - float(r.required)
+        if not (r.satisfied and r.lower_bound > 0 and math.isfinite(margin)):
+            margin = -math.inf
+        # the subtraction rounded: step down by a few units in the last place of its terms
+        margin -= 4 * math.ulp(max(abs(float(r.lower_bound)), abs(float(r.required)), 1.0))
+        out.append(StoredProof(ident, margin, float(ob.clearance)))
+    return tuple(out)
+
+
+def warm_of(
+    result: PlanResult,
+    problem: Problem,
+    t0: float,
+    identities: Sequence[Hashable] | None = None,
+) -> WarmPlan | None:
     """The warm plan of an ``optimal`` collocation result of ``problem`` (planned from mission
-    time ``t0``), None for any other result."""
+    time ``t0``), None for any other result. ``identities``: the mission identities of its
+    obstacles (default: their own, right for a plan of the mission itself), under which its
+    certificate is stored."""
     if result.status != "optimal" or result.nlp is None or result.structure is None:
         return None
     given = result.solver.get("clearance_margins", {})
@@ -106,7 +161,11 @@ def warm_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
     names = result.solver.get("swept_keep_outs", [])
     swept = tuple(ob.name in names for ob in problem.obstacles)
     breaks = np.asarray(result.trajectory.states.breaks, dtype=float)
-    return WarmPlan(t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory)
+    ids = identities if identities is not None else [ob.identity() for ob in problem.obstacles]
+    proofs = stored_proofs(result.clearance, problem, ids)
+    return WarmPlan(
+        t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory, proofs
+    )
 
 
 # ---------------------------------------------------------------------------- the window
@@ -166,10 +225,11 @@ def warm_step(
     scheme: Scheme = options.scheme
     breaks = np.linspace(0.0, window.horizon, options.nodes + 1)
     key = StructureKey.of(window, options.nodes, scheme)
-    # built (or found) here whatever the budget: a worker new to the session pays for it
-    # once (that step is late: the session answers without it), the next steps are warm
-    ipopt_solver(key, IpoptSettings(warm_start=duals, ipopt_options=ipopt_options))
     states_fn, controls_fn, start = _warm_start(window, warm, key, breaks, dt, duals)
+    # the solver this run uses, built (or found) here whatever the budget: a step never
+    # refuses to build (a worker new to the session pays for it once, that step ends past
+    # its deadline and the session answers without it; the next steps find it)
+    ipopt_solver(key, IpoptSettings(warm_start=start is not None, ipopt_options=ipopt_options))
     m = len(window.obstacles)
     same = warm.margins.size == m  # the obstacles' number changed: no margins carried over
     margins = warm.margins if same else np.zeros(m)
@@ -246,8 +306,10 @@ def _warm_start(
     """The start of a step: the previous plan's states and controls at tau + dt (times
     (n,) -> (6, n) and (3, n)), the states moved onto the measured start (the difference
     fading out linearly over the window); and the primal-dual point of those with its
-    multipliers interpolated onto the new mesh (None when ``duals`` is off or they cannot
-    be: another number of obstacles or limits, a scheme without the interpolation)."""
+    multipliers interpolated onto the new mesh, or, where they cannot be interpolated (rows
+    that are not one per point, such as a zone's) but the structure is the previous plan's,
+    its multipliers as they are (the k-th point's for the k-th point of a mesh of as many
+    intervals). None when ``duals`` is off or the structure changed."""
     states, controls = warm.trajectory.states, warm.trajectory.controls
     end = float(warm.breaks[-1])
     d0 = window.start_array - np.asarray(states(np.array([min(dt, end)])))[:, 0]
@@ -265,6 +327,8 @@ def _warm_start(
     lifted = tr.lift_multipliers(
         transcription(warm.key), warm.breaks, breaks + dt, warm.outcome.lam_x, warm.outcome.lam_g
     )
+    if lifted is None and warm.key == key:
+        lifted = (warm.outcome.lam_x, warm.outcome.lam_g)
     if lifted is None:
         return shifted_states, shifted_controls, None
     w0 = tr.initial_guess(breaks, shifted_states, shifted_controls, window)
@@ -319,12 +383,41 @@ class Kept:
     controls: PiecewisePolynomial | None = None
     clearance: list[ClearanceReport] = field(default_factory=list)
     energy: Energy | None = None
+    reused: int = 0
 
 
-def kept_verdict(warm: WarmPlan | None, window: Problem, t: float, time_limit: float) -> Kept:
+def _stored_for(
+    warm: WarmPlan, identities: Sequence[Hashable] | None, n: int
+) -> list[StoredProof | None]:
+    """The plan's stored proof of each of the window's n obstacles (None where there is
+    none or the obstacle's mission data changed)."""
+    if identities is None or len(identities) != n or len(warm.proofs) != n:
+        return [None] * n
+    return [p if p.identity == i else None for p, i in zip(warm.proofs, identities, strict=True)]
+
+
+def _report_of(ob: Obstacle, proof: StoredProof, offset: float) -> ClearanceReport:
+    """The report of a remainder proven by a stored proof: its keep-out grown by ``offset``,
+    the distance bounded below by the grown requirement plus the stored margin less the
+    offset (the figures are the bound's: the remainder was not searched again)."""
+    required = ob.clearance + offset
+    bound = required + proof.margin - offset
+    return ClearanceReport(ob.name, required, bound, math.nan, bound, True, 0, True)
+
+
+def kept_verdict(
+    warm: WarmPlan | None,
+    window: Problem,
+    t: float,
+    time_limit: float,
+    identities: Sequence[Hashable] | None = None,
+) -> Kept:
     """Whether the remainder of ``warm`` from mission time ``t`` may be kept for ``window``
-    (see the module); the clearance proofs get ``time_limit`` s in all (a proof cut short
-    does not prove)."""
+    (see the module). An obstacle whose mission data did not change (``identities``, the
+    mission identities of the window's obstacles, match the plan's stored proofs) and whose
+    stored margin covers the offset is proven by that proof, without a new branch and bound
+    (the remainder is part of the plan it bounds); the others are proven again, within
+    ``time_limit`` s in all (a proof cut short does not prove)."""
     if warm is None:
         return Kept(False, "there is no previous plan to keep")
     local = t - warm.t0
@@ -341,7 +434,12 @@ def kept_verdict(warm: WarmPlan | None, window: Problem, t: float, time_limit: f
         kept.reason = f"the previous plan ends {goal_gap:.3g} away from the goal (it changed)"
         return kept
     deadline = time.perf_counter() + time_limit
-    for ob in window.obstacles:
+    stored = _stored_for(warm, identities, len(window.obstacles))
+    for ob, proof in zip(window.obstacles, stored, strict=True):
+        if proof is not None and proof.covers(offset):
+            kept.clearance.append(_report_of(ob, proof, offset))
+            kept.reused += 1
+            continue
         grown = ob.widened(offset)
         left = max(0.0, deadline - time.perf_counter())
         kept.clearance.append(grown.certify(states, left))

@@ -124,8 +124,13 @@ def receive(ws: ClientConnection, timeout: float = 60) -> dict[str, Any]:
     return message
 
 
-def start(ws: ClientConnection, deadline: float = 2.0, **options: Any) -> dict[str, Any]:
-    ws.send(json.dumps({"type": "start", "request": case1(**options), "deadline": deadline}))
+def start(
+    ws: ClientConnection, deadline: float = 2.0, keep_margin: float | None = None, **options: Any
+) -> dict[str, Any]:
+    message = {"type": "start", "request": case1(**options), "deadline": deadline}
+    if keep_margin is not None:
+        message["keep_margin"] = keep_margin
+    ws.send(json.dumps(message))
     answer = receive(ws)
     assert answer["type"] == "plan" and answer["seq"] == 0, answer
     assert answer["status"] == "optimal", answer["message"]
@@ -190,10 +195,11 @@ def test_a_session_replans_from_the_measured_state(server: ReplanServer) -> None
 
 def test_a_step_is_the_plan_of_its_window(server: ReplanServer) -> None:
     """A step at t is the plan of the window written as a /plan request by hand: start the
-    measured state, horizon T - t, the obstacle's laws in t + t0; the same optimum."""
+    measured state, horizon T - t, the obstacle's laws in t + t0; the same optimum (with no
+    keep margin: the step keeps the clearance and no more, as the /plan does)."""
     t = 1.0
     with open_session(server) as ws:
-        plan = start(ws)
+        plan = start(ws, keep_margin=0.0)
         state = state_at(plan, t)
         state["y"] -= 0.05
         ws.send(json.dumps({"type": "update", "t": t, "state": state}))
