@@ -47,7 +47,7 @@ def case1(**options: Any) -> dict[str, Any]:
 class ReplanServer:
     """A uvicorn in its own session (process group), stopped by its group id."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, **extra_env: str) -> None:
         keys = root / "keys.txt"
         keys.write_text(
             "".join(f"{k} {hashlib.sha256(v.encode()).hexdigest()}\n" for k, v in KEYS.items())
@@ -68,6 +68,7 @@ class ReplanServer:
             "AUVPLAN_REPLAN_IDLE_TIMEOUT": "3",
             "PYTHONPATH": str(ROOT),
             "PYTHONUNBUFFERED": "1",
+            **extra_env,
         }
         self.log = root / "uvicorn.log"
         with open(self.log, "a") as log:
