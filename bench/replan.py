@@ -13,6 +13,12 @@ stream under each lever, p50 and p99 of its wall time, IPOPT iterations and the 
 multipliers interpolated onto the new mesh, or IPOPT's own), the barrier (IPOPT's adaptive
 one from mu_init 1e-6, the warm default, or a monotone one) and a small iteration cap (4).
 
+``--sea [--busy]`` (servers just started, two workers, every step counted): the harbour
+(``examples/harbour.json``, its vessel a track reported every second, one update a second,
+deadline 0.1 s), case 1 (an update every 0.1 s; with ``--busy`` also beside two CPU-bound
+processes) and case 1 with an uncertain track (sigma 0.5 m, k 2: every step must require
+and keep 5 m): status shares, late answers, p50 and p99 latency.
+
 Default (a server with one worker, ``bench/serving.py``): per scenario one WS session
 (deadline 0.1 s) and, after each of its answers, the same update as a POST /plan of its
 window (start the measured state, horizon T - t, the laws in t + t0) with
@@ -324,16 +330,162 @@ def opti_loop(body: dict[str, Any], updates: list[tuple[float, np.ndarray]]) -> 
     }
 
 
+# ---------------------------------------------------------------------------- at sea
+def _state_at(plan: dict[str, Any], t: float) -> dict[str, float]:
+    tr = plan["trajectory"]
+    return {k: float(np.interp(t, tr["t"], tr[k])) for k in STATE}
+
+
+def _harbour_vessel(t_now: float) -> dict[str, Any]:
+    """The harbour's vessel (x 12, y 40 - 2 t) as the track a sensor reports by t_now: one
+    sample a second up to now, continued at its velocity."""
+    ts = [float(k) for k in range(int(t_now) + 1)] or [0.0]
+    if len(ts) < 2:
+        ts = [0.0, 1.0]
+    return {
+        "name": "vessel",
+        "clearance": 3,
+        "track": {
+            "t": ts,
+            "x": [12.0] * len(ts),
+            "y": [40.0 - 2.0 * t for t in ts],
+            "extrapolate": "constant_velocity",
+        },
+    }
+
+
+def session(
+    url: str, body: dict[str, Any], times_: list[float], deadline: float, gap: float,
+    updates_of: Any = None, start_extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """One WS session: the start, then an update at each mission time (the client's last
+    plan's state with noise, sd 1 cm on x and y), ``gap`` s of wall time apart; the status
+    shares, late answers, p50 and p99 of the server's latency and of what the client saw."""
+    from websockets.sync.client import connect
+
+    rng = np.random.default_rng(11)
+    with connect(url.replace("http", "ws") + "/replan", proxy=None, max_size=2**24) as ws:
+        t0 = time.monotonic()
+        ws.send(json.dumps({"type": "start", "request": body, "deadline": deadline,
+                            **(start_extra or {})}))  # fmt: skip
+        plan = json.loads(ws.recv(timeout=300))
+        start_s = time.monotonic() - t0
+        rows = []
+        for t in times_:
+            state = _state_at(plan, t)
+            state["x"] += float(rng.normal(0, 0.01))
+            state["y"] += float(rng.normal(0, 0.01))
+            msg: dict[str, Any] = {"type": "update", "t": t, "state": state}
+            if updates_of is not None:
+                msg["obstacles"] = updates_of(t)
+            sent = time.monotonic()
+            ws.send(json.dumps(msg))
+            a = json.loads(ws.recv(timeout=60))
+            seen = time.monotonic() - sent
+            if a.get("status") in ("optimal", "kept"):
+                plan = a
+            rows.append((a.get("status", a.get("type")), a.get("latency", seen), seen,
+                         bool(a.get("late")), a))  # fmt: skip
+            time.sleep(max(0.0, gap - seen))
+        ws.send(json.dumps({"type": "close"}))
+    statuses = Counter(r[0] for r in rows)
+    good = statuses["optimal"] + statuses["kept"]
+    return {
+        "start_s": round(start_s, 3),
+        "updates": len(rows),
+        "statuses": dict(statuses),
+        "optimal_or_kept_share": round(good / max(len(rows), 1), 3),
+        "late": sum(r[3] for r in rows),
+        "latency_p50_ms": round(1e3 * percentile([r[1] for r in rows], 50), 1),
+        "latency_p99_ms": round(1e3 * percentile([r[1] for r in rows], 99), 1),
+        "seen_p50_ms": round(1e3 * percentile([r[2] for r in rows], 50), 1),
+        "seen_max_ms": round(1e3 * max(r[2] for r in rows), 1),
+        "answers": [r[4] for r in rows],
+    }
+
+
+def _busy() -> list[Any]:
+    """Two CPU-bound processes beside the service."""
+    import subprocess
+
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+
+
+def _uncertain_case1() -> dict[str, Any]:
+    body = scenario("case1")
+    t = np.linspace(0.0, 12.0, 25)
+    body["obstacles"] = [{"name": "ob1", "clearance": 4.0, "track": {
+        "t": t.tolist(), "x": (2.1 * t).tolist(), "y": (11 - 2.1 * t).tolist(),
+        "sigma": [0.5] * t.size}}]  # fmt: skip
+    body["options"]["uncertainty_factor"] = 2.0
+    return body
+
+
+def at_sea(busy: bool) -> dict[str, Any]:
+    """The live-at-sea figures, each on a server just started (two workers): the harbour
+    session with its vessel as a track reported every second, case 1 (and, with ``busy``,
+    case 1 beside two CPU-bound processes), the uncertain-track session's distances."""
+    from serving import server
+
+    out: dict[str, Any] = {}
+    env = {"AUVPLAN_RATE_LIMIT": "0"}
+    harbour = json.loads((ROOT / "examples" / "harbour.json").read_text())
+    harbour["method"] = "collocation"
+    harbour["obstacles"] = [_harbour_vessel(0.0)]
+    with server(2, **env) as url:
+        row = session(url, harbour, [float(k) for k in range(2, 32, 2)], DEADLINE, 1.0,
+                      lambda t: [_harbour_vessel(t)])  # fmt: skip
+        row.pop("answers")
+        out["harbour"] = row
+        log(f"harbour: {json.dumps(row)}")
+    with server(2, **env) as url:
+        row = session(url, scenario("case1"), times(40), DEADLINE, 0.1)
+        row.pop("answers")
+        out["case1_fresh_idle"] = row
+        log(f"case1 fresh idle: {json.dumps(row)}")
+    if busy:
+        procs = _busy()
+        try:
+            with server(2, **env) as url:
+                row = session(url, scenario("case1"), times(40), DEADLINE, 0.1)
+        finally:
+            for p in procs:
+                p.kill()
+        row.pop("answers")
+        out["case1_fresh_busy"] = row
+        log(f"case1 fresh, two CPU-bound processes beside: {json.dumps(row)}")
+    with server(2, **env) as url:
+        row = session(url, _uncertain_case1(), [0.5 * k for k in range(1, 9)], 2.0, 0.0)
+    kept = [a for a in row.pop("answers") if a.get("status") in ("optimal", "kept")]
+    row["required_min"] = min(a["clearance"][0]["required"] for a in kept) if kept else None
+    row["scanned_min"] = min(_scan_case1(a) for a in kept) if kept else None
+    out["uncertain_track"] = row
+    log(f"uncertain track: {json.dumps(row)}")
+    return out
+
+
+def _scan_case1(answer: dict[str, Any]) -> float:
+    tr = answer["trajectory"]
+    t = np.asarray(tr["t"])
+    return float(
+        np.min(np.hypot(np.asarray(tr["x"]) - 2.1 * t, np.asarray(tr["y"]) - 11 + 2.1 * t))
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--levers", action="store_true", help="the levers, in this process")
     ap.add_argument("--updates", type=int, default=90, help="updates per stream (0.1 s apart)")
     ap.add_argument("--step-nodes", type=int, default=None, help="the sessions' step mesh")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    ap.add_argument("--sea", action="store_true", help="the live-at-sea sessions (fresh servers)")
+    ap.add_argument("--busy", action="store_true", help="with --sea: also beside 2 busy processes")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
-    if args.levers:
-        res: dict[str, Any] = {"levers": levers(args.updates)}
+    if args.sea:
+        res: dict[str, Any] = {"sea": at_sea(args.busy)}
+    elif args.levers:
+        res = {"levers": levers(args.updates)}
     else:
         from serving import server
 

@@ -77,7 +77,7 @@ from solvers.replan import (
 SERVER = socket.gethostname()
 
 #: Seconds of a deadline kept for building and sending the answer.
-SEND_MARGIN = 0.008
+SEND_MARGIN = 0.015
 #: The share of the time left that a worker's budget gets (the rest: its answer's way back).
 WORKER_SHARE = 0.85
 #: The share of what is left of the deadline that the proof of the previous plan's remainder
@@ -290,7 +290,9 @@ class Session:
             job = asyncio.ensure_future(self.pool.run_within(limit, prepare_task, req, steps))
             job.add_done_callback(_retrieve)
         try:
-            body, warm = await self.pool.run_within(limit, start_task, req, received, steps)
+            body, warm = await self.pool.run_within(
+                limit, start_task, req, received, steps, self.keep_margin
+            )
         except Overdue:
             body, warm = no_plan_body(req, limit), None
         except ServiceBusy:
@@ -304,28 +306,6 @@ class Session:
         await self.send(
             {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
         )
-        if self.warm is not None and self.keep_margin > 0 and self.pool.workers > 1:
-            self._settle(mission)  # in a worker the first step does not need
-
-    def _settle(self, mission: Problem) -> None:
-        """Plan the mission once more, from its start, with the steps' keep margin, beside
-        the session (taken on when verified, as a late step): the start plan keeps only the
-        clearance, so a measured state a little off it could not keep it."""
-        assert self.request is not None and self.steps is not None
-        self._order += 1
-        order = self._order
-        task = StepTask(
-            window_problem(mission, 0.0, mission.start),
-            0.0,
-            self.warm,
-            self.steps,
-            min(LATE_BUDGET, self.request.options.max_wall_time),
-            time.time(),
-            self.request.options.samples,
-            tuple(ob.identity() for ob in mission.obstacles),
-        )
-        job = asyncio.ensure_future(self.pool.run(step_task, task))
-        job.add_done_callback(lambda f: self._adopt(f, order))
 
     def _floored(self, warm: WarmPlan | None) -> WarmPlan | None:
         """The plan with the steps' margins at least the session's keep margin."""

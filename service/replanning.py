@@ -11,7 +11,7 @@ any worker can take the next step (a worker that dies or is recycled loses nothi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 from solvers.plan import plan
-from solvers.replan import WarmPlan, warm_of, warm_step
+from solvers.replan import WarmPlan, warm_of, warm_step, window_problem
 
 #: The solver figures an update's answer carries (the full report of /plan is much larger).
 STEP_FIGURES = (
@@ -100,20 +100,38 @@ def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
     )
 
 
+#: Seconds the start's plan with the keep margin may take (:func:`settled`).
+SETTLE_SECONDS = 2.0
+
+
 def start_task(
-    req: PlanRequest, received: float, steps: PlanOptions
+    req: PlanRequest, received: float, steps: PlanOptions, keep_margin: float = 0.0
 ) -> tuple[Body, WarmPlan | None]:
     """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
     by the caller; its budget counted from ``received``, epoch s): the response body and
-    the warm plan of its collocation plan (None unless ``optimal``). The NLP and warm IPOPT
-    solver of the steps (options ``steps``) are built here, so the first update finds them."""
+    the session's warm plan: its collocation plan (None unless ``optimal``), planned once
+    more with ``keep_margin`` (m) where that is verified (:func:`settled`). The NLP and IPOPT
+    solvers of the steps (options ``steps``) are built here, so the first update finds them."""
     budget = Budget(req.options.max_wall_time, since=received)
     problem = build_problem(req, check=False)
     outcome = plan(problem, method_options(req), budget)
     body = answer_of(req, outcome, budget)
     warm = warm_of(outcome.tracked, problem, 0.0)
     prepare(problem, steps)
+    if warm is not None and keep_margin > 0:
+        warm = settled(problem, warm, steps, keep_margin)
     return body, warm
+
+
+def settled(problem: Problem, warm: WarmPlan, steps: PlanOptions, keep_margin: float) -> WarmPlan:
+    """The mission planned again from its start as a step (warm from ``warm``) with every
+    clearance margin at least ``keep_margin`` (m): a plan that can be kept from a measured
+    state a little off it. ``warm`` itself when that plan is not verified in time."""
+    floored = replace(warm, margins=np.maximum(warm.margins, keep_margin))
+    window = window_problem(problem, 0.0, problem.start)
+    result = warm_step(window, floored, 0.0, steps, Budget(SETTLE_SECONDS))
+    again = warm_of(result, window, 0.0) if result is not None else None
+    return again if again is not None else warm
 
 
 def prepare(problem: Problem, options: PlanOptions) -> None:

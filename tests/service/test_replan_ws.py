@@ -252,7 +252,7 @@ def occupy_the_worker(server: ReplanServer) -> threading.Thread:
 
 def test_kept_and_no_plan_when_no_worker_can_plan(server: ReplanServer) -> None:
     with open_session(server) as ws:
-        plan = start(ws)
+        plan = start(ws, keep_margin=0.0)  # the session's plan is then the start plan
         busy = occupy_the_worker(server)
         try:
             t = 6.0  # far from the obstacle: the remainder is proven with room to spare
