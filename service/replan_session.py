@@ -374,6 +374,7 @@ class Session:
         ids = [ob.identity() for ob in mission.obstacles]
         # the step in a worker and, beside it, the proof of the previous plan's remainder
         step = asyncio.ensure_future(self._solve(window, t, deadline_at, ids))
+        await asyncio.sleep(0)  # the step is handed to a worker before the proof takes the GIL
         left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
         job = asyncio.get_running_loop().run_in_executor(
             None, kept_verdict, self.warm, window, t, KEPT_SHARE * left, ids
