@@ -142,6 +142,7 @@ class Session:
         self._pending: tuple[UpdateMessage, float] | None = None
         self._skipped = 0
         self.keep_margin = DEFAULT_KEEP_MARGIN
+        self._screened: dict[Any, Any] = {}  # an obstacle's identity: its screened copy
         self.adopted = 0  # plans of steps that ended past their deadline, taken on
         self._order = 0  # steps submitted so far; the session's plan is from step _warm_order
         self._warm_order = 0
@@ -286,11 +287,9 @@ class Session:
         limit = backstop_seconds(req.options.max_wall_time)
         steps = step_options(req, msg.step_nodes)
         self.keep_margin = msg.keep_margin
-        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
-            job = asyncio.ensure_future(self.pool.run_within(limit, prepare_task, req, steps))
-            job.add_done_callback(_retrieve)
+        planned: tuple[Any, ...] | None = None
         try:
-            body, warm = await self.pool.run_within(
+            body, warm, planned = await self.pool.run_within(
                 limit, start_task, req, received, steps, self.keep_margin
             )
         except Overdue:
@@ -299,6 +298,16 @@ class Session:
             self.started = False
             await self.error("all solver workers are busy; send the start again later")
             return
+        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
+            job = asyncio.ensure_future(
+                self.pool.run_within(limit, prepare_task, req, steps, planned)
+            )
+            job.add_done_callback(_retrieve)
+        if planned is not None:  # the steps plan among the pieces that matter (screened)
+            self._screened = {
+                ob.identity(): sc for ob, sc in zip(mission.obstacles, planned, strict=True)
+            }
+            mission = replace(mission, obstacles=planned)
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0
@@ -306,6 +315,12 @@ class Session:
         await self.send(
             {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
         )
+        if self.warm is not None:  # once, so that the first update finds this process warm
+            ids = [ob.identity() for ob in mission.obstacles]
+            window = window_problem(mission, 0.0, mission.start)
+            await asyncio.get_running_loop().run_in_executor(
+                None, kept_verdict, self.warm, window, 0.0, 1.0, ids
+            )
 
     def _floored(self, warm: WarmPlan | None) -> WarmPlan | None:
         """The plan with the steps' margins at least the session's keep margin."""
@@ -345,7 +360,11 @@ class Session:
             return self.request, self.mission
         req = self.request.model_copy(update=changes)
         check_request_bounds(req, self.settings)
-        return req, build_problem(req, check=False)
+        problem = build_problem(req, check=False)
+        if msg.goal is not None:  # elsewhere: among every piece of every zone from now on
+            self._screened.clear()
+        kept = tuple(self._screened.get(ob.identity(), ob) for ob in problem.obstacles)
+        return req, replace(problem, obstacles=kept)
 
     async def _do_update(self, msg: UpdateMessage, received: float, skipped: int) -> None:
         """Plan one update and answer it within the deadline (see the module)."""

@@ -30,9 +30,12 @@ from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.obstacles import Obstacle
 from solvers.plan import plan
 from solvers.replan import WarmPlan, warm_of, warm_step, window_problem
 
+#: A problem's obstacles, as a session's steps plan among them.
+Obstacles = tuple[Obstacle, ...]
 #: The solver figures an update's answer carries (the full report of /plan is much larger).
 STEP_FIGURES = (
     "warm_start",
@@ -106,21 +109,26 @@ SETTLE_SECONDS = 2.0
 
 def start_task(
     req: PlanRequest, received: float, steps: PlanOptions, keep_margin: float = 0.0
-) -> tuple[Body, WarmPlan | None]:
+) -> tuple[Body, WarmPlan | None, Obstacles | None]:
     """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
-    by the caller; its budget counted from ``received``, epoch s): the response body and
-    the session's warm plan: its collocation plan (None unless ``optimal``), planned once
-    more with ``keep_margin`` (m) where that is verified (:func:`settled`). The NLP and IPOPT
-    solvers of the steps (options ``steps``) are built here, so the first update finds them."""
+    by the caller; its budget counted from ``received``, epoch s): the response body, the
+    session's warm plan (its collocation plan, None unless ``optimal``, planned once more
+    with ``keep_margin`` m where that is verified: :func:`settled`) and the obstacles as its
+    NLP had them when a screening left zone pieces out (None otherwise): the steps plan
+    among those (the certificate measures every piece). The NLP and IPOPT solvers of the
+    steps (options ``steps``) are built here, so the first update finds them."""
     budget = Budget(req.options.max_wall_time, since=received)
     problem = build_problem(req, check=False)
     outcome = plan(problem, method_options(req), budget)
     body = answer_of(req, outcome, budget)
+    planned = outcome.tracked.planned
+    if planned is not None:
+        problem = replace(problem, obstacles=planned)
     warm = warm_of(outcome.tracked, problem, 0.0)
     prepare(problem, steps)
     if warm is not None and keep_margin > 0:
         warm = settled(problem, warm, steps, keep_margin)
-    return body, warm
+    return body, warm, planned
 
 
 def settled(problem: Problem, warm: WarmPlan, steps: PlanOptions, keep_margin: float) -> WarmPlan:
@@ -143,10 +151,12 @@ def prepare(problem: Problem, options: PlanOptions) -> None:
     ipopt_solver(key, IpoptSettings(warm_start=False))
 
 
-def prepare_task(req: PlanRequest, options: PlanOptions) -> None:
-    """:func:`prepare` in a worker for a session's request (validated by the caller): what
-    a session sends to the workers beside the one that plans its start."""
-    prepare(build_problem(req, check=False), options)
+def prepare_task(req: PlanRequest, options: PlanOptions, planned: Obstacles | None) -> None:
+    """:func:`prepare` in a worker for a session's request (validated by the caller), among
+    the ``planned`` obstacles of its start plan where given: what a session sends to the
+    workers other than the one that planned its start."""
+    problem = build_problem(req, check=False)
+    prepare(problem if planned is None else replace(problem, obstacles=planned), options)
 
 
 def step_task(task: StepTask) -> StepAnswer:

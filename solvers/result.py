@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from solvers.certify.verify import ClearanceReport, ResimulationReport
     from solvers.direct.backend import NlpOutcome
     from solvers.direct.collocation import StructureKey
+    from solvers.obstacles.base import Obstacle
     from solvers.report import SolverReport
 
 
@@ -50,6 +51,9 @@ class PlanResult:
     warnings: list[str] = field(default_factory=list)
     nlp: NlpOutcome | None = None
     structure: StructureKey | None = None
+    #: the obstacles as the plan's NLP had them when a screening left parts of them out
+    #: (:meth:`solvers.obstacles.base.Obstacle.screened`), else None
+    planned: tuple[Obstacle, ...] | None = None
 
     @property
     def solver(self) -> dict[str, Any]:

@@ -134,7 +134,8 @@ def _repeat_of(problem: Problem, result: PlanResult) -> Repeat:
     assert result.nlp is not None and chosen is not None  # the caller checked: optimal
     margins = np.array([chosen.clearance_margins[ob.name] for ob in problem.obstacles], float)
     swept = tuple(ob.name in chosen.swept_keep_outs for ob in problem.obstacles)
-    return Repeat(result.trajectory.states.breaks, result.nlp, margins, chosen.chosen_start, swept)
+    breaks = result.trajectory.states.breaks
+    return Repeat(breaks, result.nlp, margins, chosen.chosen_start, swept, result.planned)
 
 
 def _search_of(result: PlanResult) -> SearchReport:
@@ -149,6 +150,8 @@ def confirm(
     """Re-solve a repeated problem warm from its verified plan (same mesh, margins) and verify
     it; None when that does not end verified (the caller then searches afresh)."""
     t_start = time.perf_counter()
+    if item.planned is not None:  # the NLP it was planned in (screened), proven as a whole
+        problem = replace(problem, obstacles=item.planned)
     solved = solve_on_mesh(
         problem, options.scheme, item.breaks, zero_controls, zero_controls, item.margins,
         budget, "confirmation of a repeated request", item.outcome, same_problem=True,
@@ -187,9 +190,11 @@ def confirm(
         item.guess,
         swept_names(problem, item.swept),
     )
-    return assess(
+    result = assess(
         problem, options, "optimal", "", traj, item.breaks,
         SolverReport(search=search, chosen=chosen), list(checked.warnings),
         t_start, outcome, (checked.reports, checked.resim), key, budget,
         verify_time=checked.verify_time,
     )  # fmt: skip
+    result.planned = item.planned
+    return result

@@ -136,6 +136,12 @@ class Obstacle(Protocol):
         obstacle is itself."""
         ...
 
+    def screened(self, paths: Sequence[FloatArray]) -> Obstacle:
+        """The obstacle as the NLP needs it near these candidate paths (each (2, n), m): a
+        kind made of parts leaves out the parts far from all of them; the certificate still
+        measures all of it. Itself for a kind of one part."""
+        ...
+
     def widened(self, by: float) -> Obstacle:
         """The same obstacle with its clearance grown by ``by`` (m)."""
         ...
@@ -199,6 +205,17 @@ class Obstacle(Protocol):
     def sketch(self, times: FloatArray) -> Sketch:
         """What is drawn at ``times`` (n,)."""
         ...
+
+
+def screened(obstacles: Sequence[Obstacle], paths: Sequence[FloatArray]) -> tuple[Obstacle, ...]:
+    """Every obstacle as the NLP needs it near the candidate ``paths`` (each (2, n), m)
+    (:meth:`Obstacle.screened`)."""
+    return tuple(ob.screened(paths) for ob in obstacles)
+
+
+def is_screened(screened_: Sequence[Obstacle], full: Sequence[Obstacle]) -> bool:
+    """Whether a screening left something out (an obstacle is not the one it came from)."""
+    return any(a is not b for a, b in zip(screened_, full, strict=True))
 
 
 def barriers(obstacles: Sequence[Obstacle]) -> tuple[MovingCentre, ...] | None:

@@ -95,6 +95,10 @@ class Circle:
                     f"{self.clearance:g} m (centre at ({centre[0]:.6g}, {centre[1]:.6g}))",
                 )
 
+    def screened(self, paths: Sequence[FloatArray]) -> Self:
+        """A moving circle has one row per point: it is itself near any path."""
+        return self
+
     def window(self, t: float) -> Self:
         """Both motions shifted to the local time tau = t' - t (:meth:`MotionLaw.shifted`,
         :meth:`TrackCoordinate.shifted`)."""

@@ -45,6 +45,11 @@ COVER = 1e-7
 ROUTE_SPACING = 1.3
 #: the operating region's outside, for the certificate: a square this far beyond the region.
 REGION_FAR = 1e6
+#: a convex piece farther than SCREEN_FACTOR clearances + SCREEN_REACH (m) from every
+#: candidate path is left out of the full-mesh NLP (:meth:`Zone.screened`); measured on the
+#: harbour: its full-mesh paths stay within 1 m of their coarse ones.
+SCREEN_FACTOR = 2.0
+SCREEN_REACH = 5.0
 
 
 @dataclass(frozen=True)
@@ -149,6 +154,9 @@ class Zone:
     geometry: BaseGeometry
     clearance: float
     field: tuple[str | int, ...] = ("zones",)
+    #: the indices of the convex pieces the NLP keeps the path from (None: all of them);
+    #: the certificate measures the whole zone whatever this is (:meth:`screened`)
+    active: tuple[int, ...] | None = None
 
     kind = "zone"
 
@@ -159,9 +167,42 @@ class Zone:
         return self.geometry
 
     @cached_property
-    def pieces(self) -> list[Polygon]:
+    def all_pieces(self) -> list[Polygon]:
         """The zone's convex pieces (:func:`convex_pieces`)."""
         return convex_pieces(self.planning_geometry)
+
+    @cached_property
+    def pieces(self) -> list[Polygon]:
+        """The convex pieces in the NLP: all of them, or the ``active`` ones."""
+        every = self.all_pieces
+        return every if self.active is None else [every[i] for i in self.active]
+
+    def screened(self, paths: Sequence[FloatArray]) -> Self:
+        """The zone with only the pieces that can matter near these candidate paths (each
+        (2, n), m) in its NLP: those within ``screen_reach`` of a path. The certificate still
+        measures the whole zone, so a plan that came near a piece left out is not proven and
+        the planner puts the pieces back (:func:`solvers.obstacles.base.screened`)."""
+        every = self.all_pieces
+        if not paths or not every:
+            return self
+        pts = shapely.points(np.hstack([np.asarray(p, dtype=float) for p in paths]).T)
+        reach = self.screen_reach
+        keep = tuple(
+            j
+            for j, piece in enumerate(every)
+            if float(np.min(shapely.distance(piece, pts))) <= reach
+        )
+        if len(keep) == len(every):
+            return self
+        out = replace(self, active=keep)
+        out.__dict__["all_pieces"] = every  # cut once: the screened copy shares the pieces
+        return out
+
+    @property
+    def screen_reach(self) -> float:
+        """How near a candidate path (m) a piece is kept in the NLP: SCREEN_FACTOR times the
+        clearance plus SCREEN_REACH (a full-mesh path moves that little from its coarse one)."""
+        return SCREEN_FACTOR * self.clearance + SCREEN_REACH
 
     @cached_property
     def vertices(self) -> FloatArray:
@@ -220,7 +261,7 @@ class Zone:
         return replace(self, clearance=self.clearance + by)
 
     def identity(self) -> Hashable:
-        return (self.geometry.wkb, self.clearance)
+        return (self.geometry.wkb, self.clearance, self.active)
 
     def reach(self, horizon: float) -> FloatArray:
         return np.zeros((2, 0))
@@ -236,6 +277,8 @@ class Zone:
         """The pieces' vertices; every separation row >= clearance + margin, every
         direction's |d|^2 <= 1."""
         n, sizes = times.size, self.shape.sizes
+        if not sizes:  # screened out entirely: no rows (the certificate measures it still)
+            return KeepOut(np.zeros(0), np.zeros(0), np.zeros(0))
         lower = np.concatenate([np.r_[np.full(m, self.clearance + margin), -np.inf] for m in sizes])
         upper = np.concatenate([np.r_[np.full(m, np.inf), 1.0] for m in sizes])
         # rows as ZoneShape builds them: each (triangle, row) over all the points
@@ -244,6 +287,8 @@ class Zone:
     def keep_out_start(self, times: FloatArray, pos: FloatArray) -> FloatArray:
         """D (2 pieces, n) as vec: the unit direction from each piece's nearest point to the
         path's point (from its centroid where the point is inside)."""
+        if not self.pieces:
+            return np.zeros(0)
         tris = np.array(self.pieces, dtype=object)
         pts = shapely.points(pos[0], pos[1])
         lines = shapely.shortest_line(tris[:, None], pts[None, :])

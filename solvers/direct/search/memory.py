@@ -14,6 +14,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Hashable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,6 +137,8 @@ class Repeat:
     margins: FloatArray
     guess: str
     swept: tuple[bool, ...] = ()
+    #: the obstacles as its NLP had them, when a screening left parts out (else None)
+    planned: tuple[Any, ...] | None = None
 
     @property
     def nbytes(self) -> int:

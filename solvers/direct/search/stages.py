@@ -45,6 +45,7 @@ from solvers.direct.search.solve import (
     zero_controls,
 )
 from solvers.model.problem import Problem
+from solvers.obstacles.base import is_screened, screened
 from solvers.report import ChosenReport, SearchReport, SolverReport
 from solvers.result import PlanResult, Progress
 
@@ -164,7 +165,8 @@ class MultiStart:
         budget: Budget,
         progress: Progress | None = None,
     ) -> None:
-        self.problem = problem
+        self.problem = problem  # the full mesh's may be screened (:meth:`narrow`)
+        self.whole = problem
         self.options = options
         self.budget = budget
         self.progress = progress
@@ -190,10 +192,15 @@ class MultiStart:
         """Screen, solve, verify and refine, choose: the plan."""
         if self.reuse:
             self.solve_remembered(self.breaks, MEMORY.get((self.key0, self.scenario)))
+        kept: list[Candidate] = []
+        full = self.whole
         if self.screen_intervals:
-            self.solve_full(self.screen())
+            kept = self.screen()
+            self.narrow(kept)
+            self.solve_full(kept)
             if not self.candidates and not self.budget.ran_out:
                 # nothing came through the screening: the guesses on the full mesh
+                self.use(full)
                 self.failures.clear()
                 self.found.clear()
                 self.skipped.clear()
@@ -206,10 +213,35 @@ class MultiStart:
         if not ordered:
             return self.no_candidate()
         checked = self.verify(ordered)
+        if self.problem is not full and not any(c.verified for c in checked):
+            # a plan of the screened NLP came near a piece left out: all the pieces, again
+            self.use(full)
+            self.candidates.clear()
+            self.solve_full(kept)
+            if self.candidates:
+                checked = self.verify(sorted(self.candidates, key=_objective))
         chosen = choose(checked)
         if self.reuse:
             self.remember(chosen)
         return self.result(chosen, checked, on_coarse)
+
+    def narrow(self, kept: list[Candidate]) -> None:
+        """The full mesh's problem: each obstacle as its NLP needs it near the screened
+        candidates' coarse paths (a zone's far pieces left out, :meth:`Obstacle.screened`);
+        the certificate still measures everything. Not in "scenario" mode (the memory holds
+        solutions of the whole NLP)."""
+        if self.reuse or not kept:
+            return
+        t = np.linspace(0.0, self.problem.horizon, 401)
+        paths = [np.asarray(c.trajectory.states(t))[:2] for c in kept]
+        obstacles = screened(self.problem.obstacles, paths)
+        if is_screened(obstacles, self.problem.obstacles):
+            self.use(replace(self.problem, obstacles=obstacles))
+
+    def use(self, problem: Problem) -> None:
+        """Plan ``problem`` from here on (the screened one, or the whole one again)."""
+        self.problem = problem
+        self.key0 = StructureKey.of(problem, self.options.nodes, self.options.scheme)
 
     # ------------------------------------------------------------------------ the stages
     def mesh(self, intervals: int) -> FloatArray:
@@ -424,6 +456,8 @@ class MultiStart:
             warnings, self.t_start, current.outcome, (chosen.reports, chosen.resim),
             current.key, budget, verify_time=sum(c.verify_time for c in checked),
         )  # fmt: skip
+        if problem is not self.whole:
+            result.planned = problem.obstacles
         if on_coarse:
             verdict = "verified" if result.status == "optimal" else "not verified"
             result.status = "time_limit"
