@@ -2,9 +2,11 @@
 
     .venv/bin/python bench/zones.py [--repeats N]
 
-Plans each request through ``service.planning.run_plan`` in this process (compiled functions
-off, one BLAS thread): the first run (its NLPs built) and the median of the repeats after it,
-with the status, the starts and the IPOPT iterations; then the frame's round trip
+Plans each request through ``service.planning.run_plan`` in a process of its own (compiled
+functions off, one BLAS thread): the first run (its NLPs built) and the median of the repeats
+after it, with the status, the starts and the IPOPT iterations, and the ratios harbour / case
+1; once with the zones' far pieces screened out of the NLP (the service's way) and once with
+every piece in it (the baseline); then the frame's round trip
 (lat/lon -> x, y -> lat/lon) and its scale error against geodesic distances (pyproj's Geod)
 on a grid over 50 km about the origin. A script, not a test: figures only.
 """
@@ -75,22 +77,46 @@ def frame_accuracy(radius: float = 50_000.0) -> dict[str, float]:
     }
 
 
+def child(repeats: int, every_piece: bool) -> None:
+    """One process's figures (printed as JSON): case 1, then the harbour."""
+    if every_piece:  # the baseline: every convex piece of every zone in the NLP
+        import solvers.obstacles.zone as zone
+
+        zone.SCREEN_REACH = 1e9
+    rows = [timed("case1", "collocation", repeats), timed("harbour", "collocation", repeats)]
+    print(json.dumps(rows))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--every-piece", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    rows = [
-        timed("case1", "collocation", args.repeats),
-        timed("harbour", "collocation", args.repeats),
-    ]
-    for row in rows:
-        print(
-            f"{row['request']:28s} {row['status']:10s} first {row['first_s']:7.3f} s  median "
-            f"{row['median_s']:7.3f} s  starts {row['starts']}  IPOPT iterations "
-            f"{row['ipopt_iterations']}  verify {row['verify_s']:.3f} s"
-        )
-    ratio = rows[1]["median_s"] / rows[0]["median_s"]
-    print(f"harbour / case 1 (median): {ratio:.1f}x")
+    if args.child:
+        child(args.repeats, args.every_piece)
+        return
+    import subprocess
+
+    for label, extra in (
+        ("zone pieces screened", []),
+        ("every piece (baseline)", ["--every-piece"]),
+    ):
+        out = subprocess.run(
+            [sys.executable, __file__, "--child", "--repeats", str(args.repeats), *extra],
+            check=True, capture_output=True, text=True,
+        ).stdout  # fmt: skip
+        rows = json.loads(out.strip().splitlines()[-1])
+        print(f"-- {label}, a process of its own")
+        for row in rows:
+            print(
+                f"{row['request']:28s} {row['status']:10s} first {row['first_s']:7.3f} s  median "
+                f"{row['median_s']:7.3f} s  starts {row['starts']}  IPOPT iterations "
+                f"{row['ipopt_iterations']}  verify {row['verify_s']:.3f} s"
+            )
+        first = rows[1]["first_s"] / rows[0]["first_s"]
+        repeat = rows[1]["median_s"] / rows[0]["median_s"]
+        print(f"harbour / case 1: first {first:.1f}x, repeat (median) {repeat:.1f}x")
     for key, value in frame_accuracy().items():
         print(f"frame over 50 km: {key} = {value:.3g}")
 
