@@ -197,7 +197,7 @@ def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
     req = PlanRequest.model_validate(dict(request))
     for zone in zones_of(req, set()):
         sk = zone.sketch(np.zeros(0))
-        if sk.kind == "region":
+        if sk.outline_only:
             for ring in sk.rings:
                 ax.plot(ring[0], ring[1], color="#555555", lw=1.2, ls="-.", label="region")
             continue

@@ -37,7 +37,6 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicHermiteSpline
 
 from solvers.obstacles import Obstacle
-from solvers.obstacles.zone import Zone
 
 FloatArray = NDArray[np.float64]
 
@@ -143,14 +142,10 @@ def _clearance(
     d = ob.distances(q, ref.t[i : j + 1])
     k = int(np.argmin(d))
     best, at = float(d[k]), i + k
-    if isinstance(ob, Zone):  # a static polygon: the segment's exact distance too
-        leg = shapely.LineString([a, b])
-        geometry = ob.certified_geometry
-        exact = float(shapely.distance(leg, geometry))
-        if shapely.relate_pattern(leg, geometry, "T********"):
-            exact = -1.0  # the leg enters the zone (or leaves the region)
+    static = ob.leg_distance(a, b)  # a static obstacle: the segment's exact distance too
+    if static is not None:
+        exact, near = static
         if exact < best:
-            near = shapely.get_coordinates(shapely.shortest_line(leg, geometry))[0]
             length = float(np.hypot(*(b - a)))
             s = float(np.hypot(*(near - a))) / length if length > 0 else 0.0
             best, at = exact, i + round(s * (j - i))

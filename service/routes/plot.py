@@ -166,6 +166,10 @@ class ZoneOut(BaseModel):
     name: str
     kind: Literal["zone", "region"]
     clearance: float = Field(description="a zone's clearance, the region's margin (m)")
+    outline_only: bool = Field(
+        description="the rings bound where the vehicle may be (the region: draw its edge), "
+        "not an area it keeps out of (a zone: fill it)"
+    )
     rings: list[RingOut]
 
 
@@ -269,7 +273,10 @@ async def zones(req: ZonesRequest, settings: AppSettings) -> Any:
             {"x": r[0].tolist(), "y": r[1].tolist(), "hole": h}
             for r, h in zip(sk.rings, sk.holes, strict=True)
         ]
-        out.append({"name": sk.name, "kind": sk.kind, "clearance": sk.clearance, "rings": rings})
+        out.append(
+            {"name": sk.name, "kind": sk.kind, "clearance": sk.clearance,
+             "outline_only": sk.outline_only, "rings": rings}
+        )  # fmt: skip
     return JSONResponse({"zones": out})
 
 

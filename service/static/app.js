@@ -322,7 +322,7 @@ async function zoneRings(body) {
 function drawZones(svg, v) {
   for (const z of state.zones) {
     const d = z.rings.map((r) => pathData(r.x, r.y, v) + " Z").join(" ");
-    if (z.kind === "region") {
+    if (z.outline_only) {
       el("path", { d, class: "region", fill: "none", stroke: "#555", "stroke-width": 1.2,
         "stroke-dasharray": "8 4 2 4" }, svg);
     } else {

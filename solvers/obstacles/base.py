@@ -87,6 +87,8 @@ class Sketch:
         (2, k) (m); ``holes`` says which are holes.
     radii : shape (n,), the keep-out's radius at the times when it changes in time (an
         uncertain track's), else None (the radius is ``clearance``).
+    outline_only : the rings bound where the vehicle may be (the region: its edge is drawn),
+        not an area it keeps out of (a zone: filled).
     """
 
     kind: str
@@ -97,6 +99,7 @@ class Sketch:
     rings: tuple[FloatArray, ...] = ()
     holes: tuple[bool, ...] = ()
     radii: FloatArray | None = None
+    outline_only: bool = False
 
     def radius(self, k: int) -> float:
         """The keep-out's radius at the k-th time (m)."""
@@ -204,6 +207,12 @@ class Obstacle(Protocol):
 
     def sketch(self, times: FloatArray) -> Sketch:
         """What is drawn at ``times`` (n,)."""
+        ...
+
+    def leg_distance(self, a: FloatArray, b: FloatArray) -> tuple[float, FloatArray] | None:
+        """A static obstacle's exact distance (m) from the straight leg a -> b (each (2,), m)
+        and the leg's point nearest it, (-1, that point) where the leg enters it; None for a
+        moving obstacle (the leg's samples in time measure it)."""
         ...
 
 

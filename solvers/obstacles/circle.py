@@ -171,3 +171,6 @@ class Circle:
 
     def sketch(self, times: FloatArray) -> Sketch:
         return Sketch(self.kind, self.name, self.clearance, self.position(times), np.zeros((3, 0)))
+
+    def leg_distance(self, a: FloatArray, b: FloatArray) -> tuple[float, FloatArray] | None:
+        return None  # it moves: the leg's samples in time measure it

@@ -336,7 +336,21 @@ class Zone:
                 holes.append(k > 0)
         none = np.zeros((2, 0))
         return Sketch(self.kind, self.name, self.clearance, none, np.zeros((3, 0)),
-                      tuple(rings), tuple(holes))  # fmt: skip
+                      tuple(rings), tuple(holes), outline_only=self.outline_only)  # fmt: skip
+
+    #: a zone is an area kept out of (drawn filled); the region overrides it
+    outline_only = False
+
+    def leg_distance(self, a: FloatArray, b: FloatArray) -> tuple[float, FloatArray] | None:
+        """The leg's exact distance from the zone (the region: from its outside), -1 where it
+        enters it, and the leg's nearest point."""
+        leg = shapely.LineString([a, b])
+        geometry = self.certified_geometry
+        exact = float(shapely.distance(leg, geometry))
+        if shapely.relate_pattern(leg, geometry, "T********"):
+            exact = -1.0  # the leg enters the zone (or leaves the region)
+        near = shapely.get_coordinates(shapely.shortest_line(leg, geometry))[0]
+        return exact, np.asarray(near, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -346,6 +360,7 @@ class Region(Zone):
     polygon is the region's outside."""
 
     kind = "region"
+    outline_only = True
 
     @cached_property
     def certified_geometry(self) -> BaseGeometry:
