@@ -12,11 +12,10 @@ branch and bound over time:
   box's midpoint c (quadratically tight on small boxes; skipped where the law may jump or its
   derivative is unbounded).
 * Boxes and midpoints are enclosed together, in one vectorised pass per round over all live
-  boxes. The midpoint's distance (the centre of its few-ulps enclosure) is a value d takes,
-  to rounding; the smallest, polished, is ``min_distance``. A box whose bound is within a
-  small gap of it (or above it) is settled; the others are split in four (up to 64 when few
-  are left, so that a round evaluates about 256 boxes), until every box is settled or the
-  work budget is spent.
+  boxes (the path by :mod:`solvers.certify.paths`). The midpoint's distance (the centre of
+  its few-ulps enclosure) is a value d takes, to rounding; the smallest, polished, is
+  ``min_distance``. The search itself (settling, splitting, the work budget) is the proof
+  engine's, :func:`solvers.certify.bounds.branch_and_bound`: this module is its bound.
 
 ``lower_bound`` is the smallest bound of all final boxes, so d(t) >= lower_bound for every t in
 [0, T] whatever the budget; ``satisfied`` means lower_bound >= a (1 - CLEARANCE_RTOL): proven.
@@ -27,36 +26,23 @@ report says so instead of certifying.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.paths import Boxes, PathData, path_bounds
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import Motion
 from solvers.motion.enclosure import enclose
-from solvers.motion.intervals import add, down, mul, round_out, sq, sub, underflowed, up
+from solvers.motion.intervals import add, mul, sq, sub
 
 FloatArray = NDArray[np.float64]
-_Pair = tuple[FloatArray, FloatArray]
 
 #: relative tolerance of the clearance test: satisfied means d >= a (1 - CLEARANCE_RTOL).
 CLEARANCE_RTOL = 1e-6
-#: settle a box once its bound is within this fraction of the clearance of the smallest
-#: distance found (or within 1e-5 of the distance between that and the threshold, if larger).
-GAP_RTOL = 1e-7
-#: most live boxes in one round, and box evaluations in all, of one check: the work budget
-#: (deterministic: the same plan gets the same verdict on any machine, under any load).
-MAX_BOXES = 400_000
-MAX_EVALUATIONS = 6_000_000
-#: live boxes are split in _SPLIT; when few are left, in up to _MAX_SPLIT, so that a round
-#: evaluates about _ROUND_BOXES boxes (a round's cost is mostly numpy's per-call overhead
-#: until then, and a 64-fold split tightens the mean-value form 4096-fold in one round).
-_SPLIT = 4
-_MAX_SPLIT = 64
-_ROUND_BOXES = 256
 
 
 class MovingCentre(Protocol):
@@ -135,107 +121,8 @@ class ClearanceReport:
         )
 
 
-@dataclass
-class _Boxes:
-    lo: FloatArray
-    hi: FloatArray
-    piece: NDArray[np.intp]
-
-    def split(self, parts: int) -> _Boxes:
-        frac = np.arange(parts + 1) / parts
-        edges = self.lo[:, None] + (self.hi - self.lo)[:, None] * frac[None, :]
-        edges[:, -1] = self.hi
-        return _Boxes(edges[:, :-1].ravel(), edges[:, 1:].ravel(), np.repeat(self.piece, parts))
-
-
-def _times_nonnegative(lo: FloatArray, hi: FloatArray, s: _Pair) -> _Pair:
-    """[lo, hi] * [s_lo, s_hi] for 0 <= s_lo <= s_hi (finite), rounded outward: the interval
-    product's four endpoint products reduce to two a side (x s is monotone in s for each x,
-    and in x for each s >= 0); a zero product is exact."""
-    a, b = lo * s[0], lo * s[1]
-    c, d = hi * s[0], hi * s[1]
-    p_lo, p_hi = np.minimum(a, b), np.maximum(c, d)
-    under = underflowed(a, lo, s[0]) | underflowed(b, lo, s[1])
-    under |= underflowed(c, hi, s[0]) | underflowed(d, hi, s[1])
-    return round_out(p_lo, p_hi, under)
-
-
-def _horner(lo_c: FloatArray, hi_c: FloatArray, s: _Pair) -> _Pair:
-    """Interval Horner: coefficient bounds shape (m, deg + 1), lowest power first; s bounds
-    shape (m,), 0 <= s_lo <= s_hi (a box's local coordinates)."""
-    lo, hi = lo_c[:, -1].copy(), hi_c[:, -1].copy()
-    for j in range(lo_c.shape[1] - 2, -1, -1):
-        lo, hi = _times_nonnegative(lo, hi, s)
-        lo, hi, _, _ = add(lo, hi, lo_c[:, j], hi_c[:, j])
-    return lo, hi
-
-
-@dataclass(frozen=True)
-class _PathData:
-    """The plan's (x, y) pieces laid out once per check for the interval Horner of every round.
-
-    Attributes
-    ----------
-    t0, h : shape (N,), each piece's start and length (s), as the interpolant defines s.
-    rows : shape (dim, N, deg + 1), the coefficients, component-major.
-    d_lo, d_hi : shape (dim, N, deg), bounds of the coefficients of d/ds (j c_j: exact for
-        j <= 2, one ulp outward otherwise).
-    """
-
-    t0: FloatArray
-    h: FloatArray
-    rows: FloatArray
-    d_lo: FloatArray
-    d_hi: FloatArray
-
-    @classmethod
-    def of(cls, path: PiecewisePolynomial) -> _PathData:
-        rows = np.ascontiguousarray(path.coeffs.transpose(1, 0, 2))
-        powers = np.arange(1, path.degree + 1, dtype=float)
-        dc = rows[:, :, 1:] * powers
-        d_lo = np.where(powers > 2, np.nextafter(dc, -np.inf), dc)
-        d_hi = np.where(powers > 2, np.nextafter(dc, np.inf), dc)
-        t0 = path.breaks[:-1]
-        return cls(t0, path.breaks[1:] - t0, rows, d_lo, d_hi)
-
-
-def _local_coordinates(data: _PathData, boxes: _Boxes) -> tuple[_Pair, FloatArray]:
-    """Bounds of s = (t - t_k) / h_k over each box (0 <= s_lo: boxes lie in their piece, so
-    t - t_k >= 0 and h_k > 0; outward rounding, an exact zero kept), and h_k."""
-    t0, h = data.t0[boxes.piece], data.h[boxes.piece]
-    lo, hi = boxes.lo - t0, boxes.hi - t0
-    lo, hi = np.where(lo == 0, lo, down(lo)), np.where(hi == 0, hi, up(hi))
-    s_lo, s_hi = lo / h, hi / h
-    return round_out(s_lo, s_hi, underflowed(s_lo, lo) | underflowed(s_hi, hi)), h
-
-
-def _path_bounds(data: _PathData, boxes: _Boxes) -> tuple[list[_Pair], list[_Pair]]:
-    """Bounds of each position component over the boxes, and of its time derivative (all
-    components in one vectorised pass)."""
-    k = boxes.piece
-    (s_lo, s_hi), h = _local_coordinates(data, boxes)
-    dim, m = data.rows.shape[0], k.size
-    s = (np.tile(s_lo, dim), np.tile(s_hi, dim))
-    c = data.rows[:, k].reshape(dim * m, -1)
-    lo, hi = _horner(c, c, s)
-    values = [(lo[i * m : (i + 1) * m], hi[i * m : (i + 1) * m]) for i in range(dim)]
-    slopes: list[_Pair] = []
-    if data.d_lo.shape[2]:
-        d_lo, d_hi = _horner(
-            data.d_lo[:, k].reshape(dim * m, -1), data.d_hi[:, k].reshape(dim * m, -1), s
-        )
-        hh = np.tile(h, dim)  # h > 0: dividing the bounds, rounded outward, bounds d/dt
-        q_lo, q_hi = d_lo / hh, d_hi / hh
-        d_lo, d_hi = round_out(q_lo, q_hi, underflowed(q_lo, d_lo) | underflowed(q_hi, d_hi))
-        slopes = [(d_lo[i * m : (i + 1) * m], d_hi[i * m : (i + 1) * m]) for i in range(dim)]
-    else:
-        zero = np.zeros(m)
-        slopes = [(zero, zero) for _ in range(dim)]
-    return values, slopes
-
-
 def _distance_bounds(
-    data: _PathData, ob: MovingCentre, boxes: _Boxes
+    data: PathData, ob: MovingCentre, boxes: Boxes
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per box: a rigorous lower bound of d, the distance at the midpoint, the midpoint.
 
@@ -246,12 +133,12 @@ def _distance_bounds(
     """
     m = boxes.lo.size
     mid = 0.5 * (boxes.lo + boxes.hi)
-    both = _Boxes(
+    both = Boxes(
         np.concatenate([boxes.lo, mid]),
         np.concatenate([boxes.hi, mid]),
         np.concatenate([boxes.piece, boxes.piece]),
     )
-    (qx, qy), (dqx, dqy) = _path_bounds(data, both)
+    (qx, qy), (dqx, dqy) = path_bounds(data, both)
     fx = enclose(ob.x, both.lo, both.hi, derivative=True)
     fy = enclose(ob.y, both.lo, both.hi, derivative=True)
     assert fx.dlo is not None and fx.dhi is not None and fy.dlo is not None and fy.dhi is not None
@@ -311,20 +198,6 @@ _POLISH_ROUNDS = 8
 _POLISH_WIDTH = 1e-10
 
 
-def _merge(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
-    """The union of the intervals [lo_i, hi_i] as sorted, disjoint windows."""
-    if lo.size == 0:
-        return ()
-    order = np.argsort(lo)
-    out: list[list[float]] = []
-    for a, b in zip(lo[order], hi[order], strict=True):
-        if out and a <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], float(b))
-        else:
-            out.append([float(a), float(b)])
-    return tuple((a, b) for a, b in out)
-
-
 def check_clearance(
     states: PiecewisePolynomial, ob: MovingCentre, time_limit: float = math.inf
 ) -> ClearanceReport:
@@ -343,53 +216,19 @@ def check_clearance(
     nan = math.nan
     if not np.all(np.isfinite(path.coeffs)):
         return ClearanceReport(ob.name, a, nan, nan, nan, False, 0, False)
-    deadline = time.perf_counter() + time_limit
-    n = path.breaks.size - 1
-    boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
-    data = _PathData.of(path)
-    best, best_t, best_width = math.inf, nan, 0.0
-    settled_lo: list[FloatArray] = []
-    settled_hi: list[FloatArray] = []
-    settled_lb: list[FloatArray] = []
-    evaluations = 0
-    proven = True
-    while True:
-        lb, d_mid, mid = _distance_bounds(data, ob, boxes)
-        evaluations += lb.size
-        i = int(np.argmin(d_mid))
-        if d_mid[i] < best:
-            best, best_t = float(d_mid[i]), float(mid[i])
-            best_width = float(boxes.hi[i] - boxes.lo[i])
-        gap = max(GAP_RTOL * a, 1e-5 * abs(best - threshold))
-        tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
-        done = (lb >= best - gap) | tiny
-        settled_lo.append(boxes.lo[done])
-        settled_hi.append(boxes.hi[done])
-        settled_lb.append(lb[done])
-        live = ~done
-        n_live = int(np.count_nonzero(live))
-        if not n_live:
-            break
-        parts = min(_MAX_SPLIT, max(_SPLIT, _ROUND_BOXES // n_live))
-        over = (
-            n_live * parts > MAX_BOXES
-            or evaluations > MAX_EVALUATIONS
-            or time.perf_counter() > deadline
-        )
-        if over:
-            proven = False
-            settled_lo.append(boxes.lo[live])
-            settled_hi.append(boxes.hi[live])
-            settled_lb.append(lb[live])
-            break
-        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(parts)
+    data = PathData.of(path)
+    rule = Rule(threshold, a)
+    search = branch_and_bound(
+        lambda boxes: _distance_bounds(data, ob, boxes), path.breaks, rule, time_limit
+    )
+    best, best_t = search.best, search.at
     if math.isfinite(best):
-        best, best_t = _polish(path, ob, best, best_t, best_width)
-    all_lb = np.concatenate(settled_lb)
-    lower = float(min(np.min(all_lb), best))
-    low = all_lb < threshold
-    dips = _merge(np.concatenate(settled_lo)[low], np.concatenate(settled_hi)[low])
+        best, best_t = _polish(path, ob, best, best_t, search.width)
+    lower = search.lower(best)
     satisfied = bool(lower >= threshold)
+    proven = search.proven
+    evaluations = search.evaluations
+    dips = search.dips(threshold)
     return ClearanceReport(
         name=ob.name,
         required=a,

@@ -24,38 +24,29 @@ by a branch and bound over time, as :mod:`solvers.certify.clearance` does for mo
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from solvers.certify.clearance import (
-    CLEARANCE_RTOL,
-    ClearanceReport,
-    _Boxes,
-    _horner,
-    _local_coordinates,
-    _merge,
-    _path_bounds,
-    _PathData,
-)
+from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport
+from solvers.certify.paths import Boxes, PathData, horner, local_coordinates, path_bounds
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion.intervals import add, down, magnitudes, mul, sq, sub, up
 
 FloatArray = NDArray[np.float64]
 Pair = tuple[FloatArray, FloatArray]
 
-#: settle a box once its bound is within this fraction of the clearance of the smallest
-#: distance found.
-GAP_RTOL = 1e-8
-#: the work budget of one check: boxes alive in a round, and box-edge evaluations in all.
-MAX_BOXES = 200_000
-MAX_EVALUATIONS = 40_000_000
-_SPLIT = 4
-#: boxes on each mesh interval to start with.
-_START_SPLIT = 4
+#: the polygon's search (:class:`solvers.certify.bounds.Rule`): a tighter gap (1e-8 of the
+#: clearance: a plan along a wall at exactly its clearance is proven), a budget in box-edge
+#: evaluations (a box costs one per edge), four boxes per mesh interval to start with, a
+#: fixed four-fold split, and a box settled once its bound reaches the clearance.
+POLYGON_GAP_RTOL = 1e-8
+POLYGON_MAX_BOXES = 200_000
+POLYGON_MAX_EVALUATIONS = 40_000_000
+POLYGON_START_SPLIT = 4
 
 
 def polygon_edges(geometry: BaseGeometry) -> FloatArray:
@@ -128,14 +119,14 @@ def _enclose_poly(c_lo: FloatArray, c_hi: FloatArray, s: tuple[FloatArray, Float
     local times s (m,) each (0 <= s_lo): the natural interval Horner form intersected with the
     mean-value form about the midpoint, f(c) + f'([s]) ([s] - c), which is tight where f is
     flat (a path running along an edge, or round a corner at a constant distance)."""
-    natural = _horner(c_lo, c_hi, s)
+    natural = horner(c_lo, c_hi, s)
     if c_lo.shape[1] < 2:
         return natural
     mid = 0.5 * (s[0] + s[1])
-    at_mid = _horner(c_lo, c_hi, (mid, mid))
+    at_mid = horner(c_lo, c_hi, (mid, mid))
     k = np.arange(1, c_lo.shape[1], dtype=float)[None, :]
     d_lo, d_hi = mul(c_lo[:, 1:], c_hi[:, 1:], k, k)[:2]
-    slope = _horner(d_lo, d_hi, s)
+    slope = horner(d_lo, d_hi, s)
     offset = (np.minimum(down(s[0] - mid), 0.0), np.maximum(up(s[1] - mid), 0.0))
     change = mul(*slope, *offset)[:2]
     lo, hi = add(*at_mid, *change)[:2]
@@ -175,13 +166,13 @@ def _square_sum(a: Pair, b: Pair) -> Pair:
     return lo, hi
 
 
-def polynomial_edge_bounds(data: _PathData, boxes: _Boxes, edges: FloatArray) -> FloatArray:
+def polynomial_edge_bounds(data: PathData, boxes: Boxes, edges: FloatArray) -> FloatArray:
     """Rigorous lower bounds (N, E) of dist(p(t), e_j) over each box of time, from the path's
     own polynomials: |(p - P) x v| / |v| (the line) where the box may project onto the edge,
     |p - P| or |p - Q| where all of it projects beyond an end; each polynomial bounded by
     :func:`_enclose_poly`."""
     n_b, n_e = boxes.lo.size, edges.shape[0]
-    s, _ = _local_coordinates(data, boxes)
+    s, _ = local_coordinates(data, boxes)
     rep = np.repeat(np.arange(n_b), n_e)  # box of each (box, edge) pair
     col = np.tile(np.arange(n_e), n_b)  # edge of each pair
     sp = (s[0][rep], s[1][rep])
@@ -255,45 +246,26 @@ def check_polygon_clearance(
         return ClearanceReport(name, clearance, nan, nan, nan, False, 0, False)
     shapely.prepare(geometry)
     edges = polygon_edges(geometry)
-    deadline = time.perf_counter() + time_limit
-    n = path.breaks.size - 1
-    boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
-    boxes = boxes.split(_START_SPLIT)
-    data = _PathData.of(path)
-    best, best_t = math.inf, nan
-    settled: list[tuple[FloatArray, FloatArray, FloatArray]] = []
-    evaluations, proven = 0, True
-    while True:
-        (qx, qy), _ = _path_bounds(data, boxes)
+    data = PathData.of(path)
+
+    def bound(boxes: Boxes) -> tuple[FloatArray, FloatArray, FloatArray]:
+        (qx, qy), _ = path_bounds(data, boxes)
         lb = distance_bounds(geometry, edges, qx, qy, polynomial_edge_bounds(data, boxes, edges))
-        evaluations += lb.size * max(1, edges.shape[0])
         mid = 0.5 * (boxes.lo + boxes.hi)
         pm = path(mid)
         d_mid = shapely.distance(geometry, shapely.points(pm[0], pm[1]))
-        d_mid = np.where(np.isfinite(d_mid), d_mid, np.inf)
-        i = int(np.argmin(d_mid))
-        if d_mid[i] < best:
-            best, best_t = float(d_mid[i]), float(mid[i])
-        gap = max(GAP_RTOL * max(clearance, 1e-3), 1e-5 * abs(best - threshold))
-        tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
-        done = (lb >= threshold) | (lb >= best - gap) | tiny
-        settled.append((boxes.lo[done], boxes.hi[done], lb[done]))
-        live = ~done
-        n_live = int(np.count_nonzero(live))
-        if not n_live:
-            break
-        over = n_live * _SPLIT > MAX_BOXES or evaluations > MAX_EVALUATIONS
-        if over or time.perf_counter() > deadline:
-            proven = False
-            settled.append((boxes.lo[live], boxes.hi[live], lb[live]))
-            break
-        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(_SPLIT)
-    lo = np.concatenate([s[0] for s in settled])
-    hi = np.concatenate([s[1] for s in settled])
-    all_lb = np.concatenate([s[2] for s in settled])
-    lower = float(min(np.min(all_lb), best))
-    low = all_lb < threshold
+        return lb, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
+
+    rule = Rule(
+        threshold, max(clearance, 1e-3), cost=max(1, edges.shape[0]), adaptive_split=False,
+        start_split=POLYGON_START_SPLIT, settle_at_threshold=True, gap_rtol=POLYGON_GAP_RTOL,
+        max_boxes=POLYGON_MAX_BOXES, max_evaluations=POLYGON_MAX_EVALUATIONS,
+    )  # fmt: skip
+    search = branch_and_bound(bound, path.breaks, rule, time_limit)
+    best, best_t = search.best, search.at
+    lower = search.lower(best)
     satisfied = bool(lower >= threshold)
+    evaluations, proven = search.evaluations, search.proven
     return ClearanceReport(
         name=name,
         required=clearance,
@@ -303,5 +275,5 @@ def check_polygon_clearance(
         satisfied=satisfied,
         samples=evaluations,
         proven=proven or satisfied,
-        dips=() if satisfied else _merge(lo[low], hi[low]),
+        dips=() if satisfied else search.dips(threshold),
     )

@@ -20,27 +20,13 @@ circle (its test when w = 0).
 from __future__ import annotations
 
 import math
-import time
 from typing import Protocol
 
 import numpy as np
 
-from solvers.certify.clearance import (
-    _MAX_SPLIT,
-    _ROUND_BOXES,
-    _SPLIT,
-    CLEARANCE_RTOL,
-    GAP_RTOL,
-    MAX_BOXES,
-    MAX_EVALUATIONS,
-    ClearanceReport,
-    FloatArray,
-    MovingCentre,
-    _Boxes,
-    _merge,
-    _path_bounds,
-    _PathData,
-)
+from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport, FloatArray, MovingCentre
+from solvers.certify.paths import Boxes, PathData, path_bounds
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion.enclosure import enclose
 from solvers.motion.intervals import add, div, mul, sq, sqrt, sub
@@ -60,7 +46,7 @@ class WideningBound(Protocol):
 
 
 def _margin_bounds(
-    data: _PathData, ob: MovingCentre, w: WideningBound, boxes: _Boxes
+    data: PathData, ob: MovingCentre, w: WideningBound, boxes: Boxes
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per box: a rigorous lower bound of m = d - r, the margin at the midpoint, the midpoint.
 
@@ -73,12 +59,12 @@ def _margin_bounds(
     a = ob.clearance
     m = boxes.lo.size
     mid = 0.5 * (boxes.lo + boxes.hi)
-    both = _Boxes(
+    both = Boxes(
         np.concatenate([boxes.lo, mid]),
         np.concatenate([boxes.hi, mid]),
         np.concatenate([boxes.piece, boxes.piece]),
     )
-    (qx, qy), (dqx, dqy) = _path_bounds(data, both)
+    (qx, qy), (dqx, dqy) = path_bounds(data, both)
     fx = enclose(ob.x, both.lo, both.hi, derivative=True)
     fy = enclose(ob.y, both.lo, both.hi, derivative=True)
     assert fx.dlo is not None and fx.dhi is not None and fy.dlo is not None and fy.dhi is not None
@@ -153,47 +139,19 @@ def check_widening_clearance(
         return ClearanceReport(ob.name, a, nan, nan, nan, False, 0, False)
     scale = a + float(np.max(w.upper(np.array([path.t0]), np.array([path.tf]))))
     threshold = -CLEARANCE_RTOL * a  # so lower_bound >= required (1 - CLEARANCE_RTOL)
-    deadline = time.perf_counter() + time_limit
-    n = path.breaks.size - 1
-    boxes = _Boxes(path.breaks[:-1].copy(), path.breaks[1:].copy(), np.arange(n))
-    data = _PathData.of(path)
-    best, best_t, best_width = math.inf, nan, 0.0
-    settled: list[tuple[FloatArray, FloatArray, FloatArray]] = []
-    evaluations, proven = 0, True
-    while True:
-        lb, m_mid, mid = _margin_bounds(data, ob, w, boxes)
-        evaluations += lb.size
-        i = int(np.argmin(m_mid))
-        if m_mid[i] < best:
-            best, best_t = float(m_mid[i]), float(mid[i])
-            best_width = float(boxes.hi[i] - boxes.lo[i])
-        gap = max(GAP_RTOL * scale, 1e-5 * abs(best - threshold))
-        tiny = (boxes.hi - boxes.lo) <= 4 * np.spacing(np.maximum(np.abs(boxes.hi), 1.0))
-        done = (lb >= best - gap) | tiny
-        settled.append((boxes.lo[done], boxes.hi[done], lb[done]))
-        live = ~done
-        n_live = int(np.count_nonzero(live))
-        if not n_live:
-            break
-        parts = min(_MAX_SPLIT, max(_SPLIT, _ROUND_BOXES // n_live))
-        if (
-            n_live * parts > MAX_BOXES
-            or evaluations > MAX_EVALUATIONS
-            or time.perf_counter() > deadline
-        ):
-            proven = False
-            settled.append((boxes.lo[live], boxes.hi[live], lb[live]))
-            break
-        boxes = _Boxes(boxes.lo[live], boxes.hi[live], boxes.piece[live]).split(parts)
+    data = PathData.of(path)
+    search = branch_and_bound(
+        lambda boxes: _margin_bounds(data, ob, w, boxes), path.breaks, Rule(threshold, scale),
+        time_limit,
+    )  # fmt: skip
+    best, best_t = search.best, search.at
     if math.isfinite(best):
-        polished, at = _polish(path, ob, w, best_t, best_width)
+        polished, at = _polish(path, ob, w, best_t, search.width)
         if polished < best:
             best, best_t = polished, at
-    all_lb = np.concatenate([s[2] for s in settled])
-    margin = float(min(np.min(all_lb), best))
-    low = all_lb < threshold
-    dips = _merge(np.concatenate([s[0] for s in settled])[low],
-                  np.concatenate([s[1] for s in settled])[low])  # fmt: skip
+    margin = search.lower(best)
+    dips = search.dips(threshold)
+    evaluations, proven = search.evaluations, search.proven
     required = a + float(w.at(np.array([best_t]))[0]) if math.isfinite(best_t) else a
     satisfied = bool(margin >= threshold)
     return ClearanceReport(

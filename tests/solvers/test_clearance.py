@@ -244,14 +244,14 @@ def test_fast_interval_sum_is_sum_bounds_exactly() -> None:
 def test_horner_product_by_a_nonnegative_interval_is_the_interval_product() -> None:
     """The two-product form used for the local coordinate s >= 0 gives exactly the general
     four-product interval multiplication's bounds."""
-    from solvers.certify.clearance import _times_nonnegative
+    from solvers.certify.paths import times_nonnegative
     from solvers.motion.intervals import mul
 
     rng = np.random.default_rng(4)
     lo, hi = _interval_samples(rng, 200_000)
     s_lo = np.abs(rng.random(200_000) * (rng.random(200_000) < 0.8))
     s_hi = s_lo + rng.random(200_000) * (rng.random(200_000) < 0.8)
-    got = _times_nonnegative(lo, hi, (s_lo, s_hi))
+    got = times_nonnegative(lo, hi, (s_lo, s_hi))
     want = mul(lo, hi, s_lo, s_hi)
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_array_equal(got[1], want[1])
@@ -262,7 +262,7 @@ def test_wide_splits_agree_with_fourfold_splits(seed: int, monkeypatch: pytest.M
     """Few live boxes are split up to 64-fold instead of 4-fold: on random paths and laws the
     verdict is the same, both bounds are proven within the settling gap of the distance found
     (which agrees), and neither is above a dense scan."""
-    import solvers.certify.clearance as clearance
+    import solvers.certify.bounds as bounds
 
     rng = np.random.default_rng(seed)
     laws = ["5 + 2*sin(t)", "3 + 0.5*t", "6", "4 + cos(3*t) * t / 5", "5 - abs(t - 4)"]
@@ -274,14 +274,14 @@ def test_wide_splits_agree_with_fourfold_splits(seed: int, monkeypatch: pytest.M
     scan = float(np.min(np.hypot(p[0] - o[0], p[1] - o[1])))
     ob = obstacle("ob", ob.x.source, ob.y.source, float(scan * rng.uniform(0.9, 1.1)))
     wide = check_clearance(path, ob)
-    monkeypatch.setattr(clearance, "_MAX_SPLIT", clearance._SPLIT)
+    monkeypatch.setattr(bounds, "MAX_SPLIT", bounds.SPLIT)
     narrow = check_clearance(path, ob)
     assert wide.satisfied == narrow.satisfied
     assert wide.proven and narrow.proven
     assert wide.min_distance == pytest.approx(narrow.min_distance, rel=1e-9)
     for rep in (wide, narrow):
         assert rep.lower_bound <= scan + 1e-12 * max(1.0, scan)
-        gap = max(clearance.GAP_RTOL * ob.clearance, 1e-5 * abs(rep.min_distance - ob.clearance))
+        gap = max(bounds.GAP_RTOL * ob.clearance, 1e-5 * abs(rep.min_distance - ob.clearance))
         assert rep.min_distance - rep.lower_bound <= 2 * gap
         assert rep.min_distance <= scan + 1e-9
 
