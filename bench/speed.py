@@ -17,7 +17,7 @@ paper (``examples/case1.json``) on *fresh* scenarios: request k moves the obstac
 (d) ICS ``approximate`` over HTTP (a model trained by POST /ics/models on the ICS case) against
     predict + integrate in this process (the same model and goals): p50 (target <= 20 ms);
 
-and the README's repeat and replanning figures, measured as bench/README.md describes them:
+and the performance guide's repeat and replanning figures, as bench/README.md describes them:
 *repeat* (the same case 1 collocation request again, the service's defaults) and *replan*
 (the goal moved at random by up to 0.5 m per request, ``reuse_solutions: "scenario"``), over
 HTTP, each with Opti / ours. Prints a table and writes the figures as JSON (with the load
@@ -140,7 +140,7 @@ def section_fresh(client: Any, repeats: int) -> dict[str, Any]:
 
 
 def section_reuse(client: Any, repeats: int) -> dict[str, Any]:
-    """The README's HTTP repeat and replan rows (collocation, the service's defaults;
+    """The performance guide's HTTP repeat and replan rows (collocation, the service's defaults;
     replan with reuse_solutions "scenario"), against Opti on the same problems."""
     base = example("case1")
     base["method"] = "collocation"

@@ -1,5 +1,5 @@
 """AIS contacts of a request: raw ``!AIVDM``/``!AIVDO`` sentences decoded by pyais into the
-positions of a track (README "Contacts from AIS").
+positions of a track (docs/guide/obstacles.md, "Contacts from AIS").
 
 A contact is ``{"name", "ais": [{"t", "sentence"}], "clearance"}``: ``t`` is when the sentence
 was received, in the plan's seconds (negative before the plan starts; AIS reports carry only a

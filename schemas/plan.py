@@ -477,7 +477,7 @@ Horizon = Annotated[
 class PlanRequest(Scenario):
     """A planning problem. Only start, goal and horizon are required."""
 
-    # a free arrival time (README "A free arrival time"): a range instead of a number
+    # a free arrival time (docs/guide/requests.md): a range instead of a number
     horizon: Horizon = Field(  # type: ignore[assignment]
         description='T (s), or {"min": a, "max": b}: T is chosen in [a, b] to minimise '
         "the objective + time_weight * T"

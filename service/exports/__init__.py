@@ -1,5 +1,5 @@
 """Exports of a plan for the vehicle and the chart: GeoJSON, QGroundControl's .plan, the
-``QGC WPL 110`` text, and a ROS ``nav_msgs/Path`` (README "Missions out").
+``QGC WPL 110`` text, and a ROS ``nav_msgs/Path`` (docs/guide/exports.md).
 
 :func:`export_answer` turns a validated request and its answer into a file's bytes (what a
 worker runs for ``GET /jobs/{id}/export/{format}``); :func:`run_export` plans first (``POST

@@ -1,4 +1,4 @@
-"""Exports of a plan (README "Missions out"): POST /export/{format} plans a /plan request and
+"""Exports of a plan (docs/guide/exports.md): POST /export/{format} plans a /plan request and
 exports the answer; GET /jobs/{job_id}/export/{format} exports a finished job's. Planned and
 written in a worker (the waypoints' checks are the costly part)."""
 
