@@ -117,3 +117,19 @@ def hermite_pieces(y: FloatArray, dy: FloatArray, h: FloatArray) -> FloatArray:
     m0, m1 = dy[:, :-1] * h, dy[:, 1:] * h
     c = np.stack([y0, m0, 3 * (y1 - y0) - 2 * m0 - m1, 2 * (y0 - y1) + m0 + m1], axis=2)
     return np.transpose(c, (1, 0, 2))
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A transcribed solution read back through the scheme's own interpolant.
+
+    Attributes
+    ----------
+    states : PiecewisePolynomial of dim 6 over the mesh.
+    controls : PiecewisePolynomial of dim 3 over the mesh.
+    objective : the scheme's own quadrature of integral (X^2 + Y^2 + Z^2) dt.
+    """
+
+    states: PiecewisePolynomial
+    controls: PiecewisePolynomial
+    objective: float

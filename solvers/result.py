@@ -1,4 +1,5 @@
-"""What a plan is: the trajectory as its method's own interpolant (:class:`Trajectory`), the
+"""What a plan is: the trajectory as its method's own interpolant (:class:`Trajectory`, kept
+beside the interpolant so that the transcription needs nothing of this module), the
 result of any method (:class:`PlanResult`: status, figures, certificate, the typed report of
 :mod:`solvers.report`), and the progress callback. Every method returns these; nothing here
 imports a method (the NLP's types are named for annotations only).
@@ -10,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from solvers.interpolant import PiecewisePolynomial
+from solvers.interpolant import Trajectory
 
 if TYPE_CHECKING:
     from solvers.certify.energy import Energy
@@ -19,22 +20,6 @@ if TYPE_CHECKING:
     from solvers.direct.collocation import StructureKey
     from solvers.obstacles.base import Obstacle
     from solvers.report import SolverReport
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A transcribed solution read back through the scheme's own interpolant.
-
-    Attributes
-    ----------
-    states : PiecewisePolynomial of dim 6 over the mesh.
-    controls : PiecewisePolynomial of dim 3 over the mesh.
-    objective : the scheme's own quadrature of integral (X^2 + Y^2 + Z^2) dt.
-    """
-
-    states: PiecewisePolynomial
-    controls: PiecewisePolynomial
-    objective: float
 
 
 @dataclass

@@ -48,7 +48,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.interpolant import PiecewisePolynomial, lagrange_to_monomial
+from solvers.interpolant import PiecewisePolynomial, Trajectory, lagrange_to_monomial
 from solvers.model.current import UNIFORM, CurrentStructure, current_structure
 from solvers.model.problem import Problem
 from solvers.model.vehicle import (
@@ -60,7 +60,6 @@ from solvers.model.vehicle import (
     uniform_dynamics,
 )
 from solvers.obstacles.base import KeepOutShape
-from solvers.result import Trajectory
 
 FloatArray = NDArray[np.float64]
 Scheme = Literal["hermite-simpson", "radau"]
