@@ -3,7 +3,7 @@
 
     .venv/bin/python bench/closed_loop.py [--seed 1] [--out closed_loop.json]
 
-The plant is the Slotine-Li closed loop of solvers/tracking.py (RK4 steps of 0.01 s under
+The plant is the Slotine-Li closed loop of solvers/following.py (RK4 steps of 0.01 s under
 zero-order hold): the controller's model is NEROV in still water, the simulated vehicle has
 30 % more linear damping and meets a current of (0.05, -0.03) m/s. The session starts from
 case 1 (the obstacle at (2.1 t, 11 - 2.1 t)); the truth follows that law until t = 5 s and
@@ -79,9 +79,9 @@ def run(url: str, seed: int) -> dict[str, Any]:
     import httpx
     from websockets.sync.client import connect
 
+    from solvers.following import closed_loop_step
     from solvers.model.current import compile_current
     from solvers.model.vehicle import NEROV, VehicleParams
-    from solvers.tracking import closed_loop_step
 
     rng = np.random.default_rng(seed)
     body: dict[str, Any] = json.loads((ROOT / "examples" / "case1.json").read_text())

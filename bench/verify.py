@@ -11,7 +11,7 @@ baseline's and this tree's calls interleaved, medians over the repeats:
 * a collocation plan of case 1 (examples/case1.json, 100 intervals).
 
 Parts: the clearance proofs (solvers/certify/clearance.py, every obstacle), the re-simulation
-(solvers/certify/verify.py: resimulate) and the energy figures (solvers/certify/energy.py). The
+(solvers/certify/resimulation.py) and the energy figures (solvers/certify/energy.py). The
 baseline's modules (and the interval arithmetic and enclosures they use) are loaded from ``git show
 <baseline>:<path>``; the figures each side reports are printed too (lower bounds, gaps,
 energies), so a faster part that changed its answer shows.
@@ -40,11 +40,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from schemas.plan import PlanRequest
 from service.planning import build_problem
-from solvers.certify import clearance, energy, verify
+from solvers.certify import clearance, energy
+from solvers.certify import resimulation as verify
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.data import TrainSettings, train
 from solvers.ics.scenario import GoalRegion, with_goal
-from solvers.ics.use import Discretisation, _barrier_weight, ics_forward, substep_trajectory
+from solvers.ics.use import Discretisation, barrier_weight, ics_forward, substep_trajectory
 from solvers.model.problem import Problem
 from solvers.result import Trajectory
 
@@ -75,13 +76,26 @@ def _load(rev: str, path: str, name: str) -> types.ModuleType:
     return mod
 
 
+def _load_first(rev: str, paths: tuple[str, ...], name: str) -> types.ModuleType:
+    """The first of ``paths`` that revision ``rev`` has (a module renamed since)."""
+    for path in paths[:-1]:
+        probe = subprocess.run(["git", "cat-file", "-e", f"{rev}:{path}"], cwd=ROOT, check=False)
+        if probe.returncode == 0:
+            return _load(rev, path, name)
+    return _load(rev, paths[-1], name)
+
+
 def baseline(rev: str) -> dict[str, types.ModuleType]:
     sys.modules["_baseline"] = types.ModuleType("_baseline")
     _load(rev, "solvers/motion/intervals.py", "_baseline.intervals")
     _load(rev, "solvers/motion/enclosure.py", "_baseline.enclosure")
     return {
         "clearance": _load(rev, "solvers/certify/clearance.py", "_baseline.clearance"),
-        "verify": _load(rev, "solvers/certify/verify.py", "_baseline.verify"),
+        "verify": _load_first(
+            rev,
+            ("solvers/certify/resimulation.py", "solvers/certify/verify.py"),
+            "_baseline.verify",
+        ),
         "energy": _load(rev, "solvers/certify/energy.py", "_baseline.energy"),
     }
 
@@ -96,7 +110,7 @@ def ics_answer() -> tuple[Problem, Trajectory]:
     p = with_goal(problem, 10.12, 12.93)
     fwd = ics_forward(model, p)
     disc = Discretisation.from_dict(model.meta["discretisation"])
-    weight = _barrier_weight(disc.eps_final, disc.j_ref, p.horizon)
+    weight = barrier_weight(disc.eps_final, disc.j_ref, p.horizon)
     return p, substep_trajectory(p, disc, fwd, weight)
 
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from schemas.base import StrictModel
 from solvers.model.frame import MAX_RADIUS, Frame
 
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
@@ -26,18 +27,14 @@ MAX_ZONES = 32
 MAX_VERTICES = 5000
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-class LatLon(_Strict):
+class LatLon(StrictModel):
     """A position on the WGS84 ellipsoid (degrees)."""
 
     lat: Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False, strict=True)]
     lon: Annotated[float, Field(ge=-180, le=180, allow_inf_nan=False, strict=True)]
 
 
-class FrameIn(_Strict):
+class FrameIn(StrictModel):
     """The chart frame: Fossen's NED plane at ``origin`` (x north, y east, m; psi a heading
     clockwise from north), by pyproj's azimuthal equidistant projection."""
 
@@ -71,7 +68,7 @@ Position = Annotated[list[Finite], Field(min_length=2, max_length=3)]
 Ring = Annotated[list[Position], Field(min_length=4, max_length=MAX_VERTICES)]
 
 
-class PolygonGeometry(_Strict):
+class PolygonGeometry(StrictModel):
     """A GeoJSON Polygon: its exterior ring, then its holes; each ring closed (first
     position = last), positions ``[lon, lat]`` with a frame, ``[x, y]`` (m) without."""
 
@@ -82,7 +79,7 @@ class PolygonGeometry(_Strict):
         return [self.coordinates]
 
 
-class MultiPolygonGeometry(_Strict):
+class MultiPolygonGeometry(StrictModel):
     """A GeoJSON MultiPolygon: a list of Polygons' coordinates."""
 
     type: Literal["MultiPolygon"]
@@ -98,7 +95,7 @@ class MultiPolygonGeometry(_Strict):
 Geometry = Annotated[PolygonGeometry | MultiPolygonGeometry, Field(discriminator="type")]
 
 
-class ZoneIn(_Strict):
+class ZoneIn(StrictModel):
     """A static zone to keep out of: a pier, a breakwater, land, an exclusion area."""
 
     name: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
@@ -110,7 +107,7 @@ class ZoneIn(_Strict):
     )
 
 
-class RegionIn(_Strict):
+class RegionIn(StrictModel):
     """The operating region: the whole plan stays inside, ``margin`` from its boundary."""
 
     geometry: Geometry = Field(description="a GeoJSON Polygon or MultiPolygon")

@@ -26,8 +26,9 @@ from typing import Annotated, Any
 
 from pyais import NMEAMessage
 from pyais.exceptions import AISBaseException
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+from pydantic import Field, PrivateAttr, model_validator
 
+from schemas.base import StrictModel
 from schemas.chart import check_radius
 from solvers.model.frame import Frame
 
@@ -51,11 +52,7 @@ SIGMA_INACCURATE = 25.0 / 2.45
 DEFAULT_GROWTH = 0.1
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-class AisSentence(_Strict):
+class AisSentence(StrictModel):
     """One received sentence and its reception time."""
 
     t: Finite = Field(description="when it was received (s, the plan's clock; < 0 before)")
@@ -87,7 +84,7 @@ class Decoded:
     skipped: tuple[str, ...]
 
 
-class ContactIn(_Strict):
+class ContactIn(StrictModel):
     """A vessel known from its AIS reports: a track obstacle (a keep-out circle about the
     reported positions, continued at the last report's course and speed)."""
 

@@ -7,7 +7,8 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator
 
 # the scenario of a model is that of a plan request without its goal
-from schemas.plan import Finite, Scenario, _Strict
+from schemas.base import StrictModel
+from schemas.plan import Finite, Scenario
 
 #: Shooting segments of a model (the default of /plan's indirect method).
 SEGMENTS = 40
@@ -16,7 +17,7 @@ KNOT_CHOICES = tuple(k for k in range(1, SEGMENTS + 1) if SEGMENTS % k == 0)
 ModelStatus = Literal["training", "ready", "failed"]
 
 
-class GoalRegionIn(_Strict):
+class GoalRegionIn(StrictModel):
     """Goal positions x in [lo, hi], y in [lo, hi] (heading and velocities zero)."""
 
     x: tuple[Finite, Finite]
@@ -30,7 +31,7 @@ class GoalRegionIn(_Strict):
         return value
 
 
-class IcsModelRequest(_Strict):
+class IcsModelRequest(StrictModel):
     """Train a model mapping goals in the region to the costates of their optimal paths."""
 
     scenario: Scenario
@@ -60,12 +61,12 @@ class IcsModelRequest(_Strict):
         return value
 
 
-class IcsModelCreated(_Strict):
+class IcsModelCreated(StrictModel):
     id: str
     status: ModelStatus
 
 
-class IcsModelOut(_Strict):
+class IcsModelOut(StrictModel):
     id: str
     status: ModelStatus
     created_at: str = Field(description="ISO 8601, UTC")
@@ -78,5 +79,5 @@ class IcsModelOut(_Strict):
     )
 
 
-class IcsModelList(_Strict):
+class IcsModelList(StrictModel):
     items: list[IcsModelOut] = Field(description="newest first")

@@ -11,8 +11,6 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal, Protocol
 
 from pydantic import (
-    BaseModel,
-    ConfigDict,
     Discriminator,
     Field,
     Tag,
@@ -21,6 +19,7 @@ from pydantic import (
     model_validator,
 )
 
+from schemas.base import StrictModel
 from schemas.chart import (
     MAX_ZONES,
     FrameIn,
@@ -54,11 +53,7 @@ MAX_TRACKING_STEPS = 200_000
 MAX_TRACK_SAMPLES = 100_000
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-class State(_Strict):
+class State(StrictModel):
     """A full state: earth-frame pose (m, m, rad) and body-frame velocity (m/s, m/s, rad/s).
     With a frame, the position may be ``lat``, ``lon`` (degrees) instead of ``x``, ``y``."""
 
@@ -97,7 +92,7 @@ class State(_Strict):
         return (self.x, self.y, self.psi, self.u, self.v, self.r)
 
 
-class TrackIn(_Strict):
+class TrackIn(StrictModel):
     """An obstacle centre as samples: times t (s) and positions x, y (m), interpolated by a
     C1 cubic that is exact on straight-line motion (:mod:`solvers.motion.track`)."""
 
@@ -199,7 +194,7 @@ class ObstacleMotionIn(Protocol):
     def track(self) -> TrackIn | None: ...
 
 
-class ObstacleIn(_Strict):
+class ObstacleIn(StrictModel):
     """A moving circular obstacle: centre (x(t), y(t)) as motion laws, or a sampled
     ``track``; keep-out radius."""
 
@@ -250,7 +245,7 @@ class ObstacleIn(_Strict):
         return self
 
 
-class Limits(_Strict):
+class Limits(StrictModel):
     """Symmetric actuator bounds |X| <= X (N), |Y| <= Y (N), |Z| <= Z (N m); null = none."""
 
     X: Positive | None = None
@@ -263,7 +258,7 @@ PositiveTriple = tuple[Positive, Positive, Positive]
 NonNegativeTriple = tuple[NonNegative, NonNegative, NonNegative]
 
 
-class VehicleIn(_Strict):
+class VehicleIn(StrictModel):
     """The general 3-DOF model: M = diag(mass), C(nu) from coriolis, D(nu) linear + quadratic."""
 
     mass: PositiveTriple
@@ -272,7 +267,7 @@ class VehicleIn(_Strict):
     quadratic_damping: NonNegativeTriple = (0.0, 0.0, 0.0)
 
 
-class Options(_Strict):
+class Options(StrictModel):
     """Solver settings."""
 
     uncertainty_factor: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = Field(
@@ -348,7 +343,7 @@ class Options(_Strict):
     )
 
 
-class Offset(_Strict):
+class Offset(StrictModel):
     """An initial pose error of the tracked vehicle (m, m, rad)."""
 
     x: Finite = 0.0
@@ -356,7 +351,7 @@ class Offset(_Strict):
     psi: Finite = 0.0
 
 
-class Current(_Strict):
+class Current(StrictModel):
     """The water's velocity in the earth frame (m/s): each component a number or an
     expression in t (s) and the vehicle's position x, y (m), e.g. "0.3 + 0.02*y"."""
 
@@ -370,7 +365,7 @@ class Current(_Strict):
         return value
 
 
-class TrackingIn(_Strict):
+class TrackingIn(StrictModel):
     """Slotine-Li tracking (paper section 4) simulated on the plan."""
 
     bandwidth: Positive | tuple[Positive, Positive, Positive] = Field(
@@ -405,7 +400,7 @@ Method = Literal["collocation", "indirect", "both", "ics"]
 AVAILABLE_METHODS: tuple[str, ...] = ("collocation", "indirect", "both", "ics")
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     """Everything of a planning problem but its goal (also what an ICS model is trained for)."""
 
     frame: FrameIn | None = Field(
@@ -443,7 +438,7 @@ class Scenario(_Strict):
         return value
 
 
-class HorizonRange(_Strict):
+class HorizonRange(StrictModel):
     """A free arrival time: T is chosen in [min, max] (s), 0 < min <= max, finite."""
 
     min: Positive = Field(description="earliest arrival time (s)")

@@ -17,7 +17,8 @@ from typing import Annotated, Literal
 
 from pydantic import Field, TypeAdapter
 
-from schemas.plan import MAX_OBSTACLES, ObstacleIn, PlanRequest, State, _Strict
+from schemas.base import StrictModel
+from schemas.plan import MAX_OBSTACLES, ObstacleIn, PlanRequest, State
 
 #: The longest deadline a session may ask for (s).
 MAX_DEADLINE = 10.0
@@ -30,14 +31,14 @@ DEFAULT_KEEP_MARGIN = 0.1
 MAX_KEEP_MARGIN = 10.0
 
 
-class AuthMessage(_Strict):
+class AuthMessage(StrictModel):
     """The API key, sent as the first message instead of the ``Authorization`` header."""
 
     type: Literal["auth"]
     key: Annotated[str, Field(min_length=1, max_length=512)]
 
 
-class StartMessage(_Strict):
+class StartMessage(StrictModel):
     """Start a session: plan ``request`` as POST /plan does (its own max_wall_time) and
     answer ``seq`` 0; every later update is answered within ``deadline`` seconds."""
 
@@ -58,7 +59,7 @@ class StartMessage(_Strict):
     )
 
 
-class UpdateMessage(_Strict):
+class UpdateMessage(StrictModel):
     """The vehicle's measured state at mission time ``t`` (s, counted like the request's
     motion laws) and, if given, the obstacles and the goal known now."""
 
@@ -69,7 +70,7 @@ class UpdateMessage(_Strict):
     goal: State | None = None
 
 
-class CloseMessage(_Strict):
+class CloseMessage(StrictModel):
     """End the session."""
 
     type: Literal["close"]

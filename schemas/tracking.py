@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
+from schemas.base import StrictModel
 from schemas.plan import (
     MAX_TRACKING_STEPS,
     Current,
@@ -15,13 +16,12 @@ from schemas.plan import (
     State,
     TrackingIn,
     VehicleIn,
-    _Strict,
 )
 
 MAX_REFERENCE_SAMPLES = 100_001
 
 
-class ReferenceIn(_Strict):
+class ReferenceIn(StrictModel):
     """Desired poses eta_d(t) at increasing times from t = 0; a cubic spline joins them."""
 
     t: Annotated[list[Finite], Field(min_length=4, max_length=MAX_REFERENCE_SAMPLES)]
@@ -49,7 +49,7 @@ class ReferenceIn(_Strict):
         return self
 
 
-class TrackRequest(_Strict):
+class TrackRequest(StrictModel):
     """Track a posted reference with the Slotine-Li controller."""
 
     reference: ReferenceIn

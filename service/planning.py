@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from schemas.plan import PlanRequest
+from service.following import attach_tracking
 from service.problems import build_problem, method_options, plan_options
 from service.responses import Body, json_safe, plan_body_of, to_json
-from service.tracking import attach_tracking
 from solvers.budget import Budget
 from solvers.direct.planner import Progress
 from solvers.model.vehicle import STATE_NAMES

@@ -23,7 +23,7 @@ from service.problems import build_problem, method_options
 from service.responses import Body, json_safe, series
 from solvers.budget import Budget
 from solvers.certify.energy import Energy
-from solvers.certify.verify import ClearanceReport
+from solvers.certify.resimulation import ClearanceReport
 from solvers.direct.backend import IpoptSettings, ipopt_solver
 from solvers.direct.collocation import StructureKey, transcription
 from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation

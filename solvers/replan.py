@@ -34,7 +34,7 @@ from solvers.certify.assessment import assess
 from solvers.certify.clearance import CLEARANCE_RTOL
 from solvers.certify.energy import Energy, energy
 from solvers.certify.limits import check_limits, limit_problems
-from solvers.certify.verify import ClearanceReport
+from solvers.certify.resimulation import ClearanceReport
 from solvers.direct.backend import IpoptSettings, NlpOutcome, ipopt_solver
 from solvers.direct.collocation import Scheme, StructureKey, transcription
 from solvers.direct.search.options import PlanOptions

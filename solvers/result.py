@@ -15,7 +15,7 @@ from solvers.interpolant import Trajectory
 
 if TYPE_CHECKING:
     from solvers.certify.energy import Energy
-    from solvers.certify.verify import ClearanceReport, ResimulationReport
+    from solvers.certify.resimulation import ClearanceReport, ResimulationReport
     from solvers.direct.backend import NlpOutcome
     from solvers.direct.collocation import StructureKey
     from solvers.obstacles.base import Obstacle

@@ -12,7 +12,7 @@ import httpx
 from solvers.model.problem import Problem
 from solvers.model.vehicle import VehicleParams
 from solvers.motion import compile_law
-from solvers.obstacles import Circle, moving_circle
+from solvers.obstacles import MovingCircle, moving_circle
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PROBLEM_JSON = "application/problem+json"
@@ -50,7 +50,7 @@ def double_integrator(mass: float = 100.0) -> VehicleParams:
     )
 
 
-def obstacle(name: str, x: str | float, y: str | float, clearance: float) -> Circle:
+def obstacle(name: str, x: str | float, y: str | float, clearance: float) -> MovingCircle:
     return moving_circle(name, compile_law(x), compile_law(y), clearance)
 
 

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("service", "solvers", "schemas")
 #: a test of an obstacle's class or kind (the kinds' own package may, and nothing else)
 KIND_TEST = re.compile(
-    r"isinstance\([^)]*\b(Circle|TrackedCircle|UncertainCircle|Zone|Region)\b"
+    r"isinstance\([^)]*\b(MovingCircle|TrackedCircle|UncertainCircle|Zone|Region)\b"
     r"|\.kind\s*==|\bkind\s*===?\s*[\"']"
 )
 MAX_FUNCTION_LINES = 120

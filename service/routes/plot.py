@@ -11,8 +11,9 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
+from schemas.base import StrictModel
 from schemas.chart import MAX_ZONES, FrameIn, RegionIn, ZoneIn
 from schemas.contacts import ContactIn
 from schemas.plan import (
@@ -62,11 +63,7 @@ _PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-class LawObstacle(_Strict):
+class LawObstacle(StrictModel):
     """An obstacle's motion laws or track (as in a /plan request; the clearance is optional
     here)."""
 
@@ -92,7 +89,7 @@ class LawObstacle(_Strict):
         return self
 
 
-class ObstaclesRequest(_Strict):
+class ObstaclesRequest(StrictModel):
     """Obstacles and the times at which to place them."""
 
     obstacles: Annotated[list[LawObstacle], Field(max_length=MAX_OBSTACLES)]
@@ -148,7 +145,7 @@ class ObstaclesResponse(BaseModel):
     obstacles: list[ObstaclePath]
 
 
-class ZonesRequest(_Strict):
+class ZonesRequest(StrictModel):
     """A request's chart parts: its frame, zones and region (as in a /plan request)."""
 
     frame: FrameIn | None = None
@@ -177,7 +174,7 @@ class ZonesResponse(BaseModel):
     zones: list[ZoneOut]
 
 
-class CurrentRequest(_Strict):
+class CurrentRequest(StrictModel):
     """A water current and the grid points and times at which to sample it."""
 
     current: Current

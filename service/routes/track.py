@@ -11,8 +11,8 @@ from fastapi.responses import JSONResponse
 from schemas.response import TrackingOut
 from schemas.tracking import TrackRequest
 from service.dependencies import Pool
+from service.following import run_track
 from service.routes.plan import ERRORS
-from service.tracking import run_track
 
 router = APIRouter(prefix="/track", tags=["track"])
 

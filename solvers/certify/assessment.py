@@ -2,9 +2,9 @@
 
 :func:`verify_plan` proves the clearance of every obstacle
 (each obstacle's :meth:`~solvers.obstacles.base.Obstacle.certify`) and re-simulates the controls
-(:func:`solvers.certify.verify.resimulate`); :func:`assess` adds the boundary and actuator-limit
-checks and the energy figures, and keeps a plan offered as ``optimal`` only if every check
-passes. Shared by the collocation search, the indirect method and the ICS model's plans.
+(:func:`solvers.certify.resimulation.resimulate`); :func:`assess` adds the boundary and
+actuator-limit checks and the energy figures, and keeps a plan offered as ``optimal`` only if
+every check passes. Shared by the collocation search, the indirect method and the ICS model's plans.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from solvers.budget import Budget
 from solvers.certify.energy import energy
 from solvers.certify.limits import LimitReport, check_limits, limit_problems, relative_excess
-from solvers.certify.verify import ClearanceReport, ResimulationReport, resimulate
+from solvers.certify.resimulation import ClearanceReport, ResimulationReport, resimulate
 from solvers.model.problem import Problem
 from solvers.report import NlpReport, SolverReport, VerificationReport
 from solvers.result import PlanResult, Trajectory

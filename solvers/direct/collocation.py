@@ -25,7 +25,8 @@ end); its derivative equals h f at the Radau points; the cost uses the Radau qua
 (exact to degree 2d - 2); controls live at the Radau points, interpolated by degree d - 1.
 
 Obstacle constraints (x - x_obs)^2 + (y - y_obs)^2 >= a^2 hold at every node and collocation
-point; between them the verifier checks them in continuous time (:mod:`solvers.certify.verify`).
+point; between them the certificate checks them in continuous time
+(:mod:`solvers.certify.assessment`).
 
 Actuator limits hold on the whole control interpolant, not only at the points: each interval's
 control is a quadratic, and by the convex-hull property of its Bernstein form it stays within

@@ -21,8 +21,7 @@ import numpy as np
 
 from solvers.budget import Budget
 from solvers.certify.assessment import VERIFY_FLOOR, assess, verify_plan
-from solvers.direct.guess import Guess, straight_line
-from solvers.direct.search.guesses import homotopy_class, initial_guesses
+from solvers.direct.search.guesses import Guess, homotopy_class, initial_guesses, straight_line
 from solvers.direct.search.memory import (
     MEMORY,
     REPEATS,

@@ -40,12 +40,12 @@ from solvers.ics.use import (
     pack_outputs,
 )
 from solvers.indirect.method import (
+    GridShooting,
     IndirectOptions,
     InitialGuess,
-    _barrier_weight,
-    _interp_rows,
-    _Shooting,
+    barrier_weight,
     costates_from_plan,
+    interp_rows,
     solve_indirect,
 )
 from solvers.model.problem import Problem, ProblemError, check_problem
@@ -173,7 +173,7 @@ def solve_goal(task: _Task) -> Sample | dict[str, Any]:
     lam_t, lam_v = costates_from_plan(plan)
     j_ref = task.j_ref if task.j_ref > 0 else plan.energy.objective
     guess = InitialGuess(
-        plan.trajectory.states(seg), _interp_rows(seg, lam_t, lam_v), j_ref, "collocation"
+        plan.trajectory.states(seg), interp_rows(seg, lam_t, lam_v), j_ref, "collocation"
     )
     opts = IndirectOptions(
         segments=task.options.segments,
@@ -266,8 +266,8 @@ def forward_data(problem: Problem, region: GoalRegion, settings: TrainSettings) 
     p = with_goal(problem, cx, cy)
     laws = tuple((ob.x.source, ob.y.source) for ob in circles_of(p))
     fn = knot_integrator(p.vehicle, laws, K, settings.substeps, M)
-    sh = _Shooting(p, IndirectOptions(segments=K, substeps=settings.substeps))
-    w = _barrier_weight(settings.eps_final, j_ref, p.horizon)
+    sh = GridShooting(p, IndirectOptions(segments=K, substeps=settings.substeps))
+    w = barrier_weight(settings.eps_final, j_ref, p.horizon)
     T = p.horizon
     fixed = (
         np.arange(K)[None, :] * (T / K),

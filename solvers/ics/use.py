@@ -18,11 +18,11 @@ from solvers.direct.planner import PlanOptions
 from solvers.ics.model import IcsModel
 from solvers.ics.scenario import GoalRegion, circles_of, scenario_hash
 from solvers.indirect.method import (
+    GridShooting,
     IndirectOptions,
     IndirectResult,
     InitialGuess,
-    _barrier_weight,
-    _Shooting,
+    barrier_weight,
     indirect_plan,
 )
 from solvers.indirect.system import control_rate, costate_system, rk4_stepper
@@ -241,8 +241,8 @@ def substep_trajectory(
 
 
 def _fixed_inputs(problem: Problem, disc: Discretisation) -> tuple[FloatArray, ...]:
-    sh = _Shooting(problem, disc.options())
-    return sh.b, _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon), sh.a2
+    sh = GridShooting(problem, disc.options())
+    return sh.b, barrier_weight(disc.eps_final, disc.j_ref, problem.horizon), sh.a2
 
 
 def applicability(model: IcsModel, problem: Problem) -> str | None:
@@ -273,7 +273,7 @@ def forward_trajectory_plan(
     """The integrated prediction as a plan (status approximate), with the usual checks."""
     t_start = time.perf_counter()
     disc = Discretisation.from_dict(model.meta["discretisation"])
-    weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
+    weight = barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
     traj = substep_trajectory(problem, disc, fwd, weight)
     report = SolverReport(
         forward=ForwardReport("ics (learned knot costates, one fixed-step RK4 pass)"),

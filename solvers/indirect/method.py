@@ -62,10 +62,10 @@ from numpy.typing import NDArray
 from solvers.budget import Budget
 from solvers.certify.assessment import assess
 from solvers.certify.limits import fit_within
-from solvers.certify.verify import CLEARANCE_RTOL
+from solvers.certify.resimulation import CLEARANCE_RTOL
 from solvers.direct.collocation import transcription
-from solvers.direct.guess import Guess, straight_line
 from solvers.direct.planner import PlanOptions
+from solvers.direct.search.guesses import Guess, straight_line
 from solvers.indirect.newton import newton
 from solvers.indirect.options import (
     BARRIER_DELTA_PER_EPS,
@@ -97,7 +97,7 @@ FloatArray = NDArray[np.float64]
 _NO_BARRIER = np.array([0.0, 1.0])
 
 
-def _barrier_weight(eps: float, j_ref: float, horizon: float) -> FloatArray:
+def barrier_weight(eps: float, j_ref: float, horizon: float) -> FloatArray:
     """(w, delta) of a continuation stage: w = eps J_ref / T, relaxation delta = eps."""
     return np.array([eps * j_ref / horizon, max(eps * BARRIER_DELTA_PER_EPS, 1e-12)])
 
@@ -111,7 +111,7 @@ def costates_from_plan(plan: PlanResult) -> tuple[FloatArray, FloatArray]:
     return tr.defect_costates(plan.nlp.lam_g, plan.trajectory.states.breaks)
 
 
-def _interp_rows(t: FloatArray, tm: FloatArray, values: FloatArray) -> FloatArray:
+def interp_rows(t: FloatArray, tm: FloatArray, values: FloatArray) -> FloatArray:
     """Row-wise linear interpolation, extrapolated linearly beyond the ends."""
     out = np.empty((values.shape[0], t.size))
     for i in range(values.shape[0]):
@@ -146,7 +146,7 @@ def _initial_guess(sh: Shooting, plan: PlanResult | None, guess: InitialGuess | 
         x0, lam0, j_ref, label = guess.states, guess.costates, max(guess.j_ref, 1e-12), guess.label
     elif plan is not None:
         lam_t, lam_v = costates_from_plan(plan)
-        lam0 = _interp_rows(seg, lam_t, lam_v)
+        lam0 = interp_rows(seg, lam_t, lam_v)
         x0 = plan.trajectory.states(seg)
         j_ref, label = max(plan.energy.objective, 1e-12), "collocation multipliers"
     else:
@@ -171,7 +171,7 @@ class _Attempt:
     iterations: int
 
 
-class _Shooting(Shooting):
+class GridShooting(Shooting):
     """:class:`solvers.indirect.shooting.Shooting` on the grid of the given options."""
 
     def __init__(self, problem: Problem, options: IndirectOptions) -> None:
@@ -214,7 +214,7 @@ class _Run:
         self.iterations = 0
 
     def weight(self, eps: float) -> FloatArray:
-        return _barrier_weight(eps, self.start.j_ref, self.sh.problem.horizon)
+        return barrier_weight(eps, self.start.j_ref, self.sh.problem.horizon)
 
     def stage(self, w0: FloatArray, eps: float, max_iter: int = NEWTON_MAX_ITER) -> _Attempt:
         """Newton at barrier weight eps from w0, recorded in the history."""
@@ -342,7 +342,7 @@ def _back_off(
         if run.budget.expired():
             run.budget.cut("indirect: clearance back-off")
             break
-        traj = _hermite_trajectory(sh, sh.starts(w, run.start.scale), weight, 0.0)
+        traj = hermite_trajectory(sh, sh.starts(w, run.start.scale), weight, 0.0)
         reports = [ob.certify(traj.states, math.inf) for ob in problem.obstacles]
         short = np.array([max(0.0, r.required - r.min_distance) for r in reports])
         if not np.all(np.isfinite(short)) or not np.any(short > CLEARANCE_RTOL * sh.a):
@@ -383,7 +383,7 @@ def solve_indirect(
     opts = options or IndirectOptions()
     t_start = time.perf_counter()
     budget = budget if budget is not None else Budget(opts.max_wall_time)
-    sh = _Shooting(problem, opts)
+    sh = GridShooting(problem, opts)
     start = _initial_guess(sh, plan, guess)
     run = _Run(sh, start, budget, progress)
     label = start.label
@@ -432,7 +432,7 @@ def _result(
         trajectory=(
             replace(done.trajectory, objective=objective)
             if done.trajectory is not None
-            else _hermite_trajectory(sh, starts, weight, objective)
+            else hermite_trajectory(sh, starts, weight, objective)
         ),
         formulation=FORMULATION if sh.problem.obstacles else "none (no obstacles)",
         clearance_margins=done.margins,
@@ -442,7 +442,7 @@ def _result(
     )
 
 
-def _hermite_trajectory(
+def hermite_trajectory(
     sh: Shooting, starts: FloatArray, weight: FloatArray, objective: float
 ) -> Trajectory:
     """The solution as piecewise cubic Hermite polynomials on the RK4 grid."""

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solvers.motion.errors import MotionLawError
-from solvers.motion.numeric import _numpy_program, _Program, _run_program
+from solvers.motion.numeric import NumpyProgram, numpy_program, run_program
 from solvers.motion.symbol import T_SYMBOL
 
 FloatArray = NDArray[np.float64]
@@ -171,7 +171,7 @@ class MotionLaw:
         program = self._program(order)
         if flat.size <= _SMALL_N or program is None:
             return self._evaluate_casadi(flat, order).reshape(t.shape)
-        return _run_program(program, flat).reshape(t.shape)
+        return run_program(program, flat).reshape(t.shape)
 
     def _evaluate_casadi(self, flat: FloatArray, order: int) -> FloatArray:
         """CasADi's own evaluation: shape (n,) -> (n,), in chunks of a mapped function."""
@@ -199,12 +199,12 @@ class MotionLaw:
             out[full:] = padded_out[:tail]
         return out
 
-    def _program(self, order: int) -> _Program | None:
+    def _program(self, order: int) -> NumpyProgram | None:
         """The instruction list of :meth:`scalar_function` for numpy, or None if unsupported."""
         key = f"program{order}"
         if key not in self._cache:
-            self._cache[key] = _numpy_program(self.scalar_function(order))
-        result: _Program | None = self._cache[key]
+            self._cache[key] = numpy_program(self.scalar_function(order))
+        result: NumpyProgram | None = self._cache[key]
         return result
 
     def _mapped_function(self, order: int) -> ca.Function:

@@ -4,7 +4,7 @@ CasADi evaluates a mapped function one sample at a time; running its instruction
 numpy ufuncs on blocks of samples gives the same IEEE operations, vectorised (several times
 faster for transcendental-heavy laws). Only the opcodes of ``_NP_UNARY``, ``_NP_BINARY`` and
 ``OP_IF_ELSE_ZERO`` are translated; for a function that uses any other opcode
-:func:`_numpy_program` gives None and the caller evaluates it with CasADi itself.
+:func:`numpy_program` gives None and the caller evaluates it with CasADi itself.
 
 :func:`instructions` walks the instruction list once, in work-vector slots, for any evaluator
 of the same function (this one, or one over another number type such as intervals).
@@ -93,7 +93,7 @@ _K_INPUT, _K_OUTPUT, _K_CONST, _K_UNARY, _K_BINARY, _K_IF_ELSE_ZERO = range(6)
 # (kind, ufunc, output slot, first input slot, second input slot, constant)
 _Step = tuple[int, Callable[..., Any], int, int, int, float]
 # (work slots, steps)
-_Program = tuple[int, tuple[_Step, ...]]
+NumpyProgram = tuple[int, tuple[_Step, ...]]
 
 
 def _twice(x: FloatArray, out: FloatArray) -> FloatArray:
@@ -149,7 +149,7 @@ _NP_BINARY: dict[int, Callable[..., Any]] = {
 }
 
 
-def _numpy_program(f: ca.Function) -> _Program | None:
+def numpy_program(f: ca.Function) -> NumpyProgram | None:
     """Translate a scalar SX function ``t -> y`` to numpy steps; None if it cannot be."""
     walked = instructions(f)
     if walked is None:
@@ -176,7 +176,7 @@ def _numpy_program(f: ca.Function) -> _Program | None:
     return size, tuple(steps)
 
 
-def _run_program(program: _Program, flat: FloatArray) -> FloatArray:
+def run_program(program: NumpyProgram, flat: FloatArray) -> FloatArray:
     """Run numpy steps on times of shape (n,); returns shape (n,)."""
     size, steps = program
     n = flat.size

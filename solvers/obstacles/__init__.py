@@ -11,17 +11,17 @@ from __future__ import annotations
 
 from solvers.motion import Motion, TrackCoordinate
 from solvers.obstacles.base import KeepOut, KeepOutShape, Obstacle, Sketch
-from solvers.obstacles.circle import Circle
+from solvers.obstacles.circle import MovingCircle
 from solvers.obstacles.track import TrackedCircle
 from solvers.obstacles.uncertain import UncertainCircle, Widening
 
 
 def moving_circle(
     name: str, x: Motion, y: Motion, clearance: float, widening: Widening | None = None
-) -> Circle:
+) -> MovingCircle:
     """A keep-out circle of radius ``clearance`` (m) about (x(t), y(t)): a TrackedCircle when
     the motions are a track's (an UncertainCircle with a ``widening`` that is not zero), a
-    Circle (motion laws) otherwise."""
+    MovingCircle (motion laws) otherwise."""
     if isinstance(x, TrackCoordinate):
         if (
             widening is not None
@@ -30,13 +30,13 @@ def moving_circle(
         ):
             return UncertainCircle(name, x, y, clearance, widening)
         return TrackedCircle(name, x, y, clearance)
-    return Circle(name, x, y, clearance)
+    return MovingCircle(name, x, y, clearance)
 
 
 __all__ = [
-    "Circle",
     "KeepOut",
     "KeepOutShape",
+    "MovingCircle",
     "Obstacle",
     "Sketch",
     "TrackedCircle",

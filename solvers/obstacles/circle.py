@@ -44,8 +44,9 @@ CIRCLE_SHAPE = CircleShape()
 
 
 @dataclass(frozen=True)
-class Circle:
-    """A circular obstacle whose centre (x(t), y(t)) moves by two motion laws (m, t in s).
+class MovingCircle:
+    """A circular keep-out whose centre (x(t), y(t)) moves (m, t in s): the base of every
+    moving kind. As it is, the kind ``circle``: two motion laws.
 
     ``x`` and ``y`` are :data:`solvers.motion.Motion`; :class:`solvers.obstacles.track.
     TrackedCircle` is the same circle about a sampled track's interpolant."""

@@ -1,6 +1,6 @@
 """A circle about a sampled track: the centre is the C1 cubic interpolant of reported positions
 (:class:`solvers.motion.TrackCoordinate`), continued at constant velocity beyond them where
-asked. Everything a :class:`solvers.obstacles.circle.Circle` does holds; what differs is where
+asked. Everything a :class:`solvers.obstacles.circle.MovingCircle` does holds; what differs is where
 an error points (the track, not a law) and that the samples are drawn."""
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ import numpy as np
 
 from solvers.motion import TrackCoordinate
 from solvers.obstacles.base import FloatArray, Sketch
-from solvers.obstacles.circle import Circle
+from solvers.obstacles.circle import MovingCircle
 
 
 @dataclass(frozen=True)
-class TrackedCircle(Circle):
+class TrackedCircle(MovingCircle):
     """A keep-out circle about a sampled track; ``x`` and ``y`` are TrackCoordinates."""
 
     kind = "track"

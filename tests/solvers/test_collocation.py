@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solvers.certify.verify import check_clearance
+from solvers.certify.resimulation import check_clearance
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.model.problem import Problem
 from tests.problems import case1, obstacle, rest_to_rest

@@ -152,21 +152,21 @@ def test_the_approximate_trajectory_is_the_one_integration(trained: tuple[IcsMod
     with integrating every grid time from its segment's start (the indirect method's
     interpolant) to RK4 accuracy, and the control pieces stay within the limits."""
     from solvers.ics.use import Discretisation, substep_trajectory
-    from solvers.indirect.method import _barrier_weight, _hermite_trajectory, _Shooting
+    from solvers.indirect.method import GridShooting, barrier_weight, hermite_trajectory
 
     model, _ = trained
     problem = replace(with_goal(scenario(), *HELD_OUT[0]), limits=(300.0, None, None))
     fwd = ics_forward(model, problem)
     disc = Discretisation.from_dict(model.meta["discretisation"])
-    weight = _barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
+    weight = barrier_weight(disc.eps_final, disc.j_ref, problem.horizon)
     traj = substep_trajectory(problem, disc, fwd, weight)
     K, S = disc.segments, disc.substeps
     assert traj.states.breaks.size == K * S + 1
     seg_t = np.arange(K) * problem.horizon / K
     np.testing.assert_allclose(traj.states(seg_t), fwd.starts[:6], rtol=0, atol=1e-12)
     np.testing.assert_allclose(traj.states(problem.horizon), fwd.final_state, rtol=0, atol=1e-9)
-    oracle = _hermite_trajectory(
-        _Shooting(problem, disc.options()), fwd.starts, weight, fwd.objective
+    oracle = hermite_trajectory(
+        GridShooting(problem, disc.options()), fwd.starts, weight, fwd.objective
     )
     t = np.linspace(0.0, problem.horizon, 1001)
     assert np.max(np.abs(traj.states(t)[:2] - oracle.states(t)[:2])) < 1e-4

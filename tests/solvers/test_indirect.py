@@ -14,10 +14,10 @@ from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
 from solvers.indirect.method import (
     N_STATES,
     UNBOUNDED,
+    GridShooting,
     IndirectOptions,
     IndirectResult,
-    _barrier_weight,
-    _Shooting,
+    barrier_weight,
     costates_from_plan,
     indirect_plan,
     solve_indirect,
@@ -284,12 +284,12 @@ def test_numeric_centres_match_the_compiled_laws() -> None:
     symbolic form, rk4_stepper), at the shooting grid and at arbitrary times."""
     problem = case1()
     opts = IndirectOptions()
-    sh = _Shooting(problem, opts)
+    sh = GridShooting(problem, opts)
     laws = tuple((ob.x.source, ob.y.source) for ob in problem.obstacles)
     step = rk4_stepper(problem.vehicle, laws, opts.substeps)
     rng = np.random.default_rng(3)
     starts = np.vstack([rng.normal(0, 3, (N_STATES, sh.K)), rng.normal(0, 3e3, (N_STATES, sh.K))])
-    weight = _barrier_weight(1e-4, 1.2e6, problem.horizon)
+    weight = barrier_weight(1e-4, 1.2e6, problem.horizon)
     times = np.concatenate([sh.seg_t[1:] - 1e-12, rng.uniform(0, problem.horizon, 30)])
     got = sh.integrate(starts[:, :], sh.b, weight, times)
     k = np.minimum((times / (problem.horizon / sh.K)).astype(int), sh.K - 1)

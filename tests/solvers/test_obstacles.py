@@ -15,7 +15,7 @@ from solvers.direct.planner import PlanOptions
 from solvers.indirect.options import IndirectOptions
 from solvers.model.problem import ProblemError, check_problem
 from solvers.motion import track_coordinates
-from solvers.obstacles import Circle, TrackedCircle, moving_circle
+from solvers.obstacles import MovingCircle, TrackedCircle, moving_circle
 from solvers.plan import MethodOptions, plan
 from tests.problems import case1, obstacle
 
@@ -24,7 +24,7 @@ def test_moving_circle_picks_the_kind_from_the_motion() -> None:
     law = obstacle("a", "8 + t", 3.0, 1.0)
     t = np.linspace(0.0, 10.0, 11)
     track = moving_circle("b", *track_coordinates(t, 8 + t, 3 + 0 * t), 1.0)
-    assert type(law) is Circle and law.kind == "circle"
+    assert type(law) is MovingCircle and law.kind == "circle"
     assert type(track) is TrackedCircle and track.kind == "track"
     # the same circle about the same motion: the same keep-out numbers
     times = np.linspace(0.0, 10.0, 21)
@@ -77,7 +77,7 @@ def test_a_track_error_names_the_track() -> None:
 
 
 @dataclass(frozen=True)
-class _NoCostate(Circle):
+class _NoCostate(MovingCircle):
     """A circle that, like a kind without a costate term, offers the indirect method none."""
 
     kind = "no-costate"
@@ -88,7 +88,7 @@ class _NoCostate(Circle):
 
 def test_a_kind_without_costate_term_is_planned_by_collocation_and_said_so() -> None:
     ob = case1().obstacles[0]
-    assert isinstance(ob, Circle)
+    assert isinstance(ob, MovingCircle)
     problem = replace(case1(), obstacles=(_NoCostate(ob.name, ob.x, ob.y, ob.clearance),))
     both = MethodOptions("both", PlanOptions(), IndirectOptions())
     out = plan(problem, both, Budget(60.0))
@@ -111,7 +111,7 @@ def test_ics_refuses_a_kind_without_costate_term() -> None:
     from solvers.ics.scenario import scenario_dict
 
     ob = case1().obstacles[0]
-    assert isinstance(ob, Circle)
+    assert isinstance(ob, MovingCircle)
     problem = replace(case1(), obstacles=(_NoCostate(ob.name, ob.x, ob.y, ob.clearance),))
     with pytest.raises(ProblemError) as err:
         scenario_dict(problem)

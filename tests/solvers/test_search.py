@@ -10,13 +10,12 @@ import pytest
 from schemas.plan import PlanRequest
 from service.planning import build_problem
 from solvers.budget import Budget
-from solvers.certify.verify import ClearanceReport, ResimulationReport
+from solvers.certify.resimulation import ClearanceReport, ResimulationReport
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, transcription
-from solvers.direct.guess import straight_line
 from solvers.direct.planner import plan_collocation
 from solvers.direct.search import stages
-from solvers.direct.search.guesses import homotopy_class
+from solvers.direct.search.guesses import homotopy_class, straight_line
 from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions
 from solvers.direct.search.refine import (
     BACKOFF_ONLY,

@@ -29,7 +29,7 @@ from solvers.motion import (
     track_coordinates,
 )
 from solvers.motion.enclosure import enclose
-from solvers.obstacles import Circle, moving_circle
+from solvers.obstacles import MovingCircle, moving_circle
 from tests.problems import case1
 
 
@@ -167,7 +167,7 @@ def test_track_motion_laws_checks() -> None:
             track_coordinates(*bad)
 
 
-def _as_track(ob: Circle, times: np.ndarray) -> Circle:
+def _as_track(ob: MovingCircle, times: np.ndarray) -> MovingCircle:
     x, y = ob.position(times)
     return moving_circle(ob.name, *track_coordinates(times, x, y), ob.clearance)
 

@@ -21,7 +21,7 @@ from solvers.direct.search.options import PlanOptions
 from solvers.model.problem import check_problem
 from solvers.motion import compile_law, track_coordinates
 from solvers.obstacles import (
-    Circle,
+    MovingCircle,
     TrackedCircle,
     UncertainCircle,
     Widening,
@@ -32,7 +32,7 @@ from tests.problems import case1
 OPTIONS = PlanOptions(reuse_solutions=False)
 
 
-def _track_of_case1(widening: Widening | None) -> Circle:
+def _track_of_case1(widening: Widening | None) -> MovingCircle:
     law = case1().obstacles[0]
     t = np.linspace(0.0, 10.0, 9)
     x, y = law.position(t)
@@ -53,7 +53,7 @@ def test_a_static_contact_with_constant_sigma_is_a_circle_of_clearance_plus_k_si
     still = track_coordinates(t, [5.0, 5.0], [5.5, 5.5])
     uncertain = moving_circle("c", *still, a, Widening((0.0, 10.0), (s, s), 0.0, k))
     assert isinstance(uncertain, UncertainCircle)
-    circle = Circle("c", compile_law(5.0), compile_law(5.5), a + k * s)
+    circle = MovingCircle("c", compile_law(5.0), compile_law(5.5), a + k * s)
     p1 = replace(base, obstacles=(uncertain,))
     p2 = replace(base, obstacles=(circle,))
     check_problem(p1)

@@ -9,7 +9,7 @@
 * :mod:`solvers.direct.search.refine`: verify a candidate, refine and re-solve where a check fails.
 * the verdict (status, energy figures, diagnostics) is :func:`solvers.certify.assessment.assess`,
   shared with the indirect method and method ics; the initial paths are
-  :class:`solvers.direct.guess.Guess`.
+  :class:`solvers.direct.search.guesses.Guess`.
 * :mod:`solvers.direct.search.memory`: what a process remembers between plans (exact repeats, the
   solutions of a scenario).
 * :mod:`solvers.direct.search.stages`: :class:`MultiStart`, one method per stage: screen -> solve ->

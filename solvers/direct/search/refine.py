@@ -20,7 +20,12 @@ from numpy.typing import NDArray
 from solvers.budget import Budget
 from solvers.certify.assessment import verify_plan
 from solvers.certify.limits import LimitReport, check_limits, relative_excess
-from solvers.certify.verify import CLEARANCE_RTOL, ClearanceReport, ResimulationReport, resimulate
+from solvers.certify.resimulation import (
+    CLEARANCE_RTOL,
+    ClearanceReport,
+    ResimulationReport,
+    resimulate,
+)
 from solvers.direct.search.options import PlanOptions
 from solvers.direct.search.solve import Candidate, solve_on_mesh
 from solvers.model.problem import Problem

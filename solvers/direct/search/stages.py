@@ -31,8 +31,7 @@ from solvers.budget import Budget
 from solvers.certify.assessment import assess
 from solvers.direct.backend import NlpOutcome
 from solvers.direct.collocation import StructureKey, transcription
-from solvers.direct.guess import Guess, straight_line
-from solvers.direct.search.guesses import homotopy_class, initial_guesses
+from solvers.direct.search.guesses import Guess, homotopy_class, initial_guesses, straight_line
 from solvers.direct.search.memory import MEMORY, MemoryKey, Remembered, moved_to, scenario_key
 from solvers.direct.search.options import SCREEN_MARGIN, PlanOptions, screening_intervals
 from solvers.direct.search.refine import Verified, verify_and_refine

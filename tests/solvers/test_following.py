@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.following import TrackingResult, controller, track
 from solvers.model.current import WaterCurrent, compile_current
 from solvers.model.vehicle import NEROV, VehicleParams, dynamics
-from solvers.tracking import TrackingResult, controller, track
 from tests.problems import case1, double_integrator
 
 HORIZON = 10.0

@@ -1,9 +1,10 @@
-"""Tracking in the service: the Slotine-Li controller simulated on a plan (a /plan request's
-``tracking`` block) or on a posted reference (POST /track); runs in a worker process.
+"""The vehicle following its plan, in the service: the Slotine-Li controller simulated on a
+plan (a /plan request's ``tracking`` block) or on a posted reference (POST /track); runs in a
+worker process.
 
 The controller's nominal current is the one the plan was made in (the request's top-level
 ``current``; still water for POST /track); the simulated vehicle meets ``tracking.current`` if
-given (a mismatch test), else that same current (:mod:`solvers.tracking`)."""
+given (a mismatch test), else that same current (:mod:`solvers.following`)."""
 
 from __future__ import annotations
 
@@ -19,11 +20,11 @@ from service.problems import vehicle_params, water_current
 from service.responses import Body, json_safe
 from solvers.budget import Budget
 from solvers.direct.planner import PlanResult
+from solvers.following import TrackingResult, track
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.current import WaterCurrent
 from solvers.model.problem import Problem, check_water_on
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES, VehicleParams
-from solvers.tracking import TrackingResult, track
 
 _FIGURES = (
     "rms_position_error",

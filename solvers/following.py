@@ -1,4 +1,6 @@
-"""Closed-loop tracking of a plan: the Slotine-Li controller of the paper's section 4.
+"""The vehicle following its plan in closed loop: the Slotine-Li controller of the paper's
+section 4 (the request's ``tracking`` block; "track" alone, in this code, is an obstacle's
+sampled positions).
 
 The controller (Fossen's book; the paper's eqs. 32-37, errata 4) is
 

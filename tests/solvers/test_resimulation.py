@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from solvers.certify.verify import resimulate
+from solvers.certify.resimulation import resimulate
 from solvers.direct.planner import MEMORY, REPEATS, PlanOptions, homotopy_class, plan_collocation
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
@@ -111,7 +111,7 @@ def test_one_call_resimulation_agrees_with_per_interval(case1_plan, factor: floa
     """The same plan on its own 60 intervals (integrated interval by interval) and cut into
     240 pieces (one CVODES call over the mesh): the same trajectory, so the same gaps, and
     both agree with DOP853; with controls 2 % too strong as well."""
-    from solvers.certify.verify import ONE_CALL_INTERVALS
+    from solvers.certify.resimulation import ONE_CALL_INTERVALS
 
     problem = case1()
     tr = case1_plan.trajectory
