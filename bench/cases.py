@@ -1,7 +1,7 @@
 """Problems of the benchmark: the paper's examples, variants, and random scenarios.
 
 The examples are read from examples/*.json and built by the service's own request path
-(:func:`service.planning.build_problem`), so the in-process figures solve exactly what an HTTP
+(:func:`service.work.planning.build_problem`), so the in-process figures solve exactly what an HTTP
 request with that body solves.
 """
 
@@ -33,7 +33,7 @@ def request_body(name: str, method: str = "collocation") -> dict[str, Any]:
 def example(name: str) -> Problem:
     """The Problem of examples/<name>.json, built as the service builds it."""
     from schemas.plan import PlanRequest
-    from service.planning import build_problem
+    from service.work.planning import build_problem
 
     return build_problem(PlanRequest.model_validate(request_body(name)))
 

@@ -3,7 +3,7 @@
     .venv/bin/python bench/export_picture.py [--out docs/img/harbour-geojson.png]
 
 Plans examples/harbour.json in this process, exports it as GeoJSON and as a QGC WPL mission
-(``service.exports``), and draws only what the GeoJSON holds (shapely reads it): water, the
+(``service.outputs.exports``), and draws only what the GeoJSON holds (shapely reads it): water, the
 zones as land, the region's edge, the vessel's keep-out at its marked times, the path and the
 waypoints, in longitude and latitude. Prints the waypoint count and the legs' clearances.
 """
@@ -29,8 +29,8 @@ import numpy as np  # noqa: E402
 from shapely.geometry import shape  # noqa: E402
 
 from schemas.plan import PlanRequest  # noqa: E402
-from service.exports import ExportOptions, export_answer  # noqa: E402
-from service.planning import run_plan  # noqa: E402
+from service.outputs.exports import ExportOptions, export_answer  # noqa: E402
+from service.work.planning import run_plan  # noqa: E402
 
 
 def _fill(ax: plt.Axes, geometry: dict, **style: object) -> None:

@@ -28,7 +28,7 @@ from scipy.stats import qmc
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from schemas.plan import PlanRequest
-from service.planning import build_problem
+from service.work.planning import build_problem
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.ics.data import TrainSettings, train
 from solvers.ics.scenario import GoalRegion, with_goal

@@ -100,8 +100,8 @@ LEVERS: list[tuple[str, dict[str, Any]]] = [
 def lever_stream(name: str, lever: dict[str, Any], updates: int) -> dict[str, Any]:
     """One stream of warm steps in this process under ``lever``."""
     from schemas.plan import PlanRequest
-    from service.problems import build_problem
-    from service.replanning import step_options
+    from service.inputs.problems import build_problem
+    from service.work.replanning import step_options
     from solvers.budget import Budget
     from solvers.direct.planner import plan_collocation
     from solvers.model.problem import ProblemError, check_problem

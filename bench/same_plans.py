@@ -3,7 +3,7 @@
     .venv/bin/python bench/same_plans.py --baseline REV [--only NAME ...]
 
 REV (a commit, a branch, ``HEAD~3``) is checked out into a temporary git worktree; each of
-the requests below is planned there and here by ``service.planning.run_plan`` in a child
+the requests below is planned there and here by ``service.work.planning.run_plan`` in a child
 process of its own (each revision's own code, this venv's packages, one BLAS thread,
 compiled functions off so that both run the same VM code), and the answers are compared:
 status, the number of starts tried, converged and skipped, the mesh (interval count) and the
@@ -78,7 +78,7 @@ def requests() -> dict[str, dict[str, Any]]:
 CHILD = r"""
 import json, os, sys
 sys.path.insert(0, os.getcwd())
-from service.planning import run_plan
+from service.work.planning import run_plan
 from solvers.model.problem import ProblemError
 body = json.loads(sys.stdin.read())
 try:

@@ -104,7 +104,7 @@ def post(client: Any, body: dict[str, Any]) -> dict[str, Any]:
 def opti(body: dict[str, Any]) -> peers.PeerResult:
     """The per-request Opti peer on the problem of a request body."""
     from schemas.plan import PlanRequest
-    from service.problems import build_problem
+    from service.inputs.problems import build_problem
 
     problem = build_problem(PlanRequest.model_validate(body))
     return peers.opti_plan(problem, nodes=body["options"]["nodes"])
@@ -199,7 +199,7 @@ def ics_body(model_id: str, goal: tuple[float, float]) -> dict[str, Any]:
 def section_ics(client: Any, data_dir: Path, samples: int, repeats: int) -> dict[str, Any]:
     """(d): ICS approximate over HTTP against predict + integrate in this process."""
     from schemas.plan import PlanRequest
-    from service.problems import build_problem
+    from service.inputs.problems import build_problem
     from solvers.ics.model import load_model
     from solvers.ics.use import ics_forward
 

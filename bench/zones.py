@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/zones.py [--repeats N]
 
-Plans each request through ``service.planning.run_plan`` in a process of its own (compiled
+Plans each request through ``service.work.planning.run_plan`` in a process of its own (compiled
 functions off, one BLAS thread): the first run (its NLPs built) and the median of the repeats
 after it, with the status, the starts and the IPOPT iterations, and the ratios harbour / case
 1; once with the zones' far pieces screened out of the NLP (the service's way) and once with
@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from pyproj import Geod  # noqa: E402
 
-from service.planning import run_plan  # noqa: E402
+from service.work.planning import run_plan  # noqa: E402
 from solvers.model.frame import Frame  # noqa: E402
 
 

@@ -38,7 +38,7 @@ from solvers.motion import CONSTANT_VELOCITY, compile_law
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
 #: The first character of a discriminated union's tags (not a field name): an error's
-#: location leaves them out (service.validation), so a client reads ``horizon.min``.
+#: location leaves them out (service.inputs.validation), so a client reads ``horizon.min``.
 UNION_TAG = "~"
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
 

@@ -1,5 +1,5 @@
 """Response models of POST /plan (the HTTP contract, shared/design/API.md): what the service
-answers, built as plain JSON by :mod:`service.responses` and documented here (the OpenAPI
+answers, built as plain JSON by :mod:`service.outputs.responses` and documented here (the OpenAPI
 document's schemas)."""
 
 from __future__ import annotations

@@ -58,8 +58,9 @@ class Settings(BaseSettings):
     dask_scheduler: str | None = Field(
         default=None, description="address of a Dask scheduler: jobs run there, not locally"
     )
-    # Per-request limits (checked by service.request_bounds before a request takes a worker or a job
-    # slot). Where the request schema has its own bound, a setting may only lower it.
+    # Per-request limits (checked by service.inputs.request_bounds before a request takes a
+    # worker or a job slot). Where the request schema has its own bound, a setting may only
+    # lower it.
     max_obstacles: int = Field(
         default=16,
         ge=0,
@@ -142,7 +143,7 @@ class Settings(BaseSettings):
         default=20, ge=1, description="requests one API key may make at once (the bucket's size)"
     )
 
-    # Live replanning (WS /replan, service.routes.replan).
+    # Live replanning (WS /replan, service.api.replan).
     replan_idle_timeout: float = Field(
         default=60.0,
         gt=0,

@@ -10,7 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.validation import readable
+from service.inputs.validation import readable
 from solvers.model.problem import ProblemError
 
 PROBLEM_JSON = "application/problem+json"

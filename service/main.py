@@ -14,12 +14,12 @@ from swagger_ui_bundle import swagger_ui_path
 
 from schemas.plan import AVAILABLE_METHODS
 from service import auth, errors
+from service.api import export, ics, jobs, pages, plan, plot, replan, track
+from service.api.openapi import for_clients
 from service.config import Settings, get_settings
-from service.ics_store import IcsStore
-from service.jobs import JobService
-from service.openapi import for_clients
-from service.routes import export, ics, jobs, pages, plan, plot, replan, track
-from service.workers import WorkerPool
+from service.work.ics_store import IcsStore
+from service.work.jobs import JobService
+from service.work.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
 Scope = MutableMapping[str, Any]
@@ -127,7 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
 
     app.state.ready = False
-    app.state.settings = cfg  # read by routes (service.request_bounds.app_settings)
+    app.state.settings = cfg  # read by routes (service.inputs.request_bounds.app_settings)
     errors.install(app)
     auth.install(app)
     keyed = [Depends(auth.caller)]  # 401 without a valid API key, 429 over its rate
@@ -165,7 +165,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi() -> dict[str, Any]:
         """The schema, with the problem+json error bodies the handlers really send, as
-        generated clients and the docs page need it (service.openapi)."""
+        generated clients and the docs page need it (service.api.openapi)."""
         if app.openapi_schema is None:
             schema = for_clients(errors.document_problems(FastAPI.openapi(app)))
             if cfg.api_keys_file:

@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from service.auth import Access, AccessConfigError, RateLimited, TokenBucket, parse_keys
-from service.jobs.store import IdempotencyConflict, JobStore, connect, migrate
+from service.work.jobs.store import IdempotencyConflict, JobStore, connect, migrate
 from tests.problems import assert_problem, example
 from tests.servers import ROOT, Server, free_port
 

@@ -19,7 +19,7 @@ from pyproj import Geod
 
 from schemas.contacts import DEFAULT_GROWTH, SIGMA_ACCURATE
 from schemas.plan import PlanRequest
-from service.problems import build_problem, track_warnings
+from service.inputs.problems import build_problem, track_warnings
 from solvers.model.frame import Frame
 from tests.problems import assert_problem
 

@@ -19,8 +19,8 @@ from pydantic import ValidationError
 
 from schemas.plan import PlanRequest
 from service.config import Settings
+from service.inputs.request_bounds import BoundExceeded, check_request_bounds
 from service.main import create_app
-from service.request_bounds import BoundExceeded, check_request_bounds
 from tests.conftest import ROOT
 from tests.problems import PROBLEM_JSON, assert_problem, example
 

@@ -18,7 +18,7 @@ from typing import Any
 import httpx
 import pytest
 
-from service.jobs.store import (
+from service.work.jobs.store import (
     SCHEMA_VERSION,
     IdempotencyConflict,
     JobStore,

@@ -16,8 +16,8 @@ import pytest
 from pydantic import ValidationError
 
 from service.config import Settings
-from service.recycling import rss_mb
-from service.workers import WorkerPool
+from service.work.recycling import rss_mb
+from service.work.workers import WorkerPool
 from tests.servers import Server
 
 _HELD: list[bytearray] = []  # memory a task keeps in its worker, as the solver caches do

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.tracking import TrackRequest
-from service.following import spline_reference
+from service.work.following import spline_reference
 
 
 def test_spline_reference_reproduces_a_cubic_exactly() -> None:

@@ -14,7 +14,7 @@ import pytest
 from schemas.plan import PlanRequest
 from schemas.response import PlanResponse
 from service import planning, problems
-from service.responses import json_safe, no_plan_body, to_json
+from service.outputs.responses import json_safe, no_plan_body, to_json
 
 SMALL: dict[str, Any] = {
     "start": {"x": 0, "y": 0},

@@ -11,7 +11,7 @@ import pytest
 
 from schemas.plan import PlanRequest
 from service.config import Settings
-from service.request_bounds import BoundExceeded, check_request_bounds
+from service.inputs.request_bounds import BoundExceeded, check_request_bounds
 from tests.problems import assert_problem, example
 from tests.service.test_jobs import accepted, wait
 

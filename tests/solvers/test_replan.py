@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from schemas.plan import PlanRequest
-from service.problems import build_problem
-from service.replanning import step_options
+from service.inputs.problems import build_problem
+from service.work.replanning import step_options
 from solvers.budget import Budget
 from solvers.direct.planner import plan_collocation
 from solvers.interpolant import PiecewisePolynomial

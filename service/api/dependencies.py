@@ -1,0 +1,35 @@
+"""What the routes share: the worker pool and the settings as dependencies, and the admission
+of a plan request (the one check POST /plan, /plot, /jobs and /batch make before a request
+takes a worker or a place in the job queue)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from schemas.plan import PlanRequest
+from service.config import Settings
+from service.inputs.problems import build_problem
+from service.inputs.request_bounds import app_settings, check_request_bounds
+from service.work.ics_store import check_model_owner
+from service.work.workers import WorkerPool
+
+
+def get_pool(request: Request) -> WorkerPool:
+    """The app's worker pool (a route dependency)."""
+    pool: WorkerPool = request.app.state.pool
+    return pool
+
+
+Pool = Annotated[WorkerPool, Depends(get_pool)]
+AppSettings = Annotated[Settings, Depends(app_settings)]
+
+
+def admit(req: PlanRequest, owner: str, settings: Settings) -> None:
+    """Admit a plan request: within the service's limits, its ICS model (if any) the caller's
+    own, and plannable (its problem built and proven; the worker builds it again without the
+    proofs, see docs/architecture.md). Raises ProblemError (a 422 naming the field)."""
+    check_request_bounds(req, settings)
+    check_model_owner(req, owner, settings.data_dir)
+    build_problem(req)

@@ -1,0 +1,47 @@
+"""POST /plan: schema -> worker (problem, collocation, verification) -> schema.
+
+The plan holds its own budget (options.max_wall_time, counted from the request's arrival); as a
+backstop, a worker that has not answered within :func:`backstop_seconds` gets a ``time_limit``
+answer without a plan sent for it (the solve is not stopped: see ``WorkerPool.run_within``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from schemas.plan import PlanRequest
+from schemas.response import PlanResponse
+from service.api.dependencies import AppSettings, Pool, admit
+from service.auth import Caller
+from service.outputs.responses import backstop_seconds, no_plan_body, to_json
+from service.work.planning import answer_plan
+from service.work.workers import Overdue
+
+router = APIRouter(prefix="/plan", tags=["plan"])
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    422: {"description": "input that cannot be planned (application/problem+json)"},
+    413: {"description": "request body too large"},
+    503: {"description": "all workers busy; see Retry-After"},
+}
+
+
+@router.post("", response_model=PlanResponse, responses=ERRORS)
+async def plan(req: PlanRequest, pool: Pool, settings: AppSettings, owner: Caller) -> Any:
+    """Plan an energy-optimal path, verify it in continuous time, and return it."""
+    received, t0 = time.time(), time.monotonic()
+    admit(req, owner, settings)  # reject what cannot be planned before taking a worker
+    limit = backstop_seconds(req.options.max_wall_time)
+    try:
+        # the validated request itself crosses to the worker (pickled: not validated again)
+        body = await pool.run_within(
+            limit - (time.monotonic() - t0), answer_plan, req, None, received
+        )
+    except Overdue:
+        body = to_json(no_plan_body(req, limit))
+    # the worker built the body with PlanResponse's fields and serialised it: send it as it is
+    return Response(body, media_type="application/json")

@@ -1,0 +1,555 @@
+"""One live replanning session of ``WS /replan``: its state in one object, :class:`Session`.
+
+Three tasks share a session: the reader takes every message off the socket and stamps its
+arrival (before any earlier message is parsed), the receiver parses and validates (an error
+answer for a malformed one, the session stays open), and the stepper plans. An update that
+arrives while a step runs waits in one slot: a newer update replaces it, and the answer to
+the one planned says in ``skipped`` how many were passed over.
+
+Each update is answered within its deadline, counted from its arrival: the step runs in a
+worker with what is left of it (:func:`service.work.replanning.step_task`) while the API process
+proves, beside it, whether the previous plan's remainder may be kept
+(:func:`solvers.replan.kept_verdict`: an obstacle that did not change is proven by the
+plan's stored certificate, in microseconds; only what changed is proven again). The answer is
+``optimal`` (a new plan, verified), ``kept`` (no new plan in time, the remainder proven) or
+``no_plan`` (neither, with the reason), sent at the deadline at the latest. A step still
+running then is not lost: when it ends verified, its plan becomes the session's plan, which
+the next update keeps or starts from. The steps keep a small extra margin
+(``keep_margin``) so that a plan can be kept from a measured state that is a little off it.
+
+The session's NLP is built when it starts, in every worker (beside the start plan); a step
+never refuses to build. The last warm plan lives here, not in a worker, so any worker can
+take the next step: a worker that dies is replaced by the pool, the step is tried once more
+if time is left, and the session goes on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
+
+from schemas.plan import PlanRequest
+from schemas.replan import (
+    CLIENT_MESSAGE,
+    DEFAULT_KEEP_MARGIN,
+    AuthMessage,
+    ClientMessage,
+    CloseMessage,
+    StartMessage,
+    UpdateMessage,
+)
+from service.config import Settings
+from service.errors import ServiceBusy
+from service.inputs.problems import build_problem
+from service.inputs.request_bounds import check_request_bounds, check_state_bounds
+from service.outputs.responses import backstop_seconds, no_plan_body, to_json
+from service.work.replanning import (
+    StepAnswer,
+    StepTask,
+    prepare_task,
+    start_task,
+    step_options,
+    step_task,
+)
+from service.work.replanning import window_body as plan_part
+from service.work.workers import Overdue, WorkerPool
+from solvers.direct.planner import PlanOptions
+from solvers.model.problem import Problem, ProblemError, check_problem
+from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.replan import (
+    Kept,
+    ReplanError,
+    WarmPlan,
+    check_boundaries,
+    kept_verdict,
+    window_problem,
+)
+
+#: The replica a session runs on (the host's name: a container's id), in its first answer.
+SERVER = socket.gethostname()
+
+#: Seconds of a deadline kept for building and sending the answer.
+SEND_MARGIN = 0.015
+#: The share of the time left that a worker's budget gets (the rest: its answer's way back).
+WORKER_SHARE = 0.85
+#: The share of what is left of the deadline that the proof of the previous plan's remainder
+#: may take for what it proves again (an obstacle that did not change costs nothing).
+KEPT_SHARE = 0.7
+#: Seconds a step may go on in its worker past its answer (its plan, verified, is then taken
+#: on by the session: the next update keeps it or starts from it).
+LATE_BUDGET = 2.0
+#: The methods a session starts with (its steps are collocation plans).
+METHODS = ("collocation", "both")
+
+
+def loc_text(loc: tuple[Any, ...] | list[Any]) -> str:
+    """A field path as the 422s write it: ``obstacles[0].x``."""
+    out = ""
+    for p in loc:
+        p = str(p)
+        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
+    return out or "message"
+
+
+def validation_detail(exc: ValidationError) -> str:
+    """The errors of a client message, ``field: message`` each (at most five)."""
+    parts = []
+    for e in exc.errors():
+        loc = list(e.get("loc", ()))
+        if loc and loc[0] in ("auth", "start", "update", "close"):
+            loc = loc[1:]  # the union's tag
+        msg = str(e.get("msg", "")).removeprefix("Value error, ")
+        if e.get("type") == "json_invalid":
+            msg = "the message is not valid JSON"
+        elif e.get("type") in ("union_tag_invalid", "union_tag_not_found") and not loc:
+            loc = ["type"]
+        parts.append(f"{loc_text(loc)}: {msg}")
+    detail = "; ".join(parts[:5])
+    return detail + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
+
+
+def parse(text: str) -> ClientMessage:
+    """A client message; ValidationError when it is not one."""
+    return CLIENT_MESSAGE.validate_json(text)
+
+
+class Session:
+    """A replanning session (see the module). ``owner`` is the caller's key id."""
+
+    def __init__(self, ws: WebSocket, pool: WorkerPool, settings: Settings, owner: str) -> None:
+        self.ws = ws
+        self.pool = pool
+        self.settings = settings
+        self.owner = owner
+        self.request: PlanRequest | None = None  # with the last obstacles and goal
+        self.mission: Problem | None = None  # its problem, on mission time
+        self.deadline = 0.1
+        self.steps: PlanOptions | None = None  # the planner's options of the steps
+        self.warm: WarmPlan | None = None  # the last proven plan
+        self.last_t = 0.0
+        self.seq = 0
+        self.started = False
+        self.busy = False
+        self._start: tuple[StartMessage, float] | None = None
+        self._pending: tuple[UpdateMessage, float] | None = None
+        self._skipped = 0
+        self.keep_margin = DEFAULT_KEEP_MARGIN
+        self._screened: dict[Any, Any] = {}  # an obstacle's identity: its screened copy
+        self.adopted = 0  # plans of steps that ended past their deadline, taken on
+        self._order = 0  # steps submitted so far; the session's plan is from step _warm_order
+        self._warm_order = 0
+        self._wake = asyncio.Event()
+        self._send_lock = asyncio.Lock()
+
+    # -------------------------------------------------------------------- the connection
+    async def send(self, message: dict[str, Any]) -> None:
+        async with self._send_lock:
+            if self.ws.application_state == WebSocketState.CONNECTED:
+                await self.ws.send_text(to_json(message).decode())
+
+    async def error(self, detail: str) -> None:
+        await self.send({"type": "error", "detail": detail})
+
+    async def close(self, reason: str) -> None:
+        await self.send({"type": "closed", "reason": reason})
+        with contextlib.suppress(RuntimeError):
+            await self.ws.close(1000)
+
+    async def receive(self) -> str | None:
+        """The next text (or UTF-8 binary) message; None once the client is gone."""
+        message = await self.ws.receive()
+        if message["type"] == "websocket.disconnect":
+            return None
+        text = message.get("text")
+        if text is None:
+            data = message.get("bytes") or b""
+            text = data.decode("utf-8", "replace")
+        return str(text)
+
+    async def _read(self, inbox: asyncio.Queue[tuple[str | None, float]]) -> None:
+        """Take every message off the socket as it comes, stamped with its arrival
+        (monotonic s), before the receiver parses any earlier one."""
+        while True:
+            try:
+                text = await self.receive()
+            except (WebSocketDisconnect, RuntimeError):
+                text = None
+            await inbox.put((text, time.monotonic()))
+            if text is None:
+                return
+
+    async def run(self) -> None:
+        """Serve the session until the client closes it, leaves, or is idle too long."""
+        inbox: asyncio.Queue[tuple[str | None, float]] = asyncio.Queue()
+        tasks = [asyncio.create_task(self._steps()), asyncio.create_task(self._read(inbox))]
+        try:
+            idle = self.settings.replan_idle_timeout
+            while True:
+                try:
+                    text, arrived = await asyncio.wait_for(inbox.get(), idle)
+                except TimeoutError:
+                    if self.busy:
+                        continue  # a long start plan is no idleness of the client
+                    await self.close(f"idle: no message for {idle:g} s")
+                    return
+                if text is None or not await self.handle(text, arrived):
+                    return
+        finally:
+            for task in tasks:
+                task.cancel()
+            for task in tasks:
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+
+    async def handle(self, text: str, arrived: float | None = None) -> bool:
+        """Act on one client message (arrived at monotonic ``arrived`` s); False when the
+        session ends."""
+        arrived = time.monotonic() if arrived is None else arrived
+        if len(text) > self.settings.max_body_bytes:
+            await self.error(f"message larger than {self.settings.max_body_bytes} bytes")
+            return True
+        try:
+            msg = parse(text)
+        except ValidationError as exc:
+            await self.error(validation_detail(exc))
+            return True
+        if isinstance(msg, CloseMessage):
+            await self.close("closed by the client")
+            return False
+        if isinstance(msg, AuthMessage):
+            await self.error("type: this session is authenticated already")
+        elif isinstance(msg, StartMessage):
+            if self.started:
+                await self.error("type: the session has started already (one start a session)")
+            else:
+                self.started = True
+                self._start = (msg, time.time())
+                self._wake.set()
+        elif not self.started:
+            await self.error("type: send a start message before updates")
+        else:
+            if self._pending is not None:
+                self._skipped += 1
+            self._pending = (msg, arrived)
+            self._wake.set()
+        return True
+
+    # -------------------------------------------------------------------- planning
+    async def _steps(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            if self._start is not None:
+                start, self._start = self._start, None
+                self.busy = True
+                try:
+                    await self._do_start(*start)
+                finally:
+                    self.busy = False
+            while self._pending is not None:
+                update, received = self._pending
+                skipped, self._pending, self._skipped = self._skipped, None, 0
+                if self.request is None:
+                    await self.error(f"t: the update at t = {update.t:g} s has no session plan")
+                    continue
+                self.busy = True
+                try:
+                    await self._do_update(update, received, skipped)
+                finally:
+                    self.busy = False
+
+    async def _do_start(self, msg: StartMessage, received: float) -> None:
+        """Plan the session's request (seq 0), as POST /plan does; the steps' NLP is built
+        beside it in the other workers."""
+        req = msg.request
+        t0 = time.monotonic()
+        try:
+            if req.free_horizon:
+                raise ProblemError(("horizon",), "replanning needs a fixed arrival time")
+            if req.method not in METHODS:
+                raise ProblemError(
+                    ("method",), f"sessions plan by collocation: method one of {list(METHODS)}"
+                )
+            check_request_bounds(req, self.settings)
+            mission = build_problem(req)
+        except ProblemError as exc:
+            self.started = False
+            await self.error(f"{loc_text(('request', *exc.loc))}: {exc.message}")
+            return
+        limit = backstop_seconds(req.options.max_wall_time)
+        steps = step_options(req, msg.step_nodes)
+        self.keep_margin = msg.keep_margin
+        planned: tuple[Any, ...] | None = None
+        try:
+            body, warm, planned = await self.pool.run_within(
+                limit, start_task, req, received, steps, self.keep_margin
+            )
+        except Overdue:
+            body, warm = no_plan_body(req, limit), None
+        except ServiceBusy:
+            self.started = False
+            await self.error("all solver workers are busy; send the start again later")
+            return
+        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
+            job = asyncio.ensure_future(
+                self.pool.run_within(limit, prepare_task, req, steps, planned)
+            )
+            job.add_done_callback(_retrieve)
+        if planned is not None:  # the steps plan among the pieces that matter (screened)
+            self._screened = {
+                ob.identity(): sc for ob, sc in zip(mission.obstacles, planned, strict=True)
+            }
+            mission = replace(mission, obstacles=planned)
+        self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
+        self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
+        latency = time.monotonic() - t0
+        head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
+        await self.send(
+            {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
+        )
+        if self.warm is not None:  # once, so that the first update finds this process warm
+            ids = [ob.identity() for ob in mission.obstacles]
+            window = window_problem(mission, 0.0, mission.start)
+            await asyncio.get_running_loop().run_in_executor(
+                None, kept_verdict, self.warm, window, 0.0, 1.0, ids
+            )
+
+    def _floored(self, warm: WarmPlan | None) -> WarmPlan | None:
+        """The plan with the steps' margins at least the session's keep margin."""
+        if warm is None or not warm.margins.size:
+            return warm
+        return replace(warm, margins=np.maximum(warm.margins, self.keep_margin))
+
+    def _measured(self, msg: UpdateMessage) -> tuple[float, ...]:
+        """The update's state as a start is checked (the same limits and wording, at
+        ``state``), on the session's chart when it has one; ProblemError naming the field."""
+        assert self.request is not None
+        check_state_bounds(msg.state, self.settings, ("state",))
+        if msg.goal is not None:
+            check_state_bounds(msg.goal, self.settings, ("goal",))
+        frame = self.request.frame
+        try:
+            msg.state.localise(frame, "state")
+            if msg.goal is not None:
+                msg.goal.localise(frame, "goal")
+            for i, ob in enumerate(msg.obstacles or []):
+                ob.localise(frame, f"obstacles.{i}")
+                ob.name = ob.name or f"ob{i + 1}"
+        except ValueError as exc:
+            raise ProblemError(("state",), str(exc)) from exc
+        return msg.state.as_tuple()
+
+    def _updated(self, msg: UpdateMessage) -> tuple[PlanRequest, Problem]:
+        """The request and mission problem with the update's obstacles and goal (the last
+        ones where it gives none); ProblemError naming the field."""
+        assert self.request is not None and self.mission is not None
+        changes: dict[str, Any] = {}
+        if msg.obstacles is not None:
+            changes["obstacles"] = msg.obstacles
+        if msg.goal is not None:
+            changes["goal"] = msg.goal
+        if not changes:
+            return self.request, self.mission
+        req = self.request.model_copy(update=changes)
+        check_request_bounds(req, self.settings)
+        problem = build_problem(req, check=False)
+        if msg.goal is not None:  # elsewhere: among every piece of every zone from now on
+            self._screened.clear()
+        kept = tuple(self._screened.get(ob.identity(), ob) for ob in problem.obstacles)
+        return req, replace(problem, obstacles=kept)
+
+    async def _do_update(self, msg: UpdateMessage, received: float, skipped: int) -> None:
+        """Plan one update and answer it within the deadline (see the module)."""
+        deadline_at = received + self.deadline
+        t = msg.t
+        try:
+            if t < self.last_t:
+                raise ReplanError(("t",), f"expected t >= {self.last_t:g} s (the last update's)")
+            state = self._measured(msg)
+            req, mission = self._updated(msg)
+            window = window_problem(mission, t, state)
+            if mission is self.mission:  # its laws are proven: only the ends are new
+                check_boundaries(window)
+            else:
+                check_problem(window)
+        except (ProblemError, ReplanError) as exc:
+            if tuple(exc.loc[:1]) != ("start",):
+                await self.error(f"{loc_text(exc.loc)}: {exc.message} (the session is unchanged)")
+                return
+            # the measured state is inside a keep-out: what is known stands, nothing is planned
+            self.request, self.mission, self.last_t = req, mission, t
+            why = f"the measured state at t = {t:g} s: {exc.message.replace('at t = 0 s', 'now')}"
+            await self._answer(t, received, skipped, "no_plan", why, None)
+            return
+        self.request, self.mission, self.last_t = req, mission, t
+        ids = [ob.identity() for ob in mission.obstacles]
+        # the step in a worker and, beside it, the proof of the previous plan's remainder
+        step = asyncio.ensure_future(self._solve(window, t, deadline_at, ids))
+        await asyncio.sleep(0)  # the step is handed to a worker before the proof takes the GIL
+        left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
+        job = asyncio.get_running_loop().run_in_executor(
+            None, kept_verdict, self.warm, window, t, KEPT_SHARE * left, ids
+        )
+        answer, reason = await step
+        if answer is not None and answer.status == "optimal" and answer.warm is not None:
+            job.add_done_callback(_retrieve)
+            self.warm = self._floored(answer.warm)
+            await self._answer(t, received, skipped, "optimal", answer.message, answer.body)
+            return
+        if answer is not None:
+            reason = f"the new plan is {answer.status}: {answer.message}"
+            self._learn_margins(answer)
+        kept: Kept | None = None
+        try:
+            left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
+            kept = await asyncio.wait_for(asyncio.shield(job), left)
+        except TimeoutError:
+            job.add_done_callback(_retrieve)
+        if kept is not None and kept.proven:
+            await self._answer_kept(t, window, req, kept, reason, received, skipped)
+            return
+        not_kept = kept.reason if kept is not None else "its proof did not finish in time"
+        message = f"no plan: {reason}; the previous plan is not kept: {not_kept}"
+        await self._answer(t, received, skipped, "no_plan", message, None)
+
+    async def _answer_kept(
+        self,
+        t: float,
+        window: Problem,
+        req: PlanRequest,
+        kept: Kept,
+        reason: str,
+        received: float,
+        skipped: int,
+    ) -> None:
+        """Answer ``kept``: the previous plan's remainder with its proof."""
+        assert kept.states is not None and kept.controls is not None
+        samples = req.options.samples
+        body = plan_part(
+            t, window, kept.states, kept.controls, kept.energy, kept.clearance, samples
+        )
+        body["solver"] = {"kept_offset": kept.offset, "kept_reused_proofs": kept.reused}
+        message = (
+            f"no new plan proven in time ({reason}); the previous plan's remainder is "
+            f"proven clear of the updated keep-outs grown by {kept.offset:.3g} m (the "
+            "measured position's distance from it)"
+        )
+        await self._answer(t, received, skipped, "kept", message, body)
+
+    def _learn_margins(self, answer: StepAnswer) -> None:
+        """Keep the larger clearance margins a failed step asks for (the next step's NLP
+        starts from them; its plan is proven all the same)."""
+        warm = self.warm
+        if warm is None or answer.margins is None or len(answer.margins) != warm.margins.size:
+            return
+        grown = np.maximum(warm.margins, np.asarray(answer.margins, dtype=float))
+        self.warm = replace(warm, margins=grown)
+
+    def _adopt(self, later: asyncio.Future[Any], order: int) -> None:
+        """A step (the ``order``-th submitted) that ended past its deadline: its plan, when
+        verified and of a later step than the session's, becomes the session's (the next
+        update keeps it or starts from it)."""
+        if later.cancelled() or later.exception() is not None:
+            return
+        answer = later.result()
+        if not isinstance(answer, StepAnswer) or answer.status != "optimal" or not answer.warm:
+            return
+        if order > self._warm_order:
+            self.warm, self._warm_order = self._floored(answer.warm), order
+            self.adopted += 1
+
+    async def _solve(
+        self, window: Problem, t: float, deadline_at: float, ids: list[Any]
+    ) -> tuple[StepAnswer | None, str]:
+        """The step in a worker with what is left of the deadline; tried once more when the
+        worker was lost (the pool replaces it). (answer, "") or (None, why not)."""
+        assert self.request is not None and self.steps is not None
+        reason = "no time was left for a solve"
+        self._order += 1
+        order = self._order
+        for _ in range(2):
+            left = deadline_at - time.monotonic() - SEND_MARGIN
+            if left <= 0.002:
+                return None, reason
+            task = StepTask(
+                window,
+                t,
+                self.warm,
+                self.steps,
+                max(WORKER_SHARE * left, min(LATE_BUDGET, self.request.options.max_wall_time)),
+                time.time(),
+                self.request.options.samples,
+                tuple(ids),
+            )
+            try:
+                answer = await self.pool.run_within(left, step_task, task)
+                if answer.status == "optimal" and answer.warm is not None:
+                    self._warm_order = max(self._warm_order, order)
+                return answer, ""
+            except Overdue as exc:
+                if exc.later is not None:
+                    exc.later.add_done_callback(lambda f: self._adopt(f, order))
+                why = f"the step did not end in the {left:.3g} s of the deadline left to it"
+                return None, why + (" (its plan is used once it ends)" if exc.later else "")
+            except ServiceBusy:
+                reason = "the solver workers were busy or one was lost"
+        return None, reason
+
+    async def _answer(
+        self,
+        t: float,
+        received: float,
+        skipped: int,
+        status: str,
+        message: str,
+        body: dict[str, Any] | None,
+    ) -> None:
+        """Send an update's answer: ``seq``, ``t0``, ``status``, ``latency`` (s from its
+        arrival), ``skipped``, ``late`` (the latency beyond the deadline) and the plan."""
+        self.seq += 1
+        latency = time.monotonic() - received
+        plan = body if body is not None else empty_plan()
+        await self.send(
+            {
+                "type": "plan",
+                "seq": self.seq,
+                "t0": t,
+                "status": status,
+                "message": message,
+                "latency": latency,
+                "skipped": skipped,
+                "late": latency > self.deadline,
+                "deadline": self.deadline,
+                "solver": {},
+                "warnings": [],
+                **plan,
+            }
+        )
+
+
+def empty_plan() -> dict[str, Any]:
+    """The plan part of a ``no_plan`` answer: nothing to follow."""
+    return {
+        "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
+        "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
+        "energy": None,
+        "clearance": [],
+        "horizon": None,
+    }
+
+
+def _retrieve(future: asyncio.Future[Any]) -> None:
+    """Read a side job's outcome nobody waits for (so that asyncio does not log it)."""
+    if not future.cancelled():
+        future.exception()
+
+
+__all__ = ["Session", "loc_text", "parse", "validation_detail"]

@@ -1,0 +1,233 @@
+"""What a worker runs for a live replanning session (``WS /replan``), and the bodies it sends.
+
+:func:`start_task` plans a session's request as POST /plan does and returns the response body
+with the session's warm plan (the collocation plan, when ``optimal``); :func:`step_task` plans
+one update's window (:mod:`solvers.replan`): warm from the previous plan, or from the guesses
+when there is none. Both run in a worker process; the API process keeps the last warm plan, so
+any worker can take the next step (a worker that dies or is recycled loses nothing).
+:func:`window_body` is the plan part of an update's answer, with mission times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from schemas.plan import PlanRequest
+from schemas.replan import DEFAULT_STEP_NODES
+from service.inputs.problems import build_problem, method_options
+from service.outputs.responses import Body, json_safe, series
+from service.work.planning import answer_of
+from solvers.budget import Budget
+from solvers.certify.energy import Energy
+from solvers.certify.resimulation import ClearanceReport
+from solvers.direct.backend import IpoptSettings, ipopt_solver
+from solvers.direct.collocation import StructureKey, transcription
+from solvers.direct.planner import PlanOptions, PlanResult, plan_collocation
+from solvers.interpolant import PiecewisePolynomial
+from solvers.model.problem import Problem
+from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
+from solvers.obstacles import Obstacle
+from solvers.plan import plan
+from solvers.replan import WarmPlan, warm_of, warm_step, window_problem
+
+#: A problem's obstacles, as a session's steps plan among them.
+Obstacles = tuple[Obstacle, ...]
+#: The solver figures an update's answer carries (the full report of /plan is much larger).
+STEP_FIGURES = (
+    "warm_start",
+    "iterations",
+    "status_ipopt",
+    "intervals",
+    "mesh_refinements",
+    "dynamics_max_position_gap",
+    "control_limit_excess",
+    "verify_time",
+    "solve_time",
+    "total_time",
+    "clearance_margins",
+)
+
+
+@dataclass(frozen=True)
+class StepTask:
+    """One update for a worker: the window problem (local time 0 = mission time ``t``), the
+    previous warm plan (None: plan from the guesses), the planner's options (``nodes`` the
+    step's mesh), the worker's budget (``seconds`` from ``since``, epoch s), how many
+    output samples the answer has and the mission identities of the window's obstacles
+    (under which the plan's certificate is stored)."""
+
+    window: Problem
+    t: float
+    warm: WarmPlan | None
+    options: PlanOptions
+    seconds: float
+    since: float
+    samples: int
+    identities: tuple[Any, ...] = ()
+
+
+@dataclass(frozen=True)
+class StepAnswer:
+    """A worker's answer to a step: the plan's status and message, the plan body
+    (:func:`window_body`; None when no run could start), the new warm plan when ``optimal``,
+    what the budget cut, and for a step whose proof failed the clearance margins (m, per
+    obstacle) the next step should be solved with."""
+
+    status: str
+    message: str
+    body: Body | None
+    warm: WarmPlan | None
+    cuts: list[dict[str, Any]]
+    margins: list[float] | None = None
+
+
+def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
+    """The planner's options of a session's steps: ``nodes`` intervals (default: the
+    request's, at most DEFAULT_STEP_NODES), the request's scheme, one refinement round (a
+    back-off on the same mesh), nothing remembered across requests."""
+    o = req.options
+    return PlanOptions(
+        nodes=nodes if nodes is not None else min(o.nodes, DEFAULT_STEP_NODES),
+        scheme=o.scheme,
+        samples=o.samples,
+        max_wall_time=o.max_wall_time,
+        max_starts=o.max_starts,
+        max_refinements=min(o.max_refinements, 1),
+        dynamics_tolerance=o.dynamics_tolerance,
+        reuse_solutions=False,
+        screening=o.screening,
+    )
+
+
+#: Seconds the start's plan with the keep margin may take (:func:`settled`).
+SETTLE_SECONDS = 2.0
+
+
+def start_task(
+    req: PlanRequest, received: float, steps: PlanOptions, keep_margin: float = 0.0
+) -> tuple[Body, WarmPlan | None, Obstacles | None]:
+    """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
+    by the caller; its budget counted from ``received``, epoch s): the response body, the
+    session's warm plan (its collocation plan, None unless ``optimal``, planned once more
+    with ``keep_margin`` m where that is verified: :func:`settled`) and the obstacles as its
+    NLP had them when a screening left zone pieces out (None otherwise): the steps plan
+    among those (the certificate measures every piece). The NLP and IPOPT solvers of the
+    steps (options ``steps``) are built here, so the first update finds them."""
+    budget = Budget(req.options.max_wall_time, since=received)
+    problem = build_problem(req, check=False)
+    outcome = plan(problem, method_options(req), budget)
+    body = answer_of(req, outcome, budget)
+    planned = outcome.tracked.planned
+    if planned is not None:
+        problem = replace(problem, obstacles=planned)
+    warm = warm_of(outcome.tracked, problem, 0.0)
+    prepare(problem, steps)
+    if warm is not None and keep_margin > 0:
+        warm = settled(problem, warm, steps, keep_margin)
+    return body, warm, planned
+
+
+def settled(problem: Problem, warm: WarmPlan, steps: PlanOptions, keep_margin: float) -> WarmPlan:
+    """The mission planned again from its start as a step (warm from ``warm``) with every
+    clearance margin at least ``keep_margin`` (m): a plan that can be kept from a measured
+    state a little off it. ``warm`` itself when that plan is not verified in time."""
+    floored = replace(warm, margins=np.maximum(warm.margins, keep_margin))
+    window = window_problem(problem, 0.0, problem.start)
+    result = warm_step(window, floored, 0.0, steps, Budget(SETTLE_SECONDS))
+    again = warm_of(result, window, 0.0) if result is not None else None
+    return again if again is not None else warm
+
+
+def prepare(problem: Problem, options: PlanOptions) -> None:
+    """Build (or find) the NLP and the IPOPT solvers of the steps' structure: the warm one
+    every step from a previous plan uses, and the cold one of a step without multipliers."""
+    key = StructureKey.of(problem, options.nodes, options.scheme)
+    transcription(key)
+    ipopt_solver(key, IpoptSettings(warm_start=True))
+    ipopt_solver(key, IpoptSettings(warm_start=False))
+
+
+def prepare_task(req: PlanRequest, options: PlanOptions, planned: Obstacles | None) -> None:
+    """:func:`prepare` in a worker for a session's request (validated by the caller), among
+    the ``planned`` obstacles of its start plan where given: what a session sends to the
+    workers other than the one that planned its start."""
+    problem = build_problem(req, check=False)
+    prepare(problem if planned is None else replace(problem, obstacles=planned), options)
+
+
+def step_task(task: StepTask) -> StepAnswer:
+    """Plan one update's window in a worker (see :class:`StepTask`)."""
+    budget = Budget(task.seconds, since=task.since)
+    result: PlanResult | None
+    if task.warm is None:
+        result = plan_collocation(task.window, task.options, None, budget)
+    else:
+        result = warm_step(task.window, task.warm, task.t, task.options, budget)
+    if result is None:
+        why = "; ".join(str(c.get("why", c.get("stage", ""))) for c in budget.cuts)
+        return StepAnswer("time_limit", f"no IPOPT run could start in time ({why})", None, None, [])
+    solver = {k: result.solver[k] for k in STEP_FIGURES if k in result.solver}
+    body = window_body(
+        task.t,
+        task.window,
+        result.trajectory.states,
+        result.trajectory.controls,
+        result.energy,
+        result.clearance,
+        task.samples,
+    )
+    body["solver"] = json_safe(solver)
+    body["warnings"] = list(result.warnings)
+    warm = warm_of(result, task.window, task.t, task.identities or None)
+    margins = result.solver.get("next_margins")
+    return StepAnswer(result.status, result.message, body, warm, list(budget.cuts), margins)
+
+
+def window_body(
+    t: float,
+    window: Problem,
+    states: PiecewisePolynomial,
+    controls: PiecewisePolynomial,
+    figures: Energy | None,
+    clearance: list[ClearanceReport],
+    samples: int,
+) -> Body:
+    """The plan part of an update's answer: the trajectory and controls at ``samples``
+    uniform times from ``t`` to the arrival time T (mission times, s), the energy figures
+    of the window's plan, and the clearance reports with mission times (``at_time``)."""
+    tau = np.linspace(0.0, window.horizon, samples)
+    times = (tau + t).tolist()
+    body: Body = {
+        "trajectory": series(times, STATE_NAMES, states(tau)),
+        "controls": series(times, INPUT_NAMES, controls(tau)),
+        "energy": None,
+        "clearance": [
+            {
+                "name": str(r.name),
+                "required": float(r.required),
+                "min_distance": _finite(r.min_distance),
+                "at_time": _finite(r.at_time + t),
+                "satisfied": bool(r.satisfied),
+                "lower_bound": _finite(r.lower_bound),
+                "proven": bool(r.proven),
+            }
+            for r in clearance
+        ],
+        "horizon": t + window.horizon,
+    }
+    if figures is not None:
+        body["energy"] = {
+            "objective": float(figures.objective),
+            "paper_work": float(figures.paper_work),
+            "mechanical_work": float(figures.mechanical_work),
+            "positive_work": float(figures.positive_work),
+        }
+    return body
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
