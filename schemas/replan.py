@@ -8,7 +8,7 @@
   (s) and, optionally, what is known now (the last obstacles and goal stand otherwise);
 * ``close``.
 
-What the server sends is documented in docs/api-additions.md ("WS /replan").
+What the server sends is documented in docs/guide/contract.md ("WS /replan").
 """
 
 from __future__ import annotations
