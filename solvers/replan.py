@@ -168,6 +168,18 @@ def warm_of(
     )
 
 
+def iterate_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
+    """A result's NLP iterate as the start of another run only (any status, nothing stored
+    of its certificate: it is not a plan to keep); None without an NLP solution."""
+    if result.nlp is None or result.structure is None:
+        return None
+    given = result.solver.get("clearance_margins", {})
+    margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles], float)
+    breaks = np.asarray(result.trajectory.states.breaks, dtype=float)
+    swept = tuple(ob.name in result.solver.get("swept_keep_outs", []) for ob in problem.obstacles)
+    return WarmPlan(t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory)
+
+
 # ---------------------------------------------------------------------------- the window
 def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Problem:
     """The problem of a step at mission time ``t`` (s): from ``state`` (6,) to the goal at

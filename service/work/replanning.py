@@ -32,7 +32,7 @@ from solvers.model.problem import Problem
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 from solvers.obstacles import Obstacle
 from solvers.plan import plan
-from solvers.replan import WarmPlan, warm_of, warm_step, window_problem
+from solvers.replan import WarmPlan, iterate_of, warm_of, warm_step, window_problem
 
 #: A problem's obstacles, as a session's steps plan among them.
 Obstacles = tuple[Obstacle, ...]
@@ -103,8 +103,9 @@ def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
     )
 
 
-#: Seconds the start's plan with the keep margin may take (:func:`settled`).
+#: Seconds the start's plan with the keep margin may take, and its rounds (:func:`settled`).
 SETTLE_SECONDS = 2.0
+SETTLE_ROUNDS = 2
 
 
 def start_task(
@@ -126,20 +127,34 @@ def start_task(
         problem = replace(problem, obstacles=planned)
     warm = warm_of(outcome.tracked, problem, 0.0)
     prepare(problem, steps)
-    if warm is not None and keep_margin > 0:
-        warm = settled(problem, warm, steps, keep_margin)
+    if warm is not None and keep_margin > 0:  # on the request's mesh: the whole horizon
+        mesh = replace(steps, nodes=max(steps.nodes, req.options.nodes))
+        warm = settled(problem, warm, mesh, keep_margin)
     return body, warm, planned
 
 
-def settled(problem: Problem, warm: WarmPlan, steps: PlanOptions, keep_margin: float) -> WarmPlan:
-    """The mission planned again from its start as a step (warm from ``warm``) with every
-    clearance margin at least ``keep_margin`` (m): a plan that can be kept from a measured
-    state a little off it. ``warm`` itself when that plan is not verified in time."""
-    floored = replace(warm, margins=np.maximum(warm.margins, keep_margin))
+def settled(problem: Problem, warm: WarmPlan, options: PlanOptions, keep_margin: float) -> WarmPlan:
+    """The mission planned again from its start as a step (warm from ``warm``, on the mesh of
+    ``options``: the request's, as the whole horizon needs, where the steps' shorter windows
+    take fewer intervals) with every clearance margin at least ``keep_margin`` (m): a plan
+    that can be kept from a measured state a little off it. ``warm`` itself when that plan
+    is not verified in time (a second round starts from the first one's iterate)."""
+    budget = Budget(SETTLE_SECONDS)
+    start: WarmPlan | None = replace(warm, margins=np.maximum(warm.margins, keep_margin))
     window = window_problem(problem, 0.0, problem.start)
-    result = warm_step(window, floored, 0.0, steps, Budget(SETTLE_SECONDS))
-    again = warm_of(result, window, 0.0) if result is not None else None
-    return again if again is not None else warm
+    for _ in range(SETTLE_ROUNDS):  # a second round from the first's iterate, on its mesh
+        assert start is not None
+        result = warm_step(window, start, 0.0, options, budget)
+        if result is None:
+            break
+        again = warm_of(result, window, 0.0)
+        if again is not None:
+            return again
+        start = iterate_of(result, window, 0.0)
+        if start is None or budget.expired():
+            break
+        start = replace(start, margins=np.maximum(start.margins, keep_margin))
+    return warm
 
 
 def prepare(problem: Problem, options: PlanOptions) -> None:
