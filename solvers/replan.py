@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from solvers.budget import Budget
 from solvers.certify.assessment import assess
+from solvers.certify.bounds import BoxMargins
 from solvers.certify.clearance import CLEARANCE_RTOL
 from solvers.certify.energy import Energy, energy
 from solvers.certify.limits import check_limits, limit_problems
@@ -113,17 +114,30 @@ class StoredProof:
     margin : a rigorous lower bound (m) of distance - required distance over the plan
         (lower_bound - required of its :class:`ClearanceReport`, rounded down).
     clearance : the obstacle's base clearance a (m), the scale of the proof's tolerance.
+    boxes : the proof's final boxes in the plan's local time with their margins
+        (:attr:`ClearanceReport.boxes`), so that a remainder from ``since`` is bounded by the
+        boxes it meets only; None: ``margin`` bounds every remainder.
     """
 
     identity: Hashable
     margin: float
     clearance: float
+    boxes: BoxMargins | None = field(default=None, compare=False, repr=False)
 
-    def covers(self, offset: float) -> bool:
-        """Whether the proof holds with the keep-out grown by ``offset`` (m) on any part of
-        the plan: the certificate's own rule, margin >= -CLEARANCE_RTOL (a + offset),
-        applied to the margin less the offset."""
-        return self.margin - offset >= -CLEARANCE_RTOL * (self.clearance + offset)
+    def bound(self, since: float) -> float:
+        """A rigorous lower bound (m) of distance - required distance on the plan from its
+        local time ``since`` (s) on."""
+        if self.boxes is None or not math.isfinite(self.margin):
+            return self.margin
+        _, hi, margin = self.boxes
+        meets = hi > since
+        return float(np.min(margin[meets])) if np.any(meets) else self.margin
+
+    def covers(self, offset: float, since: float = 0.0) -> bool:
+        """Whether the proof holds with the keep-out grown by ``offset`` (m) on the plan from
+        ``since`` (s, its local time) on: the certificate's own rule, margin >= -CLEARANCE_RTOL
+        (a + offset), applied to the margin less the offset."""
+        return self.bound(since) - offset >= -CLEARANCE_RTOL * (self.clearance + offset)
 
 
 def stored_proofs(
@@ -140,7 +154,8 @@ def stored_proofs(
             margin = -math.inf
         # the subtraction rounded: step down by a few units in the last place of its terms
         margin -= 4 * math.ulp(max(abs(float(r.lower_bound)), abs(float(r.required)), 1.0))
-        out.append(StoredProof(ident, margin, float(ob.clearance)))
+        boxes = r.boxes if r.satisfied else None
+        out.append(StoredProof(ident, margin, float(ob.clearance), boxes))
     return tuple(out)
 
 
@@ -408,12 +423,13 @@ def _stored_for(
     return [p if p.identity == i else None for p, i in zip(warm.proofs, identities, strict=True)]
 
 
-def _report_of(ob: Obstacle, proof: StoredProof, offset: float) -> ClearanceReport:
-    """The report of a remainder proven by a stored proof: its keep-out grown by ``offset``,
-    the distance bounded below by the grown requirement plus the stored margin less the
-    offset (the figures are the bound's: the remainder was not searched again)."""
+def _report_of(ob: Obstacle, proof: StoredProof, offset: float, since: float) -> ClearanceReport:
+    """The report of a remainder (from the plan's local time ``since``) proven by a stored
+    proof: its keep-out grown by ``offset``, the distance bounded below by the grown
+    requirement plus the stored margin of the remainder's boxes less the offset (the figures
+    are the bound's: the remainder was not searched again)."""
     required = ob.clearance + offset
-    bound = required + proof.margin - offset
+    bound = required + proof.bound(since) - offset
     return ClearanceReport(ob.name, required, bound, math.nan, bound, True, 0, True)
 
 
@@ -448,8 +464,8 @@ def kept_verdict(
     deadline = time.perf_counter() + time_limit
     stored = _stored_for(warm, identities, len(window.obstacles))
     for ob, proof in zip(window.obstacles, stored, strict=True):
-        if proof is not None and proof.covers(offset):
-            kept.clearance.append(_report_of(ob, proof, offset))
+        if proof is not None and proof.covers(offset, local):
+            kept.clearance.append(_report_of(ob, proof, offset, local))
             kept.reused += 1
             continue
         grown = ob.widened(offset)

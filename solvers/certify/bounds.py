@@ -157,6 +157,19 @@ def branch_and_bound(bound: Bound, breaks: FloatArray, rule: Rule, time_limit: f
     return out
 
 
+#: a proof's final boxes: (lo (k,), hi (k,) s, margin (k,) m), see :func:`box_margins`.
+BoxMargins = tuple[FloatArray, FloatArray, FloatArray]
+
+
+def box_margins(search: Search, required: float) -> BoxMargins:
+    """The final boxes of ``search`` with their bound less ``required`` (m; 0 for a bound that
+    is a margin already), rounded down: f - required >= the margin on each box."""
+    margin = search.lb - required if required else search.lb.copy()
+    if required:
+        margin = np.nextafter(margin, -np.inf)
+    return search.lo, search.hi, np.asarray(margin, dtype=float)
+
+
 def merge_windows(lo: FloatArray, hi: FloatArray) -> tuple[tuple[float, float], ...]:
     """The union of the intervals [lo_i, hi_i] as sorted, disjoint windows."""
     if lo.size == 0:

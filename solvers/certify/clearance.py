@@ -26,13 +26,13 @@ report says so instead of certifying.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.bounds import BoxMargins, Rule, box_margins, branch_and_bound
 from solvers.certify.paths import Boxes, PathData, path_bounds
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import Motion
@@ -82,6 +82,10 @@ class ClearanceReport:
         small gap of min_distance); when false the bound is valid but may be loose.
     dips : merged time windows (s) of the final boxes whose bound is below the threshold:
         where the clearance is violated or could not be proven (empty when satisfied).
+    boxes : the final boxes of the proof, (lo (k,), hi (k,) s, margin (k,) m): on each, the
+        distance less the required distance is at least its margin, rounding included (what
+        a remainder of the plan re-uses: :class:`solvers.replan.StoredProof`); None when no
+        search ran.
     """
 
     name: str
@@ -93,6 +97,7 @@ class ClearanceReport:
     samples: int
     proven: bool = True
     dips: tuple[tuple[float, float], ...] = ()
+    boxes: BoxMargins | None = field(default=None, compare=False, repr=False)
 
     @property
     def shortfall(self) -> float:
@@ -239,4 +244,5 @@ def check_clearance(
         samples=evaluations,
         proven=proven or satisfied,
         dips=() if satisfied else dips,
+        boxes=box_margins(search, a),
     )

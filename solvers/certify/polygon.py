@@ -30,7 +30,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.bounds import Rule, box_margins, branch_and_bound
 from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport
 from solvers.certify.paths import Boxes, PathData, horner, local_coordinates, path_bounds
 from solvers.interpolant import PiecewisePolynomial
@@ -276,4 +276,5 @@ def check_polygon_clearance(
         samples=evaluations,
         proven=proven or satisfied,
         dips=() if satisfied else search.dips(threshold),
+        boxes=box_margins(search, clearance),
     )

@@ -24,7 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
-from solvers.certify.bounds import Rule, branch_and_bound
+from solvers.certify.bounds import Rule, box_margins, branch_and_bound
 from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport, FloatArray, MovingCentre
 from solvers.certify.paths import Boxes, PathData, path_bounds
 from solvers.interpolant import PiecewisePolynomial
@@ -164,4 +164,5 @@ def check_widening_clearance(
         samples=evaluations,
         proven=proven or satisfied,
         dips=() if satisfied else dips,
+        boxes=box_margins(search, 0.0),  # its bounds are margins d - r already
     )

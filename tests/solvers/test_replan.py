@@ -162,3 +162,29 @@ def test_a_window_keeps_its_zones_and_steps_round_them() -> None:
     assert kept.clearance[0].name == "wall" and kept.clearance[0].required == pytest.approx(
         1.0 + kept.offset
     )
+
+
+def test_kept_reuses_the_proof_of_the_remainders_boxes_only(case1: tuple) -> None:
+    """Past the closest approach (4.00014 m at 3.27 s) the plan's stored proof bounds the
+    remainder by its own boxes: a 0.3 m offset, far beyond the whole plan's margin, is kept
+    without a new search, and the remainder is scanned independently at the grown keep-out;
+    before the approach the same offset is not kept."""
+    _, problem, warm = case1
+    ids = [ob.identity() for ob in problem.obstacles]
+    (proof,) = warm.proofs
+    assert proof.margin < 1e-3 and proof.bound(6.0) > 0.5  # the whole plan against after 6 s
+    t = 6.0
+    on_plan = warm.trajectory.states(np.array([t]))[:, 0]
+    off = (on_plan[0] + 0.3, *on_plan[1:])
+    kept = kept_verdict(warm, window_problem(problem, t, off), t, 5.0, ids)
+    assert kept.proven and kept.reused == 1
+    tau = np.linspace(0.0, problem.horizon - t, 20001)
+    p = kept.states(tau)[:2]
+    d = np.hypot(p[0] - 2.1 * (tau + t), p[1] - 11 + 2.1 * (tau + t))
+    assert np.min(d) >= 4.0 + 0.3
+    assert kept.clearance[0].lower_bound <= np.min(d) + 1e-9  # a lower bound of the distance
+    early = 2.0
+    on_plan = warm.trajectory.states(np.array([early]))[:, 0]
+    off = (on_plan[0] + 0.3, *on_plan[1:])
+    kept = kept_verdict(warm, window_problem(problem, early, off), early, 5.0, ids)
+    assert not kept.proven and kept.reused == 0
