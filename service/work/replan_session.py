@@ -17,10 +17,10 @@ running then is not lost: when it ends verified, its plan becomes the session's 
 the next update keeps or starts from. The steps keep a small extra margin
 (``keep_margin``) so that a plan can be kept from a measured state that is a little off it.
 
-The session's NLP is built when it starts, in every worker (beside the start plan); a step
-never refuses to build. The last warm plan lives here, not in a worker, so any worker can
-take the next step: a worker that dies is replaced by the pool, the step is tried once more
-if time is left, and the session goes on.
+The session's NLP is built when it starts: by the start plan's worker after the plan, by the
+other workers right after it; a step never refuses to build. The last warm plan lives here,
+not in a worker, so any worker can take the next step: a worker that dies is replaced by the
+pool, the step is tried once more if time is left, and the session goes on.
 """
 
 from __future__ import annotations
@@ -143,7 +143,6 @@ class Session:
         self._skipped = 0
         self.keep_margin = DEFAULT_KEEP_MARGIN
         self._screened: dict[Any, Any] = {}  # an obstacle's identity: its screened copy
-        self.adopted = 0  # plans of steps that ended past their deadline, taken on
         self._order = 0  # steps submitted so far; the session's plan is from step _warm_order
         self._warm_order = 0
         self._wake = asyncio.Event()
@@ -464,7 +463,6 @@ class Session:
             return
         if order > self._warm_order:
             self.warm, self._warm_order = self._floored(answer.warm), order
-            self.adopted += 1
 
     async def _solve(
         self, window: Problem, t: float, deadline_at: float, ids: list[Any]
