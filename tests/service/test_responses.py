@@ -13,8 +13,9 @@ import pytest
 
 from schemas.plan import PlanRequest
 from schemas.response import PlanResponse
-from service import planning, problems
+from service.inputs import problems
 from service.outputs.responses import json_safe, no_plan_body, to_json
+from service.work import planning
 
 SMALL: dict[str, Any] = {
     "start": {"x": 0, "y": 0},
