@@ -335,15 +335,18 @@ class Session:
         if msg.goal is not None:
             check_state_bounds(msg.goal, self.settings, ("goal",))
         frame = self.request.frame
-        try:
-            msg.state.localise(frame, "state")
-            if msg.goal is not None:
-                msg.goal.localise(frame, "goal")
-            for i, ob in enumerate(msg.obstacles or []):
-                ob.localise(frame, f"obstacles.{i}")
-                ob.name = ob.name or f"ob{i + 1}"
-        except ValueError as exc:
-            raise ProblemError(("state",), str(exc)) from exc
+        parts: list[tuple[tuple[str | int, ...], Any]] = [(("state",), msg.state)]
+        if msg.goal is not None:
+            parts.append((("goal",), msg.goal))
+        parts += [(("obstacles", i), ob) for i, ob in enumerate(msg.obstacles or [])]
+        for loc, part in parts:
+            where = ".".join(str(p) for p in loc)
+            try:
+                part.localise(frame, where)
+            except ValueError as exc:
+                raise ProblemError(loc, str(exc).removeprefix(f"{where}: ")) from exc
+        for i, ob in enumerate(msg.obstacles or []):
+            ob.name = ob.name or f"ob{i + 1}"
         return msg.state.as_tuple()
 
     def _updated(self, msg: UpdateMessage) -> tuple[PlanRequest, Problem]:

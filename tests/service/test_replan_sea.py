@@ -186,6 +186,13 @@ def test_a_measured_state_out_of_range_is_refused(server: ReplanServer) -> None:
             assert answer["type"] == "error", answer
             assert answer["detail"].startswith(f"state.{field}: 1e+308 exceeds the limit"), answer
             assert "AUVPLAN_MAX_MAGNITUDE" in answer["detail"]
+        chart = {k: v for k, v in on_plan.items() if k not in ("x", "y")}
+        ws.send(
+            json.dumps({"type": "update", "t": 1.0, "state": {**chart, "lat": 59.9, "lon": 10.7}})
+        )
+        answer = receive(ws)
+        assert answer["type"] == "error", answer
+        assert answer["detail"].startswith("state: a position in lat/lon needs a frame"), answer
         ws.send(json.dumps({"type": "update", "t": 1.0, "state": on_plan}))
         answer = receive(ws)
         ws.send(json.dumps({"type": "close"}))
