@@ -169,18 +169,11 @@ def warm_of(
     time ``t0``), None for any other result. ``identities``: the mission identities of its
     obstacles (default: their own, right for a plan of the mission itself), under which its
     certificate is stored."""
-    if result.status != "optimal" or result.nlp is None or result.structure is None:
+    start = iterate_of(result, problem, t0)
+    if result.status != "optimal" or start is None:
         return None
-    given = result.solver.get("clearance_margins", {})
-    margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles], float)
-    names = result.solver.get("swept_keep_outs", [])
-    swept = tuple(ob.name in names for ob in problem.obstacles)
-    breaks = np.asarray(result.trajectory.states.breaks, dtype=float)
     ids = identities if identities is not None else [ob.identity() for ob in problem.obstacles]
-    proofs = stored_proofs(result.clearance, problem, ids)
-    return WarmPlan(
-        t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory, proofs
-    )
+    return replace(start, proofs=stored_proofs(result.clearance, problem, ids))
 
 
 def iterate_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | None:
@@ -190,8 +183,9 @@ def iterate_of(result: PlanResult, problem: Problem, t0: float) -> WarmPlan | No
         return None
     given = result.solver.get("clearance_margins", {})
     margins = np.array([float(given.get(ob.name, 0.0)) for ob in problem.obstacles], float)
+    names = result.solver.get("swept_keep_outs", [])
+    swept = tuple(ob.name in names for ob in problem.obstacles)
     breaks = np.asarray(result.trajectory.states.breaks, dtype=float)
-    swept = tuple(ob.name in result.solver.get("swept_keep_outs", []) for ob in problem.obstacles)
     return WarmPlan(t0, breaks, result.nlp, result.structure, margins, swept, result.trajectory)
 
 

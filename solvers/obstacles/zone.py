@@ -159,6 +159,8 @@ class Zone:
     active: tuple[int, ...] | None = None
 
     kind = "zone"
+    #: a zone is an area kept out of (drawn filled); the region is drawn by its edge
+    outline_only = False
 
     # ------------------------------------------------------------------ geometry
     @cached_property
@@ -337,9 +339,6 @@ class Zone:
         none = np.zeros((2, 0))
         return Sketch(self.kind, self.name, self.clearance, none, np.zeros((3, 0)),
                       tuple(rings), tuple(holes), outline_only=self.outline_only)  # fmt: skip
-
-    #: a zone is an area kept out of (drawn filled); the region overrides it
-    outline_only = False
 
     def leg_distance(self, a: FloatArray, b: FloatArray) -> tuple[float, FloatArray] | None:
         """The leg's exact distance from the zone (the region: from its outside), -1 where it
