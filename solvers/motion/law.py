@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
@@ -222,8 +223,11 @@ class MotionLaw:
         return result
 
 
+@lru_cache(maxsize=1024)
 def _restore_law(source: str, serialized: str, is_constant: bool) -> MotionLaw:
-    """Unpickle a :class:`MotionLaw`, re-binding its time symbol to :data:`T_SYMBOL`."""
+    """Unpickle a :class:`MotionLaw`, re-binding its time symbol to :data:`T_SYMBOL`; once per
+    process and expression (the same law object, with the CasADi functions it built, for every
+    request that sends it again: a law is immutable)."""
     expr = ca.SX.deserialize(serialized)
     symbols = ca.symvar(expr)
     if symbols:
