@@ -26,10 +26,13 @@ _QUIET = ("--log-level", "warning")
 
 
 @contextlib.contextmanager
-def server(workers: int, port: int | None = None, **env_extra: str) -> Iterator[str]:
+def server(
+    workers: int, port: int | None = None, root: Path = ROOT, **env_extra: str
+) -> Iterator[str]:
     """A uvicorn subprocess with ``workers`` solver workers (and any other AUVPLAN_ or
-    environment variables given) on ``port`` (default: a free one); yields its base URL once
-    /health says ok. Stopped (its process group) on exit."""
+    environment variables given) on ``port`` (default: a free one), running the code of the
+    checkout at ``root`` (default: this one) with this venv's packages; yields its base URL
+    once /health says ok. Stopped (its process group) on exit."""
     import httpx
 
     python = ROOT / ".venv" / "bin" / "python"
@@ -40,12 +43,14 @@ def server(workers: int, port: int | None = None, **env_extra: str) -> Iterator[
         env.update(
             {"AUVPLAN_WORKERS": str(workers), "AUVPLAN_PORT": str(port), "AUVPLAN_DATA_DIR": tmp}
         )
+        if root != ROOT:
+            env["PYTHONPATH"] = str(root)
         env.update(env_extra)
         errlog = Path(tmp) / "server.log"
         with errlog.open("w") as err:
             proc = subprocess.Popen(
                 [exe, "-m", "uvicorn", "service.main:app", "--port", str(port), *_QUIET],
-                cwd=ROOT,
+                cwd=root,
                 env=env,
                 stdout=subprocess.DEVNULL,
                 stderr=err,
