@@ -30,7 +30,7 @@ CHILD = """
 import json, sys, time
 sys.path.insert(0, {root!r})
 from schemas.plan import PlanRequest
-from service.work.planning import build_problem
+from service.inputs.problems import build_problem
 from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.indirect import method as indirect, prepare
 from solvers.indirect.shooting import shooting_functions

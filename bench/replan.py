@@ -100,7 +100,7 @@ LEVERS: list[tuple[str, dict[str, Any]]] = [
 def lever_stream(name: str, lever: dict[str, Any], updates: int) -> dict[str, Any]:
     """One stream of warm steps in this process under ``lever``."""
     from schemas.plan import PlanRequest
-    from service.inputs.problems import build_problem
+    from service.inputs.problems import build_problem, plan_options
     from service.work.replanning import step_options
     from solvers.budget import Budget
     from solvers.direct.planner import plan_collocation
@@ -109,10 +109,11 @@ def lever_stream(name: str, lever: dict[str, Any], updates: int) -> dict[str, An
 
     req = PlanRequest.model_validate(scenario(name))
     mission = build_problem(req)
-    first = plan_collocation(mission, step_options(req, req.options.nodes), None, Budget(30))
+    whole = step_options(plan_options(req), req.options.nodes)
+    first = plan_collocation(mission, whole, None, Budget(30))
     warm = warm_of(first, mission, 0.0)
     assert warm is not None, first.message
-    options = step_options(req, lever["nodes"])
+    options = step_options(plan_options(req), lever["nodes"])
     rng = np.random.default_rng(7)
     walls, iterations, statuses = [], [], []
     for k, t in enumerate(times(updates)):

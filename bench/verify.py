@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from schemas.plan import PlanRequest
-from service.work.planning import build_problem
+from service.inputs.problems import build_problem
 from solvers.certify import clearance, energy
 from solvers.certify import resimulation as verify
 from solvers.direct.planner import PlanOptions, plan_collocation

@@ -10,7 +10,7 @@ from fastapi import Depends, Request
 
 from schemas.plan import PlanRequest
 from service.config import Settings
-from service.inputs.problems import build_problem
+from service.inputs.plan_job import PlanJob, plan_job
 from service.inputs.request_bounds import app_settings, check_request_bounds
 from service.work.ics_store import check_model_owner
 from service.work.workers import WorkerPool
@@ -26,10 +26,12 @@ Pool = Annotated[WorkerPool, Depends(get_pool)]
 AppSettings = Annotated[Settings, Depends(app_settings)]
 
 
-def admit(req: PlanRequest, owner: str, settings: Settings) -> None:
+def admit(req: PlanRequest, owner: str, settings: Settings) -> PlanJob:
     """Admit a plan request: within the service's limits, its ICS model (if any) the caller's
-    own, and plannable (its problem built and proven; the worker builds it again without the
-    proofs, see docs/architecture.md). Raises ProblemError (a 422 naming the field)."""
+    own, and plannable. The answer is the request translated once (its problem built and
+    proven, the method's and the tracking's options), what POST /plan sends to a worker; a
+    job or a plot stores the request, and its worker translates it again without the proofs
+    (see docs/architecture.md). Raises ProblemError (a 422 naming the field)."""
     check_request_bounds(req, settings)
     check_model_owner(req, owner, settings.data_dir)
-    build_problem(req)
+    return plan_job(req)

@@ -34,14 +34,14 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 async def plan(req: PlanRequest, pool: Pool, settings: AppSettings, owner: Caller) -> Any:
     """Plan an energy-optimal path, verify it in continuous time, and return it."""
     received, t0 = time.time(), time.monotonic()
-    admit(req, owner, settings)  # reject what cannot be planned before taking a worker
-    limit = backstop_seconds(req.options.max_wall_time)
+    job = admit(req, owner, settings)  # what cannot be planned is rejected before a worker
+    limit = backstop_seconds(job.answering.max_wall_time)
     try:
-        # the validated request itself crosses to the worker (pickled: not validated again)
+        # the translated request crosses to the worker (pickled: not translated again)
         body = await pool.run_within(
-            limit - (time.monotonic() - t0), answer_plan, req, None, received
+            limit - (time.monotonic() - t0), answer_plan, job, None, received
         )
     except Overdue:
-        body = to_json(no_plan_body(req, limit))
+        body = to_json(no_plan_body(job.method_name, job.answering.max_wall_time, limit))
     # the worker built the body with PlanResponse's fields and serialised it: send it as it is
     return Response(body, media_type="application/json")

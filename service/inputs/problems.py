@@ -3,6 +3,7 @@ indirect method's options."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from schemas.plan import (
@@ -16,7 +17,7 @@ from schemas.plan import (
 )
 from service.config import get_settings
 from service.inputs.zones import zones_of
-from service.work.ics_store import check_ics_request, load_ready
+from service.work.ics_store import load_ready, required_model
 from solvers.direct.planner import PlanOptions
 from solvers.freetime import FreeTime
 from solvers.indirect.options import IndirectOptions
@@ -25,7 +26,6 @@ from solvers.model.problem import (
     Problem,
     ProblemError,
     check_problem,
-    check_water,
     current_problem,
 )
 from solvers.model.vehicle import NEROV, VehicleParams
@@ -122,13 +122,28 @@ def track_warnings(req: PlanRequest) -> list[str]:
     return out
 
 
+def heading_warnings(req: PlanRequest) -> list[str]:
+    """A warning for each start or goal heading beyond one turn (|psi| > 2 pi rad): most
+    likely degrees where radians are meant (such a heading is planned as given)."""
+    out = []
+    for key in ("start", "goal"):
+        psi = getattr(getattr(req, key, None), "psi", None)
+        if isinstance(psi, int | float) and abs(psi) > 2 * math.pi:
+            out.append(
+                f"{key}.psi = {psi:g} rad is more than a full turn: headings are in radians "
+                f"(if {psi:g} was meant in degrees, it is {math.radians(psi):.4g} rad)"
+            )
+    return out
+
+
 def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
     """The solver-side problem of a validated request; raises ProblemError if unplannable.
 
     ``check=False`` skips the proofs that the problem can be planned (the motion laws well
-    behaved on [0, T], the boundary states clear, a ready ICS model): for a request whose
-    problem was built with them moments before (POST /plan checks in the route, then the
-    worker builds it again without)."""
+    behaved on [0, T], the boundary states clear): for a stored request whose problem was
+    proven when it was admitted (a job taken up, a plot, an export). The tracking block's
+    current is checked by :func:`service.inputs.plan_job.plan_job`, the ICS model by
+    :func:`method_options`."""
     if req.method not in AVAILABLE_METHODS:
         raise MethodNotAvailable(
             ("method",),
@@ -137,8 +152,6 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
         )
     moving = obstacles_of(req.obstacles, req.options.uncertainty_factor)
     obstacles = (*moving, *zones_of(req, {ob.name for ob in moving}))
-    if check and req.method == "ics":
-        check_ics_request(req)
     problem = Problem(
         start=req.start.as_tuple(),
         goal=req.goal.as_tuple(),
@@ -150,9 +163,6 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
     )
     if check:
         check_problem(problem)
-        if req.tracking is not None and req.tracking.current is not None:
-            plant = water_current(req.tracking.current, "tracking.current")
-            check_water(problem, plant, "tracking.current")
     return problem
 
 
@@ -190,10 +200,8 @@ def method_options(req: PlanRequest) -> MethodOptions:
     here (ProblemError at ``options.ics_model`` when it is missing or not ready)."""
     ics = None
     if req.method == "ics":
-        if req.options.ics_model is None:
-            raise ProblemError(("options", "ics_model"), "method 'ics' needs options.ics_model")
-        model = load_ready(get_settings().data_dir, req.options.ics_model)
-        ics = IcsUse(model, req.options.ics_model, req.options.polish)
+        model_id = required_model(req)
+        ics = IcsUse(load_ready(get_settings().data_dir, model_id), model_id, req.options.polish)
     lower, upper = req.horizon_bounds
     return MethodOptions(
         method=req.method,

@@ -18,21 +18,21 @@ from typing import Any
 import numpy as np
 from pydantic_core import to_json as _core_to_json
 
-from schemas.plan import PlanRequest
-from service.inputs.problems import track_warnings
+from service.inputs.plan_job import Answering
 from solvers.direct.planner import PlanResult
+from solvers.model.frame import Frame
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 from solvers.report import BackstopReport, SolverReport
 
 Body = dict[str, Any]
 
 
-def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
-    """The response body of a plan: its trajectory and controls sampled at
-    ``options.samples`` uniform times on [0, T], energy figures, clearance reports, the
-    solver's diagnostics and the warnings (the request's heading warnings first).
+def plan_body_of(answering: Answering, method: str, horizon: float, result: PlanResult) -> Body:
+    """The response body of a plan made by ``method`` on [0, ``horizon``] (s): its trajectory
+    and controls sampled at ``answering.samples`` uniform times, energy figures, clearance
+    reports, the solver's diagnostics and the warnings (the request's own first).
     ``cross_check``, ``costates`` and ``tracking`` are null; callers fill them in."""
-    t = np.linspace(0.0, req.horizon_upper, req.options.samples)
+    t = np.linspace(0.0, horizon, answering.samples)
     xs = result.trajectory.states(t)
     us = result.trajectory.controls(t)
     times = t.tolist()
@@ -40,15 +40,15 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
     return {
         "status": result.status,
         "message": result.message,
-        "method": req.method,
-        "trajectory": {**series(times, STATE_NAMES, xs), **chart_samples(req, xs)},
+        "method": method,
+        "trajectory": {**series(times, STATE_NAMES, xs), **chart_samples(answering.frame, xs)},
         "controls": series(times, INPUT_NAMES, us),
         "energy": {
             "objective": float(e.objective),
             "paper_work": float(e.paper_work),
             "mechanical_work": float(e.mechanical_work),
             "positive_work": float(e.positive_work),
-            "total_cost": float(e.objective) + req.time_weight * req.horizon_upper,
+            "total_cost": float(e.objective) + answering.time_weight * horizon,
         },
         "clearance": [
             {
@@ -66,17 +66,16 @@ def plan_body_of(req: PlanRequest, result: PlanResult) -> Body:
         "costates": None,
         "solver": result.report.as_dict(),
         "tracking": None,
-        "warnings": [*heading_warnings(req), *track_warnings(req), *result.warnings],
-        "horizon": req.horizon_upper,
+        "warnings": [*answering.warnings, *result.warnings],
+        "horizon": horizon,
     }
 
 
-def chart_samples(req: PlanRequest, xs: np.ndarray) -> Body:
+def chart_samples(frame: Frame | None, xs: np.ndarray) -> Body:
     """With a frame: the states' (6, n) positions in lat and lon (degrees) and the heading
     on the chart (degrees clockwise from true north); nothing without one."""
-    if req.frame is None:
+    if frame is None:
         return {}
-    frame = req.frame.frame()
     lat, lon = frame.to_geo(xs[0], xs[1])
     heading = frame.true_heading(xs[2], lat, lon)
     return {"lat": lat.tolist(), "lon": lon.tolist(), "heading": heading.tolist()}
@@ -103,45 +102,29 @@ def backstop_seconds(max_wall_time: float) -> float:
     return BACKSTOP_FACTOR * max_wall_time + BACKSTOP_EXTRA
 
 
-def no_plan_body(req: PlanRequest, waited: float) -> Body:
+def no_plan_body(method: str, max_wall_time: float, waited: float) -> Body:
     """The ``time_limit`` answer when no plan came from the worker within ``waited`` s: empty
     trajectory and controls, no energy figures, no clearance reports."""
     message = (
         f"no plan could be produced in time: none came within {waited:.3g} s "
-        f"({BACKSTOP_FACTOR:g} x max_wall_time {req.options.max_wall_time:g} s + "
+        f"({BACKSTOP_FACTOR:g} x max_wall_time {max_wall_time:g} s + "
         f"{BACKSTOP_EXTRA:g} s)"
     )
     return {
         "status": "time_limit",
         "message": message,
-        "method": req.method,
+        "method": method,
         "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
         "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
         "energy": None,
         "clearance": [],
         "cross_check": None,
         "costates": None,
-        "solver": SolverReport(
-            backstop=BackstopReport(waited, req.options.max_wall_time)
-        ).as_dict(),
+        "solver": SolverReport(backstop=BackstopReport(waited, max_wall_time)).as_dict(),
         "tracking": None,
         "warnings": [message],
         "horizon": None,
     }
-
-
-def heading_warnings(req: PlanRequest) -> list[str]:
-    """A warning for each start or goal heading beyond one turn (|psi| > 2 pi rad): most
-    likely degrees where radians are meant (such a heading is planned as given)."""
-    out = []
-    for key in ("start", "goal"):
-        psi = getattr(getattr(req, key, None), "psi", None)
-        if isinstance(psi, int | float) and abs(psi) > 2 * math.pi:
-            out.append(
-                f"{key}.psi = {psi:g} rad is more than a full turn: headings are in radians "
-                f"(if {psi:g} was meant in degrees, it is {math.radians(psi):.4g} rad)"
-            )
-    return out
 
 
 def json_safe(value: Any) -> Any:

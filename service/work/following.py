@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from schemas.plan import Current, PlanRequest, TrackingIn
+from schemas.plan import Current
 from schemas.tracking import TrackRequest
+from service.inputs.plan_job import Following
 from service.inputs.problems import vehicle_params, water_current
 from service.outputs.responses import Body, json_safe
 from solvers.budget import Budget
@@ -40,7 +41,7 @@ _FIGURES = (
 
 
 def run_tracking(
-    spec: TrackingIn,
+    following: Following,
     states: PiecewisePolynomial,
     start: tuple[float, ...],
     model: VehicleParams,
@@ -51,13 +52,14 @@ def run_tracking(
     """Simulate the Slotine-Li controller on a reference; the response block (the fields of
     :class:`schemas.response.TrackingOut`, in its order). ``current`` is the water the reference
     was planned in (the controller's model; None = still water)."""
+    spec = following.spec
     kd = (spec.kd,) * 3 if isinstance(spec.kd, float) else spec.kd
     off = spec.initial_offset
     res: TrackingResult = track(
         states,
         start,
         model=model,
-        plant=None if spec.plant is None else vehicle_params(spec.plant),
+        plant=following.plant,
         bandwidth=spec.bandwidth,
         kd=kd,
         dt=spec.dt,
@@ -66,7 +68,7 @@ def run_tracking(
         limits=limits if spec.saturate else (None, None, None),
         initial_offset=(off.x, off.y, off.psi),
         current=current,
-        plant_current=water_current(spec.current, "tracking.current"),
+        plant_current=following.plant_current,
         planned_energy=planned_energy,
     )
     block: Body = {"t": np.asarray(res.t, dtype=float).tolist()}
@@ -84,18 +86,18 @@ _TRACK_STEP_SECONDS = [6e-5]
 
 def attach_tracking(
     body: Body,
-    req: PlanRequest,
+    following: Following | None,
     problem: Problem,
     plan: PlanResult,
     budget: Budget | None = None,
 ) -> None:
-    """Simulate the request's tracking block (if any) on the returned plan into
-    ``body["tracking"]``; not when the simulation is expected to take longer than what is
-    left of ``budget`` (then a warning says so, and the budget records the cut; the plan's
-    status is the plan's)."""
-    if req.tracking is None:
+    """Simulate the request's tracking (if any) on the returned plan (of ``problem``, on
+    [0, problem.horizon]) into ``body["tracking"]``; not when the simulation is expected to
+    take longer than what is left of ``budget`` (then a warning says so, and the budget
+    records the cut; the plan's status is the plan's)."""
+    if following is None:
         return
-    steps = max(1, int(np.ceil(req.horizon_upper / req.tracking.dt)))
+    steps = max(1, int(np.ceil(problem.horizon / following.spec.dt)))
     expected = steps * _TRACK_STEP_SECONDS[0]
     if budget is not None and not budget.allows(expected):
         budget.cut("tracking", steps=steps, expected=round(expected, 3))
@@ -106,7 +108,7 @@ def attach_tracking(
         return
     t0 = time.perf_counter()
     body["tracking"] = run_tracking(
-        req.tracking,
+        following,
         plan.trajectory.states,
         problem.start,
         problem.vehicle,
@@ -151,9 +153,11 @@ def run_track(payload: dict[str, Any]) -> dict[str, Any]:
         )
     limits = (req.limits.X, req.limits.Y, req.limits.Z)
     current = reference_current(req, req.current, "current")
-    reference_current(req, req.tracking.current, "tracking.current")
+    spec = req.tracking
+    plant = None if spec.plant is None else vehicle_params(spec.plant)
+    following = Following(spec, plant, reference_current(req, spec.current, "tracking.current"))
     block = run_tracking(
-        req.tracking, reference, start, vehicle_params(req.vehicle), limits, None, current
+        following, reference, start, vehicle_params(req.vehicle), limits, None, current
     )
     return dict(json_safe(block))
 

@@ -12,7 +12,6 @@ from service.inputs.problems import build_problem
 from service.work.ics_store import (
     INTERRUPTED,
     IcsStore,
-    check_ics_request,
     check_model_owner,
     ics_dir,
     load_ready,
@@ -76,7 +75,6 @@ def train_job(
 __all__ = [
     "INTERRUPTED",
     "IcsStore",
-    "check_ics_request",
     "check_model_owner",
     "load_ready",
     "scenario_problem",

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from schemas.plan import PlanRequest
-from service.config import get_settings
 from solvers.ics.model import IcsModel, load_model
 from solvers.model.problem import ProblemError
 
@@ -199,8 +198,8 @@ def _read_status(root: Path, model_id: str) -> dict[str, Any] | None:
     return data
 
 
-def check_ics_request(req: PlanRequest) -> None:
-    """Method ics needs a ready model: ProblemError at options.ics_model otherwise."""
+def required_model(req: PlanRequest) -> str:
+    """The model id of a method ics request: ProblemError at options.ics_model without one."""
     model_id = req.options.ics_model
     if not model_id:
         raise ProblemError(
@@ -208,4 +207,4 @@ def check_ics_request(req: PlanRequest) -> None:
             "method 'ics' is not available without a model: set options.ics_model to the id "
             "of a ready model (POST /ics/models trains one)",
         )
-    load_ready(get_settings().data_dir, model_id)
+    return model_id

@@ -48,6 +48,7 @@ from schemas.replan import (
 )
 from service.config import Settings
 from service.errors import ServiceBusy
+from service.inputs.plan_job import plan_job
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
@@ -278,35 +279,36 @@ class Session:
                     ("method",), f"sessions plan by collocation: method one of {list(METHODS)}"
                 )
             check_request_bounds(req, self.settings)
-            mission = build_problem(req)
+            job = plan_job(req)
         except ProblemError as exc:
             self.started = False
             await self.error(f"{loc_text(('request', *exc.loc))}: {exc.message}")
             return
-        limit = backstop_seconds(req.options.max_wall_time)
-        steps = step_options(req, msg.step_nodes)
+        mission = job.problem
+        limit = backstop_seconds(job.answering.max_wall_time)
+        steps = step_options(job.method.plan, msg.step_nodes)
         self.keep_margin = msg.keep_margin
         planned: tuple[Any, ...] | None = None
         try:
             body, warm, planned = await self.pool.run_within(
-                limit, start_task, req, received, steps, self.keep_margin
+                limit, start_task, job, received, steps, self.keep_margin
             )
         except Overdue:
-            body, warm = no_plan_body(req, limit), None
+            body, warm = no_plan_body(req.method, job.answering.max_wall_time, limit), None
         except ServiceBusy:
             self.started = False
             await self.error("all solver workers are busy; send the start again later")
             return
-        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
-            job = asyncio.ensure_future(
-                self.pool.run_within(limit, prepare_task, req, steps, planned)
-            )
-            job.add_done_callback(_retrieve)
         if planned is not None:  # the steps plan among the pieces that matter (screened)
             self._screened = {
                 ob.identity(): sc for ob, sc in zip(mission.obstacles, planned, strict=True)
             }
             mission = replace(mission, obstacles=planned)
+        for _ in range(self.pool.workers - 1):  # the other workers build the steps' NLP
+            prepared = asyncio.ensure_future(
+                self.pool.run_within(limit, prepare_task, mission, steps)
+            )
+            prepared.add_done_callback(_retrieve)
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0

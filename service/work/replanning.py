@@ -16,9 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from schemas.plan import PlanRequest
 from schemas.replan import DEFAULT_STEP_NODES
-from service.inputs.problems import build_problem, method_options
+from service.inputs.plan_job import PlanJob
 from service.outputs.responses import Body, json_safe, series
 from service.work.planning import answer_of
 from solvers.budget import Budget
@@ -85,21 +84,15 @@ class StepAnswer:
     margins: list[float] | None = None
 
 
-def step_options(req: PlanRequest, nodes: int | None = None) -> PlanOptions:
-    """The planner's options of a session's steps: ``nodes`` intervals (default: the
-    request's, at most DEFAULT_STEP_NODES), the request's scheme, one refinement round (a
-    back-off on the same mesh), nothing remembered across requests."""
-    o = req.options
-    return PlanOptions(
+def step_options(o: PlanOptions, nodes: int | None = None) -> PlanOptions:
+    """The planner's options of a session's steps from the start plan's ``o``: ``nodes``
+    intervals (default: the start's, at most DEFAULT_STEP_NODES), the same scheme, one
+    refinement round (a back-off on the same mesh), nothing remembered across requests."""
+    return replace(
+        o,
         nodes=nodes if nodes is not None else min(o.nodes, DEFAULT_STEP_NODES),
-        scheme=o.scheme,
-        samples=o.samples,
-        max_wall_time=o.max_wall_time,
-        max_starts=o.max_starts,
         max_refinements=min(o.max_refinements, 1),
-        dynamics_tolerance=o.dynamics_tolerance,
         reuse_solutions=False,
-        screening=o.screening,
     )
 
 
@@ -109,26 +102,26 @@ SETTLE_ROUNDS = 2
 
 
 def start_task(
-    req: PlanRequest, received: float, steps: PlanOptions, keep_margin: float = 0.0
+    job: PlanJob, received: float, steps: PlanOptions, keep_margin: float = 0.0
 ) -> tuple[Body, WarmPlan | None, Obstacles | None]:
-    """A session's first plan, as POST /plan plans ``req`` (validated and proven plannable
-    by the caller; its budget counted from ``received``, epoch s): the response body, the
+    """A session's first plan, as POST /plan plans ``job`` (its request translated and proven
+    plannable by the caller; its budget counted from ``received``, epoch s): the response body, the
     session's warm plan (its collocation plan, None unless ``optimal``, planned once more
     with ``keep_margin`` m where that is verified: :func:`settled`) and the obstacles as its
     NLP had them when a screening left zone pieces out (None otherwise): the steps plan
     among those (the certificate measures every piece). The NLP and IPOPT solvers of the
     steps (options ``steps``) are built here, so the first update finds them."""
-    budget = Budget(req.options.max_wall_time, since=received)
-    problem = build_problem(req, check=False)
-    outcome = plan(problem, method_options(req), budget)
-    body = answer_of(req, outcome, budget)
+    budget = Budget(job.answering.max_wall_time, since=received)
+    problem = job.problem
+    outcome = plan(problem, job.method, budget)
+    body = answer_of(job, outcome, budget)
     planned = outcome.tracked.planned
     if planned is not None:
         problem = replace(problem, obstacles=planned)
     warm = warm_of(outcome.tracked, problem, 0.0)
     prepare(problem, steps)
     if warm is not None and keep_margin > 0:  # on the request's mesh: the whole horizon
-        mesh = replace(steps, nodes=max(steps.nodes, req.options.nodes))
+        mesh = replace(steps, nodes=max(steps.nodes, job.method.plan.nodes))
         warm = settled(problem, warm, mesh, keep_margin)
     return body, warm, planned
 
@@ -166,12 +159,11 @@ def prepare(problem: Problem, options: PlanOptions) -> None:
     ipopt_solver(key, IpoptSettings(warm_start=False))
 
 
-def prepare_task(req: PlanRequest, options: PlanOptions, planned: Obstacles | None) -> None:
-    """:func:`prepare` in a worker for a session's request (validated by the caller), among
-    the ``planned`` obstacles of its start plan where given: what a session sends to the
-    workers other than the one that planned its start."""
-    problem = build_problem(req, check=False)
-    prepare(problem if planned is None else replace(problem, obstacles=planned), options)
+def prepare_task(problem: Problem, options: PlanOptions) -> None:
+    """:func:`prepare` in a worker for a session's problem (among the obstacles its start
+    plan was made among): what a session sends to the workers other than the one that
+    planned its start."""
+    prepare(problem, options)
 
 
 def step_task(task: StepTask) -> StepAnswer:

@@ -10,7 +10,7 @@ import math
 import httpx
 
 from schemas.plan import PlanRequest
-from service.outputs.responses import heading_warnings
+from service.inputs.problems import heading_warnings
 from tests.problems import assert_problem, example
 
 

@@ -13,7 +13,9 @@ import pytest
 
 from schemas.plan import PlanRequest
 from schemas.response import PlanResponse
+from service.inputs import plan_job as jobs
 from service.inputs import problems
+from service.inputs.plan_job import plan_job
 from service.outputs.responses import json_safe, no_plan_body, to_json
 from service.work import planning
 
@@ -89,7 +91,7 @@ def test_no_plan_answer_is_what_the_schema_says(
     response_schema: jsonschema_rs.Validator,
 ) -> None:
     req = PlanRequest.model_validate(SMALL)
-    data = json.loads(to_json(no_plan_body(req, 12.3)))
+    data = json.loads(to_json(no_plan_body(req.method, req.options.max_wall_time, 12.3)))
     assert not list(response_schema.iter_errors(data))
     _strictly_equal(data, _as_pydantic_would(data))
     assert data["status"] == "time_limit" and data["energy"] is None
@@ -104,25 +106,30 @@ def test_json_is_compact_utf8_and_has_no_non_finite_numbers() -> None:
     }
 
 
-def test_the_worker_neither_validates_nor_checks_again(monkeypatch: pytest.MonkeyPatch) -> None:
-    """POST /plan validates the request and proves it plannable in the route; the worker
-    gets the validated model (pickled) and answers without doing either again."""
+def test_the_worker_neither_validates_nor_translates_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """POST /plan validates the request, translates it (a PlanJob) and proves it plannable in
+    the route; the worker gets the job (pickled) and answers without doing any of it again."""
     req = PlanRequest.model_validate({**SMALL, "method": "collocation"})
-    crossed = pickle.loads(pickle.dumps(req))
-    assert crossed == req and crossed.obstacles[0].name == "rock"
+    crossed = pickle.loads(pickle.dumps(plan_job(req)))
+    assert crossed.problem.obstacles[0].name == "rock"
     checks: list[object] = []
     real_check = problems.check_problem
     monkeypatch.setattr(problems, "check_problem", lambda p: checks.append(p) or real_check(p))
 
     def refuse(*_: Any, **__: Any) -> Any:
-        raise AssertionError("validated again")
+        raise AssertionError("validated or translated again")
 
     monkeypatch.setattr(PlanRequest, "model_validate", refuse)
     monkeypatch.setattr(PlanRequest, "model_validate_json", refuse)
+    for name in ("build_problem", "method_options"):
+        monkeypatch.setattr(jobs, name, refuse)
+    monkeypatch.setattr(planning, "plan_job", refuse)
     data = json.loads(planning.answer_plan(crossed))
     assert checks == []
     assert data["status"] == "optimal" and len(data["trajectory"]["t"]) == 11
-    # a stored job's payload is validated and checked, as before
+    # a stored job's payload is validated, translated and checked, as before
     monkeypatch.undo()
     monkeypatch.setattr(problems, "check_problem", lambda p: checks.append(p) or real_check(p))
     again = planning.run_plan(req.model_dump(mode="json"))

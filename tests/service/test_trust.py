@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from schemas.plan import PlanRequest
-from service.work.planning import build_problem, plan_options
+from service.inputs.problems import build_problem, plan_options
 from solvers.certify.clearance import CLEARANCE_RTOL, check_clearance
 from solvers.direct.planner import plan_collocation
 from solvers.interpolant import PiecewisePolynomial

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from schemas.plan import PlanRequest
-from service.inputs.problems import build_problem
+from service.inputs.problems import build_problem, plan_options
 from service.work.replanning import step_options
 from solvers.budget import Budget
 from solvers.direct.planner import plan_collocation
@@ -68,7 +68,7 @@ def case1() -> tuple[PlanRequest, object, object]:
     body = json.loads((ROOT / "examples" / "case1.json").read_text())
     req = PlanRequest.model_validate({**body, "method": "collocation"})
     problem = build_problem(req)
-    result = plan_collocation(problem, step_options(req, 100), None, Budget(30))
+    result = plan_collocation(problem, step_options(plan_options(req), 100), None, Budget(30))
     warm = warm_of(result, problem, 0.0)
     assert warm is not None
     return req, problem, warm
@@ -101,7 +101,7 @@ def test_a_warm_step_starts_at_the_measured_state(case1: tuple) -> None:
     t = 1.5
     state = tuple(warm.trajectory.states(np.array([t]))[:, 0] + [0.03, -0.02, 0, 0.01, 0, 0])
     window = window_problem(problem, t, state)
-    result = warm_step(window, warm, t, step_options(req), Budget(10))
+    result = warm_step(window, warm, t, step_options(plan_options(req)), Budget(10))
     assert result is not None and result.status == "optimal", result and result.message
     assert np.allclose(result.trajectory.states(np.array([0.0]))[:, 0], state, atol=1e-6)
     assert result.solver["warm_start"] == "previous plan, with its multipliers"
@@ -153,7 +153,7 @@ def test_a_window_keeps_its_zones_and_steps_round_them() -> None:
             "method": "collocation",
         }
     )
-    result = warm_step(window, warm, t, step_options(req), Budget(10))
+    result = warm_step(window, warm, t, step_options(plan_options(req)), Budget(10))
     assert result is not None and result.status == "optimal", result and result.message
     tau = np.linspace(0.0, window.horizon, 4001)
     p = result.trajectory.states(tau)[:2]

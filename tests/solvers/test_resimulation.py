@@ -297,7 +297,7 @@ def test_screening_keeps_classes_within_the_margin() -> None:
     """The ICS scenario: passing the static obstacle on its other side costs 7 % more, within
     the margin, so both classes are solved on the full mesh and the cheaper one wins."""
     from schemas.plan import PlanRequest
-    from service.work.planning import build_problem
+    from service.inputs.problems import build_problem
     from tests.problems import example
 
     problem = build_problem(PlanRequest.model_validate(example("ics")))

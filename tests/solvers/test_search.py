@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from schemas.plan import PlanRequest
-from service.work.planning import build_problem
+from service.inputs.problems import build_problem
 from solvers.budget import Budget
 from solvers.certify.resimulation import ClearanceReport, ResimulationReport
 from solvers.direct.backend import NlpOutcome
