@@ -89,6 +89,8 @@ class Sketch:
         uncertain track's), else None (the radius is ``clearance``).
     outline_only : the rings bound where the vehicle may be (the region: its edge is drawn),
         not an area it keeps out of (a zone: filled).
+    moving : a polygon that moves (a moving zone's), its outline at each of the times, each
+        shape (2, k) (m); empty for a kind without one.
     """
 
     kind: str
@@ -100,6 +102,7 @@ class Sketch:
     holes: tuple[bool, ...] = ()
     radii: FloatArray | None = None
     outline_only: bool = False
+    moving: tuple[FloatArray, ...] = ()
 
     def radius(self, k: int) -> float:
         """The keep-out's radius at the k-th time (m)."""

@@ -29,6 +29,7 @@ from solvers.direct.planner import PlanOptions, plan_collocation
 from solvers.model.problem import Problem
 from solvers.motion import compile_law, track_coordinates
 from solvers.obstacles import Obstacle, Widening, moving_circle
+from solvers.obstacles.moving_zone import MovingZone
 from solvers.obstacles.zone import Region, Zone
 from solvers.replan import (
     WarmPlan,
@@ -135,12 +136,27 @@ def region() -> Scenario:
     return Scenario(_line(Region("region", area, 0.5, ("region",))), margin)
 
 
+def moving_zone() -> Scenario:
+    """A vessel steaming along +x at 0.3 m/s, its keep-out off its starboard side."""
+    frame = box(-3, -5, 3, 0)
+    ob = MovingZone("keep", compile_law("10 + 0.3*t"), compile_law("3"), frame, 1.0)
+
+    def margin(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+        moved = [box(7 + 0.3 * ti, -2, 13 + 0.3 * ti, 3) for ti in t]  # course 0: no turn
+        return (
+            np.array([m.distance(shapely.Point(*q)) for m, q in zip(moved, p.T, strict=True)]) - 1.0
+        )
+
+    return Scenario(_line(ob), margin)
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "circle": circle,
     "track": track,
     "uncertain_track": uncertain_track,
     "zone": zone,
     "region": region,
+    "moving_zone": moving_zone,
 }
 
 

@@ -8,6 +8,7 @@ through shapely) or with another member (the NLP's rows against the distances).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -15,12 +16,14 @@ import casadi as ca
 import numpy as np
 import pytest
 import shapely
+from shapely import affinity
 from shapely.geometry import box
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law, track_coordinates
 from solvers.obstacles import Obstacle, Widening, moving_circle
 from solvers.obstacles.base import Obstacle as Protocol
+from solvers.obstacles.moving_zone import MovingZone
 from solvers.obstacles.zone import Region, Zone
 from tests.solvers.test_replan_kinds import listed_kinds
 
@@ -41,7 +44,12 @@ EXAMPLES: dict[str, Callable[[], Obstacle]] = {
     ),
     "zone": lambda: Zone("z", box(4, 4, 6, 8), 1.0, ("zones", 0)),
     "region": lambda: Region("r", box(-5, -5, 25, 25), 0.5, ("region",)),
+    "moving_zone": lambda: MovingZone(
+        "m", compile_law("2.1*t"), compile_law("11 - 2.1*t"), box(-1, -3, 4, 1), 0.5
+    ),
 }
+#: the moving zone's course (rad): of the law's velocity (2.1, -2.1)
+MOVING_COURSE = -math.pi / 4
 #: a path (x, y rows of a piecewise cubic, 6 state rows) from (0, 0) to (20, 0) (m)
 PATH = PiecewisePolynomial(
     np.array([0.0, 5.0, 10.0]),
@@ -65,6 +73,13 @@ def _distance_oracle(ob: Obstacle, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     geometry = getattr(ob, "certified_geometry", None)
     if geometry is not None:
         return np.asarray(shapely.distance(geometry, shapely.points(p[0], p[1])))
+    if ob.kind == "moving_zone":  # the polygon moved by shapely's affinity, per time
+        frame = ob.geometry  # type: ignore[attr-defined]
+        turned = affinity.rotate(frame, MOVING_COURSE, origin=(0, 0), use_radians=True)
+        return np.array([
+            affinity.translate(turned, 2.1 * ti, 11 - 2.1 * ti).distance(shapely.Point(*pi))
+            for ti, pi in zip(t, p.T, strict=True)
+        ])  # fmt: skip
     d = np.hypot(p[0] - 2.1 * t, p[1] - 11 + 2.1 * t)
     widening = getattr(ob, "widening", None)
     return d - (widening.at(t) if widening is not None else 0.0)
@@ -104,7 +119,7 @@ def check_admission(ob: Obstacle) -> None:
     bad = ("goal", (5.0, 6.0, 0, 0, 0, 0), 0.0) if ob.kind == "zone" else None
     if ob.kind == "region":
         bad = ("goal", (100.0, 0.0, 0, 0, 0, 0), 0.0)
-    if ob.kind in ("circle", "track", "uncertain_track"):
+    if ob.kind in ("circle", "track", "uncertain_track", "moving_zone"):
         bad = ("goal", (0.0, 11.0, 0, 0, 0, 0), 0.0)
     with pytest.raises(Exception) as exc:
         ob.check_ends([bad])
