@@ -29,6 +29,7 @@ from schemas.chart import (
     check_radius,
     localise,
 )
+from schemas.colregs import ColregsIn
 from schemas.contacts import ContactIn
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
@@ -214,6 +215,7 @@ class ObstacleIn(StrictModel):
         default=None, description="with a frame: a static centre on the chart, instead of x, y"
     )
     clearance: Positive = Field(description="minimum allowed centre distance a (m)")
+    vessel: bool | None = Field(default=None, description="a vessel the COLREGs apply to")
 
     def localise(self, frame: FrameIn | None, where: str) -> None:
         """Map a chart ``position`` or track into ``frame`` (ValueError naming ``where``)."""
@@ -340,6 +342,9 @@ class Options(StrictModel):
     polish: bool = Field(
         default=False,
         description="method ics: solve the BVP exactly from the prediction (Newton), verified",
+    )
+    colregs: bool | ColregsIn = Field(
+        default=False, description="the rules of the road for every vessel (or their settings)"
     )
 
 
@@ -532,7 +537,8 @@ class PlanRequest(Scenario):
             track = TrackIn(t=tr.t, x=tr.x, y=tr.y, extrapolate="constant_velocity",
                             end_velocity=tr.end_velocity, notes=tr.notes, sigma=tr.sigma,
                             growth=tr.growth)  # fmt: skip
-            self.obstacles.append(ObstacleIn(name=name, track=track, clearance=contact.clearance))
+            ob = ObstacleIn(name=name, track=track, clearance=contact.clearance, vessel=True)
+            self.obstacles.append(ob)
         self.contacts = []
         return self
 

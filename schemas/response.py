@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
+from schemas.colregs import ColregsOut
 from schemas.plan import Method
 from schemas.report import SolverReport
 
@@ -161,4 +162,7 @@ class PlanResponse(BaseModel):
     warnings: list[str]
     horizon: float | None = Field(
         default=None, description="T (s): the request's, or the chosen one of a range"
+    )
+    colregs: list[ColregsOut] | None = Field(
+        default=None, description="with options.colregs: each vessel's encounter and rule"
     )

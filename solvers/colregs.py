@@ -219,3 +219,12 @@ def side_taken(local: FloatArray, encounter: Encounter) -> str | None:
     if encounter.startswith("crossing"):
         return "ahead" if at > 0 else "astern"
     return "port" if at > 0 else "starboard"
+
+
+def seen_from(p: FloatArray, o: FloatArray, v: FloatArray, rest: float) -> FloatArray:
+    """Positions p (2, n) seen from a vessel at o (2, n) moving with velocity v (2, n) (m,
+    m/s): R(theta)^T (p - o), theta its course (``rest`` where v is zero); x ahead, y to port."""
+    theta = np.where(np.hypot(v[0], v[1]) > 0, np.arctan2(v[1], v[0]), rest)
+    c, s = np.cos(theta), np.sin(theta)
+    w = p - o
+    return np.vstack([c * w[0] + s * w[1], -s * w[0] + c * w[1]])

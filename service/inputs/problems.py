@@ -15,6 +15,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from service.config import get_settings
+from service.inputs.colregs import rule_keep_outs
 from service.inputs.zones import zones_of
 from service.work.ics_store import check_ics_request, load_ready
 from solvers.direct.planner import PlanOptions
@@ -136,7 +137,8 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
     moving = obstacles_of(req.obstacles, req.options.uncertainty_factor)
-    obstacles = (*moving, *zones_of(req, {ob.name for ob in moving}))
+    rules = rule_keep_outs(req, obstacle_motion)  # options.colregs: the vessels' keep-outs
+    obstacles = (*moving, *rules, *zones_of(req, {ob.name for ob in moving}))
     if check and req.method == "ics":
         check_ics_request(req)
     problem = Problem(

@@ -16,6 +16,7 @@ import numpy as np
 
 from schemas.plan import PlanRequest
 from service.inputs.problems import build_problem, method_options, plan_options
+from service.outputs.colregs import colregs_answer
 from service.outputs.responses import Body, json_safe, plan_body_of, to_json
 from service.work.following import attach_tracking
 from solvers.budget import Budget
@@ -79,6 +80,8 @@ def answer_of(req: PlanRequest, outcome: Outcome, budget: Budget) -> Body:
     body = plan_body_of(shown, outcome.plan)
     body["warnings"] = [*outcome.leading_warnings, *body["warnings"], *outcome.warnings]
     body["cross_check"] = outcome.cross_check
+    if (rules := colregs_answer(shown, outcome.plan)) is not None:  # options.colregs
+        body["colregs"] = rules
     if outcome.costates is not None:
         # sampled at the same options.samples uniform times as the trajectory
         solution = outcome.costates

@@ -112,17 +112,22 @@ def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
     detouring = [ob for ob, d in every if d]  # a zone has none: the routes go around it
     sides = [d for _, d in every if d]
     for j, ob in enumerate(detouring):
-        for side_name, offset in zip(("left", "right"), sides[j], strict=True):
+        for side_name, offset in zip(_side_names(sides[j]), sides[j], strict=True):
             guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
     if len(detouring) > 1:
-        for combo in itertools.product(*[range(2) for _ in detouring]):
+        for combo in itertools.product(*[range(len(d)) for d in sides]):
             label = ",".join(
-                f"{ob.name}:{'left' if c == 0 else 'right'}"
-                for ob, c in zip(detouring, combo, strict=True)
+                f"{ob.name}:{_side_names(sides[j])[c]}"
+                for j, (ob, c) in enumerate(zip(detouring, combo, strict=True))
             )
             offsets = tuple(sides[j][c] for j, c in enumerate(combo))
             guesses.append(Guess(label, offsets))
     return guesses[: max(1, max_starts)]
+
+
+def _side_names(detours: tuple[tuple[float, float, float], ...]) -> tuple[str, ...]:
+    """Left and right for a pair of detours; "side" for the one side a rule requires."""
+    return ("left", "right") if len(detours) == 2 else ("side",) * len(detours)
 
 
 def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -> tuple[int, ...]:

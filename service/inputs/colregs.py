@@ -1,0 +1,125 @@
+"""The rules of the road of a validated request: each vessel's encounter, classified once on
+the straight first guess (:func:`solvers.colregs.classify`), and its rule's keep-out as a
+moving zone (:class:`solvers.obstacles.moving_zone.MovingZone`) the plan must keep out of and
+the certificate proves.
+
+Only with ``options.colregs``; a vessel is an obstacle with ``vessel: true`` (AIS contacts
+are). A keep-out the start or the goal is already inside (the vessel too near to apply the
+rule) is left out, and the answer says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.colregs import ColregsIn
+from schemas.plan import ObstacleIn, PlanRequest
+from solvers.colregs import Classified, Settings, classify, keep_out, passage
+from solvers.direct.search.guesses import Guess
+from solvers.model.problem import Problem
+from solvers.motion import Motion
+from solvers.obstacles.base import FloatArray
+from solvers.obstacles.moving_zone import MovingZone
+
+
+@dataclass(frozen=True)
+class VesselRule:
+    """One vessel's encounter and what it adds to the problem.
+
+    Attributes
+    ----------
+    name, index : the vessel's obstacle and its place in ``obstacles``.
+    classified : the encounter (:class:`solvers.colregs.Classified`).
+    zone : the rule's keep-out (a moving zone named ``<vessel> (rule N)``), or None.
+    motion : the vessel's (x, y) motion.
+    note : what the answer says of it (why no keep-out, what is expected of the vessel).
+    """
+
+    name: str
+    index: int
+    classified: Classified
+    zone: MovingZone | None
+    motion: tuple[Motion, Motion]
+    note: str | None
+
+
+def settings_of(option: bool | ColregsIn) -> Settings | None:
+    """The classification's settings of ``options.colregs`` (None: the rules are off)."""
+    if option is False:
+        return None
+    given = option if isinstance(option, ColregsIn) else ColregsIn()
+    return Settings(**given.model_dump())
+
+
+#: an obstacle's (x, y) motion: :func:`service.inputs.problems.obstacle_motion`.
+MotionOf = Callable[[ObstacleIn, int], tuple[Motion, Motion]]
+
+
+def vessel_rules(req: PlanRequest, motion_of: MotionOf) -> list[VesselRule]:
+    """Every vessel's encounter and keep-out, in the order of ``obstacles`` (empty when the
+    rules are off); ``motion_of`` gives a request obstacle's motion."""
+    settings = settings_of(req.options.colregs)
+    if settings is None:
+        return []
+    T = req.horizon_upper
+    straight = Problem(req.start.as_tuple(), req.goal.as_tuple(), T)
+    guess = Guess("straight")
+
+    def path(t: FloatArray) -> FloatArray:
+        return guess.path(straight, t)[:2]
+
+    out = []
+    for i, ob in enumerate(req.obstacles):
+        if not ob.vessel:
+            continue
+        name = ob.name or f"ob{i + 1}"
+        x, y = motion_of(ob, i)
+
+        def vessel(t: FloatArray, order: int, x: Motion = x, y: Motion = y) -> FloatArray:
+            return np.vstack([x.evaluate(t, order), y.evaluate(t, order)])
+
+        found = classify(path, vessel, T, ob.clearance, settings)
+        out.append(_rule(name, i, found, (x, y), ob.clearance, settings, straight, ob.track))
+    return out
+
+
+def _rule(
+    name: str,
+    index: int,
+    found: Classified,
+    motion: tuple[Motion, Motion],
+    clearance: float,
+    settings: Settings,
+    straight: Problem,
+    track: object,
+) -> VesselRule:
+    """The keep-out of one classified encounter (left out where an end is inside it)."""
+    notes = []
+    if track is not None:
+        notes.append("classified on its track's prediction at the closest approach")
+    if found.encounter == "crossing_stand_on":
+        notes.append("the vessel is expected to give way; the vehicle stands on (rule 17)")
+    if found.encounter == "overtaken":
+        notes.append("the vessel is overtaking and is to keep clear (rule 13)")
+    polygon = keep_out(found.encounter, clearance, settings)
+    zone = None
+    if polygon is not None:
+        zone = MovingZone(
+            f"{name} ({found.rule})", *motion, polygon, settings.keep_out_clearance,
+            rest=found.vessel_course, passage=passage(found.encounter, clearance),
+            field=("obstacles", index),
+        )  # fmt: skip
+        ends = np.array([straight.start[:2], straight.goal[:2]], dtype=float).T
+        d = zone.distances(ends, np.array([0.0, straight.horizon]))
+        if np.any(d < zone.clearance):
+            notes.append("the start or the goal is inside the rule's keep-out: not applied")
+            zone = None
+    return VesselRule(name, index, found, zone, motion, "; ".join(notes) or None)
+
+
+def rule_keep_outs(req: PlanRequest, motion_of: MotionOf) -> tuple[MovingZone, ...]:
+    """The keep-outs the rules add to the problem (none when they are off)."""
+    return tuple(r.zone for r in vessel_rules(req, motion_of) if r.zone is not None)
