@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal, Protocol
 from pydantic import (
     Discriminator,
     Field,
+    StrictBool,
     Tag,
     ValidationInfo,
     field_validator,
@@ -215,7 +216,7 @@ class ObstacleIn(StrictModel):
         default=None, description="with a frame: a static centre on the chart, instead of x, y"
     )
     clearance: Positive = Field(description="minimum allowed centre distance a (m)")
-    vessel: bool | None = Field(default=None, description="a vessel the COLREGs apply to")
+    vessel: StrictBool | None = Field(default=None, description="a vessel the COLREGs apply to")
 
     def localise(self, frame: FrameIn | None, where: str) -> None:
         """Map a chart ``position`` or track into ``frame`` (ValueError naming ``where``)."""
@@ -343,7 +344,7 @@ class Options(StrictModel):
         default=False,
         description="method ics: solve the BVP exactly from the prediction (Newton), verified",
     )
-    colregs: bool | ColregsIn = Field(
+    colregs: StrictBool | ColregsIn = Field(
         default=False, description="the rules of the road for every vessel (or their settings)"
     )
 

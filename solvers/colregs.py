@@ -4,8 +4,10 @@ a keep-out polygon in the vessel's own frame (moved with it by
 
 **Classification** (:func:`classify`), from the vehicle's ("own ship") and the vessel's
 velocities where the first-guess path comes closest to the vessel's prediction, as in
-MOOS-IvP's AvdColregs and the NTNU colav simulator. Relative bearings are measured clockwise
-from the bow (starboard positive), in (-pi, pi]. The vessel's bearing from the vehicle is the
+MOOS-IvP's AvdColregs and the NTNU colav simulator. The plane is Fossen's NED plane (x north,
+y east; a course theta = atan2(v_y, v_x) is clockwise from north, and the body's y axis points
+to starboard). Relative bearings are measured clockwise from the bow (starboard positive), in
+(-pi, pi]. The vessel's bearing from the vehicle is the
 direction it approaches from, -(v_vessel - v_own) (the bearing that stays constant on a
 collision course), and the vehicle's bearing from the vessel the opposite direction seen from
 its bow. With ``s`` the head-on sector and ``b`` the angle abaft the beam (both 22.5 deg by
@@ -24,10 +26,10 @@ The classification is symmetric: the vessel's view of the same encounter swaps g
 stand-on and overtaking and being overtaken (the approach bearings' signs are opposite:
 sign(v_own x v_vessel) each), and a mirror image swaps give-way and stand-on.
 
-**Keep-outs** (:func:`keep_out`) in the vessel's frame (x ahead, y to port; ``a`` its
+**Keep-outs** (:func:`keep_out`) in the vessel's frame (x ahead, y to starboard; ``a`` its
 clearance): give-way crossing, the strip ahead of its bow (x in [0, bow_length a], |y| <= a):
 the vehicle passes astern; head-on, the region off its starboard beam (x in [-beam_length a,
-beam_length a], y in [-beam_width a, 0]): the vehicle passes on its port side, port to port;
+beam_length a], y in [0, beam_width a]): the vehicle passes on its port side, port to port;
 overtaking, a wider box about it (half-widths ``overtaking_margin`` a). Stand-on and being
 overtaken add none (the vessel is expected to give way).
 """
@@ -118,8 +120,8 @@ def wrap(angle: float) -> float:
 
 def clockwise_from(course: float, direction: float) -> float:
     """The relative bearing (rad, clockwise from the bow, starboard positive) of ``direction``
-    seen from a bow pointing along ``course`` (both counter-clockwise from x)."""
-    return wrap(course - direction)
+    seen from a bow pointing along ``course`` (both angles of the NED plane, from x to y)."""
+    return wrap(direction - course)
 
 
 def encounter_of(
@@ -185,7 +187,7 @@ def keep_out(encounter: Encounter, clearance: float, settings: Settings) -> Poly
         return box(0.0, -a, settings.bow_length * a, a)
     if encounter == "head_on":
         half = settings.beam_length * a
-        return box(-half, -settings.beam_width * a, half, 0.0)
+        return box(-half, 0.0, half, settings.beam_width * a)
     if encounter == "overtaking":
         m = settings.overtaking_margin * a
         return box(-m, -m, m, m)
@@ -199,13 +201,13 @@ def passage(encounter: Encounter, clearance: float) -> tuple[float, float] | Non
     if encounter == "crossing_give_way":
         return (-reach, 0.0)
     if encounter == "head_on":
-        return (0.0, reach)
+        return (0.0, -reach)
     return None
 
 
 def side_taken(local: FloatArray, encounter: Encounter) -> str | None:
     """The side a path passed the vessel on, from its positions seen from the vessel (2, n)
-    (x ahead, y to port, m): for a crossing, "ahead" or "astern" where it first crosses the
+    (x ahead, y to starboard, m): for a crossing, "ahead" or "astern" where it first crosses the
     vessel's course line (y changes sign), for the others "port" or "starboard" where it first
     comes abeam (x changes sign); None when it does neither."""
     along, across = (1, 0) if encounter.startswith("crossing") else (0, 1)
@@ -218,12 +220,13 @@ def side_taken(local: FloatArray, encounter: Encounter) -> str | None:
     at = (1 - w) * local[across, k] + w * local[across, k + 1]
     if encounter.startswith("crossing"):
         return "ahead" if at > 0 else "astern"
-    return "port" if at > 0 else "starboard"
+    return "starboard" if at > 0 else "port"
 
 
 def seen_from(p: FloatArray, o: FloatArray, v: FloatArray, rest: float) -> FloatArray:
     """Positions p (2, n) seen from a vessel at o (2, n) moving with velocity v (2, n) (m,
-    m/s): R(theta)^T (p - o), theta its course (``rest`` where v is zero); x ahead, y to port."""
+    m/s): R(theta)^T (p - o), theta its course (``rest`` where v is zero); x ahead, y to
+    starboard."""
     theta = np.where(np.hypot(v[0], v[1]) > 0, np.arctan2(v[1], v[0]), rest)
     c, s = np.cos(theta), np.sin(theta)
     w = p - o

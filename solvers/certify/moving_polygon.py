@@ -1,9 +1,10 @@
 """A rigorous lower bound of the distance between a planned path and a polygon that moves
 rigidly with a vessel: translated along the vessel's motion, turned to its course.
 
-The polygon P is given in the vessel's own frame (x ahead along its course, y to port, m).
-At time t the vessel is at o(t) with course theta(t) = atan2(o_y'(t), o_x'(t)), and the
-polygon is o(t) + R(theta(t)) P. Distances are invariant under rotation, so
+The polygon P is given in the vessel's own frame (x ahead along its course, y to starboard as
+in Fossen's body frame, m). At time t the vessel is at o(t) with course theta(t) =
+atan2(o_y'(t), o_x'(t)), and the polygon is o(t) + R(theta(t)) P. Distances are invariant
+under rotation, so
 
     dist(p(t), o(t) + R(theta) P) = dist(q(t), P),   q(t) = R(theta(t))^T (p(t) - o(t)):
 

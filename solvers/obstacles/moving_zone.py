@@ -3,7 +3,8 @@ translated along its motion (a law or a track) and turned to its course. The rul
 road become these: the region ahead of a crossing vessel's bow, off a head-on vessel's
 starboard beam, round a vessel being overtaken (:mod:`solvers.colregs`).
 
-**The frame.** x ahead along the vessel's course, y to its port side (m); starboard is y < 0.
+**The frame.** x ahead along the vessel's course, y to its starboard side (m): Fossen's body
+axes in the project's NED plane (x north, y east).
 At time t the vessel's reference point is o(t) = (x(t), y(t)) and its course theta(t) =
 atan2(y'(t), x'(t)) (``rest`` where its velocity is zero): the zone is o(t) + R(theta(t)) P.
 

@@ -90,15 +90,16 @@ def test_rotation_and_speed_scale_change_nothing(
     [
         (math.pi, 1.0, "head_on"),  # meeting end on
         (math.pi + math.radians(20), 1.0, "head_on"),  # nearly reciprocal
-        (math.pi / 2, 1.0, "crossing_give_way"),  # from the starboard side, heading north
-        (-math.pi / 2, 1.0, "crossing_stand_on"),  # from the port side, heading south
+        (-math.pi / 2, 1.0, "crossing_give_way"),  # from the starboard side (+y), heading -y
+        (math.pi / 2, 1.0, "crossing_stand_on"),  # from the port side (-y), heading +y
         (0.0, 0.4, "overtaking"),  # a slower vessel ahead on the same course
         (0.0, 2.0, "overtaken"),  # a faster one from astern
     ],
 )
 def test_the_textbook_cases(vessel_course: float, vessel_speed: float, want: str) -> None:
-    """The vehicle heads east at 1 m/s from (0, 0) to (20, 0) in 20 s; the vessel's path is
-    set so that the two would meet at (10, 0) at t = 10 s."""
+    """The vehicle heads along x (north in the NED plane: +y, east, is its starboard side) at
+    1 m/s from (0, 0) to (20, 0) in 20 s; the vessel's path is set so that the two would meet
+    at (10, 0) at t = 10 s."""
     v = np.array(_v(vessel_speed, vessel_course))
 
     def path(t: np.ndarray) -> np.ndarray:
@@ -131,12 +132,12 @@ def test_keep_outs_and_sides() -> None:
     bow = keep_out("crossing_give_way", 2.0, S)
     assert bow is not None and bow.bounds == (0.0, -2.0, 12.0, 2.0)
     beam = keep_out("head_on", 2.0, S)
-    assert beam is not None and beam.bounds[3] == 0.0 and beam.bounds[1] < 0  # starboard
+    assert beam is not None and beam.bounds[1] == 0.0 and beam.bounds[3] > 0  # starboard: +y
     assert keep_out("crossing_stand_on", 2.0, S) is None
-    # a path seen from the vessel: passing down its port side, then crossing astern of it
+    # a path seen from the vessel (y to starboard): passing down its port side (y < 0), ...
     x = np.linspace(10, -10, 41)
-    assert side_taken(np.vstack([x, np.full(x.size, 3.0)]), "head_on") == "port"
-    assert side_taken(np.vstack([x, np.full(x.size, -3.0)]), "head_on") == "starboard"
+    assert side_taken(np.vstack([x, np.full(x.size, -3.0)]), "head_on") == "port"
+    assert side_taken(np.vstack([x, np.full(x.size, 3.0)]), "head_on") == "starboard"
     y = np.linspace(-10, 10, 41)
     assert side_taken(np.vstack([np.full(y.size, -4.0), y]), "crossing_give_way") == "astern"
     assert side_taken(np.vstack([np.full(y.size, 4.0), y]), "crossing_give_way") == "ahead"

@@ -56,7 +56,7 @@ def _oracle(geometry: Polygon, vessel: Motion, course: Motion, path: PiecewisePo
 
 
 BOW = box(0.0, -2.0, 12.0, 2.0)  # ahead of the bow
-BEAM = Polygon([(-3, -1), (3, -1), (4, -8), (-2, -9)])  # off the starboard beam, slanted
+BEAM = Polygon([(-3, -1), (3, -1), (4, -8), (-2, -9)])  # off the port beam (y < 0), slanted
 
 STRAIGHT = ("10", "12 - 1.5*t")
 TURNING = ("10 + 15*cos(0.2*t)", "15*sin(0.2*t)")  # a circle of radius 15 about (10, 0)

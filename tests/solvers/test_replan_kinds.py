@@ -137,7 +137,7 @@ def region() -> Scenario:
 
 
 def moving_zone() -> Scenario:
-    """A vessel steaming along +x at 0.3 m/s, its keep-out off its starboard side."""
+    """A vessel steaming along +x at 0.3 m/s, its keep-out off its port side (y < 0)."""
     frame = box(-3, -5, 3, 0)
     ob = MovingZone("keep", compile_law("10 + 0.3*t"), compile_law("3"), frame, 1.0)
 
