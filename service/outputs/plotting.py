@@ -31,7 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import DEFAULT_UNCERTAINTY_FACTOR, ObstacleIn, PlanRequest
-from service.inputs.problems import obstacles_of
+from service.inputs.colregs import rule_keep_outs
+from service.inputs.problems import obstacle_motion, obstacles_of
 from service.inputs.zones import zones_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
 from solvers.obstacles import Sketch
@@ -207,6 +208,19 @@ def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
                     label=sk.name if k == 0 else None)  # fmt: skip
 
 
+def _rule_keep_outs(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
+    """With options.colregs: each rule's keep-out (a polygon moving with its vessel) outlined
+    at the marked times, from its sketch."""
+    if not (request.get("options") or {}).get("colregs"):
+        return
+    req = PlanRequest.model_validate(dict(request))
+    for zone in rule_keep_outs(req, obstacle_motion):
+        sk = zone.sketch(marks)
+        for k, ring in enumerate(sk.moving):
+            ax.fill(ring[0], ring[1], facecolor="#d62728", alpha=0.08, edgecolor="#d62728",
+                    lw=0.8, ls=":", label=sk.name if k == 0 else None)  # fmt: skip
+
+
 def _view(
     px: FloatArray, py: FloatArray, pad: float, others: list[tuple[FloatArray, FloatArray]]
 ) -> tuple[float, float, float, float]:
@@ -312,6 +326,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             zorder=7,
         )
     _zones(ax, request)
+    _rule_keep_outs(ax, request, marks)
     start, goal = request["start"], request["goal"]
     ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
     ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
