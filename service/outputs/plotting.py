@@ -190,9 +190,10 @@ def _current_arrows(
     )
 
 
-def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
-    """The request's zones (filled, with their clearance's outline) and the region's
-    boundary, from each one's sketch."""
+def _zones(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
+    """The request's zones (filled, with their clearance's outline), the region's boundary
+    and the rules' keep-outs at the marked times, from each one's sketch."""
+    _rule_keep_outs(ax, request, marks)
     if not request.get("zones") and not request.get("region"):
         return
     req = PlanRequest.model_validate(dict(request))
@@ -325,8 +326,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             color=_VEHICLE_COLOR,
             zorder=7,
         )
-    _zones(ax, request)
-    _rule_keep_outs(ax, request, marks)
+    _zones(ax, request, marks)
     start, goal = request["start"], request["goal"]
     ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
     ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
