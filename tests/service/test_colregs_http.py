@@ -167,6 +167,31 @@ def test_an_ais_contact_met_head_on_is_a_vessel_passed_port_to_port(base_url: st
     assert head_on_side(ruled, 1.0 + 0.5) == "port"
 
 
+@pytest.mark.parametrize(
+    ("course", "speed", "at", "want", "side"),
+    [
+        (270.0, 2.0, lambda t: (12.0, 15.0 - 2.0 * t), "crossing_give_way", "astern"),
+        (90.0, 2.0, lambda t: (12.0, -15.0 + 2.0 * t), "crossing_stand_on", None),
+        (0.0, 0.8, lambda t: (6.0 + 0.8 * t, 0.5), "overtaking", "clear"),
+    ],
+)
+def test_ais_contacts_crossing_and_overtaken(
+    base_url: str, course: float, speed: float, at: Any, want: str, side: str | None
+) -> None:
+    reports: list[Any] = []
+    for t in (-10.0, -5.0, 0.0):
+        reports += report(t, *at(t), speed, course)
+    body = ais_request(reports)
+    body["contacts"][0]["clearance"] = 2.0 if want == "overtaking" else 3.0
+    ruled = plan(base_url, body)
+    (entry,) = ruled["colregs"]
+    assert entry["encounter"] == want and entry["proven"]
+    assert entry["side_required"] == side
+    if want == "crossing_give_way":
+        assert entry["side_taken"] == "astern"
+        assert crossing_side(ruled, 15.0, -2.0) == "astern"  # the reported motion, here
+
+
 def test_a_turning_track_is_classified_on_its_prediction(base_url: str) -> None:
     """A track that turns from west onto south, head-on to the vehicle by the time they
     meet: classified by its course at the closest approach (south), passed port to port."""
