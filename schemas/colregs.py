@@ -17,6 +17,9 @@ from pydantic import BaseModel, Field
 from schemas.base import StrictModel
 
 Angle = Annotated[float, Field(gt=0, lt=0.5 * math.pi, allow_inf_nan=False, strict=True)]
+Encounter = Literal[
+    "head_on", "crossing_give_way", "crossing_stand_on", "overtaking", "overtaken", "none"
+]
 Size = Annotated[float, Field(gt=0, le=100, allow_inf_nan=False, strict=True)]
 
 
@@ -54,15 +57,18 @@ class ColregsIn(StrictModel):
     keep_out_clearance: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = Field(
         default=0.25, description="the distance kept from a rule's keep-out (m)"
     )
+    encounters: dict[str, Encounter] | None = Field(
+        default=None,
+        description="encounters fixed by vessel name instead of classified (a replanning "
+        "session keeps its start's: a vessel stays head-on while it is passed)",
+    )
 
 
 class ColregsOut(BaseModel):
     """One vessel's encounter and how the plan met it."""
 
     name: str = Field(description="the vessel (its obstacle's name)")
-    encounter: Literal[
-        "head_on", "crossing_give_way", "crossing_stand_on", "overtaking", "overtaken", "none"
-    ]
+    encounter: Encounter
     rule: str | None = Field(description="the rule that applies ('rule 14', ...), or null")
     side_required: str | None = Field(
         description="'port' (pass on the vessel's port side: port to port), 'astern', 'clear' "

@@ -11,13 +11,13 @@ rule) is left out, and the answer says so.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from schemas.colregs import ColregsIn
 from schemas.plan import ObstacleIn, PlanRequest
-from solvers.colregs import Classified, Settings, classify, keep_out, passage
+from solvers.colregs import Classified, Encounter, Settings, classify, keep_out, passage
 from solvers.direct.search.guesses import Guess
 from solvers.model.problem import Problem
 from solvers.motion import Motion
@@ -51,7 +51,24 @@ def settings_of(option: bool | ColregsIn) -> Settings | None:
     if option is False:
         return None
     given = option if isinstance(option, ColregsIn) else ColregsIn()
-    return Settings(**given.model_dump())
+    return Settings(**given.model_dump(exclude={"encounters"}))
+
+
+def fixed_encounters(option: bool | ColregsIn) -> dict[str, Encounter]:
+    """The encounters ``options.colregs`` fixes by vessel name (none by default)."""
+    return dict(option.encounters or {}) if isinstance(option, ColregsIn) else {}
+
+
+def kept_encounters(req: PlanRequest, motion_of: MotionOf) -> PlanRequest:
+    """``req`` with every vessel's encounter fixed as classified now: what a replanning
+    session keeps, so that an update that moves a vessel does not classify it again."""
+    if req.options.colregs is False:
+        return req
+    found = {r.name: r.classified.encounter for r in vessel_rules(req, motion_of)}
+    given = req.options.colregs if isinstance(req.options.colregs, ColregsIn) else ColregsIn()
+    colregs = given.model_copy(update={"encounters": {**found, **(given.encounters or {})}})
+    options = req.options.model_copy(update={"colregs": colregs})
+    return req.model_copy(update={"options": options})
 
 
 #: an obstacle's (x, y) motion: :func:`service.inputs.problems.obstacle_motion`.
@@ -71,6 +88,7 @@ def vessel_rules(req: PlanRequest, motion_of: MotionOf) -> list[VesselRule]:
     def path(t: FloatArray) -> FloatArray:
         return guess.path(straight, t)[:2]
 
+    fixed = fixed_encounters(req.options.colregs)
     out = []
     for i, ob in enumerate(req.obstacles):
         if not ob.vessel:
@@ -82,6 +100,8 @@ def vessel_rules(req: PlanRequest, motion_of: MotionOf) -> list[VesselRule]:
             return np.vstack([x.evaluate(t, order), y.evaluate(t, order)])
 
         found = classify(path, vessel, T, ob.clearance, settings)
+        if name in fixed:  # kept (a session's), not classified again
+            found = replace(found, encounter=fixed[name])
         out.append(_rule(name, i, found, (x, y), ob.clearance, settings, straight, ob.track))
     return out
 

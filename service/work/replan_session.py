@@ -48,7 +48,8 @@ from schemas.replan import (
 )
 from service.config import Settings
 from service.errors import ServiceBusy
-from service.inputs.problems import build_problem
+from service.inputs.colregs import kept_encounters
+from service.inputs.problems import build_problem, obstacle_motion
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
 from service.work.replanning import (
@@ -307,6 +308,7 @@ class Session:
                 ob.identity(): sc for ob, sc in zip(mission.obstacles, planned, strict=True)
             }
             mission = replace(mission, obstacles=planned)
+        req = kept_encounters(req, obstacle_motion)  # options.colregs: kept for the session
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0

@@ -75,3 +75,23 @@ def test_a_session_keeps_the_head_on_encounter_while_passing(server: ReplanServe
             plan = answer
         assert optimal >= 2
         ws.send(json.dumps({"type": "close"}))
+
+
+def test_an_update_that_moves_a_vessel_keeps_its_encounter() -> None:
+    """A session's request fixes each vessel's encounter as classified at its start: the ship
+    reported later on a course that, classified afresh, would be no risk stays head-on."""
+    from schemas.plan import PlanRequest
+    from service.inputs.colregs import kept_encounters, vessel_rules
+    from service.inputs.problems import build_problem, obstacle_motion
+
+    req = PlanRequest.model_validate(request(HEAD_ON))
+    kept = kept_encounters(req, obstacle_motion)
+    veered = {**HEAD_ON, "y": "1 + 1.5*t"}  # off to the east: far from the first guess
+    fresh = req.model_copy(update={"obstacles": [req.obstacles[0].model_copy(update=veered)]})
+    assert [r.classified.encounter for r in vessel_rules(fresh, obstacle_motion)] == ["none"]
+    moved = kept.model_copy(update={"obstacles": fresh.obstacles})
+    (rule,) = vessel_rules(moved, obstacle_motion)
+    assert rule.classified.encounter == "head_on" and rule.zone is not None
+    assert [ob.name for ob in build_problem(moved, check=False).obstacles] == [
+        "ship", "ship (rule 14)"
+    ]  # fmt: skip
