@@ -88,3 +88,8 @@ class ColregsOut(BaseModel):
         "continuous time"
     )
     note: str | None = Field(default=None, description="e.g. the vessel is expected to give way")
+    keep_out_polygon: dict[str, list[float]] | None = Field(
+        default=None,
+        description="the keep-out's outline in the vessel's own frame, {x: ahead, y: to "
+        "starboard} (m): moved with the vessel and turned to its course",
+    )

@@ -59,7 +59,14 @@ def _one(
         "plan_d_cpa": _finite(own.min_distance) if own is not None else None,
         "proven": bool(proven),
         "note": rule.note,
+        "keep_out_polygon": None if rule.zone is None else _ring(rule.zone.geometry),
     }
+
+
+def _ring(geometry: Any) -> dict[str, list[float]]:
+    """A keep-out's outline in the vessel's frame (x ahead, y to starboard, m)."""
+    xy = np.asarray(geometry.exterior.coords, dtype=float)
+    return {"x": xy[:, 0].tolist(), "y": xy[:, 1].tolist()}
 
 
 def _proven(report: ClearanceReport | None) -> bool:

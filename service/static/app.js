@@ -473,6 +473,46 @@ function drawGrid(svg, v) {
   el("text", { x: 40, y: 14 }, g).textContent = "y (m)";
 }
 
+// the rules of the road's keep-outs (the answer's colregs): a polygon in the vessel's frame
+// (x ahead, y to starboard), moved with the vessel and turned to its course, drawn dotted at
+// the marked times and moving with the slider
+function keepOutPath(rule, t, T, v) {
+  const o = rule.obstacle;
+  const n = o.t.length;
+  const i = Math.min(Math.max(Math.round((t / T) * (n - 1)), 0), n - 1);
+  const a = Math.max(i - 1, 0);
+  const b = Math.min(i + 1, n - 1);
+  const dx = o.x[b] - o.x[a];
+  const dy = o.y[b] - o.y[a];
+  const theta = dx || dy ? Math.atan2(dy, dx) : 0;
+  const c = Math.cos(theta);
+  const s = Math.sin(theta);
+  const ox = sampleAt(o.x, T, t);
+  const oy = sampleAt(o.y, T, t);
+  const p = rule.polygon;
+  const xs = p.x.map((x, k) => ox + c * x - s * p.y[k]);
+  const ys = p.x.map((x, k) => oy + s * x + c * p.y[k]);
+  return pathData(xs, ys, v) + " Z";
+}
+
+function drawRuleKeepOuts(svg, v, obs, marks) {
+  const T = state.T;
+  const out = [];
+  for (const entry of state.plan.colregs || []) {
+    const k = obs.findIndex((o) => o.name === entry.name);
+    if (k < 0 || !entry.keep_out_polygon) continue;
+    const rule = { obstacle: { ...obs[k], t: state.obstacles.t }, polygon: entry.keep_out_polygon };
+    for (const t of marks) {
+      el("path", { d: keepOutPath(rule, t, T, v), class: "rule-keep-out", fill: "#d62728",
+        "fill-opacity": 0.05, stroke: "#d62728", "stroke-dasharray": "2 3", "stroke-width": 1 }, svg);
+    }
+    rule.path = el("path", { d: keepOutPath(rule, 0, T, v), class: "rule-keep-out-now",
+      fill: "#d62728", "fill-opacity": 0.15, stroke: "#d62728", "stroke-width": 1.5 }, svg);
+    out.push(rule);
+  }
+  return out;
+}
+
 function drawScene() {
   const svg = $("scene");
   svg.replaceChildren();
@@ -518,6 +558,8 @@ function drawScene() {
     });
   });
 
+  const ruled = drawRuleKeepOuts(svg, v, obs, marks);
+
   // the vehicle path and its positions at the marked times
   el("path", { id: "vehicle-path", d: pathData(traj.x, traj.y, v), fill: "none", stroke: VEHICLE_COLOR,
     "stroke-width": 2.5, "stroke-linejoin": "round" }, svg);
@@ -541,7 +583,7 @@ function drawScene() {
   }
 
   // the moving parts
-  const dynamic = { obstacles: [], vehicle: null, arrows };
+  const dynamic = { obstacles: [], vehicle: null, arrows, ruled };
   obs.forEach((o, k) => {
     const color = COLORS[k % COLORS.length];
     const g = el("g", { class: "obstacle-now" }, svg);
@@ -678,6 +720,7 @@ function setTime(t) {
     }
     notes.push({ text: `${o.name}: ${dist.toFixed(2)} m${o.clearance ? ` (a = ${fmt(o.clearance, 3)})` : ""}`, inside });
   });
+  for (const r of state.dynamic.ruled) r.path.setAttribute("d", keepOutPath(r, state.t, T, v));
   $("slider").value = String(Math.round((state.t / T) * 1000));
   $("clock").textContent = `t = ${state.t.toFixed(2)} s`;
   const readout = $("readout");
