@@ -80,6 +80,8 @@ def test_head_on_passes_port_to_port_proven(base_url: str) -> None:
     assert entry["side_required"] == entry["side_taken"] == "port" and entry["proven"]
     keep = {c["name"]: c for c in ruled["clearance"]}
     assert keep["ship"]["satisfied"] and keep[entry["keep_out"]]["satisfied"]
+    ring = entry["keep_out_polygon"]  # off the ship's starboard side: y in [0, 3 a]
+    assert min(ring["y"]) == 0.0 and max(ring["y"]) == pytest.approx(9.0)
     assert ruled["energy"]["objective"] > free["energy"]["objective"]
 
 

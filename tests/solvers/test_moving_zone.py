@@ -15,6 +15,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import shapely
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import Polygon, box
 
@@ -172,3 +174,47 @@ def test_the_nlp_rows_with_their_start_directions_keep_the_distance() -> None:
         assert np.allclose(g[first * n : (first + 1) * n], 1.0)  # |d|^2 of a unit direction
         first += 1
     assert first * n == g.size
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-3, 3), st.floats(-3, 3), st.floats(0.0, 0.4), st.floats(-2, 2),
+    st.floats(1.0, 6.0), st.floats(0.5, 4.0), st.floats(-1.0, 1.0),
+)  # fmt: skip
+def test_the_bound_never_exceeds_the_oracle_on_random_scenes(
+    vx: float, vy: float, turn: float, y0: float, length: float, width: float, wig: float
+) -> None:
+    """A vessel from (10, 5) with velocity (vx, vy) turning at ``turn`` rad/s (its law a
+    circle arc, or a line), a box ahead-and-starboard of it, a wiggling path: the proven
+    bound is at most the smallest distance on dense samples (8001, shapely's affinity)."""
+    speed = math.hypot(vx, vy)
+    assume(speed > 0.2)
+    c0 = math.atan2(vy, vx)
+    if turn > 1e-3:
+        r = speed / turn
+        law = (f"10 + {r!r}*(sin({turn!r}*t + {c0!r}) - sin({c0!r}))",
+               f"5 - {r!r}*(cos({turn!r}*t + {c0!r}) - cos({c0!r}))")  # fmt: skip
+
+        def vessel(t: np.ndarray) -> np.ndarray:
+            return np.vstack([10 + r * (np.sin(turn * t + c0) - math.sin(c0)),
+                              5 - r * (np.cos(turn * t + c0) - math.cos(c0))])  # fmt: skip
+
+        def course(t: np.ndarray) -> np.ndarray:
+            return turn * t + c0
+    else:
+        law = (f"10 + {vx!r}*t", f"5 + {vy!r}*t")
+
+        def vessel(t: np.ndarray) -> np.ndarray:
+            return np.vstack([10 + vx * t, 5 + vy * t])
+
+        def course(t: np.ndarray) -> np.ndarray:
+            return np.full(t.size, c0)
+
+    geometry = box(-1.0, 0.0, length, width)
+    zone = MovingZone("k", compile_law(law[0]), compile_law(law[1]), geometry, 0.5)
+    path = _path(0.0, y0, 2.0, 0.5, wig)
+    report = zone.certify(path, 30.0)
+    truth = _oracle(geometry, vessel, course, path)
+    assert report.lower_bound <= truth + 1e-9
+    if report.satisfied:
+        assert truth >= 0.5 * (1 - 1e-6) - 1e-9
