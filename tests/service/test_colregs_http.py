@@ -17,6 +17,7 @@ import httpx
 import numpy as np
 import pytest
 import shapely
+import shapely.geometry
 from shapely.geometry import box
 
 from tests.service.test_contacts_http import ORIGIN, report
@@ -210,3 +211,18 @@ def test_a_turning_track_is_classified_on_its_prediction(base_url: str) -> None:
     times, p = samples(ruled)
     k = first_crossing(p[0] - np.interp(times, t, x))  # abeam, on the reported samples
     assert p[1, k] > 1.0 + 0.5  # east of the south-bound ship: its port side
+
+
+def test_the_geojson_export_carries_the_moving_keep_out(base_url: str) -> None:
+    """The rule's keep-out at each exported time: the box off the south-bound ship's
+    starboard side (west of it, y smaller), read back by shapely."""
+    resp = httpx.post(base_url + "/export/geojson", json=request(HEAD_ON), timeout=180)
+    assert resp.status_code == 200, resp.text[:300]
+    features = [f for f in resp.json()["features"]
+                if f["properties"].get("name") == "ship (rule 14)"]  # fmt: skip
+    assert features
+    for f in features:
+        t = f["properties"]["t"]
+        got = shapely.geometry.shape(f["geometry"])
+        want = box(26 - t - 6.0, 1.0 - 9.0, 26 - t + 6.0, 1.0)
+        assert got.symmetric_difference(want).area < 1e-6, (t, got.wkt)

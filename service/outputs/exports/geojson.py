@@ -48,8 +48,11 @@ def _keep_outs(frame: Frame | None, sketches: Sequence[Sketch], times: np.ndarra
         if sk.centres.shape[1] != times.size:
             continue  # a static zone: drawn from the request's geometry
         for k, t in enumerate(times):
-            circle = shapely.Point(sk.centres[:, k]).buffer(sk.radius(k), quad_segs=16)
-            xy = shapely.get_coordinates(circle.exterior)
+            if sk.moving:  # a polygon that moves (a rule's keep-out): its outline then
+                xy = np.asarray(sk.moving[k], dtype=float).T
+            else:
+                circle = shapely.Point(sk.centres[:, k]).buffer(sk.radius(k), quad_segs=16)
+                xy = shapely.get_coordinates(circle.exterior)
             ring = _positions(frame, xy[:, 0], xy[:, 1])
             out.append(
                 _feature(
