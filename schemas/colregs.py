@@ -75,8 +75,9 @@ class ColregsOut(BaseModel):
         "(keep out of the wider keep-out), or null (no keep-out: standing on, or no risk)"
     )
     side_taken: str | None = Field(
-        description="'port' or 'starboard' where the plan comes abeam of the vessel, 'ahead' "
-        "or 'astern' where it crosses a crossing vessel's course line; null if neither"
+        description="'port' or 'starboard' where the plan comes abeam of the vessel (an "
+        "overtaken one: either, clear of the keep-out), 'ahead' or 'astern' where it crosses "
+        "a crossing vessel's course line; null if neither"
     )
     keep_out: str | None = Field(description="the rule's keep-out obstacle, or null")
     t_cpa: float = Field(description="time of closest approach of the first-guess path (s)")

@@ -41,8 +41,6 @@ def _one(
     v = np.vstack([x.evaluate(t, 1), y.evaluate(t, 1)])
     local = seen_from(p, o, v, found.vessel_course)
     side = None if found.encounter == "none" else side_taken(local, found.encounter)
-    if found.encounter == "overtaking":
-        side = "clear" if side is not None else None
     own = reports.get(rule.name)
     keep = reports.get(rule.zone.name) if rule.zone is not None else None
     proven = _proven(own) and (rule.zone is None or _proven(keep))

@@ -132,6 +132,9 @@ def test_overtaking_keeps_out_of_the_wider_keep_out(base_url: str) -> None:
     gap = [box(6 + 0.8 * ti - 3.2, 0.5 - 3.2, 6 + 0.8 * ti + 3.2, 0.5 + 3.2).distance(
         shapely.Point(*q)) for ti, q in zip(t, p.T, strict=True)]  # fmt: skip
     assert min(gap) >= 0.25 * (1 - 1e-6) - 1e-3  # the samples of a proven plan
+    k = first_crossing(p[0] - (6 + 0.8 * t))  # abeam: a north-bound ship's starboard is east
+    assert entry["side_taken"] == ("starboard" if p[1, k] > 0.5 else "port")
+    assert abs(p[1, k] - 0.5) >= 3.2  # outside the keep-out's width when abeam
 
 
 def test_a_vessel_is_not_ruled_without_the_option_and_bad_settings_are_422(
