@@ -10,6 +10,7 @@ rule) is left out, and the answer says so.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -106,6 +107,22 @@ def vessel_rules(req: PlanRequest, motion_of: MotionOf) -> list[VesselRule]:
     return out
 
 
+#: a vessel whose course changes by more than this (rad) over the horizon is said to turn
+TURNING = math.radians(10.0)
+
+
+def course_change(motion: tuple[Motion, Motion], horizon: float, samples: int = 401) -> float:
+    """How far (rad) the vessel's course turns over [0, horizon], from its velocity on
+    ``samples`` times (where it moves)."""
+    t = np.linspace(0.0, horizon, samples)
+    vx, vy = motion[0].evaluate(t, 1), motion[1].evaluate(t, 1)
+    moving = np.hypot(vx, vy) > 1e-9
+    if np.count_nonzero(moving) < 2:
+        return 0.0
+    course = np.unwrap(np.arctan2(vy[moving], vx[moving]))
+    return float(np.ptp(course))
+
+
 def _rule(
     name: str,
     index: int,
@@ -120,6 +137,10 @@ def _rule(
     notes = []
     if track is not None:
         notes.append("classified on its track's prediction at the closest approach")
+    turn = course_change(motion, straight.horizon)
+    if turn > TURNING:
+        notes.append(f"its course changes by {math.degrees(turn):.0f} deg over the horizon: "
+                     "classified on its course at the closest approach")  # fmt: skip
     if found.encounter == "crossing_stand_on":
         notes.append("the vessel is expected to give way; the vehicle stands on (rule 17)")
     if found.encounter == "overtaken":

@@ -210,6 +210,7 @@ def test_a_turning_track_is_classified_on_its_prediction(base_url: str) -> None:
     ruled = plan(base_url, body)
     (entry,) = ruled["colregs"]
     assert entry["encounter"] == "head_on" and "prediction" in entry["note"]
+    assert "its course changes by" in entry["note"]
     assert entry["side_taken"] == "port" and entry["proven"]
     times, p = samples(ruled)
     k = first_crossing(p[0] - np.interp(times, t, x))  # abeam, on the reported samples
