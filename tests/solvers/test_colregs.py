@@ -20,9 +20,15 @@ from solvers.colregs import (
     classify,
     encounter_of,
     keep_out,
+    passage,
     side_taken,
     wrap,
 )
+from solvers.direct.search.guesses import initial_guesses
+from solvers.model.problem import Problem
+from solvers.motion import compile_law
+from solvers.obstacles import moving_circle
+from solvers.obstacles.moving_zone import MovingZone
 
 S = Settings()
 SWAP = {
@@ -141,3 +147,28 @@ def test_keep_outs_and_sides() -> None:
     y = np.linspace(-10, 10, 41)
     assert side_taken(np.vstack([np.full(y.size, -4.0), y]), "crossing_give_way") == "astern"
     assert side_taken(np.vstack([np.full(y.size, 4.0), y]), "crossing_give_way") == "ahead"
+
+
+def test_the_multi_start_takes_the_required_side_as_given() -> None:
+    """Head-on: the vessel's detour to its starboard side (into the rule's keep-out) is left
+    out, the rule's detour through its port side added; without the rule both sides stay."""
+    x, y = compile_law("26 - 1.0*t"), compile_law("1")
+    ship = moving_circle("ship", x, y, 3.0)
+    polygon = keep_out("head_on", 3.0, S)
+    assert polygon is not None
+    rule = MovingZone("ship (rule 14)", x, y, polygon, 0.25, rest=math.pi,
+                      passage=passage("head_on", 3.0))  # fmt: skip
+    ends = ((0, 0, 0, 0, 0, 0), (24, 0, 0, 0, 0, 0))
+    free = [g.label for g in initial_guesses(Problem(*ends, 12.0, (ship,)), 8)]
+    assert free == ["straight", "ship:left", "ship:right"]
+    ruled = initial_guesses(Problem(*ends, 12.0, (ship, rule)), 8)
+    assert [g.label for g in ruled] == [
+        "straight", "ship:left", "ship (rule 14):side", "ship:left,ship (rule 14):side"
+    ]  # fmt: skip
+    # the kept detour and the rule's both pass the ship on its port side (east of it, y > 1)
+    t = np.linspace(0.0, 12.0, 401)
+    problem = Problem(*ends, 12.0, (ship, rule))
+    for g in ruled[1:]:
+        p = g.path(problem, t)
+        k = int(np.argmin(np.abs(p[0] - (26.0 - t))))
+        assert p[1, k] > 1.0, g.label

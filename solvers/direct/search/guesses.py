@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from solvers.direct.search.routes import routes
 from solvers.interpolant import PiecewisePolynomial, Trajectory, hermite_pieces
 from solvers.model.problem import Problem
+from solvers.obstacles.base import Obstacle
 
 FloatArray = NDArray[np.float64]
 
@@ -108,26 +109,53 @@ def initial_guesses(problem: Problem, max_starts: int) -> list[Guess]:
     t = np.linspace(0.0, T, 401)
     line = straight.path(problem, t)[:2]
     line_v = np.gradient(line, t, axis=1)
-    every = [(ob, ob.detours(t, line, line_v)) for ob in problem.obstacles]
-    detouring = [ob for ob, d in every if d]  # a zone has none: the routes go around it
-    sides = [d for _, d in every if d]
-    for j, ob in enumerate(detouring):
-        for side_name, offset in zip(_side_names(sides[j]), sides[j], strict=True):
+    every = [(ob, _named(ob.detours(t, line, line_v))) for ob in problem.obstacles]
+    detouring = [(ob, d) for ob, d in _as_required(every, line, t) if d]  # zones: routes
+    for ob, named in detouring:
+        for side_name, offset in named:
             guesses.append(Guess(f"{ob.name}:{side_name}", (offset,)))
     if len(detouring) > 1:
-        for combo in itertools.product(*[range(len(d)) for d in sides]):
+        for combo in itertools.product(*[named for _, named in detouring]):
             label = ",".join(
-                f"{ob.name}:{_side_names(sides[j])[c]}"
-                for j, (ob, c) in enumerate(zip(detouring, combo, strict=True))
+                f"{ob.name}:{side}" for (ob, _), (side, _) in zip(detouring, combo, strict=True)
             )
-            offsets = tuple(sides[j][c] for j, c in enumerate(combo))
-            guesses.append(Guess(label, offsets))
+            guesses.append(Guess(label, tuple(offset for _, offset in combo)))
     return guesses[: max(1, max_starts)]
 
 
-def _side_names(detours: tuple[tuple[float, float, float], ...]) -> tuple[str, ...]:
+Named = tuple[tuple[str, tuple[float, float, float]], ...]
+
+
+def _named(detours: tuple[tuple[float, float, float], ...]) -> Named:
     """Left and right for a pair of detours; "side" for the one side a rule requires."""
-    return ("left", "right") if len(detours) == 2 else ("side",) * len(detours)
+    names = ("left", "right") if len(detours) == 2 else ("side",) * len(detours)
+    return tuple(zip(names, detours, strict=True))
+
+
+def _as_required(
+    every: list[tuple[Obstacle, Named]], line: FloatArray, t: FloatArray
+) -> list[tuple[Obstacle, Named]]:
+    """The detours without those that push the line into the keep-out of an obstacle that
+    requires a side (its one detour, "side": a rule of the road's keep-out), so that the
+    multi-start takes that side as given rather than trying both."""
+    required = [ob for ob, named in every if len(named) == 1 and named[0][0] == "side"]
+    if not required:
+        return every
+    out = []
+    for ob, named in every:
+        kept = []
+        for side, (t_peak, dx, dy) in named:
+            k = int(np.argmin(np.abs(t - t_peak)))
+            at = (line[:, k] + (dx, dy))[:, None]
+            inside = any(
+                float(r.distances(at, t[k : k + 1])[0]) < r.clearance
+                for r in required
+                if r is not ob
+            )
+            if not inside:
+                kept.append((side, (t_peak, dx, dy)))
+        out.append((ob, tuple(kept)))
+    return out
 
 
 def homotopy_class(problem: Problem, path: Callable[[FloatArray], FloatArray]) -> tuple[int, ...]:
