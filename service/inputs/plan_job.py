@@ -13,10 +13,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from schemas.plan import PlanRequest, TrackingIn
+from service.inputs.colregs import VesselRule, vessel_rules
 from service.inputs.problems import (
     build_problem,
     heading_warnings,
     method_options,
+    obstacle_motion,
     track_warnings,
     vehicle_params,
     water_current,
@@ -76,12 +78,15 @@ class PlanJob:
     method : how the solvers plan it (the method, the planners' options, an ICS model).
     answering : what the answer needs of the request.
     following : the tracking simulation's inputs, or None without a ``tracking`` block.
+    rules : with ``options.colregs``, each vessel's encounter, classified once, and its
+        rule's keep-out (in ``problem``); None when the rules are off.
     """
 
     problem: Problem
     method: MethodOptions
     answering: Answering
     following: Following | None
+    rules: tuple[VesselRule, ...] | None = None
 
     @property
     def method_name(self) -> str:
@@ -98,7 +103,8 @@ def plan_job(req: PlanRequest, *, check: bool = True) -> PlanJob:
 
     ``check=False`` skips the proofs that the problem can be planned (see
     :func:`service.inputs.problems.build_problem`): for a stored request admitted before."""
-    problem = build_problem(req, check=check)
+    rules = None if req.options.colregs is False else tuple(vessel_rules(req, obstacle_motion))
+    problem = build_problem(req, check=check, rules=rules or ())
     method = method_options(req)
     following = None if req.tracking is None else following_of(req.tracking)
     if check and following is not None and following.plant_current is not None:
@@ -110,4 +116,4 @@ def plan_job(req: PlanRequest, *, check: bool = True) -> PlanJob:
         frame=None if req.frame is None else req.frame.frame(),
         warnings=(*heading_warnings(req), *track_warnings(req)),
     )
-    return PlanJob(problem, method, answering, following)
+    return PlanJob(problem, method, answering, following, rules)

@@ -16,6 +16,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from service.config import get_settings
+from service.inputs.colregs import VesselRule, vessel_rules
 from service.inputs.zones import zones_of
 from service.work.ics_store import load_ready, required_model
 from solvers.direct.planner import PlanOptions
@@ -136,8 +137,12 @@ def heading_warnings(req: PlanRequest) -> list[str]:
     return out
 
 
-def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
+def build_problem(
+    req: PlanRequest, *, check: bool = True, rules: Sequence[VesselRule] | None = None
+) -> Problem:
     """The solver-side problem of a validated request; raises ProblemError if unplannable.
+    With ``options.colregs``, the vessels' rules (``rules`` where the caller classified them,
+    :func:`service.inputs.colregs.vessel_rules`) add their keep-outs after the obstacles.
 
     ``check=False`` skips the proofs that the problem can be planned (the motion laws well
     behaved on [0, T], the boundary states clear): for a stored request whose problem was
@@ -151,7 +156,9 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
             + ", ".join(repr(m) for m in AVAILABLE_METHODS),
         )
     moving = obstacles_of(req.obstacles, req.options.uncertainty_factor)
-    obstacles = (*moving, *zones_of(req, {ob.name for ob in moving}))
+    rules = vessel_rules(req, obstacle_motion) if rules is None else rules
+    keep_outs = tuple(r.zone for r in rules if r.zone is not None)  # options.colregs
+    obstacles = (*moving, *keep_outs, *zones_of(req, {ob.name for ob in moving}))
     problem = Problem(
         start=req.start.as_tuple(),
         goal=req.goal.as_tuple(),

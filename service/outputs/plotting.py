@@ -31,7 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import DEFAULT_UNCERTAINTY_FACTOR, ObstacleIn, PlanRequest
-from service.inputs.problems import obstacles_of
+from service.inputs.colregs import rule_keep_outs
+from service.inputs.problems import obstacle_motion, obstacles_of
 from service.inputs.zones import zones_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
 from solvers.obstacles import Sketch
@@ -189,9 +190,10 @@ def _current_arrows(
     )
 
 
-def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
-    """The request's zones (filled, with their clearance's outline) and the region's
-    boundary, from each one's sketch."""
+def _zones(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
+    """The request's zones (filled, with their clearance's outline), the region's boundary
+    and the rules' keep-outs at the marked times, from each one's sketch."""
+    _rule_keep_outs(ax, request, marks)
     if not request.get("zones") and not request.get("region"):
         return
     req = PlanRequest.model_validate(dict(request))
@@ -205,6 +207,19 @@ def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
             ax.fill(ring[0], ring[1], color="white" if hole else "#8a8a8a",
                     alpha=1.0 if hole else 0.6, lw=0.8, edgecolor="#444444",
                     label=sk.name if k == 0 else None)  # fmt: skip
+
+
+def _rule_keep_outs(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
+    """With options.colregs: each rule's keep-out (a polygon moving with its vessel) outlined
+    at the marked times, from its sketch."""
+    if not (request.get("options") or {}).get("colregs"):
+        return
+    req = PlanRequest.model_validate(dict(request))
+    for zone in rule_keep_outs(req, obstacle_motion):
+        sk = zone.sketch(marks)
+        for k, ring in enumerate(sk.moving):
+            ax.fill(ring[0], ring[1], facecolor="#d62728", alpha=0.08, edgecolor="#d62728",
+                    lw=0.8, ls=":", label=sk.name if k == 0 else None)  # fmt: skip
 
 
 def _view(
@@ -311,7 +326,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             color=_VEHICLE_COLOR,
             zorder=7,
         )
-    _zones(ax, request)
+    _zones(ax, request, marks)
     start, goal = request["start"], request["goal"]
     ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
     ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)

@@ -17,6 +17,7 @@ import numpy as np
 
 from schemas.plan import PlanRequest
 from service.inputs.plan_job import PlanJob, plan_job
+from service.outputs.colregs import colregs_answer
 from service.outputs.responses import Body, json_safe, plan_body_of, to_json
 from service.work.following import attach_tracking
 from solvers.budget import Budget
@@ -73,6 +74,8 @@ def answer_of(job: PlanJob, outcome: Outcome, budget: Budget) -> Body:
     body = plan_body_of(job.answering, outcome.method, outcome.horizon, outcome.plan)
     body["warnings"] = [*outcome.leading_warnings, *body["warnings"], *outcome.warnings]
     body["cross_check"] = outcome.cross_check
+    if job.rules is not None:  # options.colregs
+        body["colregs"] = colregs_answer(job.rules, outcome.horizon, outcome.plan)
     if outcome.costates is not None:
         # sampled at the same options.samples uniform times as the trajectory
         solution = outcome.costates

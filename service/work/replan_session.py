@@ -48,6 +48,7 @@ from schemas.replan import (
 )
 from service.config import Settings
 from service.errors import ServiceBusy
+from service.inputs.colregs import kept_encounters
 from service.inputs.plan_job import plan_job
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
@@ -309,6 +310,7 @@ class Session:
                 self.pool.run_within(limit, prepare_task, mission, steps)
             )
             prepared.add_done_callback(_retrieve)
+        req = kept_encounters(req, job.rules)  # options.colregs: kept for the session
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0
