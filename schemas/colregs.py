@@ -57,6 +57,12 @@ class ColregsIn(StrictModel):
     keep_out_clearance: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = Field(
         default=0.25, description="the distance kept from a rule's keep-out (m)"
     )
+    stand_on_weight: Annotated[float, Field(ge=0, le=1e9, allow_inf_nan=False)] = Field(
+        default=1e4,
+        description="standing on (rule 17): the cost of leaving the straight course while the "
+        "vessel is within the risk distance, per m^2 s of squared deviation (N^2 s, the "
+        "objective's units; 0: none)",
+    )
     encounters: dict[str, Encounter] | None = Field(
         default=None,
         description="encounters fixed by vessel name instead of classified (a replanning "

@@ -78,6 +78,9 @@ class Settings:
         width to starboard, in clearances.
     overtaking_margin : the overtaking keep-out's half-width and half-length, in clearances.
     keep_out_clearance : the distance (m) the vehicle keeps from a rule's keep-out (> 0).
+    stand_on_weight : standing on (rule 17), the cost of leaving the straight course while
+        the vessel is within the risk distance of it (objective units, N^2 s, per m^2 s of
+        squared deviation; 0: none).
     """
 
     head_on_sector: float = math.radians(22.5)
@@ -89,6 +92,11 @@ class Settings:
     beam_width: float = 3.0
     overtaking_margin: float = 1.6
     keep_out_clearance: float = 0.25
+    stand_on_weight: float = 1e4
+
+    def risk(self, clearance: float) -> float:
+        """The closest approach (m) that counts as a risk for a vessel of this clearance."""
+        return self.risk_factor * clearance if self.risk_distance is None else self.risk_distance
 
 
 @dataclass(frozen=True)
@@ -148,6 +156,20 @@ def encounter_of(
     return kind, b_vessel, b_own
 
 
+def near_window(
+    path: Callable[[FloatArray], FloatArray],
+    vessel: Callable[[FloatArray, int], FloatArray],
+    horizon: float,
+    radius: float,
+    samples: int = 2001,
+) -> tuple[float, float] | None:
+    """The first and last of ``samples`` times on [0, horizon] (s) where ``path`` is within
+    ``radius`` (m) of the vessel (see :func:`classify`), or None where it never is."""
+    t = np.linspace(0.0, horizon, samples)
+    near = np.flatnonzero(np.hypot(*(path(t) - vessel(t, 0))) <= radius)
+    return None if near.size == 0 else (float(t[near[0]]), float(t[near[-1]]))
+
+
 def classify(
     path: Callable[[FloatArray], FloatArray],
     vessel: Callable[[FloatArray, int], FloatArray],
@@ -171,10 +193,7 @@ def classify(
     own = tuple((pv[:, 1] - pv[:, 0]) / (tt[1] - tt[0]))
     ov = vessel(np.array([t_cpa]), 1)[:, 0]
     course = math.atan2(ov[1], ov[0])
-    risk = settings.risk_distance
-    if risk is None:
-        risk = settings.risk_factor * clearance
-    if d_cpa > risk or k == 0:
+    if d_cpa > settings.risk(clearance) or k == 0:
         return Classified("none", t_cpa, d_cpa, math.nan, math.nan, course)
     kind, b_vessel, b_own = encounter_of((own[0], own[1]), (float(ov[0]), float(ov[1])), settings)
     return Classified(kind, t_cpa, d_cpa, b_vessel, b_own, course)

@@ -156,7 +156,11 @@ def from_collocation(
         return out
     unsupported = without_barrier(problem.obstacles)
     if unsupported:
-        return _no_costate_term(problem, method, result, unsupported)
+        why = "it has no costate term for obstacles " + ", ".join(repr(n) for n in unsupported)
+        return _no_costate_term(problem, method, result, unsupported, why)
+    if problem.course_keeping is not None:
+        why = "its objective is the energy alone, without the stand-on course's cost"
+        return _no_costate_term(problem, method, result, [], why)
     start = start_estimate(problem, options.indirect)
     if not budget.allows(start):
         return _without_indirect(problem, method, result, budget, start)
@@ -164,15 +168,14 @@ def from_collocation(
 
 
 def _no_costate_term(
-    problem: Problem, method: Method, result: PlanResult, names: list[str]
+    problem: Problem, method: Method, result: PlanResult, names: list[str], reason: str
 ) -> Outcome:
-    """Methods indirect and both among obstacles of a kind without a costate term
-    (:meth:`solvers.obstacles.base.Obstacle.barrier` is None): the collocation plan, with
-    the indirect method's report saying why it did not run (for indirect, a warning too:
-    the plan shown is not the method's)."""
-    why = "the indirect method did not run: it has no costate term for obstacles " + ", ".join(
-        repr(n) for n in names
-    )
+    """Methods indirect and both where the indirect method has no term for a part of the
+    problem (``reason``): obstacles of a kind without a costate term (``names``:
+    :meth:`solvers.obstacles.base.Obstacle.barrier` is None) or a stand-on course's cost.
+    The collocation plan, with the indirect method's report saying why it did not run (for
+    indirect, a warning too: the plan shown is not the method's)."""
+    why = f"the indirect method did not run: {reason}"
     block = IndirectBlock("not_run", why)
     out = Outcome(method, result, problem, result, indirect=block)
     if method == "both":  # the cross-check says what it could not check, and by what

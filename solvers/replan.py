@@ -212,6 +212,9 @@ def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Prob
         start=tuple(float(v) for v in state),
         horizon=T - t,
         obstacles=tuple(ob.window(t) for ob in problem.obstacles),
+        course_keeping=None
+        if problem.course_keeping is None
+        else problem.course_keeping.shifted(t),
     )
 
 

@@ -18,9 +18,17 @@ import numpy as np
 
 from schemas.colregs import ColregsIn
 from schemas.plan import ObstacleIn, PlanRequest
-from solvers.colregs import Classified, Encounter, Settings, classify, keep_out, passage
+from solvers.colregs import (
+    Classified,
+    Encounter,
+    Settings,
+    classify,
+    keep_out,
+    near_window,
+    passage,
+)
 from solvers.direct.search.guesses import Guess
-from solvers.model.problem import Problem
+from solvers.model.problem import CourseKeeping, Problem
 from solvers.motion import Motion
 from solvers.obstacles.base import FloatArray
 from solvers.obstacles.moving_zone import MovingZone
@@ -37,6 +45,9 @@ class VesselRule:
     zone : the rule's keep-out (a moving zone named ``<vessel> (rule N)``), or None.
     motion : the vessel's (x, y) motion.
     note : what the answer says of it (why no keep-out, what is expected of the vessel).
+    stand_on : standing on, the times (t0, t1) (s) the straight course is within the risk
+        distance of the vessel, and the weight of keeping it then (see
+        :class:`solvers.model.problem.CourseKeeping`); None otherwise.
     """
 
     name: str
@@ -45,6 +56,7 @@ class VesselRule:
     zone: MovingZone | None
     motion: tuple[Motion, Motion]
     note: str | None
+    stand_on: tuple[tuple[float, float], float] | None = None
 
 
 def settings_of(option: bool | ColregsIn) -> Settings | None:
@@ -104,8 +116,27 @@ def vessel_rules(req: PlanRequest, motion_of: MotionOf) -> list[VesselRule]:
         found = classify(path, vessel, T, ob.clearance, settings)
         if name in fixed:  # kept (a session's), not classified again
             found = replace(found, encounter=fixed[name])
-        out.append(_rule(name, i, found, (x, y), ob.clearance, settings, straight, ob.track))
+        rule = _rule(name, i, found, (x, y), ob.clearance, settings, straight, ob.track)
+        near = near_window(path, vessel, T, settings.risk(ob.clearance))
+        if found.encounter == "crossing_stand_on" and near and settings.stand_on_weight > 0:
+            rule = replace(rule, stand_on=(near, settings.stand_on_weight))
+        out.append(rule)
     return out
+
+
+def stand_on_course(
+    rules: Sequence[VesselRule], start: Sequence[float], goal: Sequence[float], horizon: float
+) -> CourseKeeping | None:
+    """The straight course from ``start`` to ``goal`` (states, m) at constant speed over
+    ``horizon`` (s), kept while a vessel the vehicle stands on for is near (rule 17); None
+    without one. The weight is the largest of the rules'."""
+    standing = [r.stand_on for r in rules if r.stand_on is not None]
+    if not standing:
+        return None
+    (x0, y0), (x1, y1) = start[:2], goal[:2]
+    velocity = ((x1 - x0) / horizon, (y1 - y0) / horizon)
+    windows = tuple(window for window, _ in standing)
+    return CourseKeeping((x0, y0), velocity, windows, max(w for _, w in standing))
 
 
 #: a vessel whose course changes by more than this (rad) over the horizon is said to turn

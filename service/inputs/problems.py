@@ -16,7 +16,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from service.config import get_settings
-from service.inputs.colregs import VesselRule, vessel_rules
+from service.inputs.colregs import VesselRule, stand_on_course, vessel_rules
 from service.inputs.zones import zones_of
 from service.work.ics_store import load_ready, required_model
 from solvers.direct.planner import PlanOptions
@@ -167,6 +167,9 @@ def build_problem(
         limits=(req.limits.X, req.limits.Y, req.limits.Z),
         vehicle=vehicle_params(req.vehicle),
         current=water_current(req.current),
+        course_keeping=stand_on_course(
+            rules, req.start.as_tuple(), req.goal.as_tuple(), req.horizon_upper
+        ),
     )
     if check:
         check_problem(problem)

@@ -90,6 +90,7 @@ class StructureKey:
     scheme: Scheme
     limited: tuple[bool, bool, bool] = (False, False, False)
     current: CurrentStructure = None
+    course_keeping: bool = False
 
     @property
     def n_obstacles(self) -> int:
@@ -107,6 +108,7 @@ class StructureKey:
             scheme,
             limited,
             current_structure(problem.water),
+            problem.course_keeping is not None,
         )
 
 
@@ -163,6 +165,20 @@ class Transcription:
             return ca.SX(0, 1), ca.SX(0, 1)
         return ca.vertcat(*params), ca.vertcat(*rows)
 
+    def _course_deviation(self, pos: ca.SX) -> ca.SX | None:
+        """With course keeping: weight * active * |pos - ref|^2 at the state points (1,
+        n_points), from parameters (the reference ref (2, n_points), the windows' 0/1 per
+        point, the weight) kept in ``_course_parameters``; None without."""
+        self._course_parameters = ca.SX(0, 1)
+        if not self.key.course_keeping:
+            return None
+        n_pts = int(pos.shape[1])
+        ref = ca.SX.sym("course", 2, n_pts)
+        on = ca.SX.sym("course_on", 1, n_pts)
+        weight = ca.SX.sym("course_weight")
+        self._course_parameters = ca.vertcat(ca.vec(ref), ca.vec(on), weight)
+        return weight * on * ca.sum1((pos - ref) ** 2)
+
     def _input_symbols(self, n_pts: int) -> ca.SX:
         """The third input of f at the n_pts points the dynamics are evaluated at: zeros in
         still water (f does not use t), the times (1, n_pts) in a field, the current's values
@@ -202,6 +218,9 @@ class Transcription:
         self.J = ca.sum2(h / 6 * (L[:, :n] + 4 * Lm + L[:, 1:]))
         self.n_points = 2 * n + 1
         pos = ca.horzcat(X[0:2, :], Xm[0:2, :])
+        D = self._course_deviation(pos)  # nodes, then midpoints
+        if D is not None:
+            self.J += ca.sum2(h / 6 * (D[:, :n] + 4 * D[:, n + 1 :] + D[:, 1 : n + 1]))
         p_obs, g_obs = self._obstacle_constraints(pos)
         self.n_dyn = int(g_mid.numel() + g_def.numel())
         rows = self._limited
@@ -209,7 +228,9 @@ class Transcription:
         self.n_limit_rows = n
         self.g = ca.vertcat(ca.vec(g_mid), ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um), self.keep_out_variables)
-        self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
+        self.p = ca.vertcat(
+            ca.vec(h), p_obs, self._input_parameters(inputs), self._course_parameters
+        )
         self._sizes = {
             "X": (N_STATES, n + 1),
             "U": (N_INPUTS, n + 1),
@@ -244,6 +265,9 @@ class Transcription:
         L = ca.reshape(ca.sum1(U**2), d, n)  # column k: the d points of interval k
         self.J = ca.sum2(h * (ca.DM(weights).T @ L))
         self.n_points = d * n + 1
+        D = self._course_deviation(Z[0:2, :])  # the start, then the collocation points
+        if D is not None:
+            self.J += ca.sum2(h * (ca.DM(weights).T @ ca.reshape(D[:, 1:], d, n)))
         p_obs, g_obs = self._obstacle_constraints(Z[0:2, :])
         self.n_dyn = int(g_def.numel())
         # Bernstein coefficients B0 = a0, B1 = a0 + a1 / 2 of the control quadratic (monomial
@@ -255,7 +279,9 @@ class Transcription:
         self.n_limit_rows = 2 * n
         self.g = ca.vertcat(ca.vec(g_def), g_obs, ca.vec(g_lim))
         self.w = ca.vertcat(ca.vec(Z), ca.vec(U), self.keep_out_variables)
-        self.p = ca.vertcat(ca.vec(h), p_obs, self._input_parameters(inputs))
+        self.p = ca.vertcat(
+            ca.vec(h), p_obs, self._input_parameters(inputs), self._course_parameters
+        )
         self._sizes = {"Z": (N_STATES, d * n + 1), "U": (N_INPUTS, d * n)}
         self._add_keep_out_block()
 
@@ -328,13 +354,22 @@ class Transcription:
     ) -> FloatArray:
         """NLP parameter vector: interval lengths, the obstacles' parameters (``keep``, their
         :meth:`keep_outs`, by default without margins), then (in a current) the times of the
-        dynamics' points."""
+        dynamics' points, then (with course keeping) the course at the state points, where it
+        applies and its weight."""
         times = self.point_times(breaks)
         keep = self.keep_outs(problem, breaks) if keep is None else keep
         parts = [np.diff(breaks), keep[0]]
         if self.key.current is not None:
             at = times if self.key.scheme == "hermite-simpson" else times[1:]
             parts.append(self._point_inputs(problem, at).T.ravel())
+        course = problem.course_keeping
+        if self.key.course_keeping:
+            assert course is not None, "a course-keeping NLP needs the problem's course"
+            parts += [
+                course.reference(times).T.ravel(),
+                course.active(times),
+                np.array([course.weight]),
+            ]
         return np.concatenate(parts)
 
     def bounds(

@@ -41,6 +41,50 @@ class ProblemError(ValueError):
 
 
 @dataclass(frozen=True)
+class CourseKeeping:
+    """A cost on leaving a straight course at constant speed while a vessel is near: a
+    stand-on vehicle keeps its course and speed where it can (COLREGs rule 17).
+
+    The objective gains ``weight * integral over windows of |p(t) - (origin + velocity t)|^2
+    dt`` (p the vehicle's position); the energy the answer reports is the energy alone.
+
+    Attributes
+    ----------
+    origin : (x, y) of the course at t = 0 (m).
+    velocity : (vx, vy) along it (m/s).
+    windows : the time intervals (t0, t1) where the cost applies (s, in [0, T]).
+    weight : objective units (N^2 s) per m^2 s of deviation.
+    """
+
+    origin: tuple[float, float]
+    velocity: tuple[float, float]
+    windows: tuple[tuple[float, float], ...]
+    weight: float
+
+    def reference(self, times: FloatArray) -> FloatArray:
+        """The course's positions (2, n) at ``times`` (n,) (s)."""
+        t = np.asarray(times, dtype=float)
+        return np.vstack(
+            [self.origin[0] + self.velocity[0] * t, self.origin[1] + self.velocity[1] * t]
+        )
+
+    def active(self, times: FloatArray) -> FloatArray:
+        """1.0 at the times (n,) inside a window, else 0.0."""
+        t = np.asarray(times, dtype=float)
+        on = np.zeros(t.shape, dtype=bool)
+        for t0, t1 in self.windows:
+            on |= (t >= t0) & (t <= t1)
+        return on.astype(float)
+
+    def shifted(self, t: float) -> CourseKeeping:
+        """The same course on the local time tau = t' - t (a replanning window's)."""
+        ox, oy = self.origin
+        vx, vy = self.velocity
+        windows = tuple((max(a - t, 0.0), b - t) for a, b in self.windows if b > t)
+        return CourseKeeping((ox + vx * t, oy + vy * t), (vx, vy), windows, self.weight)
+
+
+@dataclass(frozen=True)
 class Problem:
     """A fixed-horizon minimum-energy planning problem.
 
@@ -53,6 +97,7 @@ class Problem:
     vehicle : the model's coefficients.
     current : the water's velocity field V_c(x, y, t); None = still water. Start and goal
         velocities are over ground (a goal at rest in a current holds station).
+    course_keeping : a cost on leaving a straight course (a stand-on vehicle's), or None.
     """
 
     start: tuple[float, ...]
@@ -62,6 +107,7 @@ class Problem:
     limits: tuple[float | None, float | None, float | None] = (None, None, None)
     vehicle: VehicleParams = field(default=NEROV)
     current: WaterCurrent | None = None
+    course_keeping: CourseKeeping | None = None
 
     @property
     def water(self) -> WaterCurrent | None:

@@ -111,15 +111,31 @@ def test_crossing_from_starboard_gives_way_astern(base_url: str) -> None:
 
 
 def test_crossing_from_port_stands_on_and_says_so(base_url: str) -> None:
+    """Standing on (rule 17): no keep-out, the answer says the vessel is to give way, and the
+    plan keeps nearer its straight course while the vessel is near than the rule-free plan
+    (a cost on leaving it, at the expense of some energy); without that cost, the rule-free
+    plan itself."""
     ship = {"name": "ship", "x": "12", "y": "-15 + 2*t", "clearance": 3.0, "vessel": True}
     free = plan(base_url, request(ship, colregs=False))
-    ruled = plan(base_url, request(ship))
+    ruled = plan(base_url, request(ship, colregs={"stand_on_weight": 1e5}))
     (entry,) = ruled["colregs"]
     assert entry["encounter"] == "crossing_stand_on" and entry["rule"] == "rule 17"
     assert entry["keep_out"] is None and entry["side_required"] is None
     assert "expected to give way" in entry["note"] and entry["proven"]
     assert [c["name"] for c in ruled["clearance"]] == ["ship"]  # no keep-out added
-    assert ruled["energy"]["objective"] == pytest.approx(free["energy"]["objective"], rel=1e-6)
+
+    def deviation(answer: dict[str, Any]) -> float:
+        t, p = samples(answer)  # from the straight course (2 m/s north) while the ship is near
+        near = np.hypot(2 * t - 12, -15 + 2 * t) <= 9.0  # the risk distance: 3 clearances
+        return float(np.max(np.hypot(p[0] - 2 * t, p[1])[near]))
+
+    assert deviation(ruled) < deviation(free) - 0.02
+    assert ruled["energy"]["objective"] > free["energy"]["objective"]
+    unweighted = plan(base_url, request(ship, colregs={"stand_on_weight": 0}))
+    assert unweighted["energy"]["objective"] == pytest.approx(free["energy"]["objective"], rel=1e-6)
+    both = plan(base_url, {**request(ship), "method": "both"})  # not the energy alone: no BVP
+    assert both["solver"]["indirect"]["status"] == "not_run"
+    assert "stand-on course" in both["solver"]["indirect"]["message"]
 
 
 def test_overtaking_keeps_out_of_the_wider_keep_out(base_url: str) -> None:

@@ -45,13 +45,14 @@ MemoryKey = tuple[StructureKey, Hashable]
 
 def scenario_key(problem: Problem) -> Hashable:
     """What must not change for a remembered solution to be reused: the horizon, the limits,
-    the current and the obstacles (each one's identity: e.g. motion laws and clearance).
-    Start and goal may (a replanning loop)."""
+    the current, the obstacles (each one's identity: e.g. motion laws and clearance) and a
+    stand-on course's cost. Start and goal may (a replanning loop)."""
     return (
         problem.horizon,
         problem.limits,
         problem.water,
         tuple((ob.kind, ob.identity()) for ob in problem.obstacles),
+        problem.course_keeping,
     )
 
 
