@@ -25,21 +25,50 @@ The methods are blocking (short transactions); the service calls them through
 
 from __future__ import annotations
 
-import hashlib
-import json
 import sqlite3
 import threading
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-Status = Literal["queued", "running", "done", "failed", "cancelled"]
-STATUSES: tuple[Status, ...] = ("queued", "running", "done", "failed", "cancelled")
-ACTIVE: tuple[Status, ...] = ("queued", "running")
+from service.work.jobs.records import (
+    ACTIVE,
+    COLUMNS,
+    LEASE,
+    QUEUED_PROGRESS,
+    REQUEUED_PROGRESS,
+    STATUSES,
+    IdempotencyConflict,
+    Job,
+    QueueFull,
+    Status,
+    StoreError,
+    canonical,
+    crashed_error,
+    dumps,
+    job_of,
+    now,
+    replay,
+    request_hash,
+)
+
+__all__ = [
+    "ACTIVE",
+    "SCHEMA_VERSION",
+    "STATUSES",
+    "IdempotencyConflict",
+    "Job",
+    "JobStore",
+    "QueueFull",
+    "Status",
+    "StoreError",
+    "connect",
+    "migrate",
+    "request_hash",
+]
 
 DB_NAME = "jobs.sqlite3"
 BUSY_TIMEOUT_MS = 10_000
@@ -101,91 +130,13 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "CREATE INDEX jobs_status ON jobs (status)",
         "CREATE INDEX jobs_owner ON jobs (owner, created_at)",
     ),
+    # 3 -> 4: leases (the runner that holds a running job, until when: Unix time, s)
+    (
+        "ALTER TABLE jobs ADD COLUMN lease_holder TEXT",
+        "ALTER TABLE jobs ADD COLUMN lease_until REAL",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
-
-_COLUMNS = (
-    "id, owner, status, request, idempotency_key, request_hash, created_at, started_at, "
-    "finished_at, result, error, progress, attempts"
-)
-
-
-class StoreError(Exception):
-    """The store cannot be used (e.g. a schema newer than this code)."""
-
-
-class IdempotencyConflict(Exception):
-    """The Idempotency-Key was used before with a different request."""
-
-    def __init__(self, key: str, job_id: str) -> None:
-        super().__init__(f"Idempotency-Key {key!r} was already used with a different request")
-        self.key = key
-        self.job_id = job_id
-
-
-class QueueFull(Exception):
-    """As many jobs are queued as allowed."""
-
-    def __init__(self, queued: int) -> None:
-        super().__init__(f"{queued} jobs are queued already")
-        self.queued = queued
-
-
-@dataclass(frozen=True)
-class Job:
-    id: str
-    status: Status
-    request: dict[str, Any]
-    owner: str
-    idempotency_key: str | None
-    request_hash: str
-    created_at: str
-    started_at: str | None
-    finished_at: str | None
-    result: dict[str, Any] | None
-    error: dict[str, Any] | None
-    progress: dict[str, Any] | None
-    attempts: int
-
-
-def now() -> str:
-    """The current time, ISO 8601 in UTC."""
-    return datetime.now(UTC).isoformat(timespec="microseconds")
-
-
-def canonical(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def request_hash(request: dict[str, Any]) -> str:
-    """SHA-256 of the request's canonical JSON (keys sorted, no spaces)."""
-    return hashlib.sha256(canonical(request).encode()).hexdigest()
-
-
-def _loads(text: str | None) -> Any:
-    return None if text is None else json.loads(text)
-
-
-def _dumps(value: Any) -> str | None:
-    return None if value is None else canonical(value)
-
-
-def _job(row: sqlite3.Row) -> Job:
-    return Job(
-        id=row["id"],
-        status=row["status"],
-        request=_loads(row["request"]),
-        owner=row["owner"],
-        idempotency_key=row["idempotency_key"],
-        request_hash=row["request_hash"],
-        created_at=row["created_at"],
-        started_at=row["started_at"],
-        finished_at=row["finished_at"],
-        result=_loads(row["result"]),
-        error=_loads(row["error"]),
-        progress=_loads(row["progress"]),
-        attempts=int(row["attempts"]),
-    )
 
 
 def connect(path: Path) -> sqlite3.Connection:
@@ -252,10 +203,10 @@ class JobStore:
             self._conn.execute("COMMIT")
 
     def _get(self, conn: sqlite3.Connection, job_id: str, owner: str | None = None) -> Job | None:
-        row = conn.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        row = conn.execute(f"SELECT {COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
         if row is None or (owner is not None and row["owner"] != owner):
             return None
-        return _job(row)
+        return job_of(row)
 
     # -- submitting and reading
 
@@ -276,7 +227,7 @@ class JobStore:
                 if key is not None:
                     found = self._by_key(conn, owner, key)
                     if found is not None:
-                        return self._replay(found, key, digest), False
+                        return replay(found, key, digest), False
                 if max_queued is not None:
                     queued = conn.execute(
                         "SELECT count(*) FROM jobs WHERE status = 'queued'"
@@ -294,7 +245,7 @@ class JobStore:
                         key,
                         digest,
                         now(),
-                        _dumps({"phase": "queued"}),
+                        dumps(QUEUED_PROGRESS),
                     ),
                 )
                 job = self._get(conn, job_id)
@@ -305,7 +256,7 @@ class JobStore:
                 found = self._by_key(self._conn, owner, key) if key is not None else None
             if found is None or key is None:
                 raise
-            return self._replay(found, key, digest), False
+            return replay(found, key, digest), False
         assert job is not None
         return job, True
 
@@ -333,7 +284,7 @@ class JobStore:
                         canonical(request),
                         request_hash(request),
                         now(),
-                        _dumps({"phase": "queued"}),
+                        dumps(QUEUED_PROGRESS),
                     ),
                 )
                 ids.append(job_id)
@@ -342,15 +293,9 @@ class JobStore:
 
     def _by_key(self, conn: sqlite3.Connection, owner: str, key: str) -> Job | None:
         row = conn.execute(
-            f"SELECT {_COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?", (owner, key)
+            f"SELECT {COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?", (owner, key)
         ).fetchone()
-        return None if row is None else _job(row)
-
-    @staticmethod
-    def _replay(found: Job, key: str, digest: str) -> Job:
-        if found.request_hash != digest:
-            raise IdempotencyConflict(key, found.id)
-        return found
+        return None if row is None else job_of(row)
 
     def get(self, job_id: str, owner: str | None = None) -> Job | None:
         """The job ``job_id``; None if there is none, or it is not ``owner``'s (when given)."""
@@ -361,14 +306,14 @@ class JobStore:
         """A page of ``owner``'s jobs, newest first, and their total count."""
         with self._lock:
             rows = self._conn.execute(
-                f"SELECT {_COLUMNS} FROM jobs WHERE owner = ? "
+                f"SELECT {COLUMNS} FROM jobs WHERE owner = ? "
                 "ORDER BY created_at DESC, rowid DESC LIMIT ? OFFSET ?",
                 (owner, limit, offset),
             ).fetchall()
             total = self._conn.execute(
                 "SELECT count(*) FROM jobs WHERE owner = ?", (owner,)
             ).fetchone()[0]
-        return [_job(r) for r in rows], int(total)
+        return [job_of(r) for r in rows], int(total)
 
     def count(self, status: Status) -> int:
         with self._lock:
@@ -387,10 +332,17 @@ class JobStore:
             ).fetchone()[0]
         return int(n)
 
-    # -- the runner's side
+    # -- the runner's side (leases: see service.work.jobs.records)
 
-    def claim(self, time_limit: float | None = None) -> Job | None:
-        """Take the oldest queued job: it becomes running, one more attempt."""
+    @property
+    def progress_target(self) -> str:
+        return str(self.path)
+
+    def claim(
+        self, time_limit: float | None = None, holder: str = "", lease: float = LEASE
+    ) -> Job | None:
+        """Take the oldest queued job for ``holder`` (for ``lease`` s): it becomes running,
+        one more attempt. The IMMEDIATE transaction keeps two claimers apart."""
         with self._write() as conn:
             row = conn.execute(
                 "SELECT id FROM jobs WHERE status = 'queued' ORDER BY rowid LIMIT 1"
@@ -401,43 +353,72 @@ class JobStore:
             progress = {"phase": "solving", "since": started, "time_limit": time_limit}
             conn.execute(
                 "UPDATE jobs SET status = 'running', started_at = ?, progress = ?, "
-                "attempts = attempts + 1 WHERE id = ?",
-                (started, _dumps(progress), row["id"]),
+                "attempts = attempts + 1, lease_holder = ?, lease_until = ? WHERE id = ?",
+                (started, dumps(progress), holder, time.time() + lease, row["id"]),
             )
             return self._get(conn, row["id"])
 
-    def finish(self, job_id: str, result: dict[str, Any]) -> bool:
-        """Record a running job's result; False (and nothing written) if it is not running
-        any more (cancelled meanwhile: the result is discarded)."""
-        return self._end(job_id, "done", result=result)
+    def renew(self, holder: str, job_ids: list[str], lease: float = LEASE) -> set[str]:
+        if not job_ids:
+            return set()
+        marks = ", ".join("?" * len(job_ids))
+        with self._write() as conn:
+            conn.execute(
+                f"UPDATE jobs SET lease_until = ? WHERE status = 'running' AND "
+                f"lease_holder = ? AND id IN ({marks})",
+                (time.time() + lease, holder, *job_ids),
+            )
+            rows = conn.execute(
+                f"SELECT id FROM jobs WHERE status = 'running' AND lease_holder = ? "
+                f"AND id IN ({marks})",
+                (holder, *job_ids),
+            ).fetchall()
+        return {row["id"] for row in rows}
 
-    def fail(self, job_id: str, error: dict[str, Any]) -> bool:
+    def finish(self, job_id: str, result: dict[str, Any], holder: str | None = None) -> bool:
+        """Record a running job's result; False (and nothing written) if it is not running
+        any more (cancelled meanwhile: the result is discarded) or not ``holder``'s."""
+        return self._end(job_id, "done", holder, result=result)
+
+    def fail(self, job_id: str, error: dict[str, Any], holder: str | None = None) -> bool:
         """Mark a running job failed with a problem-details ``error``."""
-        return self._end(job_id, "failed", error=error)
+        return self._end(job_id, "failed", holder, error=error)
 
     def _end(
         self,
         job_id: str,
         status: Status,
+        holder: str | None,
         result: dict[str, Any] | None = None,
         error: dict[str, Any] | None = None,
     ) -> bool:
         with self._write() as conn:
             cur = conn.execute(
                 "UPDATE jobs SET status = ?, finished_at = ?, result = ?, error = ?, "
-                "progress = ? WHERE id = ? AND status = 'running'",
-                (status, now(), _dumps(result), _dumps(error), _dumps({"phase": status}), job_id),
+                "progress = ?, lease_holder = NULL, lease_until = NULL "
+                "WHERE id = ? AND status = 'running' AND (? IS NULL OR lease_holder = ?)",
+                (
+                    status,
+                    now(),
+                    dumps(result),
+                    dumps(error),
+                    dumps({"phase": status}),
+                    job_id,
+                    holder,
+                    holder,
+                ),
             )
             return cur.rowcount == 1
 
-    def requeue(self, job_id: str, count_attempt: bool = True) -> bool:
+    def requeue(self, job_id: str, count_attempt: bool = True, holder: str | None = None) -> bool:
         """Put a running job back in the queue (at its old place: the queue is by age).
         ``count_attempt=False``: the run that stopped was not the job's fault."""
         with self._write() as conn:
             cur = conn.execute(
                 "UPDATE jobs SET status = 'queued', started_at = NULL, progress = ?, "
-                "attempts = attempts - ? WHERE id = ? AND status = 'running'",
-                (_dumps({"phase": "queued", "requeued": True}), 0 if count_attempt else 1, job_id),
+                "attempts = attempts - ?, lease_holder = NULL, lease_until = NULL "
+                "WHERE id = ? AND status = 'running' AND (? IS NULL OR lease_holder = ?)",
+                (dumps(REQUEUED_PROGRESS), 0 if count_attempt else 1, job_id, holder, holder),
             )
             return cur.rowcount == 1
 
@@ -450,30 +431,39 @@ class JobStore:
             if job is None or job.status not in ACTIVE:
                 return job, None
             conn.execute(
-                "UPDATE jobs SET status = 'cancelled', finished_at = ?, progress = ? WHERE id = ?",
-                (now(), _dumps({"phase": "cancelled", "was": job.status}), job_id),
+                "UPDATE jobs SET status = 'cancelled', finished_at = ?, progress = ?, "
+                "lease_holder = NULL, lease_until = NULL WHERE id = ?",
+                (now(), dumps({"phase": "cancelled", "was": job.status}), job_id),
             )
             return self._get(conn, job_id), job.status
 
+    def expire(self, max_attempts: int) -> tuple[int, int]:
+        """Running jobs whose lease has passed: queued again, or failed after
+        ``max_attempts`` starts. (requeued, failed)."""
+        return self._release("lease_until < ?", (time.time(),), max_attempts)
+
     def recover(self, max_attempts: int) -> tuple[int, int]:
-        """At start-up: jobs left ``running`` by a service that died go back to the queue, or
-        fail once they have been started ``max_attempts`` times. (requeued, failed)."""
-        error = {
-            "type": "/problems/job-crashed",
-            "title": "Job failed",
-            "status": 500,
-            "detail": f"the service stopped while running this job {max_attempts} times; "
-            "it is not retried again",
-        }
+        """At start-up (one service per file): every job left ``running`` by a service that
+        died goes back to the queue, or fails once started ``max_attempts`` times."""
+        return self._release("1 = 1", (), max_attempts)
+
+    def _release(self, which: str, args: tuple[Any, ...], max_attempts: int) -> tuple[int, int]:
+        free = "lease_holder = NULL, lease_until = NULL"
         with self._write() as conn:
             failed = conn.execute(
-                "UPDATE jobs SET status = 'failed', finished_at = ?, error = ?, progress = ? "
-                "WHERE status = 'running' AND attempts >= ?",
-                (now(), _dumps(error), _dumps({"phase": "failed"}), max_attempts),
+                f"UPDATE jobs SET status = 'failed', finished_at = ?, error = ?, progress = ?, "
+                f"{free} WHERE status = 'running' AND {which} AND attempts >= ?",
+                (
+                    now(),
+                    dumps(crashed_error(max_attempts)),
+                    dumps({"phase": "failed"}),
+                    *args,
+                    max_attempts,
+                ),
             ).rowcount
             requeued = conn.execute(
-                "UPDATE jobs SET status = 'queued', started_at = NULL, progress = ? "
-                "WHERE status = 'running'",
-                (_dumps({"phase": "queued", "requeued": True}),),
+                f"UPDATE jobs SET status = 'queued', started_at = NULL, progress = ?, {free} "
+                f"WHERE status = 'running' AND {which}",
+                (dumps(REQUEUED_PROGRESS), *args),
             ).rowcount
         return int(requeued), int(failed)
