@@ -55,6 +55,20 @@ class Settings(BaseSettings):
     job_shutdown_grace: float = Field(
         default=20, ge=0, description="seconds running jobs may finish at shutdown (then requeued)"
     )
+    database_url: str | None = Field(
+        default=None,
+        description="postgresql://user:password@host:port/dbname: the job store on PostgreSQL, "
+        "shared by every replica of the service; unset: the SQLite file in DATA_DIR (one "
+        "replica). A URL that is malformed or does not connect stops start-up",
+    )
+    job_lease: float = Field(
+        default=30,
+        ge=1,
+        le=3600,
+        allow_inf_nan=False,
+        description="seconds a replica holds a running job without renewing its lease (it "
+        "renews every third of it); a job whose replica died runs elsewhere after this",
+    )
     dask_scheduler: str | None = Field(
         default=None, description="address of a Dask scheduler: jobs run there, not locally"
     )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import sys
 from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from contextlib import asynccontextmanager
 from typing import Any
@@ -18,7 +20,7 @@ from service.api import export, ics, jobs, pages, plan, plot, replan, track
 from service.api.openapi import for_clients
 from service.config import Settings, get_settings
 from service.work.ics_store import IcsStore
-from service.work.jobs import JobService
+from service.work.jobs import JobService, StoreError, StoreUnavailable, open_store
 from service.work.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -81,12 +83,37 @@ class BodyLimit:
         await response(scope, receive, send)
 
 
+class StartupErrors:
+    """A start-up refused for a setting (a bad keys file, a database URL that does not
+    connect) is logged as its one line, not as a traceback; other failures are untouched."""
+
+    EXPECTED = (auth.AccessConfigError, StoreError)
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "lifespan":
+            await self.app(scope, receive, send)
+            return
+
+        async def plain(message: Message) -> None:
+            # Starlette sends startup.failed from within its `except`: the error is current
+            error = sys.exc_info()[1]
+            if message["type"] == "lifespan.startup.failed" and isinstance(error, self.EXPECTED):
+                message = {**message, "message": f"start-up refused: {error}"}
+            await send(message)
+
+        await self.app(scope, receive, plain)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     cfg = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.access = auth.Access.from_settings(cfg)  # refuses a bad keys file
+        store = await asyncio.to_thread(open_store, cfg)  # refuses a bad database URL
         pool = WorkerPool(
             cfg.workers,
             cfg.queue_size,
@@ -97,7 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.pool = pool
         if cfg.warm_up:
             await pool.warm_up()
-        app.state.jobs = await JobService.start(cfg, pool)
+        app.state.jobs = await JobService.start(cfg, pool, store)
         app.state.ics = IcsStore(cfg.data_dir)  # marks interrupted trainings failed
         app.state.ready = True
         try:
@@ -129,6 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ready = False
     app.state.settings = cfg  # read by routes (service.inputs.request_bounds.app_settings)
     errors.install(app)
+    app.add_exception_handler(StoreUnavailable, errors.store_unavailable)
     auth.install(app)
     keyed = [Depends(auth.caller)]  # 401 without a valid API key, 429 over its rate
     app.include_router(plan.router, dependencies=keyed)
@@ -147,6 +175,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """200 with status ok once the service can plan; ``memory``: the workers' resident
         memory (MB) after their last task, the limit and how many were recycled past it;
         ``jobs_backend``: where jobs run (``local``: the worker pool, ``dask``: a cluster);
+        ``jobs_store``: where jobs are kept (``sqlite``: this replica's file, ``postgresql``:
+        the database every replica shares);
         ``codegen``: whether compiled functions are on, and each structure of the cache with
         its state (``compiled``, ``queued``, ``compiling``, ``failed``, ``requested``), so a
         slower first answer can be told from a compile still running."""
@@ -160,6 +190,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "methods": list(AVAILABLE_METHODS),
             "memory": pool.memory() if pool else None,
             "jobs_backend": jobs_service.runner.backend.name if jobs_service else None,
+            "jobs_store": "postgresql" if cfg.database_url else "sqlite",
             "codegen": codegen_report(),
         }
 
@@ -175,6 +206,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.openapi = openapi  # type: ignore[method-assign]
     app.add_middleware(BodyLimit, limit=cfg.max_body_bytes)
+    app.add_middleware(StartupErrors)
     return app
 
 

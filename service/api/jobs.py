@@ -38,6 +38,7 @@ MAX_OFFSET = 10**12
 
 _PROBLEMS: dict[int | str, dict[str, Any]] = {
     404: {"description": "no such job (application/problem+json)"},
+    503: {"description": "the job store cannot be reached now; see Retry-After"},
 }
 _SUBMIT_PROBLEMS: dict[int | str, dict[str, Any]] = {
     200: {"model": JobCreated, "description": "a replay: this Idempotency-Key's job"},
@@ -46,7 +47,10 @@ _SUBMIT_PROBLEMS: dict[int | str, dict[str, Any]] = {
         "description": "input that cannot be planned, or an Idempotency-Key used before "
         "with a different body (application/problem+json)"
     },
-    503: {"description": "too many jobs queued (or shutting down); see Retry-After"},
+    503: {
+        "description": "too many jobs queued (or shutting down), or the job store cannot be "
+        "reached; see Retry-After"
+    },
 }
 
 
@@ -161,7 +165,7 @@ async def list_jobs(
 ) -> Any:
     """The caller's jobs, newest first, a page at a time (without their results)."""
     page, total = await asyncio.to_thread(jobs.store.page, limit, offset, owner)
-    items = [_summary(jobs, job) for job in page]
+    items = await asyncio.to_thread(lambda: [_summary(jobs, job) for job in page])
     return {"items": items, "total": total, "limit": limit, "offset": offset}
 
 
@@ -172,7 +176,7 @@ async def get_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
     job = await asyncio.to_thread(jobs.store.get, job_id, owner)
     if job is None:
         return _not_found(job_id)
-    return _full(jobs, job)
+    return await asyncio.to_thread(_full, jobs, job)  # a queued job's position: a query
 
 
 @router.delete(
@@ -194,7 +198,7 @@ async def cancel_job(job_id: str, jobs: Jobs, owner: Caller) -> Any:
             extra={"title": "Conflict"},
         )
     if before == "running":
-        await jobs.runner.abort(job_id)
+        await jobs.runner.abort(job_id)  # here; another replica's at its next lease renewal
     return _full(jobs, job)
 
 

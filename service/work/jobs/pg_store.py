@@ -115,9 +115,13 @@ def check_url(url: str) -> None:
     if not url.startswith(("postgresql://", "postgres://")):
         raise StoreError(f"{URL_SETTING}: expected a postgresql:// URL, got {url.split(':')[0]!r}")
     try:
-        conninfo_to_dict(url)
+        parts = conninfo_to_dict(url)
     except psycopg.ProgrammingError as exc:
-        raise StoreError(f"{URL_SETTING}: not a valid URL: {exc}") from None
+        reason = " ".join(str(exc).split())
+        raise StoreError(f"{URL_SETTING}: not a valid URL: {reason}") from None
+    ports = str(parts.get("port") or "5432").split(",")
+    if not all(p.isdigit() and 0 < int(p) < 65536 for p in ports):
+        raise StoreError(f"{URL_SETTING}: not a valid URL: port {parts['port']!r} is not a port")
     try:
         psycopg.connect(url, connect_timeout=CONNECT_TIMEOUT).close()
     except psycopg.Error as exc:
@@ -162,7 +166,9 @@ def open_pool(url: str, size: int = 8) -> ConnectionPool[Any]:
         open=False,
         timeout=POOL_TIMEOUT,
         check=ConnectionPool.check_connection,
-        reconnect_timeout=60,
+        # a connection attempt backs off (1, 2, 4 s...) only this long, then the next request
+        # starts afresh: a server back after an hour is used within seconds
+        reconnect_timeout=POOL_TIMEOUT,
         name="auvplan-store",
         kwargs={
             "autocommit": True,

@@ -1,13 +1,15 @@
 """Progress of a running job, written by the worker process that runs it.
 
-The worker opens the job store's SQLite file itself (WAL lets it write while the service
-reads) and records the planner's progress reports (phase, IPOPT or Newton iterations so far)
-in the job's ``progress`` column, only while the job is ``running``. Progress is best effort:
-a write that fails (store busy, file gone) is skipped, never fails the solve.
+The worker opens the job store itself (the SQLite file, whose WAL lets it write while the
+service reads; or the PostgreSQL database, one connection for the job) and records the
+planner's progress reports (phase, IPOPT or Newton iterations so far) in the job's
+``progress`` column, only while the job is ``running``. Progress is best effort: a write
+that fails (store busy or down, file gone) is skipped, never fails the solve.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import time
@@ -15,15 +17,25 @@ from typing import Any
 
 #: Do not write more often than this (seconds); the last report before the end is kept.
 MIN_INTERVAL = 0.2
+#: After a failed PostgreSQL write, skip reports for this long (s): a down server must not
+#: slow the solve by a connection timeout per report.
+PAUSE_AFTER_FAILURE = 10.0
+
+
+def _is_url(target: str) -> bool:
+    return target.startswith(("postgresql://", "postgres://"))
 
 
 class StoreProgress:
-    """A progress callback for one job: ``progress({"phase": ..., ...})``."""
+    """A progress callback for one job: ``progress({"phase": ..., ...})``; ``target`` is the
+    store's SQLite file or its PostgreSQL URL."""
 
-    def __init__(self, db_path: str, job_id: str) -> None:
-        self.db_path = db_path
+    def __init__(self, target: str, job_id: str) -> None:
+        self.target = target
         self.job_id = job_id
         self._last = 0.0
+        self._pg: Any = None  # a psycopg connection, opened at the first report
+        self._paused_until = 0.0
 
     def __call__(self, update: dict[str, Any]) -> None:
         now = time.monotonic()
@@ -31,21 +43,57 @@ class StoreProgress:
             return
         self._last = now
         try:
-            conn = sqlite3.connect(self.db_path, timeout=1.0)
+            text = json.dumps(update, allow_nan=False)
+        except ValueError:
+            return
+        if _is_url(self.target):
+            self._write_pg(text)
+        else:
+            self._write_sqlite(text)
+
+    def _write_sqlite(self, text: str) -> None:
+        try:
+            conn = sqlite3.connect(self.target, timeout=1.0)
             try:
                 with conn:
                     conn.execute(
                         "UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running'",
-                        (json.dumps(update, allow_nan=False), self.job_id),
+                        (text, self.job_id),
                     )
             finally:
                 conn.close()
-        except (sqlite3.Error, ValueError):
+        except sqlite3.Error:
             return
 
+    def _write_pg(self, text: str) -> None:
+        import psycopg
 
-def run_plan_job(payload: dict[str, Any], db_path: str, job_id: str) -> dict[str, Any]:
+        if time.monotonic() < self._paused_until:
+            return
+        try:
+            if self._pg is None or self._pg.closed:
+                self._pg = psycopg.connect(self.target, autocommit=True, connect_timeout=2)
+            self._pg.execute(
+                "UPDATE jobs SET progress = %s WHERE id = %s AND status = 'running'",
+                (text, self.job_id),
+            )
+        except psycopg.Error:
+            self.close()
+            self._paused_until = time.monotonic() + PAUSE_AFTER_FAILURE
+
+    def close(self) -> None:
+        if self._pg is not None:
+            with contextlib.suppress(Exception):  # best effort, as every write
+                self._pg.close()
+            self._pg = None
+
+
+def run_plan_job(payload: dict[str, Any], target: str, job_id: str) -> dict[str, Any]:
     """What a worker runs for a job: the plan, reporting its progress to the store."""
     from service.work.planning import run_plan
 
-    return run_plan(payload, StoreProgress(db_path, job_id))
+    progress = StoreProgress(target, job_id)
+    try:
+        return run_plan(payload, progress)
+    finally:
+        progress.close()

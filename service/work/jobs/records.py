@@ -143,8 +143,10 @@ class Store(Protocol):
     """A job store. Every method is blocking (short transactions: call it in a thread) and
     commits before it returns; a store whose database is down raises StoreUnavailable."""
 
-    #: What a worker process needs to write a job's progress itself (a file path or a URL).
-    progress_target: str
+    @property
+    def progress_target(self) -> str:
+        """What a worker process needs to write a job's progress itself (a file or a URL)."""
+        ...
 
     def submit(
         self,

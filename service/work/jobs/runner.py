@@ -15,6 +15,13 @@ them on a backend (the local WorkerPool, or a Dask cluster), each under a hard t
   store only records results of jobs that are ``running``.
 * :meth:`JobRunner.stop`: no new submits or claims, running jobs get ``grace`` seconds to
   finish, the rest are stopped and queued again (they run after the next start).
+* Leases (``service.work.jobs.records``): the runner claims as ``holder`` (its own id) for
+  ``lease`` s and renews its running jobs' leases every third of that. A job it no longer holds
+  (cancelled through another replica, or expired and taken elsewhere) is stopped here. Every
+  renewal also returns the jobs whose lease has passed, anywhere, to the queue.
+* The store down (StoreUnavailable): claims pause; an outcome is recorded once it is back
+  (retried every ``retry_after`` s), unless its lease has passed meanwhile: then the job runs
+  again elsewhere and this outcome is not recorded, so a job never ends twice.
 """
 
 from __future__ import annotations
@@ -23,11 +30,15 @@ import asyncio
 import contextlib
 import functools
 import logging
+import os
+import socket
+import uuid
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from service.errors import ServiceBusy
 from service.work.jobs.progress import run_plan_job
-from service.work.jobs.store import Job, JobStore
+from service.work.jobs.records import LEASE, Job, Store, StoreUnavailable
 from service.work.workers import WorkerLost, WorkerPool, WorkerTimeout
 from solvers.model.problem import ProblemError
 
@@ -64,9 +75,9 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, pool: WorkerPool, db_path: str) -> None:
+    def __init__(self, pool: WorkerPool, progress_target: str) -> None:
         self.pool = pool
-        self.db_path = db_path
+        self.progress_target = progress_target  # the store's file or URL
 
     @property
     def slots(self) -> int:
@@ -77,7 +88,9 @@ class LocalBackend:
 
     async def run(self, payload: dict[str, Any], limit: float, job_id: str) -> dict[str, Any]:
         # the worker reports the planner's progress into the job's row itself
-        return await self.pool.run_limited(limit, run_plan_job, payload, self.db_path, job_id)
+        return await self.pool.run_limited(
+            limit, run_plan_job, payload, self.progress_target, job_id
+        )
 
     async def close(self) -> None:
         return None  # the pool belongs to the app
@@ -92,13 +105,14 @@ class JobRunner:
 
     def __init__(
         self,
-        store: JobStore,
+        store: Store,
         backend: Backend,
         time_limit: float,
         *,
         retry_after: int = 2,
         poll: float = 1.0,
         max_attempts: int = MAX_ATTEMPTS,
+        lease: float = LEASE,
     ) -> None:
         self.store = store
         self.backend = backend
@@ -106,11 +120,14 @@ class JobRunner:
         self.retry_after = retry_after
         self.poll = poll
         self.max_attempts = max_attempts
+        self.lease = lease
+        self.holder = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.accepting = False
         self._wake = asyncio.Event()
         self._tasks: dict[str, asyncio.Task[None]] = {}
         self._cancelled: set[str] = set()
         self._dispatcher: asyncio.Task[None] | None = None
+        self._keeper: asyncio.Task[None] | None = None
         self._backoff = 0.0
 
     @property
@@ -125,6 +142,7 @@ class JobRunner:
             )
         self.accepting = True
         self._dispatcher = asyncio.create_task(self._dispatch(), name="job-dispatcher")
+        self._keeper = asyncio.create_task(self._keep_leases(), name="job-leases")
 
     def notify(self) -> None:
         """A job was queued: look now rather than at the next poll."""
@@ -138,12 +156,17 @@ class JobRunner:
                 self._backoff = 0.0
             try:
                 while len(self._tasks) < self.backend.slots and self.backend.has_room():
-                    job = await asyncio.to_thread(self.store.claim, self.time_limit)
+                    job = await asyncio.to_thread(
+                        self.store.claim, self.time_limit, self.holder, self.lease
+                    )
                     if job is None:
                         break
                     task = asyncio.create_task(self._execute(job), name=f"job-{job.id}")
                     self._tasks[job.id] = task
                     task.add_done_callback(functools.partial(self._done, job.id))
+            except StoreUnavailable as exc:  # the database is down: try again shortly
+                log.warning("job dispatcher: %s", exc)
+                self._backoff = float(self.retry_after)
             except Exception:  # the store failed (disk full...): keep the runner alive
                 log.exception("job dispatcher")
                 self._backoff = float(self.retry_after)
@@ -155,6 +178,45 @@ class JobRunner:
         self._cancelled.discard(job_id)
         self._wake.set()
 
+    async def _keep_leases(self) -> None:
+        """Every third of the lease: renew ours, stop what we lost, return the expired."""
+        while True:
+            await asyncio.sleep(self.lease / 3)
+            try:
+                await self._renew_once()
+            except StoreUnavailable as exc:
+                log.warning("job leases: %s", exc)
+            except Exception:
+                log.exception("job leases")
+
+    async def _renew_once(self) -> None:
+        ours = list(self._tasks)
+        held = await asyncio.to_thread(self.store.renew, self.holder, ours, self.lease)
+        for job_id in ours:
+            if job_id not in held and job_id in self._tasks:
+                log.info("job %s: no longer ours (cancelled, or its lease passed)", job_id)
+                await self.abort(job_id)
+        requeued, failed = await asyncio.to_thread(self.store.expire, self.max_attempts)
+        if requeued or failed:
+            log.warning("job leases: %d expired job(s) queued again, %d failed", requeued, failed)
+            self._wake.set()
+
+    async def _record(self, what: Callable[..., bool], *args: Any) -> bool:
+        """A store write of this runner's outcome, retried while the store is down for up to
+        a lease (past it the job is no longer ours: it runs again elsewhere); False if not
+        recorded."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.lease
+        while True:
+            try:
+                return await asyncio.to_thread(what, *args, self.holder)
+            except StoreUnavailable as exc:
+                if loop.time() >= deadline:
+                    log.error("job %s: outcome not recorded, the store is down: %s", args[0], exc)
+                    return False
+                log.warning("job outcome waits for the store: %s", exc)
+                await asyncio.sleep(self.retry_after)
+
     async def _execute(self, job: Job) -> None:
         limit = self.time_limit
         if job.id in self._cancelled:  # cancelled between its claim and this task's start
@@ -163,10 +225,10 @@ class JobRunner:
             result = await self.backend.run(job.request, limit, job.id)
         except asyncio.CancelledError:
             if job.id not in self._cancelled:  # shutdown: run it again after the next start
-                await asyncio.to_thread(self.store.requeue, job.id, False)
+                await self._record(self.store.requeue, job.id, False)
             return
         except ServiceBusy:  # POST /plan took the pool: not started, try again shortly
-            await asyncio.to_thread(self.store.requeue, job.id, False)
+            await self._record(self.store.requeue, job.id, False)
             self._backoff = float(self.retry_after)
             return
         except WorkerTimeout:
@@ -183,7 +245,7 @@ class JobRunner:
             return
         except WorkerLost as exc:
             if exc.deliberate:
-                await asyncio.to_thread(self.store.requeue, job.id, False)
+                await self._record(self.store.requeue, job.id, False)
             elif job.attempts >= self.max_attempts:
                 await self._fail(
                     job,
@@ -196,7 +258,7 @@ class JobRunner:
                     ),
                 )
             else:
-                await asyncio.to_thread(self.store.requeue, job.id, True)
+                await self._record(self.store.requeue, job.id, True)
             return
         except ProblemError as exc:
             loc = ".".join(str(p) for p in exc.loc) or "body"
@@ -212,11 +274,11 @@ class JobRunner:
                 problem(500, "Job failed", "/problems/job-error", f"{type(exc).__name__}: {exc}"),
             )
             return
-        if not await asyncio.to_thread(self.store.finish, job.id, result):
+        if not await self._record(self.store.finish, job.id, result):
             log.info("job %s: result discarded (cancelled meanwhile)", job.id)
 
     async def _fail(self, job: Job, error: dict[str, Any]) -> None:
-        await asyncio.to_thread(self.store.fail, job.id, error)
+        await self._record(self.store.fail, job.id, error)
 
     async def abort(self, job_id: str) -> None:
         """Stop the run of a job that the store already marks cancelled."""
@@ -229,10 +291,11 @@ class JobRunner:
     async def stop(self, grace: float) -> None:
         """Stop admitting and claiming; give running jobs ``grace`` s, then requeue them."""
         self.accepting = False
-        if self._dispatcher is not None:
-            self._dispatcher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._dispatcher
+        for task in (self._dispatcher, self._keeper):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
         tasks = dict(self._tasks)
         if tasks:
             log.info("job runner: waiting up to %g s for %d running job(s)", grace, len(tasks))
@@ -244,5 +307,6 @@ class JobRunner:
             if pending:
                 await asyncio.wait(pending)
         for job_id in tasks:  # a task cancelled before it started left its job running
-            await asyncio.to_thread(self.store.requeue, job_id, False)
+            with contextlib.suppress(StoreUnavailable):  # then its lease returns it
+                await asyncio.to_thread(self.store.requeue, job_id, False, self.holder)
         await self.backend.close()
