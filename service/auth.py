@@ -13,13 +13,16 @@ that keeps an anonymous service off the network unless that is asked for.
 * Rates: a token bucket per key (``AUVPLAN_RATE_LIMIT`` requests/s, ``AUVPLAN_RATE_BURST`` at
   once), taken before the request reaches admission control (the worker queue, the job
   queue): 429 with ``Retry-After`` when empty, so one client cannot starve the others. The
-  shared 503 back-pressure stays behind it.
+  shared 503 back-pressure stays behind it. The buckets are this process's
+  (:class:`LocalBuckets`), or, with a shared store, every replica's
+  (``service.work.jobs.pg_rates``), so a key's quota is its quota whatever the replicas.
 * Safe defaults: without a keys file the service refuses to start bound to a non-loopback
   address unless ``AUVPLAN_ALLOW_ANONYMOUS=true``.
 """
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import hmac
 import ipaddress
@@ -31,7 +34,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Protocol
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -189,6 +192,35 @@ class TokenBucket:
         return (1 - self.tokens) / self.rate
 
 
+class Buckets(Protocol):
+    """One token bucket per key, wherever they are kept."""
+
+    #: Whether :meth:`take` may block (a database): then it is called in a thread.
+    blocking: bool
+
+    def take(self, key_id: str, rate: float, burst: int) -> float:
+        """Take a token of ``key_id``'s bucket (``burst`` tokens, refilled at ``rate``/s):
+        0 if taken, else the seconds until one will be there."""
+        ...
+
+
+class LocalBuckets:
+    """The buckets of this process (one replica's count)."""
+
+    blocking = False
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self.clock = clock
+        self._buckets: dict[str, TokenBucket] = {}
+
+    def take(self, key_id: str, rate: float, burst: int) -> float:
+        now = self.clock()
+        bucket = self._buckets.get(key_id)
+        if bucket is None:
+            bucket = self._buckets[key_id] = TokenBucket(rate, burst, now)
+        return bucket.take(now)
+
+
 class Access:
     """The keys (None: anonymous) and one token bucket per key."""
 
@@ -198,12 +230,13 @@ class Access:
         rate: float = 0.0,
         burst: int = 1,
         clock: Callable[[], float] = time.monotonic,
+        buckets: Buckets | None = None,
     ) -> None:
         self.keys = keys
         self.rate = rate
         self.burst = burst
         self.clock = clock
-        self._buckets: dict[str, TokenBucket] = {}
+        self.buckets: Buckets = buckets if buckets is not None else LocalBuckets(clock)
 
     @classmethod
     def load(cls, settings: Settings) -> Access:
@@ -251,11 +284,7 @@ class Access:
         """Take a token from the key's bucket; RateLimited when it is empty."""
         if self.rate <= 0:
             return
-        now = self.clock()
-        bucket = self._buckets.get(key_id)
-        if bucket is None:
-            bucket = self._buckets[key_id] = TokenBucket(self.rate, self.burst, now)
-        wait = bucket.take(now)
+        wait = self.buckets.take(key_id, self.rate, self.burst)
         if wait > 0:
             raise RateLimited(key_id, max(1, math.ceil(wait)), self.rate, self.burst)
 
@@ -276,7 +305,10 @@ async def caller(request: Request) -> str:
     if not access.enabled:
         return ANONYMOUS
     key_id = access.identify(request.headers.get("authorization"))
-    access.admit(key_id)
+    if access.buckets.blocking:
+        await asyncio.to_thread(access.admit, key_id)
+    else:
+        access.admit(key_id)
     request.state.key_id = key_id
     return key_id
 

@@ -21,6 +21,8 @@ from service.api.openapi import for_clients
 from service.config import Settings, get_settings
 from service.work.ics_store import IcsStore
 from service.work.jobs import JobService, StoreError, StoreUnavailable, open_store
+from service.work.jobs.pg_rates import SharedBuckets
+from service.work.jobs.pg_store import PgJobStore
 from service.work.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -112,8 +114,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        app.state.access = auth.Access.from_settings(cfg)  # refuses a bad keys file
+        app.state.access = access = auth.Access.from_settings(cfg)  # refuses a bad keys file
         store = await asyncio.to_thread(open_store, cfg)  # refuses a bad database URL
+        if isinstance(store, PgJobStore):  # every replica counts each key's rate
+            access.buckets = SharedBuckets(store.pool, access.buckets)
         pool = WorkerPool(
             cfg.workers,
             cfg.queue_size,

@@ -17,7 +17,7 @@ import pytest
 from tests.postgres import Postgres
 from tests.problems import assert_problem, example
 from tests.servers import Server, free_port
-from tests.service.test_access import _refused
+from tests.service.test_access import _keys_file, _refused, auth
 from tests.service.test_jobs import _outlived, accepted, get, quick, slow, submit, wait
 from tests.service.test_jobs import own_server as own_server  # the fixture
 
@@ -144,3 +144,21 @@ def test_a_bad_database_url_stops_start_up(tmp_path: Path, url: str | None, says
     assert says in out, out
     assert "Traceback" not in out and "secret-pw" not in out, out
     assert sum("start-up refused" in line for line in out.splitlines()) == 1, out
+
+
+def test_a_keys_rate_over_two_replicas_is_its_rate(
+    own_server: Any, tmp_path: Path, pg_url: str
+) -> None:
+    keys = _keys_file(tmp_path / "keys.txt")
+    env = {"AUVPLAN_API_KEYS_FILE": str(keys), "AUVPLAN_RATE_LIMIT": "0.05"}
+    burst = 6
+    env["AUVPLAN_RATE_BURST"] = str(burst)
+    one = replica(own_server, tmp_path, pg_url, "one", **env).start()
+    two = replica(own_server, tmp_path, pg_url, "two", **env).start()
+    codes = [
+        httpx.get((one, two)[i % 2].url + "/jobs", headers=auth("alpha"), timeout=10).status_code
+        for i in range(burst + 2)
+    ]
+    assert codes == [200] * burst + [429, 429], codes  # as one replica would count
+    other = httpx.get(two.url + "/jobs", headers=auth("bravo"), timeout=10)
+    assert other.status_code == 200  # each key its own bucket

@@ -89,6 +89,17 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "CREATE INDEX jobs_lease ON jobs (lease_until) WHERE status = 'running'",
         "CREATE INDEX jobs_owner ON jobs (owner, created_at)",
     ),
+    # 1 -> 2: the API keys' token buckets (service.work.jobs.pg_rates)
+    (
+        """
+        CREATE TABLE rate_buckets (
+            key_id text PRIMARY KEY,
+            tokens double precision NOT NULL,
+            stamp timestamptz NOT NULL,
+            taken boolean NOT NULL
+        )
+        """,
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -198,6 +209,11 @@ class PgJobStore:
         except BaseException:
             self.close()
             raise
+
+    @property
+    def pool(self) -> ConnectionPool[Any]:
+        """The store's connections (shared with the rate buckets and the models)."""
+        return self._pool
 
     def close(self) -> None:
         if self._own_pool:
