@@ -129,7 +129,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if cfg.warm_up:
             await pool.warm_up()
         app.state.jobs = await JobService.start(cfg, pool, store)
-        app.state.ics = IcsStore(cfg.data_dir)  # marks interrupted trainings failed
+        # marks interrupted trainings failed
+        app.state.ics = await asyncio.to_thread(IcsStore, cfg.data_dir, cfg.database_url)
         app.state.ready = True
         try:
             yield

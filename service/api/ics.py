@@ -1,6 +1,7 @@
 """Learned costate models (ICS): POST /ics/models, GET /ics/models, GET and DELETE
 /ics/models/{id}. Training runs in the worker pool as a background task; the model's status
-(training, ready, failed) is kept on disk (see :mod:`service.work.ics`)."""
+(training, ready, failed) is kept on disk, or in the shared store (see
+:mod:`service.work.ics_store`)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from service.auth import Caller
 from service.errors import ServiceBusy, problem_response
 from service.work.ics import scenario_problem, train_job
 from service.work.ics_store import IcsStore
+from service.work.pg_models import TRAINING_LEASE
 from service.work.workers import WorkerPool
 from solvers.ics.data import Executor
 
@@ -36,7 +38,8 @@ def get_ics(request: Request) -> IcsStore:
     if store is None:
         from service.config import get_settings
 
-        store = IcsStore(get_settings().data_dir)
+        settings = get_settings()
+        store = IcsStore(settings.data_dir, settings.database_url)
         request.app.state.ics = store
     return store
 
@@ -81,6 +84,7 @@ async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict
     fit runs in that thread."""
     error: str | None = None
     loop = asyncio.get_running_loop()
+    keeper = asyncio.create_task(_keep_training(store, model_id))
     try:
         await asyncio.to_thread(
             train_job, payload, store.data_dir, model_id, _pool_map(pool, loop), pool.workers
@@ -88,7 +92,19 @@ async def _train(store: IcsStore, pool: WorkerPool, model_id: str, payload: dict
     except Exception as exc:  # the reason is kept with the model
         log.exception("ICS training %s failed", model_id)
         error = f"{type(exc).__name__}: {exc}"
+    finally:
+        keeper.cancel()
     await asyncio.to_thread(store.finish, model_id, error)
+
+
+async def _keep_training(store: IcsStore, model_id: str) -> None:
+    """Renew the training's lease in the shared store while it runs."""
+    while True:
+        await asyncio.sleep(TRAINING_LEASE / 3)
+        try:
+            await asyncio.to_thread(store.renew, model_id)
+        except Exception as exc:  # the store down: the next renewal may get through
+            log.warning("ICS training %s: lease not renewed: %s", model_id, exc)
 
 
 @router.post(

@@ -5,6 +5,11 @@ the owner: the id of the API key that created the model, ``""`` for the anonymou
 and once trained ``<id>.npz`` (weights) and ``<id>.json`` (the report). A model found
 ``training`` when the service starts was interrupted (the service stopped or died while it
 trained): it is marked failed, with that reason.
+
+With a shared store (``AUVPLAN_DATABASE_URL``) the status records, reports and weights are
+kept there (``service.work.pg_models``), so every replica sees every model; the files in the
+data directory are then the training's output before it is published, and each process's
+copy of a ready model's weights.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from typing import Any
 
 from schemas.plan import PlanRequest
 from service.config import get_settings
+from service.work.pg_models import PgModels, shared_models
 from solvers.ics.model import IcsModel, load_model
 from solvers.model.problem import ProblemError
 
@@ -42,19 +48,25 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 class IcsStore:
-    """The models of one data directory (status files, weights, reports)."""
+    """The models of one data directory (status files, weights, reports), or of the shared
+    store at ``database_url`` (then the data directory holds local copies)."""
 
-    def __init__(self, data_dir: str | Path) -> None:
+    def __init__(self, data_dir: str | Path, database_url: str | None = None) -> None:
         self.data_dir = str(data_dir)
         self.root = ics_dir(data_dir)
         self.root.mkdir(parents=True, exist_ok=True)
+        self.shared: PgModels | None = shared_models(database_url)
         self.recover()
 
     def _status_path(self, model_id: str) -> Path:
         return self.root / f"{model_id}.status.json"
 
     def recover(self) -> None:
-        """Mark models left ``training`` by a previous process as failed."""
+        """Mark models left ``training`` by a previous process as failed (shared: those
+        whose training's lease has passed)."""
+        if self.shared is not None:
+            self.shared.recover(_now(), INTERRUPTED)
+            return
         for path in self.root.glob("*.status.json"):
             try:
                 status = json.loads(path.read_text())
@@ -75,18 +87,29 @@ class IcsStore:
             "error": None,
             "request": request,
         }
-        _write_json(self._status_path(model_id), status)
+        if self.shared is not None:
+            self.shared.create(status)
+        else:
+            _write_json(self._status_path(model_id), status)
         return status
+
+    def renew(self, model_id: str) -> None:
+        """A training still runs (the shared store's lease; nothing for files)."""
+        if self.shared is not None:
+            self.shared.renew(model_id)
 
     def status(self, model_id: str, owner: str | None = None) -> dict[str, Any] | None:
         """The model's status record; None if there is none or (``owner`` given) it is
         another owner's."""
-        data = _read_status(self.root, model_id)
+        data = _status_of(self.root, self.shared, model_id)
         if data is None or (owner is not None and model_owner(data) != owner):
             return None
         return data
 
     def finish(self, model_id: str, error: str | None) -> None:
+        if self.shared is not None:
+            self._publish(self.shared, model_id, error)
+            return
         status = self.status(model_id)
         if status is None:  # deleted while it trained: drop what the worker wrote
             self._remove_files(model_id)
@@ -100,11 +123,26 @@ class IcsStore:
         )
         _write_json(self._status_path(model_id), status)
 
+    def _publish(self, shared: PgModels, model_id: str, error: str | None) -> None:
+        """A training's end in the shared store: its report and weights with it if ready."""
+        stem = self.root / model_id
+        report = weights = None
+        if error is None:
+            try:
+                report = stem.with_suffix(".json").read_text()
+                weights = stem.with_suffix(".npz").read_bytes()
+            except OSError as exc:
+                error = f"the trained model's files cannot be read: {exc}"
+        if not shared.finish(model_id, _now(), error, report, weights):
+            self._remove_files(model_id)  # deleted while it trained
+
     def describe(self, status: dict[str, Any]) -> dict[str, Any]:
         """The API's view of a model: status, times, error, and the report once ready."""
         request = status.get("request", {})
         report = None
-        if status["status"] == "ready":
+        if status["status"] == "ready" and self.shared is not None:
+            report = self.shared.report(status["id"])
+        elif status["status"] == "ready":
             try:
                 report = json.loads((self.root / f"{status['id']}.json").read_text())
             except (OSError, ValueError):
@@ -122,6 +160,8 @@ class IcsStore:
 
     def all(self, owner: str | None = None) -> list[dict[str, Any]]:
         """The models (``owner``'s, when given), newest first."""
+        if self.shared is not None:
+            return self.shared.all(owner)
         items = []
         for path in self.root.glob("*.status.json"):
             status = self.status(path.name.split(".")[0], owner)
@@ -132,6 +172,8 @@ class IcsStore:
 
     def delete(self, model_id: str, owner: str | None = None) -> bool:
         if self.status(model_id, owner) is None:
+            return False
+        if self.shared is not None and not self.shared.delete(model_id):
             return False
         self._status_path(model_id).unlink(missing_ok=True)
         self._remove_files(model_id)
@@ -149,7 +191,8 @@ def load_ready(data_dir: str | Path, model_id: str) -> IcsModel:
     """The ready model ``model_id``, from a per-process cache while its file is unchanged.
     ProblemError (at options.ics_model) when there is no such ready model."""
     store_root = ics_dir(data_dir)
-    status = _read_status(store_root, model_id)
+    shared = shared_models(get_settings().database_url)
+    status = _status_of(store_root, shared, model_id)
     if status is None:
         raise ProblemError(("options", "ics_model"), f"no ICS model with id {model_id!r}")
     if status["status"] != "ready":
@@ -159,6 +202,8 @@ def load_ready(data_dir: str | Path, model_id: str) -> IcsModel:
             f"ICS model {model_id} is {status['status']}{why}, not ready",
         )
     stem = store_root / model_id
+    if shared is not None and not stem.with_suffix(".npz").exists():
+        _copy_weights(shared, stem)
     try:
         mtime = stem.with_suffix(".npz").stat().st_mtime
     except OSError as exc:
@@ -184,9 +229,30 @@ def check_model_owner(req: PlanRequest, owner: str, data_dir: str | Path) -> Non
     model_id = req.options.ics_model
     if req.method != "ics" or not model_id:
         return
-    status = _read_status(ics_dir(data_dir), model_id)
+    shared = shared_models(get_settings().database_url)
+    status = _status_of(ics_dir(data_dir), shared, model_id)
     if status is not None and model_owner(status) != owner:
         raise ProblemError(("options", "ics_model"), f"no ICS model with id {model_id!r}")
+
+
+def _copy_weights(shared: PgModels, stem: Path) -> None:
+    """This process's copy of a ready model's files (written whole, then renamed in)."""
+    found = shared.weights(stem.name)
+    if found is None:
+        return
+    weights, report = found
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    for suffix, data in ((".json", report.encode()), (".npz", weights)):  # the .npz last
+        tmp = stem.with_name(f"{stem.name}{suffix}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, stem.with_suffix(suffix))
+
+
+def _status_of(root: Path, shared: PgModels | None, model_id: str) -> dict[str, Any] | None:
+    """A model's status record, from the shared store when there is one, else its file."""
+    if shared is None:
+        return _read_status(root, model_id)
+    return shared.get(model_id) if _ID.match(model_id) else None
 
 
 def _read_status(root: Path, model_id: str) -> dict[str, Any] | None:

@@ -162,3 +162,46 @@ def test_a_keys_rate_over_two_replicas_is_its_rate(
     assert codes == [200] * burst + [429, 429], codes  # as one replica would count
     other = httpx.get(two.url + "/jobs", headers=auth("bravo"), timeout=10)
     assert other.status_code == 200  # each key its own bucket
+
+
+def test_a_model_trained_through_one_replica_is_used_by_the_other(
+    own_server: Any, tmp_path: Path, pg_url: str
+) -> None:
+    from tests.service.test_ics_http import REGION, _plan_body, _scenario, _wait_ready
+
+    one = replica(own_server, tmp_path, pg_url, "one").start()
+    two = replica(own_server, tmp_path, pg_url, "two").start()
+    body = {"scenario": _scenario(), "goal_region": REGION, "samples": 9}
+    resp = httpx.post(one.url + "/ics/models", json=body, timeout=30)
+    assert resp.status_code == 202, resp.text
+    model_id = resp.json()["id"]
+    model = _wait_ready(two.url, model_id)  # followed through the other replica
+    assert model["status"] == "ready", model["error"]
+    assert model["report"]["samples"] == 9
+    listed = httpx.get(two.url + "/ics/models", timeout=10).json()["items"]
+    assert [m["id"] for m in listed] == [model_id]
+    assert not (tmp_path / "two" / "ics" / f"{model_id}.npz").exists()
+    plans = [
+        httpx.post(s.url + "/plan", json=_plan_body(model_id, (10.2, 12.8)), timeout=60)
+        for s in (two, one)
+    ]
+    for plan in plans:
+        assert plan.status_code == 200, plan.text
+        assert plan.json()["solver"]["ics"]["used"] is True
+    assert plans[0].json()["trajectory"] == plans[1].json()["trajectory"]  # the same weights
+    assert (tmp_path / "two" / "ics" / f"{model_id}.npz").exists()  # the other's copy
+
+    # a training whose replica dies is failed once its lease has passed, by any replica
+    resp = httpx.post(one.url + "/ics/models", json={**body, "samples": 400}, timeout=30)
+    interrupted = resp.json()["id"]
+    assert not _outlived(one.kill())
+    from service.work.pg_models import PgModels
+
+    models = PgModels(pg_url)  # as if its lease had passed
+    models._run(lambda c: c.execute("UPDATE ics_models SET lease_until = now() - interval '1s'"))
+    models.close()
+    three = replica(own_server, tmp_path, pg_url, "three").start()
+    failed = httpx.get(f"{three.url}/ics/models/{interrupted}", timeout=10).json()
+    assert failed["status"] == "failed" and "stopped" in failed["error"]
+    assert httpx.delete(f"{two.url}/ics/models/{model_id}", timeout=10).status_code == 204
+    assert_problem(httpx.get(f"{three.url}/ics/models/{model_id}", timeout=10), 404)

@@ -100,6 +100,24 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         )
         """,
     ),
+    # 2 -> 3: ICS models, their status, report and weights (service.work.pg_models)
+    (
+        """
+        CREATE TABLE ics_models (
+            id text PRIMARY KEY,
+            owner text NOT NULL DEFAULT '',
+            status text NOT NULL CHECK (status IN ('training', 'ready', 'failed')),
+            created_at text NOT NULL,
+            finished_at text,
+            error text,
+            request text NOT NULL,
+            report text,
+            weights bytea,
+            lease_until timestamptz
+        )
+        """,
+        "CREATE INDEX ics_models_owner ON ics_models (owner, created_at)",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
