@@ -6,6 +6,8 @@
   or both) and the seconds within which every update is answered;
 * ``update`` ``{"t", "state", "obstacles", "goal"}``: the measured state at mission time t
   (s) and, optionally, what is known now (the last obstacles and goal stand otherwise);
+* ``resume`` ``{"session"}``: instead of ``start``, go on with a session opened before
+  (the id its first answer gave), on whichever replica this connection reached;
 * ``close``.
 
 What the server sends is documented in docs/guide/contract.md ("WS /replan").
@@ -70,6 +72,14 @@ class UpdateMessage(StrictModel):
     goal: State | None = None
 
 
+class ResumeMessage(StrictModel):
+    """Go on with the session ``session`` (the id its first answer gave), whose last plan
+    the store kept: answered ``resumed`` with that plan, then updates as before."""
+
+    type: Literal["resume"]
+    session: Annotated[str, Field(pattern=r"^[0-9a-f]{32}$")]
+
+
 class CloseMessage(StrictModel):
     """End the session."""
 
@@ -77,7 +87,8 @@ class CloseMessage(StrictModel):
 
 
 ClientMessage = Annotated[
-    AuthMessage | StartMessage | UpdateMessage | CloseMessage, Field(discriminator="type")
+    AuthMessage | StartMessage | ResumeMessage | UpdateMessage | CloseMessage,
+    Field(discriminator="type"),
 ]
 #: Validates one client message (JSON text) into its model.
 CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
@@ -90,6 +101,7 @@ __all__ = [
     "AuthMessage",
     "ClientMessage",
     "CloseMessage",
+    "ResumeMessage",
     "StartMessage",
     "UpdateMessage",
 ]

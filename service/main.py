@@ -23,6 +23,7 @@ from service.work.ics_store import IcsStore
 from service.work.jobs import JobService, StoreError, StoreUnavailable, open_store
 from service.work.jobs.pg_rates import SharedBuckets
 from service.work.jobs.pg_store import PgJobStore
+from service.work.session_store import LocalSessions, PgSessions
 from service.work.workers import WorkerPool
 from solvers.indirect.codegen.cache import status as codegen_report
 
@@ -116,8 +117,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.access = access = auth.Access.from_settings(cfg)  # refuses a bad keys file
         store = await asyncio.to_thread(open_store, cfg)  # refuses a bad database URL
-        if isinstance(store, PgJobStore):  # every replica counts each key's rate
+        app.state.sessions = LocalSessions()  # the replanning sessions' last plans
+        if isinstance(store, PgJobStore):  # every replica counts each key's rate, and
             access.buckets = SharedBuckets(store.pool, access.buckets)
+            app.state.sessions = PgSessions(store.pool)  # resumes any replica's session
         pool = WorkerPool(
             cfg.workers,
             cfg.queue_size,

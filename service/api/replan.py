@@ -20,6 +20,7 @@ from schemas.replan import AuthMessage
 from service.auth import ANONYMOUS, Access, RateLimited, Unauthorized
 from service.config import Settings, get_settings
 from service.work.replan_session import Session, parse, validation_detail
+from service.work.session_store import LocalSessions, SessionRecords
 from service.work.workers import WorkerPool
 
 router = APIRouter(tags=["replan"])
@@ -67,6 +68,14 @@ async def _identify(ws: WebSocket, access: Access, idle: float) -> str:
     return access.identify(f"Bearer {first.key}")
 
 
+def _records(ws: WebSocket) -> SessionRecords:
+    """Where sessions keep their last plans (the app's; made on first use in tests)."""
+    records: SessionRecords | None = getattr(ws.app.state, "sessions", None)
+    if records is None:
+        records = ws.app.state.sessions = LocalSessions()
+    return records
+
+
 @router.websocket("/replan")
 async def replan(ws: WebSocket) -> None:
     """A live replanning session: ``start`` (a /plan request and a deadline), then
@@ -80,7 +89,10 @@ async def replan(ws: WebSocket) -> None:
     if access.enabled:
         try:
             owner = await _identify(ws, access, settings.replan_idle_timeout)
-            access.admit(owner)
+            if access.buckets.blocking:  # the shared store's buckets
+                await asyncio.to_thread(access.admit, owner)
+            else:
+                access.admit(owner)
         except Unauthorized as exc:
             await _refuse(ws, exc.detail, POLICY_VIOLATION)
             return
@@ -102,7 +114,7 @@ async def replan(ws: WebSocket) -> None:
         return
     open_sessions[owner] = open_sessions.get(owner, 0) + 1
     try:
-        await Session(ws, pool, settings, owner).run()
+        await Session(ws, pool, settings, owner, _records(ws)).run()
     finally:
         open_sessions[owner] -= 1
         if not open_sessions[owner]:

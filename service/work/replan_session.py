@@ -29,6 +29,7 @@ import asyncio
 import contextlib
 import socket
 import time
+import uuid
 from dataclasses import replace
 from typing import Any
 
@@ -38,11 +39,10 @@ from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
 from schemas.plan import PlanRequest
 from schemas.replan import (
-    CLIENT_MESSAGE,
     DEFAULT_KEEP_MARGIN,
     AuthMessage,
-    ClientMessage,
     CloseMessage,
+    ResumeMessage,
     StartMessage,
     UpdateMessage,
 )
@@ -51,6 +51,7 @@ from service.errors import ServiceBusy
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
+from service.work.replan_messages import empty_plan, loc_text, parse, validation_detail
 from service.work.replanning import (
     StepAnswer,
     StepTask,
@@ -60,10 +61,16 @@ from service.work.replanning import (
     step_task,
 )
 from service.work.replanning import window_body as plan_part
+from service.work.session_store import (
+    LocalSessions,
+    SessionRecords,
+    resumed_message,
+    save_record,
+    start_of,
+)
 from service.work.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
 from solvers.model.problem import Problem, ProblemError, check_problem
-from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 from solvers.replan import (
     Kept,
     ReplanError,
@@ -90,42 +97,22 @@ LATE_BUDGET = 2.0
 METHODS = ("collocation", "both")
 
 
-def loc_text(loc: tuple[Any, ...] | list[Any]) -> str:
-    """A field path as the 422s write it: ``obstacles[0].x``."""
-    out = ""
-    for p in loc:
-        p = str(p)
-        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
-    return out or "message"
-
-
-def validation_detail(exc: ValidationError) -> str:
-    """The errors of a client message, ``field: message`` each (at most five)."""
-    parts = []
-    for e in exc.errors():
-        loc = list(e.get("loc", ()))
-        if loc and loc[0] in ("auth", "start", "update", "close"):
-            loc = loc[1:]  # the union's tag
-        msg = str(e.get("msg", "")).removeprefix("Value error, ")
-        if e.get("type") == "json_invalid":
-            msg = "the message is not valid JSON"
-        elif e.get("type") in ("union_tag_invalid", "union_tag_not_found") and not loc:
-            loc = ["type"]
-        parts.append(f"{loc_text(loc)}: {msg}")
-    detail = "; ".join(parts[:5])
-    return detail + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
-
-
-def parse(text: str) -> ClientMessage:
-    """A client message; ValidationError when it is not one."""
-    return CLIENT_MESSAGE.validate_json(text)
-
-
 class Session:
     """A replanning session (see the module). ``owner`` is the caller's key id."""
 
-    def __init__(self, ws: WebSocket, pool: WorkerPool, settings: Settings, owner: str) -> None:
+    def __init__(
+        self,
+        ws: WebSocket,
+        pool: WorkerPool,
+        settings: Settings,
+        owner: str,
+        records: SessionRecords | None = None,
+    ) -> None:
         self.ws = ws
+        self.records = records if records is not None else LocalSessions()
+        self.session_id = uuid.uuid4().hex  # or the resumed session's
+        self._resume: dict[str, Any] | None = None  # the record being resumed
+        self._step_nodes: int | None = None
         self.pool = pool
         self.settings = settings
         self.owner = owner
@@ -225,6 +212,8 @@ class Session:
             return False
         if isinstance(msg, AuthMessage):
             await self.error("type: this session is authenticated already")
+        elif isinstance(msg, ResumeMessage):
+            await self._resume_from(msg.session)
         elif isinstance(msg, StartMessage):
             if self.started:
                 await self.error("type: the session has started already (one start a session)")
@@ -240,6 +229,36 @@ class Session:
             self._pending = (msg, arrived)
             self._wake.set()
         return True
+
+    async def _resume_from(self, session_id: str) -> None:
+        """Open the session ``session_id`` again from its record (service.work.session_store)."""
+        if self.started:
+            await self.error("type: the session has started already (resume opens one)")
+            return
+        try:
+            record = await asyncio.to_thread(self.records.load, session_id, self.owner)
+        except Exception as exc:  # the store down
+            await self.error(f"session: the session cannot be resumed now ({exc})")
+            return
+        if record is None:
+            await self.error(f"session: no session {session_id!r} to resume")
+            return
+        self.started, self.session_id, self._resume = True, session_id, record
+        self._start = (start_of(record), time.time())
+        self._wake.set()
+
+    def _remember(self, answer: dict[str, Any]) -> None:
+        """Write the session's record with the answer just sent, in a thread beside it."""
+        if self.request is None:
+            return
+        settings = {
+            "deadline": self.deadline,
+            "step_nodes": self._step_nodes,
+            "keep_margin": self.keep_margin,
+        }
+        args = (self.records, self.session_id, self.owner, self.request, settings, answer)
+        job = asyncio.get_running_loop().run_in_executor(None, save_record, *args)
+        job.add_done_callback(_retrieve)
 
     # -------------------------------------------------------------------- planning
     async def _steps(self) -> None:
@@ -285,7 +304,7 @@ class Session:
             return
         limit = backstop_seconds(req.options.max_wall_time)
         steps = step_options(req, msg.step_nodes)
-        self.keep_margin = msg.keep_margin
+        self.keep_margin, self._step_nodes = msg.keep_margin, msg.step_nodes
         planned: tuple[Any, ...] | None = None
         try:
             body, warm, planned = await self.pool.run_within(
@@ -310,10 +329,16 @@ class Session:
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
         latency = time.monotonic() - t0
-        head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
-        await self.send(
-            {**head, "late": False, "deadline": self.deadline, "server": SERVER, **body}
-        )
+        if self._resume is not None:  # its last answer, and updates from its t0 on
+            record, self._resume = self._resume, None
+            self.seq, self.last_t = int(record["seq"]), float(record["t0"])
+            await self.send(resumed_message(self.session_id, record, SERVER))
+        else:
+            head = {"type": "plan", "seq": 0, "t0": 0.0, "latency": latency, "skipped": 0}
+            first = {**head, "late": False, "deadline": self.deadline, "server": SERVER}
+            first = {**first, "session": self.session_id, **body}
+            await self.send(first)
+            self._remember(first)
         if self.warm is not None:  # once, so that the first update finds this process warm
             ids = [ob.identity() for ob in mission.obstacles]
             window = window_problem(mission, 0.0, mission.start)
@@ -510,7 +535,7 @@ class Session:
         received: float,
         skipped: int,
         status: str,
-        message: str,
+        text: str,
         body: dict[str, Any] | None,
     ) -> None:
         """Send an update's answer: ``seq``, ``t0``, ``status``, ``latency`` (s from its
@@ -518,33 +543,22 @@ class Session:
         self.seq += 1
         latency = time.monotonic() - received
         plan = body if body is not None else empty_plan()
-        await self.send(
-            {
-                "type": "plan",
-                "seq": self.seq,
-                "t0": t,
-                "status": status,
-                "message": message,
-                "latency": latency,
-                "skipped": skipped,
-                "late": latency > self.deadline,
-                "deadline": self.deadline,
-                "solver": {},
-                "warnings": [],
-                **plan,
-            }
-        )
-
-
-def empty_plan() -> dict[str, Any]:
-    """The plan part of a ``no_plan`` answer: nothing to follow."""
-    return {
-        "trajectory": {"t": [], **{n: [] for n in STATE_NAMES}},
-        "controls": {"t": [], **{n: [] for n in INPUT_NAMES}},
-        "energy": None,
-        "clearance": [],
-        "horizon": None,
-    }
+        answer = {
+            "type": "plan",
+            "seq": self.seq,
+            "t0": t,
+            "status": status,
+            "message": text,
+            "latency": latency,
+            "skipped": skipped,
+            "late": latency > self.deadline,
+            "deadline": self.deadline,
+            "solver": {},
+            "warnings": [],
+            **plan,
+        }
+        await self.send(answer)
+        self._remember(answer)
 
 
 def _retrieve(future: asyncio.Future[Any]) -> None:

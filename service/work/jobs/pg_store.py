@@ -118,6 +118,19 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         """,
         "CREATE INDEX ics_models_owner ON ics_models (owner, created_at)",
     ),
+    # 3 -> 4: the last plan of each replanning session (service.work.session_store)
+    (
+        """
+        CREATE TABLE replan_sessions (
+            id text PRIMARY KEY,
+            owner text NOT NULL,
+            seq integer NOT NULL,
+            record text NOT NULL,
+            updated_at timestamptz NOT NULL DEFAULT now()
+        )
+        """,
+        "CREATE INDEX replan_sessions_age ON replan_sessions (updated_at)",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
