@@ -36,7 +36,7 @@ typecheck: venv
 	$(BIN)/mypy
 
 docker-lint: venv
-	$(BIN)/hadolint Dockerfile scripts/containers/proxy/Dockerfile
+	$(BIN)/hadolint Dockerfile scripts/containers/proxy/Dockerfile scripts/containers/postgres/Dockerfile
 
 # The generator of the generated-client test, in a venv of its own (it pins an older httpx)
 CLIENT_BIN := .venv-client/bin

@@ -1,40 +1,58 @@
-# The service in containers, for the integration suite: the API, a second API replica and nginx
-# in front of both (WS /replan sessions through one port land on either), a Dask scheduler and a
-# Dask worker (all but nginx from the one image). `make container-test` (podman) and `make docker-test` (docker
-# compose v2, docker-compose v1 or podman-compose) build it, wait for /health and run the suite
-# against it over HTTP: scripts/containers/test.sh. The API is published on loopback only.
+# The service in containers, for the integration suite and as a deployment: two API replicas
+# behind nginx (any request lands on either; a WS /replan session stays on the replica it
+# opened on), both on one PostgreSQL store (jobs, ICS models, key rates and the sessions' last
+# plans shared: any replica answers for any of them), a Dask scheduler and a Dask worker that
+# run the jobs (all but nginx and PostgreSQL from the one image). `make container-test`
+# (podman) and `make docker-test` (docker compose v2, docker-compose v1 or podman-compose)
+# build it, wait for /health and run the suite against it over HTTP:
+# scripts/containers/test.sh. The API and the proxy are published on loopback only.
+# AUVPLAN_IMAGE_TAG names the images' tag (default latest).
+x-replica: &replica
+  image: auvplan:${AUVPLAN_IMAGE_TAG:-latest}
+  environment: &replica-env
+    AUVPLAN_WORKERS: "1"
+    AUVPLAN_DATA_DIR: /home/auvplan/var
+    # Published on loopback only, for the test suite: anonymous on purpose. For a service
+    # others reach, drop this line and mount a keys file instead (see below).
+    AUVPLAN_ALLOW_ANONYMOUS: "true"
+    # AUVPLAN_API_KEYS_FILE: /run/secrets/auvplan-keys
+    AUVPLAN_DASK_SCHEDULER: tcp://dask-scheduler:8786
+    # The shared store. Another database: its postgresql:// URL here (and no db service).
+    AUVPLAN_DATABASE_URL: postgresql://auvplan:${AUVPLAN_DB_PASSWORD:-auvplan-test-only}@db:5432/auvplan
+    AUVPLAN_DATABASE_WAIT: "120"  # PostgreSQL starts beside it
+    # A replica that dies leaves its job to another after this many seconds.
+    AUVPLAN_JOB_LEASE: "10"
+  depends_on:
+    - db
+    - dask-scheduler
+    - dask-worker
 services:
   auvplan:
+    <<: *replica
     build: .
-    image: auvplan:latest
     ports:
       - "127.0.0.1:${AUVPLAN_PUBLISH_PORT:-8000}:8000"
     environment:
+      <<: *replica-env
       AUVPLAN_WORKERS: "2"
-      AUVPLAN_DATA_DIR: /home/auvplan/var
-      # Published on loopback only, for the test suite: anonymous on purpose. For a service
-      # others reach, drop this line and mount a keys file instead (see below).
-      AUVPLAN_ALLOW_ANONYMOUS: "true"
-      # AUVPLAN_API_KEYS_FILE: /run/secrets/auvplan-keys
-      AUVPLAN_DASK_SCHEDULER: tcp://dask-scheduler:8786
     volumes:
       - auvplan-data:/home/auvplan/var
       # - ./keys.txt:/run/secrets/auvplan-keys:ro   # `<key-id> <sha256 of the key>` a line
-    depends_on:
-      - dask-scheduler
-      - dask-worker
-  # A second replica (its own store: a job or a model lives on the replica that made it).
+  # The second replica: the same store, so the same jobs, models and rates.
   auvplan-2:
-    image: auvplan:latest
-    environment:
-      AUVPLAN_WORKERS: "1"
-      AUVPLAN_DATA_DIR: /home/auvplan/var
-      AUVPLAN_ALLOW_ANONYMOUS: "true"
+    <<: *replica
     volumes:
       - auvplan-data-2:/home/auvplan/var
+  db:
+    build: scripts/containers/postgres
+    image: auvplan-postgres:${AUVPLAN_IMAGE_TAG:-latest}
+    environment:
+      AUVPLAN_DB_PASSWORD: ${AUVPLAN_DB_PASSWORD:-auvplan-test-only}
+    volumes:
+      - auvplan-db:/var/lib/postgresql/data
   proxy:
     build: scripts/containers/proxy
-    image: auvplan-proxy:latest
+    image: auvplan-proxy:${AUVPLAN_IMAGE_TAG:-latest}
     ports:
       - "127.0.0.1:${AUVPLAN_PROXY_PORT:-8080}:8080"
     healthcheck:
@@ -43,12 +61,12 @@ services:
       - auvplan
       - auvplan-2
   dask-scheduler:
-    image: auvplan:latest
+    image: auvplan:${AUVPLAN_IMAGE_TAG:-latest}
     command: ["dask", "scheduler", "--port", "8786", "--no-dashboard"]
     healthcheck:
       test: ["NONE"]  # the image's check is the API's
   dask-worker:
-    image: auvplan:latest
+    image: auvplan:${AUVPLAN_IMAGE_TAG:-latest}
     command: ["dask", "worker", "tcp://dask-scheduler:8786", "--name", "dask-worker",
               "--nworkers", "1", "--nthreads", "1", "--no-dashboard"]
     healthcheck:
@@ -58,3 +76,4 @@ services:
 volumes:
   auvplan-data:
   auvplan-data-2:
+  auvplan-db:

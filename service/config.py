@@ -61,6 +61,14 @@ class Settings(BaseSettings):
         "shared by every replica of the service; unset: the SQLite file in DATA_DIR (one "
         "replica). A URL that is malformed or does not connect stops start-up",
     )
+    database_wait: float = Field(
+        default=0,
+        ge=0,
+        le=3600,
+        allow_inf_nan=False,
+        description="seconds start-up waits for DATABASE_URL's server to answer (a database "
+        "started beside the service); then a URL that does not connect stops start-up",
+    )
     job_lease: float = Field(
         default=30,
         ge=1,

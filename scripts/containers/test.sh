@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# The integration suite against the service in containers (docker-compose.yml: the API, a Dask
-# scheduler and a Dask worker). Builds the image, starts the three, waits for /health, runs the
-# suite over HTTP against the API container and tears everything down (containers, network,
-# volume), also when a step fails. Prints the time of each step and the image size.
+# The integration suite against the service in containers (docker-compose.yml: two API replicas
+# behind the proxy on one PostgreSQL store, a Dask scheduler and a Dask worker). Builds the
+# images, starts them, waits for /health, runs the suite over HTTP against the API container
+# and through the proxy, and tears everything down (containers, network, volumes), also when a
+# step fails. Prints the time of each step and the image size. AUVPLAN_IMAGE_TAG (default
+# latest) tags the images, AUVPLAN_COMPOSE_PROJECT names the project: two runs side by side.
 #
 #   scripts/containers/test.sh podman   podman + podman-compose, installed with apt-get where
 #                                       missing (root); the base image built locally where no
@@ -14,8 +16,9 @@ cd "$(dirname "$0")/../.."
 MODE=${1:-auto}
 PROJECT=${AUVPLAN_COMPOSE_PROJECT:-auvplan-ct}
 PYTHON=${PYTHON_BIN:-.venv/bin/python}
-TESTS=${AUVPLAN_CONTAINER_TESTS:-tests/service/test_container.py tests/service/test_http.py tests/service/test_plot.py tests/service/test_jobs.py tests/service/test_openapi_client.py}
-IMAGE=auvplan:latest
+TESTS=${AUVPLAN_CONTAINER_TESTS:-tests/service/test_container.py tests/service/test_container_shared.py tests/service/test_http.py tests/service/test_plot.py tests/service/test_jobs.py tests/service/test_openapi_client.py}
+export AUVPLAN_IMAGE_TAG=${AUVPLAN_IMAGE_TAG:-latest}
+IMAGE=auvplan:$AUVPLAN_IMAGE_TAG
 
 die() { echo "container-test: $*" >&2; exit 1; }
 declare -a STEPS=()
@@ -107,23 +110,27 @@ if [ "$ENGINE" = podman ]; then
   [ -r /etc/ssl/certs/ca-certificates.crt ] \
     && BUILD+=(-v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
 fi
-"${BUILD[@]}" >/tmp/auvplan-build.log 2>&1 || { tail -30 /tmp/auvplan-build.log; die "build failed"; }
-# the proxy (nginx on the same base image) in front of the two API replicas
-PROXY_BUILD=("$ENGINE" build -t auvplan-proxy:latest)
-if [ "$ENGINE" = podman ]; then
-  PROXY_BUILD=(podman build --format docker --network host -t auvplan-proxy:latest)
-  [ -r /etc/ssl/certs/ca-certificates.crt ] \
-    && PROXY_BUILD+=(-v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
-fi
-PROXY_BUILD+=(scripts/containers/proxy)
-"${PROXY_BUILD[@]}" >/tmp/auvplan-proxy-build.log 2>&1 \
-  || { tail -30 /tmp/auvplan-proxy-build.log; die "proxy build failed"; }
+"${BUILD[@]}" >"/tmp/auvplan-build-$PROJECT.log" 2>&1 \
+  || { tail -30 "/tmp/auvplan-build-$PROJECT.log"; die "build failed"; }
+# the proxy (nginx) in front of the two API replicas and their PostgreSQL, both Debian's
+# packages on the same base image
+for part in proxy postgres; do
+  PART_BUILD=("$ENGINE" build -t "auvplan-$part:$AUVPLAN_IMAGE_TAG")
+  if [ "$ENGINE" = podman ]; then
+    PART_BUILD=(podman build --format docker --network host -t "auvplan-$part:$AUVPLAN_IMAGE_TAG")
+    [ -r /etc/ssl/certs/ca-certificates.crt ] \
+      && PART_BUILD+=(-v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
+  fi
+  PART_BUILD+=("scripts/containers/$part")
+  "${PART_BUILD[@]}" >"/tmp/auvplan-$part-build.log" 2>&1 \
+    || { tail -30 "/tmp/auvplan-$part-build.log"; die "$part build failed"; }
+done
 SIZE=$("$ENGINE" image inspect "$IMAGE" --format '{{.Size}}' | awk '{printf "%.0f MB", $1/1e6}')
 took build
 
 begin up
-"${COMPOSE[@]}" -p "$PROJECT" up -d >/tmp/auvplan-up.log 2>&1 \
-  || { tail -30 /tmp/auvplan-up.log; die "compose up failed"; }
+"${COMPOSE[@]}" -p "$PROJECT" up -d >"/tmp/auvplan-up-$PROJECT.log" 2>&1 \
+  || { tail -30 "/tmp/auvplan-up-$PROJECT.log"; die "compose up failed"; }
 # compose v1 and podman-compose have no --wait: poll /health
 deadline=$((SECONDS + 240))
 until "$PYTHON" -c "import json,sys,urllib.request; sys.exit(json.load(urllib.request.urlopen('http://127.0.0.1:$PORT/health', timeout=3))['status'] != 'ok')" 2>/dev/null; do

@@ -51,7 +51,7 @@ def open_store(cfg: Settings) -> Store:
     if cfg.database_url:
         from service.work.jobs.pg_store import PgJobStore
 
-        return PgJobStore(cfg.database_url)
+        return PgJobStore(cfg.database_url, wait=cfg.database_wait)
     return JobStore(cfg.data_dir)
 
 

@@ -20,6 +20,7 @@ replica of the service, through psycopg 3 and a ``psycopg_pool`` connection pool
 from __future__ import annotations
 
 import logging
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -152,8 +153,9 @@ def describe(url: str) -> str:
     return f"{host}:{parts.get('port') or 5432}/{parts.get('dbname') or parts.get('user') or ''}"
 
 
-def check_url(url: str) -> None:
-    """StoreError naming the setting when ``url`` is not a PostgreSQL URL that connects."""
+def check_url(url: str, wait: float = 0.0) -> None:
+    """StoreError naming the setting when ``url`` is not a PostgreSQL URL that connects
+    (within ``wait`` s: a database starting beside the service is waited for)."""
     if not url.startswith(("postgresql://", "postgres://")):
         raise StoreError(f"{URL_SETTING}: expected a postgresql:// URL, got {url.split(':')[0]!r}")
     try:
@@ -164,11 +166,24 @@ def check_url(url: str) -> None:
     ports = str(parts.get("port") or "5432").split(",")
     if not all(p.isdigit() and 0 < int(p) < 65536 for p in ports):
         raise StoreError(f"{URL_SETTING}: not a valid URL: port {parts['port']!r} is not a port")
-    try:
-        psycopg.connect(url, connect_timeout=CONNECT_TIMEOUT).close()
-    except psycopg.Error as exc:
-        reason = " ".join(str(exc).split())
-        raise StoreError(f"{URL_SETTING}: cannot connect to {describe(url)}: {reason}") from None
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            psycopg.connect(url, connect_timeout=CONNECT_TIMEOUT).close()
+            return
+        except psycopg.OperationalError as exc:
+            if time.monotonic() >= deadline:
+                reason = " ".join(str(exc).split())
+                raise StoreError(
+                    f"{URL_SETTING}: cannot connect to {describe(url)}: {reason}"
+                ) from None
+            log.info("waiting for the database at %s: %s", describe(url), exc)
+            time.sleep(1.0)
+        except psycopg.Error as exc:
+            reason = " ".join(str(exc).split())
+            raise StoreError(
+                f"{URL_SETTING}: cannot connect to {describe(url)}: {reason}"
+            ) from None
 
 
 def migrate(pool: ConnectionPool[Any], target: int = SCHEMA_VERSION) -> int:
@@ -198,9 +213,10 @@ def migrate(pool: ConnectionPool[Any], target: int = SCHEMA_VERSION) -> int:
             )
 
 
-def open_pool(url: str, size: int = 8) -> ConnectionPool[Any]:
-    """A checked pool of up to ``size`` connections (autocommit: transactions are explicit)."""
-    check_url(url)
+def open_pool(url: str, size: int = 8, wait: float = 0.0) -> ConnectionPool[Any]:
+    """A checked pool of up to ``size`` connections (autocommit: transactions are explicit),
+    once the database answers (within ``wait`` s)."""
+    check_url(url, wait)
     pool: ConnectionPool[Any] = ConnectionPool(
         url,
         min_size=1,
@@ -230,10 +246,12 @@ def open_pool(url: str, size: int = 8) -> ConnectionPool[Any]:
 class PgJobStore:
     """Jobs in PostgreSQL; see the module docstring."""
 
-    def __init__(self, url: str, pool: ConnectionPool[Any] | None = None) -> None:
+    def __init__(
+        self, url: str, pool: ConnectionPool[Any] | None = None, wait: float = 0.0
+    ) -> None:
         self.url = url
         self.progress_target = url
-        self._pool = pool if pool is not None else open_pool(url)
+        self._pool = pool if pool is not None else open_pool(url, wait=wait)
         self._own_pool = pool is None
         try:
             migrate(self._pool)
