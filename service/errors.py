@@ -131,8 +131,8 @@ async def store_unavailable(_: Request, exc: Exception) -> JSONResponse:
     """503 for a store that cannot be reached (installed for it by ``service.main``)."""
     return problem_response(
         503,
-        f"the job store cannot be reached now ({exc}); jobs are kept there, retry later "
-        "(POST /plan does not need it)",
+        f"the store cannot be reached now ({exc}); jobs and models are kept there, retry "
+        "later (POST /plan does not need it)",
         type_="/problems/store-unavailable",
         extra={"title": "Store unavailable"},
         headers={"Retry-After": "5"},

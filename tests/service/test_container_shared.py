@@ -138,7 +138,7 @@ def test_the_database_stopped_for_a_while_then_started(base_url: str) -> None:
         down = httpx.get(f"{base_url}/jobs/{ids[0]}", timeout=30)
         problem = assert_problem(down, 503)
         assert problem["type"] == "/problems/store-unavailable", problem
-        assert "job store cannot be reached" in problem["detail"]
+        assert "store cannot be reached now" in problem["detail"]
         assert time.monotonic() - t0 < 10  # well within the request's timeout
         plan = httpx.post(f"{base_url}/plan", json=body(30), timeout=120)
         assert plan.status_code == 200, plan.text  # planning needs no store

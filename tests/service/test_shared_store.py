@@ -107,7 +107,7 @@ def test_database_down_then_back(
         ):
             body = assert_problem(resp, 503)
             assert body["type"] == "/problems/store-unavailable", body
-            assert "job store cannot be reached" in body["detail"]
+            assert "store cannot be reached now" in body["detail"]
             assert int(resp.headers["retry-after"]) >= 1
         assert time.monotonic() - t0 < 4 * 10  # each well within a request's timeout
         plan = httpx.post(url + "/plan", json=example("case1"), timeout=120)
