@@ -101,8 +101,14 @@ def test_a_replica_killed_mid_job_has_its_job_finished_by_the_other(base_url: st
     engine("stop", "-t", "20", other)  # so that the first replica takes the job
     victim = container("auvplan")
     try:
-        slow = example("case1")
-        slow["options"] = {**slow["options"], "nodes": 400, "samples": 51}
+        slow = example("case1")  # both methods on a fine grid, every start fresh: a while
+        slow["options"] = {
+            **slow["options"],
+            "nodes": 800,
+            "samples": 51,
+            "screening": False,
+            "reuse_solutions": False,
+        }
         resp = httpx.post(f"{base_url}/jobs", json=slow, timeout=30)
         assert resp.status_code == 202, resp.text
         job_id = resp.json()["id"]
@@ -111,7 +117,8 @@ def test_a_replica_killed_mid_job_has_its_job_finished_by_the_other(base_url: st
             assert time.monotonic() < deadline, "the job did not start"
             time.sleep(0.2)
         engine("start", other)
-        time.sleep(5)  # the other replica up (it waits for nothing: the store is up)
+        time.sleep(5)  # the other replica on its way up
+        assert httpx.get(f"{base_url}/jobs/{job_id}", timeout=10).json()["status"] == "running"
         engine("kill", "--signal", "KILL", victim)
         killed = time.monotonic()
         job = done_through_proxy(job_id)
