@@ -108,6 +108,7 @@ def test_a_replica_killed_mid_job_has_its_job_finished_by_the_other(base_url: st
             "samples": 51,
             "screening": False,
             "reuse_solutions": False,
+            "max_wall_time": 300,  # two runs of it may share the one Dask worker
         }
         resp = httpx.post(f"{base_url}/jobs", json=slow, timeout=30)
         assert resp.status_code == 202, resp.text
@@ -121,7 +122,7 @@ def test_a_replica_killed_mid_job_has_its_job_finished_by_the_other(base_url: st
         assert httpx.get(f"{base_url}/jobs/{job_id}", timeout=10).json()["status"] == "running"
         engine("kill", "--signal", "KILL", victim)
         killed = time.monotonic()
-        job = done_through_proxy(job_id)
+        job = done_through_proxy(job_id, timeout=900)
         took = time.monotonic() - killed
         assert job["status"] == "done", job["error"]
         assert job["result"]["status"] in ("optimal", "acceptable")
