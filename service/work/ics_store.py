@@ -265,8 +265,8 @@ def _read_status(root: Path, model_id: str) -> dict[str, Any] | None:
     return data
 
 
-def check_ics_request(req: PlanRequest) -> None:
-    """Method ics needs a ready model: ProblemError at options.ics_model otherwise."""
+def required_model(req: PlanRequest) -> str:
+    """The model id of a method ics request: ProblemError at options.ics_model without one."""
     model_id = req.options.ics_model
     if not model_id:
         raise ProblemError(
@@ -274,4 +274,4 @@ def check_ics_request(req: PlanRequest) -> None:
             "method 'ics' is not available without a model: set options.ics_model to the id "
             "of a ready model (POST /ics/models trains one)",
         )
-    load_ready(get_settings().data_dir, model_id)
+    return model_id
