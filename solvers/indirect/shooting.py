@@ -121,8 +121,10 @@ def costate_field(
         x_dot = dynamics(vehicle, current)(x, tau, t)
     hamiltonian = ca.dot(tau, tau) + w_delta[0] * penalty + ca.dot(lam, x_dot)
     lam_dot = -ca.gradient(hamiltonian, x)
-    # f is affine in tau: df/dtau does not depend on tau, take it at tau = 0
-    dfdtau = ca.substitute(ca.jacobian(x_dot, tau), tau, ca.SX.zeros(N_INPUTS))
+    # f is affine in tau: df/dtau does not depend on tau, take it at tau = 0; nor on the
+    # current, so take it in still water (a gridded field's spline call would stay in it)
+    still = dynamics(vehicle)(x, tau, t)
+    dfdtau = ca.substitute(ca.jacobian(still, tau), tau, ca.SX.zeros(N_INPUTS))
     tau_opt = ca.fmin(ca.fmax(-0.5 * dfdtau.T @ lam, -b), b)
     z = ca.vertcat(x, lam)
     z_dot = ca.substitute(ca.vertcat(x_dot, lam_dot), tau, tau_opt)

@@ -1,0 +1,192 @@
+"""A water current given on a grid: the earth-frame field V_c(x, y, t) of a forecast, as one
+smooth interpolant every stage evaluates.
+
+The values (Vx north, Vy east, m/s) on a rectilinear grid of the local plane (x, y in m,
+strictly increasing axes) and of time (t in s from the plan's start) become CasADi's
+``bspline`` interpolant: a tensor-product spline of degree 3 in x and y and, with four or more
+times, 3 in t (linear with two or three times; none with one: a steady field). It passes
+through the grid's values, is twice continuously differentiable in space (the indirect
+method's costate equations differentiate the dynamics, which hold dV_c/dx, once more), and
+reproduces every polynomial of degree <= 3 exactly, so a uniform field and a linear shear
+are the numbers and the formula they were written from.
+
+CasADi puts the spline into an ``SX`` graph as a call node (with its derivatives as call
+nodes of the derivative splines), so the field enters :func:`solvers.model.vehicle.dynamics`
+as a formula current does: one object for the collocation NLP, the indirect method, the
+re-simulation that proves the plan, the tracking simulator and the pictures.
+:class:`GriddedCurrent` is a :class:`~solvers.model.current.WaterCurrent` whose sources are
+the grid's digest, so caches keyed by a current (compiled dynamics, NLPs) key a grid by its
+content, and a worker process receives the arrays and builds the same spline.
+
+Beyond the grid's box the spline extrapolates its end polynomials; the service keeps a plan
+inside the box (the start, goal and region are checked against it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from solvers.model.current import CurrentError, WaterCurrent
+from solvers.motion.symbol import T_SYMBOL, X_SYMBOL, Y_SYMBOL
+
+FloatArray = NDArray[np.float64]
+
+#: Fewest points per space axis (a cubic spline needs four).
+MIN_SPACE_POINTS = 4
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """A field's samples. ``x`` (nx,), ``y`` (ny,) local axes (m), ``t`` (nt,) times (s from
+    the plan's start), all strictly increasing; ``vx``, ``vy`` shape (nx, ny, nt) (m/s),
+    finite."""
+
+    x: FloatArray
+    y: FloatArray
+    t: FloatArray
+    vx: FloatArray
+    vy: FloatArray
+
+    def digest(self) -> str:
+        """A hash of the samples (what identifies the field)."""
+        h = hashlib.sha256()
+        for a in (self.x, self.y, self.t, self.vx, self.vy):
+            arr = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(str(arr.shape).encode())
+            h.update(arr.tobytes())
+        return h.hexdigest()
+
+    @property
+    def steady(self) -> bool:
+        return self.t.size == 1
+
+    def time_degree(self) -> int:
+        """The spline's degree in t: 3 with >= 4 times, 1 with 2 or 3, 0 (steady) with 1."""
+        n = self.t.size
+        return 3 if n >= 4 else (1 if n >= 2 else 0)
+
+
+def check_grid(grid: Grid) -> None:
+    """CurrentError naming the axis or array that cannot make a field."""
+    for name in ("x", "y", "t"):
+        axis = np.asarray(getattr(grid, name), dtype=float)
+        least = 1 if name == "t" else MIN_SPACE_POINTS
+        if axis.ndim != 1 or axis.size < least:
+            raise CurrentError(f"current grid: axis {name} needs at least {least} points, got "
+                               f"shape {axis.shape}")
+        if not np.all(np.isfinite(axis)):
+            raise CurrentError(f"current grid: axis {name} has a value that is not finite")
+        if axis.size > 1 and not np.all(np.diff(axis) > 0):
+            k = int(np.argmax(~(np.diff(axis) > 0)))
+            raise CurrentError(
+                f"current grid: axis {name} must be strictly increasing; it goes from "
+                f"{axis[k]:.9g} to {axis[k + 1]:.9g} at index {k + 1}"
+            )
+    shape = (grid.x.size, grid.y.size, grid.t.size)
+    for name in ("vx", "vy"):
+        values = np.asarray(getattr(grid, name), dtype=float)
+        if values.shape != shape:
+            raise CurrentError(f"current grid: {name} has shape {values.shape}, expected "
+                               f"{shape} (x, y, t)")
+        if not np.all(np.isfinite(values)):
+            i, j, k = np.argwhere(~np.isfinite(values))[0]
+            raise CurrentError(
+                f"current grid: {name} is not finite at x = {grid.x[i]:.6g} m, "
+                f"y = {grid.y[j]:.6g} m, t = {grid.t[k]:.6g} s"
+            )
+
+
+def spline(grid: Grid) -> ca.Function:
+    """``vc(p[2 or 3]) -> V_c[2]``: CasADi's bspline interpolant of the samples at p = (x, y)
+    of a steady field or (x, y, t)."""
+    axes = [grid.x, grid.y] if grid.steady else [grid.x, grid.y, grid.t]
+    degree = [3, 3] if grid.steady else [3, 3, grid.time_degree()]
+    vx = grid.vx[:, :, 0] if grid.steady else grid.vx
+    vy = grid.vy[:, :, 0] if grid.steady else grid.vy
+    # CasADi's order: the two outputs of a grid point together, then the first axis fastest
+    values = np.stack([np.asarray(vx, float), np.asarray(vy, float)])  # (2, nx, ny[, nt])
+    coeffs = values.ravel(order="F")
+    return ca.interpolant(
+        "forecast", "bspline", [list(map(float, a)) for a in axes], coeffs.tolist(),
+        {"degree": degree},
+    )
+
+
+@dataclass(frozen=True, eq=True)
+class GriddedCurrent(WaterCurrent):
+    """A :class:`WaterCurrent` interpolated from a :class:`Grid`; ``x`` and ``y`` read
+    ``"grid <digest> Vx"`` and ``"... Vy"``, so equality and hashing are by the samples.
+
+    Attributes
+    ----------
+    grid : the samples.  label : what it is, for reports ("dataset ... at 5 m").
+    """
+
+    grid: Grid = field(default=None, compare=False, repr=False)  # type: ignore[assignment]
+    label: str = field(default="", compare=False)
+
+    def __reduce__(self) -> Any:  # type: ignore[override]
+        g = self.grid
+        return _restore, (g.x, g.y, g.t, g.vx, g.vy, self.label)
+
+    @property
+    def still(self) -> bool:
+        return bool(not np.any(self.grid.vx) and not np.any(self.grid.vy))
+
+    def box(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) (m) of the grid."""
+        g = self.grid
+        return float(g.x[0]), float(g.x[-1]), float(g.y[0]), float(g.y[-1])
+
+    def velocity(self, x: Any, y: Any, t: Any) -> FloatArray:
+        """V_c at points (x, y, t), broadcast to n: shape (2, n), m/s (the spline itself)."""
+        xb, yb, tb = np.broadcast_arrays(
+            *(np.atleast_1d(np.asarray(a, dtype=float)).ravel() for a in (x, y, t))
+        )
+        if xb.size == 0:
+            return np.zeros((2, 0))
+        f = self._cache.get("spline")
+        if f is None:
+            f = self._cache["spline"] = spline(self.grid)
+        pts = np.vstack([xb, yb] if self.grid.steady else [xb, yb, tb])
+        return np.asarray(f(pts), dtype=float).reshape(2, -1)
+
+
+def gridded_current(grid: Grid, label: str = "") -> GriddedCurrent:
+    """The field of the samples (checked; CurrentError naming what is wrong), built once per
+    content in a process."""
+    check_grid(grid)
+    return _build(grid.digest(), grid, label)
+
+
+def _restore(x: Any, y: Any, t: Any, vx: Any, vy: Any, label: str) -> GriddedCurrent:
+    return gridded_current(Grid(x, y, t, vx, vy), label)
+
+
+_BUILT: dict[str, GriddedCurrent] = {}
+
+
+def _build(digest: str, grid: Grid, label: str) -> GriddedCurrent:
+    known = _BUILT.get(digest)
+    if known is not None:
+        return known
+    f = spline(grid)
+    point = ca.vertcat(X_SYMBOL, Y_SYMBOL) if grid.steady else ca.vertcat(
+        X_SYMBOL, Y_SYMBOL, T_SYMBOL
+    )
+    expr = f(point)
+    tag = f"grid {digest[:16]}"
+    current = GriddedCurrent(
+        f"{tag} Vx", f"{tag} Vy", expr, False, grid.steady, grid=grid, label=label
+    )
+    current._cache["spline"] = f
+    if len(_BUILT) >= 32:
+        _BUILT.pop(next(iter(_BUILT)))
+    _BUILT[digest] = current
+    return current
