@@ -30,6 +30,7 @@ from schemas.chart import (
     localise,
 )
 from schemas.contacts import ContactIn
+from schemas.forecast import DatasetCurrent, GridCurrent, current_form
 from solvers.budget import MAX_SECONDS
 from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
@@ -365,6 +366,16 @@ class Current(StrictModel):
         return value
 
 
+#: A plan's current: components (a formula), a forecast dataset or an inline grid
+#: (:mod:`schemas.forecast`); each judged against the one form it was meant as.
+AnyCurrent = Annotated[
+    Annotated[Current, Tag(f"{UNION_TAG}formula")]
+    | Annotated[DatasetCurrent, Tag(f"{UNION_TAG}dataset")]
+    | Annotated[GridCurrent, Tag(f"{UNION_TAG}grid")],
+    Discriminator(current_form),
+]
+
+
 class TrackingIn(StrictModel):
     """Slotine-Li tracking (paper section 4) simulated on the plan."""
 
@@ -484,9 +495,10 @@ class PlanRequest(Scenario):
         "and time_weight 0 the range's upper end is taken (energy falls as T grows)",
     )
     goal: State
-    current: Current | None = Field(
+    current: AnyCurrent | None = Field(
         default=None,
-        description="the water's velocity V_c(x, y, t) in the earth frame (m/s); null = still "
+        description="the water's velocity V_c(x, y, t) in the earth frame (m/s): components, "
+        'an uploaded forecast {"dataset": id, ...} or an inline {"grid": ...}; null = still '
         "water. The states u, v, r (start and goal too) are over ground",
     )
     method: Method = "both"

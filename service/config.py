@@ -26,6 +26,11 @@ class Settings(BaseSettings):
         default=8, ge=0, le=1024, description="requests that may wait for a worker before 503"
     )
     max_body_bytes: int = Field(default=1_048_576, ge=1024, description="larger bodies get 413")
+    max_dataset_bytes: int = Field(
+        default=64 * 1_048_576,
+        ge=1024,
+        description="larger forecast files (POST /currents) get 413",
+    )
     retry_after: int = Field(default=2, ge=1, description="Retry-After seconds of a 503")
     warm_up: bool = Field(default=True, description="solve a small problem in each worker at start")
     prebuild_obstacles: list[int] = Field(

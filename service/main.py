@@ -14,7 +14,7 @@ from swagger_ui_bundle import swagger_ui_path
 
 from schemas.plan import AVAILABLE_METHODS
 from service import auth, errors
-from service.api import export, ics, jobs, pages, plan, plot, replan, track
+from service.api import currents, export, ics, jobs, pages, plan, plot, replan, track
 from service.api.openapi import for_clients
 from service.config import Settings, get_settings
 from service.work.ics_store import IcsStore
@@ -39,17 +39,20 @@ class BodyLimit:
     handed on in one piece: the app's own body parsing never meets the limit half-way (it
     would turn that into a 400)."""
 
-    def __init__(self, app: ASGIApp, limit: int) -> None:
+    def __init__(self, app: ASGIApp, limit: int, files: int | None = None) -> None:
         self.app = app
-        self.limit = limit
+        self.default = limit
+        #: the limit of POST /currents (a forecast file), when larger
+        self.files = files if files is not None else limit
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        limit = self.files if scope.get("path", "").rstrip("/") == "/currents" else self.default
         for name, value in scope.get("headers", []):
-            if name == b"content-length" and value.isdigit() and int(value) > self.limit:
-                await self._reject(scope, receive, send)
+            if name == b"content-length" and value.isdigit() and int(value) > limit:
+                await self._reject(scope, receive, send, limit)
                 return
         chunks: list[bytes] = []
         seen = 0
@@ -59,8 +62,8 @@ class BodyLimit:
                 return
             body = message.get("body", b"")
             seen += len(body)
-            if seen > self.limit:
-                await self._reject(scope, receive, send)
+            if seen > limit:
+                await self._reject(scope, receive, send, limit)
                 return
             chunks.append(body)
             if not message.get("more_body", False):
@@ -74,9 +77,9 @@ class BodyLimit:
 
         await self.app(scope, replay, send)
 
-    async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
+    async def _reject(self, scope: Scope, receive: Receive, send: Send, limit: int) -> None:
         response = errors.problem_response(
-            413, f"request body larger than {self.limit} bytes", type_="/problems/too-large"
+            413, f"request body larger than {limit} bytes", type_="/problems/too-large"
         )
         await response(scope, receive, send)
 
@@ -140,6 +143,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.batch_router, dependencies=keyed)
     app.include_router(export.router, dependencies=keyed)
     app.include_router(ics.router, dependencies=keyed)
+    app.include_router(currents.router, dependencies=keyed)
     app.include_router(replan.router)  # its own access check (a WebSocket)
 
     @app.get("/health", tags=["service"])
@@ -174,7 +178,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
-    app.add_middleware(BodyLimit, limit=cfg.max_body_bytes)
+    app.add_middleware(BodyLimit, limit=cfg.max_body_bytes, files=cfg.max_dataset_bytes)
     return app
 
 

@@ -15,6 +15,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from service.config import get_settings
+from service.forecasts.use import with_forecast
 from service.inputs.zones import zones_of
 from service.work.ics_store import check_ics_request, load_ready
 from solvers.direct.planner import PlanOptions
@@ -146,8 +147,9 @@ def build_problem(req: PlanRequest, *, check: bool = True) -> Problem:
         obstacles=obstacles,
         limits=(req.limits.X, req.limits.Y, req.limits.Z),
         vehicle=vehicle_params(req.vehicle),
-        current=water_current(req.current),
+        current=water_current(req.current if isinstance(req.current, Current) else None),
     )
+    problem = with_forecast(req, problem)  # a forecast's gridded field and its land
     if check:
         check_problem(problem)
         if req.tracking is not None and req.tracking.current is not None:

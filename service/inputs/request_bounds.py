@@ -172,7 +172,7 @@ def check_request_bounds(req: PlanRequest, settings: Settings) -> None:
     _at_most(("options", "samples"), req.options.samples, settings.max_samples, "max_samples")
     plant = req.tracking.current if req.tracking is not None else None
     for loc, current in ((("current",), req.current), (("tracking", "current"), plant)):
-        if current is not None:
+        if isinstance(current, Current):  # a forecast's or a grid's size is checked there
             check_current_length(current, settings, loc)
 
 

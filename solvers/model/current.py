@@ -123,6 +123,12 @@ class WaterCurrent:
         out: ca.SX = self.function()(x, y, t)
         return out
 
+    def symbolic_rates(self, x: ca.SX, y: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """(V_c (2, 1), dV_c/d(x, y) (2, 2), dV_c/dt (2, 1)) at a symbolic point (x, y, t each
+        scalar expressions); a gridded field gives its own derivative splines."""
+        v = self.symbolic(x, y, t)
+        return v, ca.jacobian(v, ca.vertcat(x, y)), ca.jacobian(v, t)
+
 
 #: What a current adds to the structure of an NLP or of the shooting functions: nothing in
 #: still water (None); UNIFORM for a field uniform in space, whose numbers are inputs (one

@@ -31,6 +31,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import BSpline, make_interp_spline
 
 from solvers.model.current import CurrentError, WaterCurrent
 from solvers.motion.symbol import T_SYMBOL, X_SYMBOL, Y_SYMBOL
@@ -78,8 +79,9 @@ def check_grid(grid: Grid) -> None:
         axis = np.asarray(getattr(grid, name), dtype=float)
         least = 1 if name == "t" else MIN_SPACE_POINTS
         if axis.ndim != 1 or axis.size < least:
-            raise CurrentError(f"current grid: axis {name} needs at least {least} points, got "
-                               f"shape {axis.shape}")
+            raise CurrentError(
+                f"current grid: axis {name} needs at least {least} points, got shape {axis.shape}"
+            )
         if not np.all(np.isfinite(axis)):
             raise CurrentError(f"current grid: axis {name} has a value that is not finite")
         if axis.size > 1 and not np.all(np.diff(axis) > 0):
@@ -92,8 +94,9 @@ def check_grid(grid: Grid) -> None:
     for name in ("vx", "vy"):
         values = np.asarray(getattr(grid, name), dtype=float)
         if values.shape != shape:
-            raise CurrentError(f"current grid: {name} has shape {values.shape}, expected "
-                               f"{shape} (x, y, t)")
+            raise CurrentError(
+                f"current grid: {name} has shape {values.shape}, expected {shape} (x, y, t)"
+            )
         if not np.all(np.isfinite(values)):
             i, j, k = np.argwhere(~np.isfinite(values))[0]
             raise CurrentError(
@@ -102,20 +105,58 @@ def check_grid(grid: Grid) -> None:
             )
 
 
-def spline(grid: Grid) -> ca.Function:
-    """``vc(p[2 or 3]) -> V_c[2]``: CasADi's bspline interpolant of the samples at p = (x, y)
-    of a steady field or (x, y, t)."""
+def spline_coefficients(grid: Grid) -> tuple[list[FloatArray], FloatArray, list[int]]:
+    """The interpolating tensor-product B-spline of the samples: (knot vectors per axis,
+    coefficients (n_x, n_y[, n_t], 2), degrees). Fitted one axis at a time by scipy's
+    ``make_interp_spline`` (not-a-knot ends), which is the tensor-product interpolant (the
+    interpolation conditions separate by axis)."""
     axes = [grid.x, grid.y] if grid.steady else [grid.x, grid.y, grid.t]
-    degree = [3, 3] if grid.steady else [3, 3, grid.time_degree()]
-    vx = grid.vx[:, :, 0] if grid.steady else grid.vx
-    vy = grid.vy[:, :, 0] if grid.steady else grid.vy
-    # CasADi's order: the two outputs of a grid point together, then the first axis fastest
-    values = np.stack([np.asarray(vx, float), np.asarray(vy, float)])  # (2, nx, ny[, nt])
-    coeffs = values.ravel(order="F")
-    return ca.interpolant(
-        "forecast", "bspline", [list(map(float, a)) for a in axes], coeffs.tolist(),
-        {"degree": degree},
-    )
+    degrees = [3, 3] if grid.steady else [3, 3, grid.time_degree()]
+    values = np.stack([grid.vx, grid.vy], axis=-1)  # (nx, ny, nt, 2)
+    c = values[:, :, 0] if grid.steady else values
+    knots = []
+    for axis, (points, k) in enumerate(zip(axes, degrees, strict=True)):
+        fit = make_interp_spline(np.asarray(points, float), np.moveaxis(c, axis, 0), k=k)
+        knots.append(np.asarray(fit.t, dtype=float))
+        c = np.moveaxis(np.asarray(fit.c, dtype=float), 0, axis)
+    return knots, c, degrees
+
+
+def derivative(
+    knots: list[FloatArray], c: FloatArray, degrees: list[int], axis: int
+) -> tuple[list[FloatArray], FloatArray, list[int]]:
+    """The B-spline of the derivative along ``axis`` (exact: a spline of one degree less)."""
+    d = BSpline(knots[axis], np.moveaxis(c, axis, 0), degrees[axis]).derivative()
+    n = len(d.t) - d.k - 1
+    k2, g2 = list(knots), list(degrees)
+    k2[axis], g2[axis] = np.asarray(d.t, dtype=float), degrees[axis] - 1
+    return k2, np.moveaxis(np.asarray(d.c, dtype=float)[:n], 0, axis), g2
+
+
+def bspline_function(
+    name: str, knots: list[FloatArray], c: FloatArray, degrees: list[int]
+) -> ca.Function:
+    """``name(p[d]) -> (2,)``: CasADi's BSpline of the coefficients, wrapped so that an SX
+    graph calls it (a call node) rather than inlining it."""
+    flat = np.moveaxis(c, -1, 0).ravel(order="F")  # the two outputs together, first axis fastest
+    inner = ca.Function.bspline(name, [k.tolist() for k in knots], flat.tolist(), list(degrees), 2)
+    p = ca.MX.sym("p", len(knots))
+    return ca.Function(name, [p], [inner(p)], {"never_inline": True})
+
+
+def splines(grid: Grid) -> tuple[ca.Function, ...]:
+    """The field's value spline and its exact derivative splines along x, y (and t):
+    each ``f(p) -> (2,)`` at p = (x, y) of a steady field or (x, y, t)."""
+    knots, c, degrees = spline_coefficients(grid)
+    out = [bspline_function("forecast", knots, c, degrees)]
+    for axis, name in enumerate(("x", "y", "t")[: len(knots)]):
+        out.append(bspline_function(f"forecast_d{name}", *derivative(knots, c, degrees, axis)))
+    return tuple(out)
+
+
+def spline(grid: Grid) -> ca.Function:
+    """The value spline (:func:`splines`' first)."""
+    return splines(grid)[0]
 
 
 @dataclass(frozen=True, eq=True)
@@ -131,7 +172,7 @@ class GriddedCurrent(WaterCurrent):
     grid: Grid = field(default=None, compare=False, repr=False)  # type: ignore[assignment]
     label: str = field(default="", compare=False)
 
-    def __reduce__(self) -> Any:  # type: ignore[override]
+    def __reduce__(self) -> Any:
         g = self.grid
         return _restore, (g.x, g.y, g.t, g.vx, g.vy, self.label)
 
@@ -143,6 +184,15 @@ class GriddedCurrent(WaterCurrent):
         """(x_min, x_max, y_min, y_max) (m) of the grid."""
         g = self.grid
         return float(g.x[0]), float(g.x[-1]), float(g.y[0]), float(g.y[-1])
+
+    def symbolic_rates(self, x: ca.SX, y: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """(V_c (2, 1), dV_c/d(x, y) (2, 2), dV_c/dt (2, 1)) at a symbolic point, each from its
+        own spline (the exact derivatives), so a derivative the dynamics hold is a spline
+        call, not a derivative of one (which CasADi evaluates far more slowly)."""
+        fns = self._cache["splines"]
+        p = ca.vertcat(x, y) if self.grid.steady else ca.vertcat(x, y, t)
+        rate = ca.SX.zeros(2, 1) if self.grid.steady else fns[3](p)
+        return fns[0](p), ca.horzcat(fns[1](p), fns[2](p)), rate
 
     def velocity(self, x: Any, y: Any, t: Any) -> FloatArray:
         """V_c at points (x, y, t), broadcast to n: shape (2, n), m/s (the spline itself)."""
@@ -176,9 +226,10 @@ def _build(digest: str, grid: Grid, label: str) -> GriddedCurrent:
     known = _BUILT.get(digest)
     if known is not None:
         return known
-    f = spline(grid)
-    point = ca.vertcat(X_SYMBOL, Y_SYMBOL) if grid.steady else ca.vertcat(
-        X_SYMBOL, Y_SYMBOL, T_SYMBOL
+    fns = splines(grid)
+    f = fns[0]
+    point = (
+        ca.vertcat(X_SYMBOL, Y_SYMBOL) if grid.steady else ca.vertcat(X_SYMBOL, Y_SYMBOL, T_SYMBOL)
     )
     expr = f(point)
     tag = f"grid {digest[:16]}"
@@ -186,6 +237,7 @@ def _build(digest: str, grid: Grid, label: str) -> GriddedCurrent:
         f"{tag} Vx", f"{tag} Vy", expr, False, grid.steady, grid=grid, label=label
     )
     current._cache["spline"] = f
+    current._cache["splines"] = fns
     if len(_BUILT) >= 32:
         _BUILT.pop(next(iter(_BUILT)))
     _BUILT[digest] = current

@@ -127,9 +127,9 @@ def field_at(current: WaterCurrent | None, x: ca.SX, t: ca.SX) -> Water:
     current = flowing(current)
     if current is None:
         return None
-    v = current.symbolic(x[0], x[1], t)
+    v, gradient, rate = current.symbolic_rates(x[0], x[1], t)
     ground = (rotation(x[2]) @ x[3:6])[0:2]  # (x_dot, y_dot)
-    return v, ca.jacobian(v, x[0:2]) @ ground + ca.jacobian(v, t)
+    return v, gradient @ ground + rate
 
 
 def body_current(x: ca.SX, water: Water) -> tuple[ca.SX, ca.SX]:
