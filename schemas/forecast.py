@@ -1,5 +1,5 @@
-"""A plan's current from a forecast: a dataset uploaded to POST /currents, or a small field
-given inline as arrays; and the answers of the /currents resource.
+"""A plan's current: components (a formula in t, x, y), a forecast dataset uploaded to POST
+/currents, or a small field given inline as arrays; and the answers of the /currents resource.
 
 * ``{"dataset": id, "depth": 5.0, "start_time": "2026-12-23T06:00:00Z"}``: the layer at that
   depth (m, positive down; between two levels, their linear interpolation), the plan's t = 0
@@ -18,11 +18,14 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AwareDatetime, Field, model_validator
+from pydantic import AwareDatetime, Discriminator, Field, Tag, field_validator, model_validator
 
 from schemas.base import StrictModel
+from solvers.model.current import compile_current
 from solvers.model.gridded import Grid, check_grid
 
+#: The first character of a union's tags (as schemas.plan's UNION_TAG; left out of errors).
+UNION_TAG = "~"
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
@@ -121,11 +124,35 @@ def current_form(value: Any) -> str:
     """Which form a current is given in: a dataset, a grid, or components (a formula)."""
     if isinstance(value, dict):
         if "dataset" in value:
-            return "~dataset"
+            return f"{UNION_TAG}dataset"
         if "grid" in value:
-            return "~grid"
+            return f"{UNION_TAG}grid"
     if isinstance(value, DatasetCurrent):
-        return "~dataset"
+        return f"{UNION_TAG}dataset"
     if isinstance(value, GridCurrent):
-        return "~grid"
-    return "~formula"
+        return f"{UNION_TAG}grid"
+    return f"{UNION_TAG}formula"
+
+
+class Current(StrictModel):
+    """The water's velocity in the earth frame (m/s): each component a number or an
+    expression in t (s) and the vehicle's position x, y (m), e.g. "0.3 + 0.02*y"."""
+
+    x: str | Finite = Field(default=0.0, description="Vx (m/s): a number or text in t, x, y")
+    y: str | Finite = Field(default=0.0, description="Vy (m/s): a number or text in t, x, y")
+
+    @field_validator("x", "y")
+    @classmethod
+    def _field_compiles(cls, value: str | float) -> str | float:
+        compile_current(value, 0.0)  # raises CurrentError (a ValueError) naming what and where
+        return value
+
+
+#: A plan's current: components (a formula), a forecast dataset or an inline grid
+#: (:mod:`schemas.forecast`); each judged against the one form it was meant as.
+AnyCurrent = Annotated[
+    Annotated[Current, Tag(f"{UNION_TAG}formula")]
+    | Annotated[DatasetCurrent, Tag(f"{UNION_TAG}dataset")]
+    | Annotated[GridCurrent, Tag(f"{UNION_TAG}grid")],
+    Discriminator(current_form),
+]

@@ -30,9 +30,8 @@ from schemas.chart import (
     localise,
 )
 from schemas.contacts import ContactIn
-from schemas.forecast import DatasetCurrent, GridCurrent, current_form
+from schemas.forecast import AnyCurrent, Current
 from solvers.budget import MAX_SECONDS
-from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
 
 # strict: a JSON true or "2" is not a number here
@@ -350,30 +349,6 @@ class Offset(StrictModel):
     x: Finite = 0.0
     y: Finite = 0.0
     psi: Finite = 0.0
-
-
-class Current(StrictModel):
-    """The water's velocity in the earth frame (m/s): each component a number or an
-    expression in t (s) and the vehicle's position x, y (m), e.g. "0.3 + 0.02*y"."""
-
-    x: str | Finite = Field(default=0.0, description="Vx (m/s): a number or text in t, x, y")
-    y: str | Finite = Field(default=0.0, description="Vy (m/s): a number or text in t, x, y")
-
-    @field_validator("x", "y")
-    @classmethod
-    def _field_compiles(cls, value: str | float) -> str | float:
-        compile_current(value, 0.0)  # raises CurrentError (a ValueError) naming what and where
-        return value
-
-
-#: A plan's current: components (a formula), a forecast dataset or an inline grid
-#: (:mod:`schemas.forecast`); each judged against the one form it was meant as.
-AnyCurrent = Annotated[
-    Annotated[Current, Tag(f"{UNION_TAG}formula")]
-    | Annotated[DatasetCurrent, Tag(f"{UNION_TAG}dataset")]
-    | Annotated[GridCurrent, Tag(f"{UNION_TAG}grid")],
-    Discriminator(current_form),
-]
 
 
 class TrackingIn(StrictModel):

@@ -45,10 +45,10 @@ def _not_found(dataset_id: str) -> JSONResponse:
 
 async def _file_of(request: Request) -> tuple[bytes, str | None] | JSONResponse:
     """The uploaded file's bytes and name, or the problem response saying why not."""
-    kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    if kind in NETCDF_TYPES:
+    media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media in NETCDF_TYPES:
         return await request.body(), None
-    if kind == "multipart/form-data":
+    if media == "multipart/form-data":
         form = await request.form()
         files = [v for v in form.values() if hasattr(v, "read")]
         if len(files) != 1:
@@ -60,7 +60,7 @@ async def _file_of(request: Request) -> tuple[bytes, str | None] | JSONResponse:
         return await upload.read(), upload.filename
     return problem_response(
         415, f"expected a body of type application/x-netcdf or multipart/form-data, got "
-        f"{kind or 'none'!r}", type_="/problems/unsupported-media-type",
+        f"{media or 'none'!r}", type_="/problems/unsupported-media-type",
     )  # fmt: skip
 
 
@@ -115,8 +115,8 @@ async def get_forecast(dataset_id: str, request: Request, owner: Caller) -> Any:
         return _not_found(dataset_id)
 
 
-@router.delete("/{dataset_id}", status_code=204, responses=_PROBLEMS)
-async def delete_forecast(dataset_id: str, request: Request, owner: Caller) -> Any:
+@router.delete("/{dataset_id}", status_code=204, response_class=Response, responses=_PROBLEMS)
+async def delete_forecast(dataset_id: str, request: Request, owner: Caller) -> Response:
     """Remove a dataset (plans already admitted with it are not affected)."""
     try:
         await asyncio.to_thread(delete_dataset, app_settings(request).data_dir, dataset_id, owner)

@@ -10,6 +10,7 @@ from fastapi import Depends, Request
 
 from schemas.plan import PlanRequest
 from service.config import Settings
+from service.forecasts.use import check_dataset_owner
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import app_settings, check_request_bounds
 from service.work.ics_store import check_model_owner
@@ -32,4 +33,5 @@ def admit(req: PlanRequest, owner: str, settings: Settings) -> None:
     proofs, see docs/architecture.md). Raises ProblemError (a 422 naming the field)."""
     check_request_bounds(req, settings)
     check_model_owner(req, owner, settings.data_dir)
+    check_dataset_owner(req, owner, settings.data_dir)
     build_problem(req)

@@ -125,7 +125,7 @@ def plan_field(
     lo, hi = corners.min(axis=1), corners.max(axis=1)
     pad = 0.5 * (hi - lo) + 10.0
     lo, hi = lo - pad, hi + pad
-    if fc.kind == "projected":
+    if not fc.geographic:
         return _projected(fc, u, v, land, rel, lo, hi)
     if frame is None:
         raise FieldError(("frame",), "a forecast on latitude/longitude needs the request's frame")

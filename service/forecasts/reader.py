@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -55,8 +55,8 @@ class Forecast:
 
     Attributes
     ----------
-    kind : "geographic" (``north`` latitude, ``east`` longitude, degrees) or "projected"
-        (``north`` = x, ``east`` = y of the local frame, m).
+    geographic : True: ``north`` is latitude, ``east`` longitude (degrees); False (projected):
+        ``north`` is x, ``east`` y of the local frame (m).
     north : (nn,)  east : (ne,)  depth : (nz,) m, or None (no depth axis).
     times : (nt,) datetime64[ns], or None (a steady field).
     u_east, v_north : (nt, nz, nn, ne) m/s, NaN on land (nt, nz = 1 without the axis).
@@ -64,7 +64,7 @@ class Forecast:
     names : (east variable, north variable).
     """
 
-    kind: Literal["geographic", "projected"]
+    geographic: bool
     north: FloatArray
     east: FloatArray
     depth: FloatArray | None
@@ -79,12 +79,12 @@ class Forecast:
         speed = np.hypot(self.u_east, self.v_north)
         k = np.nanargmax(np.where(np.isnan(speed), -1.0, speed))
         it, iz, jn, je = np.unravel_index(k, speed.shape)
-        unit = "degrees" if self.kind == "geographic" else "m"
-        label = ("latitude", "longitude") if self.kind == "geographic" else ("x", "y")
+        unit = "degrees" if self.geographic else "m"
+        label = ("latitude", "longitude") if self.geographic else ("x", "y")
         return {
             "variables": {"eastward": self.names[0], "northward": self.names[1]},
             "grid": {
-                "kind": self.kind,
+                "kind": "geographic" if self.geographic else "projected",
                 "shape": [int(self.north.size), int(self.east.size)],
                 "axes": list(label),
                 "spacing": [_spacing(self.north), _spacing(self.east)],
@@ -201,7 +201,7 @@ def _forecast(ds: xr.Dataset) -> Forecast:
         )
     _refuse_curvilinear(ds)
     roles = {str(d): _role(ds, str(d)) for d in u.dims}
-    kind, n_role, e_role = _horizontal(roles, east_name)
+    geographic, n_role, e_role = _horizontal(roles, east_name)
     order = [d for want in ("time", "depth", n_role, e_role) for d, r in roles.items() if r == want]
     for d, _r in roles.items():
         if d not in order and u.sizes[d] != 1:
@@ -223,8 +223,8 @@ def _forecast(ds: xr.Dataset) -> Forecast:
     if depth is None:
         ua, va = ua[:, None], va[:, None]
     ua, va, north, east, depth = _increasing(ua, va, north, east, depth)
-    land = _land(ua, va, north, east, depth, times, kind)
-    return Forecast(kind, north, east, depth, times, ua, va, land, (east_name, north_name))
+    land = _land(ua, va, north, east, depth, times, geographic)
+    return Forecast(geographic, north, east, depth, times, ua, va, land, (east_name, north_name))
 
 
 def _refuse_curvilinear(ds: xr.Dataset) -> None:
@@ -236,14 +236,12 @@ def _refuse_curvilinear(ds: xr.Dataset) -> None:
             )
 
 
-def _horizontal(
-    roles: dict[str, str], var: str
-) -> tuple[Literal["geographic", "projected"], str, str]:
+def _horizontal(roles: dict[str, str], var: str) -> tuple[bool, str, str]:
     found = set(roles.values())
     if {"lat", "lon"} <= found:
-        return "geographic", "lat", "lon"
+        return True, "lat", "lon"
     if {"x", "y"} <= found:
-        return "projected", "y", "x"  # projected y is north (the frame's x), x is east
+        return False, "y", "x"  # projected y is north (the frame's x), x is east
     raise ForecastError(
         f"{var}: no horizontal axes; expected 1-D latitude and longitude (degrees) or "
         f"projected x and y (m), got dimensions {list(roles)}"
@@ -317,7 +315,7 @@ def _land(
     east: FloatArray,
     depth: FloatArray | None,
     times: NDArray[np.datetime64] | None,
-    kind: str,
+    geographic: bool,
 ) -> BoolArray:
     """(nz, nn, ne) land cells; ForecastError for NaN in water or no water at all."""
     missing = np.isnan(ua) | np.isnan(va)
@@ -325,7 +323,7 @@ def _land(
     partial = missing & ~land[None]
     if np.any(partial):
         it, iz, jn, je = np.argwhere(partial)[0]
-        n, e = ("latitude", "longitude") if kind == "geographic" else ("x", "y")
+        n, e = ("latitude", "longitude") if geographic else ("x", "y")
         when = "" if times is None else f", time {_iso(times[it])}"
         level = "" if depth is None else f", depth {depth[iz]:g} m"
         raise ForecastError(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from schemas.plan import PlanRequest
 from service.config import get_settings
 from service.forecasts.field import FieldError, PlanField, plan_field
 from service.forecasts.reader import Forecast
-from service.forecasts.store import NoSuchDataset, load_forecast
+from service.forecasts.store import NoSuchDataset, dataset_record, load_forecast
 from service.inputs.zones import polygon_of
 from solvers.model.current import CurrentError
 from solvers.model.frame import Frame
@@ -64,6 +65,18 @@ def with_forecast(req: PlanRequest, problem: Problem) -> Problem:
     return replace(problem, current=current, obstacles=obstacles)
 
 
+def check_dataset_owner(req: PlanRequest, owner: str, data_dir: str | Path) -> None:
+    """A plan may use only the caller's own datasets: another key's is refused as one that
+    does not exist (ProblemError at current.dataset, 422)."""
+    spec = req.current
+    if not isinstance(spec, DatasetCurrent):
+        return
+    try:
+        dataset_record(data_dir, spec.dataset, owner)
+    except NoSuchDataset:
+        raise ProblemError(("current", "dataset"), f"no dataset with id {spec.dataset!r}") from None
+
+
 def _corners(problem: Problem) -> FloatArray:
     """Points (2, k) (m) the plan's region must cover (as solvers.model.problem.check_water)."""
     points = [problem.start[:2], problem.goal[:2]]
@@ -86,7 +99,7 @@ def _named_points(req: PlanRequest, problem: Problem) -> list[tuple[str, FloatAr
 def check_inside(fc: Forecast, frame: Frame | None, points: list[tuple[str, FloatArray]]) -> None:
     """ProblemError at the first named point outside the forecast's box."""
     for name, xy in points:
-        if fc.kind == "geographic":
+        if fc.geographic:
             if frame is None:
                 raise ProblemError(("frame",), "a forecast on latitude/longitude needs a frame")
             lat, lon = frame.to_geo(xy[0], xy[1])

@@ -48,6 +48,7 @@ from schemas.replan import (
 )
 from service.config import Settings
 from service.errors import ServiceBusy
+from service.forecasts.use import check_dataset_owner
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
@@ -278,6 +279,7 @@ class Session:
                     ("method",), f"sessions plan by collocation: method one of {list(METHODS)}"
                 )
             check_request_bounds(req, self.settings)
+            check_dataset_owner(req, self.owner, self.settings.data_dir)
             mission = build_problem(req)
         except ProblemError as exc:
             self.started = False
