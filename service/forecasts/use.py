@@ -10,6 +10,7 @@ naming which); the region the plan may use is cut from the file as
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
@@ -25,7 +26,7 @@ from service.forecasts.store import NoSuchDataset, dataset_record, load_forecast
 from service.inputs.zones import polygon_of
 from solvers.model.current import CurrentError
 from solvers.model.frame import Frame
-from solvers.model.gridded import GriddedCurrent, gridded_current
+from solvers.model.gridded import GriddedCurrent, gridded_current, too_fast_warning
 from solvers.model.problem import Problem, ProblemError
 from solvers.obstacles.zone import Zone, ZoneError
 
@@ -147,5 +148,13 @@ def _zone(name: str, field: PlanField, clearance: float) -> Zone:
     return Zone(name, field.land, clearance, ("current", "land_clearance"))
 
 
-def is_gridded(problem: Problem) -> bool:
-    return isinstance(problem.water, GriddedCurrent)
+def speed_warnings(problem: Problem, trajectory: Mapping[str, Sequence[float]]) -> list[str]:
+    """A warning where the problem's gridded field, along the answer's ``trajectory`` (its
+    t, x, y samples), is faster than the vehicle can hold station against."""
+    if not isinstance(problem.water, GriddedCurrent) or not trajectory.get("t"):
+        return []
+    path = np.array([trajectory["x"], trajectory["y"], trajectory["t"]], dtype=float)
+    v = problem.vehicle
+    damping = (v.linear_damping[0], v.quadratic_damping[0])
+    warning = too_fast_warning(problem.water, damping, problem.limits[0], path)
+    return [] if warning is None else [warning]

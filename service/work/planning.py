@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from schemas.plan import PlanRequest
+from service.forecasts.use import speed_warnings
 from service.inputs.problems import build_problem, method_options, plan_options
 from service.outputs.responses import Body, json_safe, plan_body_of, to_json
 from service.work.following import attach_tracking
@@ -99,4 +100,5 @@ def answer_of(req: PlanRequest, outcome: Outcome, budget: Budget) -> Body:
     )
     body["solver"] = json_safe(report.as_dict())
     body["warnings"].extend(outcome.later_warnings)
+    body["warnings"].extend(speed_warnings(outcome.problem, body["trajectory"]))
     return body

@@ -242,3 +242,37 @@ def _build(digest: str, grid: Grid, label: str) -> GriddedCurrent:
         _BUILT.pop(next(iter(_BUILT)))
     _BUILT[digest] = current
     return current
+
+
+def hold_station_speed(damping: tuple[float, float], thrust: float | None) -> float:
+    """The water speed (m/s) the vehicle can hold station against, heading into it: the
+    surge u with d1 u + q1 u^2 = X_max (eq. 7's damping at the limit |X| <= X_max); inf
+    without a limit."""
+    d1, q1 = damping
+    if thrust is None:
+        return float("inf")
+    if q1 == 0:
+        return thrust / d1 if d1 > 0 else float("inf")
+    return (-d1 + float(np.sqrt(d1 * d1 + 4 * q1 * thrust))) / (2 * q1)
+
+
+def too_fast_warning(
+    current: WaterCurrent | None,
+    damping: tuple[float, float],
+    thrust: float | None,
+    path: FloatArray,
+) -> str | None:
+    """A warning where a gridded field along ``path`` (3, n: x, y (m), t (s)) is faster
+    than the vehicle can hold station against (:func:`hold_station_speed`); None if never."""
+    if not isinstance(current, GriddedCurrent) or path.shape[1] == 0:
+        return None
+    limit = hold_station_speed(damping, thrust)
+    speed = np.hypot(*current.velocity(path[0], path[1], path[2]))
+    k = int(np.argmax(speed))
+    if speed[k] <= limit:
+        return None
+    return (
+        f"current: the field reaches {speed[k]:.3g} m/s at x = {path[0, k]:.6g} m, "
+        f"y = {path[1, k]:.6g} m, t = {path[2, k]:.6g} s along the plan, faster than the "
+        f"{limit:.3g} m/s the vehicle can hold station against with |X| <= {thrust:g} N"
+    )

@@ -62,7 +62,7 @@ def test_depth_between_levels_is_their_interpolation(tmp_path: Path) -> None:
     corners = np.array([[0.0, 10.0], [0.0, 10.0]])
     g = plan_field(fc, None, 2.5, None, 10.0, corners).grid
     np.testing.assert_allclose(g.vy, 0.15)
-    with pytest.raises(FieldError, match="give current.depth"):
+    with pytest.raises(FieldError, match=r"give current\.depth"):
         plan_field(fc, None, None, None, 10.0, corners)
 
 

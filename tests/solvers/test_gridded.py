@@ -163,3 +163,15 @@ def test_a_bad_grid_is_named(change: dict[str, np.ndarray], says: str) -> None:
         parts["vx"] = parts["vy"] = np.zeros((5, 4, 1))
     with pytest.raises(CurrentError, match=says):
         gridded_current(Grid(**parts))
+
+
+def test_a_field_faster_than_the_vehicle_holds_station_against_is_a_warning() -> None:
+    from solvers.model.gridded import hold_station_speed, too_fast_warning
+
+    assert hold_station_speed((70.0, 100.0), 10.0) == pytest.approx(0.121699, rel=1e-5)
+    assert hold_station_speed((70.0, 100.0), None) == float("inf")
+    grid = grid_of(lambda X, Y, T: 0 * X + 0.2 * (X > 10), lambda X, Y, T: 0 * X)
+    path = np.array([[0.0, 5.0, 20.0], [0.0, 0.0, 3.0], [0.0, 1.0, 2.0]])
+    said = too_fast_warning(grid, (70.0, 100.0), 10.0, path)
+    assert said is not None and "at x = 20 m, y = 3 m, t = 2 s" in said, said
+    assert too_fast_warning(grid, (70.0, 100.0), 700.0, path) is None
