@@ -4,17 +4,17 @@ water's velocity on a grid)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field, field_validator, model_validator
 
 from schemas.base import StrictModel
 from schemas.chart import MAX_ZONES, FrameIn, RegionIn, ZoneIn
 from schemas.contacts import ContactIn
+from schemas.forecast import AnyCurrent
 from schemas.plan import (
     DEFAULT_UNCERTAINTY_FACTOR,
     MAX_OBSTACLES,
-    Current,
     PlanRequest,
     TrackIn,
 )
@@ -143,7 +143,12 @@ class ZonesResponse(BaseModel):
 class CurrentRequest(StrictModel):
     """A water current and the grid points and times at which to sample it."""
 
-    current: Current
+    current: AnyCurrent
+    request: dict[str, Any] | None = Field(
+        default=None,
+        description="the /plan request a forecast's or a grid's current belongs to (its frame, "
+        "start, goal, horizon: what the field is cut to); not needed for a formula",
+    )
     x: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID)] = Field(
         description="the grid's x coordinates (m)"
     )

@@ -12,6 +12,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
+from schemas.forecast import Current
 from schemas.page import (
     CurrentRequest,
     CurrentResponse,
@@ -20,11 +21,12 @@ from schemas.page import (
     ZonesRequest,
     ZonesResponse,
 )
-from schemas.plan import (
-    PlanRequest,
-)
+from schemas.plan import PlanRequest
 from service.api.dependencies import AppSettings, Pool, admit
 from service.auth import Caller
+from service.config import Settings
+from service.forecasts.pictures import forecast_of
+from service.forecasts.use import check_dataset_owner
 from service.inputs.problems import obstacle_motion, water_current, widening_of
 from service.inputs.request_bounds import (
     BoundExceeded,
@@ -35,6 +37,7 @@ from service.inputs.request_bounds import (
 from service.inputs.zones import zones_of
 from service.outputs.plotting import MEDIA_TYPES, current_samples
 from service.work.plot_worker import run_plot
+from solvers.model.current import WaterCurrent
 from solvers.model.problem import ProblemError
 
 router = APIRouter(tags=["pictures"])
@@ -130,13 +133,29 @@ async def zones(req: ZonesRequest, settings: AppSettings) -> Any:
     return JSONResponse({"zones": out})
 
 
+def page_field(req: CurrentRequest, settings: Settings, owner: str) -> WaterCurrent:
+    """The field of the page's current: a formula compiled, a forecast's or a grid's made
+    as the plan of ``req.request`` makes it (ProblemError at ``request`` without one)."""
+    if isinstance(req.current, Current):
+        check_current_length(req.current, settings)
+        field = water_current(req.current)
+        assert field is not None  # a current was given
+        return field
+    if req.request is None:
+        raise ProblemError(("request",), "a forecast's or a grid's current needs the plan "
+                           "request it belongs to")  # fmt: skip
+    check_dataset_owner(PlanRequest.model_validate(req.request), owner, settings.data_dir)
+    field = forecast_of({**req.request, "current": req.current.model_dump(mode="json")})[0]
+    if field is None:
+        raise ProblemError(("current",), "the field is still water")
+    return field
+
+
 @router.post("/current", response_model=CurrentResponse, tags=["page"])
-async def current(req: CurrentRequest, settings: AppSettings) -> Any:
+async def current(req: CurrentRequest, settings: AppSettings, owner: Caller) -> Any:
     """The water's velocity on a grid at the given times, from the request's ``current`` (the
     planner's own field; for the live page's arrows)."""
-    check_current_length(req.current, settings)
-    field = water_current(req.current)
-    assert field is not None  # a current was given
+    field = page_field(req, settings, owner)
     times = req.times[:1] if field.steady else req.times
     n = len(req.x) * len(req.y) * len(times)
     if n > MAX_FIELD_SAMPLES:

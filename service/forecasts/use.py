@@ -32,6 +32,8 @@ from solvers.obstacles.zone import Zone, ZoneError
 
 FloatArray = np.ndarray
 LAND = "land"
+#: where the land zone is in the request (errors about it point there)
+LAND_FIELD = ("current", "land_clearance")
 
 
 def with_forecast(req: PlanRequest, problem: Problem) -> Problem:
@@ -145,7 +147,7 @@ def _land_zone(field: PlanField, clearance: float, taken: set[str]) -> Zone | No
 @lru_cache(maxsize=16)
 def _zone(name: str, field: PlanField, clearance: float) -> Zone:
     assert field.land is not None  # the caller looked
-    return Zone(name, field.land, clearance, ("current", "land_clearance"))
+    return Zone(name, field.land, clearance, LAND_FIELD)
 
 
 def speed_warnings(problem: Problem, trajectory: Mapping[str, Sequence[float]]) -> list[str]:

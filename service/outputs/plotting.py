@@ -11,7 +11,8 @@ As in the paper's figures, the positions at four marked times (T/4, T/2, 3T/4, T
 and 10 s for its 10 s horizon) are drawn with one marker per time, for the vehicle and for each
 obstacle, whose keep-out circle (radius = clearance) is drawn around it at those times.
 
-A request with a water current gets its field drawn beneath the paths as arrows on a coarse
+A request with a water current gets its field drawn (a forecast's as the plan's own spline,
+its land filled) beneath the paths as arrows on a coarse
 grid over the panel (at t = 0; an unsteady field says so), scaled so that the fastest arrow is
 most of a grid cell, with a key arrow labelled in m/s. :func:`current_samples` evaluates the
 field on a grid (the live page's arrows come from it too, through POST /current).
@@ -31,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from schemas.plan import DEFAULT_UNCERTAINTY_FACTOR, ObstacleIn, PlanRequest
+from service.forecasts.pictures import forecast_of, is_forecast
 from service.inputs.problems import obstacles_of
 from service.inputs.zones import zones_of
 from solvers.model.current import WaterCurrent, compile_current, flowing
@@ -109,6 +111,8 @@ def request_current(request: Mapping[str, Any]) -> WaterCurrent | None:
     spec = request.get("current")
     if not spec:
         return None
+    if is_forecast(spec):  # a dataset's or a grid's field, as the plan's
+        return flowing(forecast_of(request)[0])
     current = compile_current(spec.get("x", 0.0), spec.get("y", 0.0))
     return flowing(current)
 
@@ -191,7 +195,8 @@ def _current_arrows(
 
 def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
     """The request's zones (filled, with their clearance's outline) and the region's
-    boundary, from each one's sketch."""
+    boundary, from each one's sketch; a forecast's land."""
+    _forecast_land(ax, request)
     if not request.get("zones") and not request.get("region"):
         return
     req = PlanRequest.model_validate(dict(request))
@@ -205,6 +210,17 @@ def _zones(ax: Axes, request: Mapping[str, Any]) -> None:
             ax.fill(ring[0], ring[1], color="white" if hole else "#8a8a8a",
                     alpha=1.0 if hole else 0.6, lw=0.8, edgecolor="#444444",
                     label=sk.name if k == 0 else None)  # fmt: skip
+
+
+def _forecast_land(ax: Axes, request: Mapping[str, Any]) -> None:
+    """A forecast's land (its masked cells near the plan), filled."""
+    if not is_forecast(request.get("current")):
+        return
+    land = forecast_of(request)[1]
+    for k, poly in enumerate(getattr(land, "geoms", [land]) if land is not None else []):
+        x, y = poly.exterior.xy
+        ax.fill(x, y, color="#b08d57", alpha=0.7, lw=0.8, edgecolor="#6b5430",
+                label="land (forecast)" if k == 0 else None)  # fmt: skip
 
 
 def _view(

@@ -345,7 +345,12 @@ async function currentField(current, v, T) {
   const resp = await api("/current", {
     method: "POST",
     headers: { "content-type": "application/json" },
-    body: JSON.stringify({ current, x, y, times }),
+    // a forecast's or a grid's field is cut to the plan it belongs to
+    body: JSON.stringify(
+      current.dataset || current.grid
+        ? { current, x, y, times, request: state.request }
+        : { current, x, y, times },
+    ),
   });
   if (!resp.ok) {
     showError(await problemOf(resp));

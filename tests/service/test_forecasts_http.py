@@ -198,3 +198,32 @@ def test_bad_files_are_named_and_nothing_is_stored(
     assert str(MAX_BYTES) in big["detail"]
     assert stored(data) == before
     assert httpx.get(url + "/currents", headers=auth("charlie")).json() == []
+
+
+def test_the_pictures_draw_the_forecast_and_its_land(
+    server: tuple[str, Path], tmp_path: Path
+) -> None:
+    url, _ = server
+    north, east = np.linspace(-40, 80, 25), np.linspace(-40, 40, 17)
+
+    def flow(n: np.ndarray, e: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        land = (np.abs(n - 20) <= 5) & (np.abs(e - 25) <= 5)
+        return np.where(land, np.nan, 0 * n + 0.05), np.where(land, np.nan, 0 * n - 0.1)
+
+    created = upload(url, write(projected(flow, north, east), tmp_path / "i.nc"))
+    assert created.status_code == 201, created.text
+    req = closed_body({"dataset": created.json()["id"], "land_clearance": 2.0})
+    pic = httpx.post(url + "/plot?format=svg", json=req, headers=auth("alpha"), timeout=300)
+    assert pic.status_code == 200, pic.text[:300]
+    assert "land (forecast)" in pic.text
+    page = httpx.post(
+        url + "/current", headers=auth("alpha"), timeout=60,
+        json={"current": req["current"], "x": [0.0, 10.0], "y": [0.0], "times": [0.0],
+              "request": req},
+    )  # fmt: skip
+    assert page.status_code == 200, page.text
+    np.testing.assert_allclose(page.json()["vx"][0], [-0.1, -0.1], atol=1e-9)
+    np.testing.assert_allclose(page.json()["vy"][0], [0.05, 0.05], atol=1e-9)
+    alone = httpx.post(url + "/current", headers=auth("alpha"), json={
+        "current": req["current"], "x": [0.0], "y": [0.0], "times": [0.0]})  # fmt: skip
+    assert "needs the plan request" in assert_problem(alone, 422)["detail"]
