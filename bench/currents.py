@@ -1,5 +1,6 @@
 """The cost of a plan in a water current: a uniform current given by its numbers against the
-same current compiled into the dynamics (the baseline: how every field is planned), in one run.
+same current compiled into the dynamics (the baseline: how every field is planned), in one run;
+with ``--forecast``, a plan in the example forecast (examples/harbour-forecast.nc).
 
 Case 1 in ``--currents`` fresh uniform currents (random, up to 0.3 m/s), each planned twice,
 interleaved: once as given (a uniform field: one NLP and one set of shooting functions for
@@ -10,6 +11,14 @@ the ratio, and the largest objective difference between the two forms. Still wat
 planned first, so the shared parts are built before anything is timed.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/currents.py --currents 8
+
+``--forecast``: a 600 m crossing of the tidal stream south of the example's headland at
+06:00 (0.35 m/s ebb), at the surface, planned three ways in one run: in the forecast (the
+gridded spline), as if the water were still (then flown in the forecast: the still-water path
+followed in the forecast's water by its inverse dynamics, tau = M (nu_dot - f(x, 0, t))), and in
+the formula the forecast was made from, written in the frame's metres (the same shape).
+Prints the energies (the forecast's plan against the still-water path flown) and the CPU times
+(the forecast against its formula).
 """
 
 from __future__ import annotations
@@ -47,11 +56,81 @@ def timed(problem: Problem) -> tuple[float, float, float, float]:
     return t1 - t0, t2 - t1, plan.trajectory.objective, ind.objective
 
 
+HEADLAND_FORMULA = (  # scripts/make_forecast.py's flow in the frame's metres (x north, y east)
+    "U*(-2*R2*(y - 450)*(x - 700)/((x - 700)**2 + (y - 450)**2)**2) + 0.03",
+    "U*(1 - R2*((y - 450)**2 - (x - 700)**2)/((x - 700)**2 + (y - 450)**2)**2)",
+)
+
+
+def formula_current():  # type: ignore[no-untyped-def]
+    u = "(0.35*cos(2*pi*(6 + t/3600)/12.42))"
+    x, y = (c.replace("U", u).replace("R2", "48400") for c in HEADLAND_FORMULA)
+    return compile_current(x, y)
+
+
+def flown_energy(problem: Problem, path: Problem, states) -> float:  # type: ignore[no-untyped-def]
+    """Energy (N^2 s) of following ``states`` (a still-water plan's interpolant) in
+    ``problem``'s water: tau = M (nu_dot - f(x, 0, t)) on a fine grid, trapezoid rule."""
+    from solvers.model.vehicle import dynamics
+
+    t = np.linspace(0.0, problem.horizon, 4001)
+    xs, xdot = states(t), states(t, 1)
+    f = dynamics(problem.vehicle, problem.water).map(t.size)
+    free = np.asarray(f(xs, np.zeros((3, t.size)), t[None, :]))
+    tau = np.asarray(problem.vehicle.mass)[:, None] * (xdot[3:6] - free[3:6])
+    return float(np.trapezoid(np.sum(tau**2, axis=0), t))
+
+
+def forecast_figures() -> None:
+    import json
+    import tempfile
+
+    tmp = tempfile.mkdtemp(prefix="auvplan-bench-")
+    os.environ["AUVPLAN_DATA_DIR"] = tmp
+    from schemas.plan import PlanRequest
+    from service.forecasts.store import save_dataset
+    from service.inputs.problems import build_problem
+
+    root = Path(__file__).resolve().parent.parent
+    nc = (root / "examples" / "harbour-forecast.nc").read_bytes()
+    record = save_dataset(tmp, "", nc, "harbour-forecast.nc")
+    harbour = json.loads((root / "examples" / "harbour.json").read_text())
+    body = {
+        "frame": harbour["frame"], "start": {"x": 300, "y": 0, "psi": 1.5707963267948966},
+        "goal": {"x": 300, "y": 600, "psi": 1.5707963267948966},
+        "horizon": 600, "limits": {"X": 700},
+        "current": {"dataset": record["id"], "depth": 0.0, "start_time": "2026-12-23T06:00:00Z"},
+    }  # fmt: skip
+    forecast = build_problem(PlanRequest.model_validate(body))
+    still = replace(forecast, current=None)
+    formula = replace(forecast, current=formula_current())
+    options = PlanOptions(max_wall_time=600)
+    plans, cpu = {}, {}
+    for name, problem in (("still", still), ("forecast", forecast), ("formula", formula)):
+        t0 = time.process_time()
+        plans[name] = plan_collocation(problem, options)
+        cpu[name] = time.process_time() - t0
+        print(f"{name:<9} {plans[name].status:<10} objective {plans[name].trajectory.objective:.6g}"
+              f" N^2 s, CPU {cpu[name]:.2f} s")  # fmt: skip
+    flown = flown_energy(forecast, still, plans["still"].trajectory.states)
+    planned = plans["forecast"].trajectory.objective
+    print(f"the still-water path flown in the forecast: {flown:.6g} N^2 s; the forecast's own "
+          f"plan {planned:.6g} N^2 s ({100 * (1 - planned / flown):.1f} % less)")  # fmt: skip
+    print(
+        f"CPU forecast / formula of the same shape: {cpu['forecast'] / cpu['formula']:.2f} x "
+        f"(objectives {planned:.6g} and {plans['formula'].trajectory.objective:.6g})"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--currents", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--forecast", action="store_true", help="the example forecast's figures")
     args = parser.parse_args()
+    if args.forecast:
+        forecast_figures()
+        return
     base = case1()
     timed(base)
     rng = np.random.default_rng(args.seed)

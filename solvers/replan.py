@@ -195,20 +195,22 @@ def window_problem(problem: Problem, t: float, state: tuple[float, ...]) -> Prob
     T, on the local time [0, T - t], every obstacle its own window (:meth:`Obstacle.window`:
     the same kind, clearance and widening, its time shifted by t). ``problem`` is the
     mission's (local time = mission time, with the update's obstacles and goal).
-    ReplanError when t is not in [0, T) or the current changes in time (a steady field is
-    the same at every t)."""
+    ReplanError when t is not in [0, T) or a formula current changes in time (a steady field
+    is the same at every t; a forecast's grid is shifted by t, :meth:`WaterCurrent.window`)."""
     T = problem.horizon
     if not (math.isfinite(t) and 0.0 <= t < T - MIN_REMAINDER):
         raise ReplanError(("t",), f"expected a time in [0, {T:g}) s (the arrival time), got {t}")
     water = problem.water
-    if water is not None and not water.steady and t > 0.0:
+    shifted = water.window(t) if water is not None else None
+    if water is not None and shifted is None:
         raise ReplanError(
             ("request", "current"),
-            "replanning needs a current that does not change in time (its window would "
-            "start at another t)",
+            "replanning needs a current that does not change in time, or a forecast's (a "
+            "formula's window would start at another t)",
         )
     return replace(
         problem,
+        current=shifted,
         start=tuple(float(v) for v in state),
         horizon=T - t,
         obstacles=tuple(ob.window(t) for ob in problem.obstacles),

@@ -123,6 +123,11 @@ class WaterCurrent:
         out: ca.SX = self.function()(x, y, t)
         return out
 
+    def window(self, t: float) -> WaterCurrent | None:
+        """The field on a window's local time (mission time - t): itself when steady; None
+        when a formula changes in time (its text is not shifted)."""
+        return self if self.steady or t == 0.0 else None
+
     def symbolic_rates(self, x: ca.SX, y: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """(V_c (2, 1), dV_c/d(x, y) (2, 2), dV_c/dt (2, 1)) at a symbolic point (x, y, t each
         scalar expressions); a gridded field gives its own derivative splines."""

@@ -180,6 +180,13 @@ class GriddedCurrent(WaterCurrent):
     def still(self) -> bool:
         return bool(not np.any(self.grid.vx) and not np.any(self.grid.vy))
 
+    def window(self, t: float) -> GriddedCurrent:
+        """The same samples on a window's local time (mission time - t, s)."""
+        if self.grid.steady or t == 0.0:
+            return self
+        g = self.grid
+        return gridded_current(Grid(g.x, g.y, g.t - t, g.vx, g.vy), self.label)
+
     def box(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) (m) of the grid."""
         g = self.grid

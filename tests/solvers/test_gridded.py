@@ -175,3 +175,16 @@ def test_a_field_faster_than_the_vehicle_holds_station_against_is_a_warning() ->
     said = too_fast_warning(grid, (70.0, 100.0), 10.0, path)
     assert said is not None and "at x = 20 m, y = 3 m, t = 2 s" in said, said
     assert too_fast_warning(grid, (70.0, 100.0), 700.0, path) is None
+
+
+def test_a_replanning_window_sees_the_forecast_at_its_own_time() -> None:
+    from solvers.replan import window_problem
+
+    problem = Problem(start=REST, goal=NEROV_GOAL, horizon=NEROV_T, current=wavy_grid())
+    window = window_problem(problem, 4.0, (1.0, 1.0, 0.0, 0.5, 0.0, 0.0))
+    assert window.water is not None
+    np.testing.assert_allclose(
+        window.water.velocity([3.0, 7.0], [2.0, -1.0], [0.0, 5.0]),
+        wavy_grid().velocity([3.0, 7.0], [2.0, -1.0], [4.0, 9.0]),
+        atol=1e-12,
+    )
