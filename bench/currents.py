@@ -12,13 +12,13 @@ planned first, so the shared parts are built before anything is timed.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/currents.py --currents 8
 
-``--forecast``: a 600 m crossing of the tidal stream south of the example's headland at
-06:00 (0.35 m/s ebb), at the surface, planned three ways in one run: in the forecast (the
-gridded spline), as if the water were still (then flown in the forecast: the still-water path
-followed in the forecast's water by its inverse dynamics, tau = M (nu_dot - f(x, 0, t))), and in
-the formula the forecast was made from, written in the frame's metres (the same shape).
-Prints the energies (the forecast's plan against the still-water path flown) and the CPU times
-(the forecast against its formula).
+``--forecast``: a 150 m passage in 150 s, eastward against the tidal stream south of the
+example's headland at 06:00 (0.35 m/s ebb), at the surface, planned three ways in one run:
+in the forecast (the gridded spline), as if the water were still (then flown in the forecast:
+the still-water path followed in the forecast's water by its inverse dynamics,
+tau = M (nu_dot - f(x, 0, t))), and in the formula the forecast was made from, written in the
+frame's metres (the same shape). Prints the energies (the forecast's plan against the
+still-water path flown) and the CPU times (the forecast against its formula).
 """
 
 from __future__ import annotations
@@ -96,9 +96,9 @@ def forecast_figures() -> None:
     record = save_dataset(tmp, "", nc, "harbour-forecast.nc")
     harbour = json.loads((root / "examples" / "harbour.json").read_text())
     body = {
-        "frame": harbour["frame"], "start": {"x": 300, "y": 0, "psi": 1.5707963267948966},
-        "goal": {"x": 300, "y": 600, "psi": 1.5707963267948966},
-        "horizon": 600, "limits": {"X": 700},
+        "frame": harbour["frame"], "start": {"x": 300, "y": -75, "psi": 1.5707963267948966},
+        "goal": {"x": 300, "y": 75, "psi": 1.5707963267948966},
+        "horizon": 150, "limits": {"X": 700},
         "current": {"dataset": record["id"], "depth": 0.0, "start_time": "2026-12-23T06:00:00Z"},
     }  # fmt: skip
     forecast = build_problem(PlanRequest.model_validate(body))

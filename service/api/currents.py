@@ -64,10 +64,28 @@ async def _file_of(request: Request) -> tuple[bytes, str | None] | JSONResponse:
     )  # fmt: skip
 
 
+_UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/x-netcdf": {"schema": {"type": "string", "format": "binary"}},
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"file": {"type": "string", "format": "binary"}},
+                    "required": ["file"],
+                }
+            },
+        },
+    }
+}
+
+
 @router.post(
     "",
     status_code=201,
     response_model=DatasetOut,
+    openapi_extra=_UPLOAD_BODY,
     responses={
         413: {"description": "file larger than AUVPLAN_MAX_DATASET_BYTES"},
         415: {"description": "neither application/x-netcdf nor multipart/form-data"},

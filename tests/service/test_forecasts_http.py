@@ -8,6 +8,7 @@ nothing stored.
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -227,3 +228,24 @@ def test_the_pictures_draw_the_forecast_and_its_land(
     alone = httpx.post(url + "/current", headers=auth("alpha"), json={
         "current": req["current"], "x": [0.0], "y": [0.0], "times": [0.0]})  # fmt: skip
     assert "needs the plan request" in assert_problem(alone, 422)["detail"]
+
+
+def test_a_job_plans_in_a_dataset(server: tuple[str, Path], tmp_path: Path) -> None:
+    url, _ = server
+    north, east = np.linspace(-100, 200, 16), np.linspace(-150, 150, 13)
+    created = upload(url, write(projected(uniform(0.1, 0.05), north, east), tmp_path / "j.nc"))
+    job = httpx.post(url + "/jobs", json=closed_body({"dataset": created.json()["id"]}),
+                     headers=auth("alpha"), timeout=60)  # fmt: skip
+    assert job.status_code == 202, job.text
+    deadline = time.monotonic() + 300
+    while True:
+        got = httpx.get(url + f"/jobs/{job.json()['id']}", headers=auth("alpha")).json()
+        if got["status"] not in ("queued", "running"):
+            break
+        assert time.monotonic() < deadline
+        time.sleep(0.5)
+    assert got["status"] == "done", got
+    assert got["result"]["status"] == "optimal", got["result"]["message"]
+    other = httpx.post(url + "/jobs", json=closed_body({"dataset": created.json()["id"]}),
+                       headers=auth("bravo"), timeout=60)  # fmt: skip
+    assert "no dataset" in assert_problem(other, 422)["detail"]
