@@ -12,7 +12,7 @@ planned first, so the shared parts are built before anything is timed.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/currents.py --currents 8
 
-``--forecast``: a 150 m passage in 150 s, eastward against the tidal stream south of the
+``--forecast``: a 50 m passage in 50 s, eastward against the tidal stream south of the
 example's headland at 06:00 (0.35 m/s ebb), at the surface, planned three ways in one run:
 in the forecast (the gridded spline), as if the water were still (then flown in the forecast:
 the still-water path followed in the forecast's water by its inverse dynamics,
@@ -96,9 +96,9 @@ def forecast_figures() -> None:
     record = save_dataset(tmp, "", nc, "harbour-forecast.nc")
     harbour = json.loads((root / "examples" / "harbour.json").read_text())
     body = {
-        "frame": harbour["frame"], "start": {"x": 300, "y": -75, "psi": 1.5707963267948966},
-        "goal": {"x": 300, "y": 75, "psi": 1.5707963267948966},
-        "horizon": 150, "limits": {"X": 700},
+        "frame": harbour["frame"], "start": {"x": 300, "y": -25, "psi": 1.5707963267948966},
+        "goal": {"x": 300, "y": 25, "psi": 1.5707963267948966},
+        "horizon": 50, "limits": {"X": 700},
         "current": {"dataset": record["id"], "depth": 0.0, "start_time": "2026-12-23T06:00:00Z"},
     }  # fmt: skip
     forecast = build_problem(PlanRequest.model_validate(body))
@@ -112,6 +112,8 @@ def forecast_figures() -> None:
         cpu[name] = time.process_time() - t0
         print(f"{name:<9} {plans[name].status:<10} objective {plans[name].trajectory.objective:.6g}"
               f" N^2 s, CPU {cpu[name]:.2f} s")  # fmt: skip
+        if plans[name].status != "optimal":
+            print(f"    {plans[name].message[:200]}")
     flown = flown_energy(forecast, still, plans["still"].trajectory.states)
     planned = plans["forecast"].trajectory.objective
     print(f"the still-water path flown in the forecast: {flown:.6g} N^2 s; the forecast's own "
