@@ -4,7 +4,7 @@ water's velocity on a grid)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, field_validator, model_validator
 
@@ -144,7 +144,7 @@ class CurrentRequest(StrictModel):
     """A water current and the grid points and times at which to sample it."""
 
     current: AnyCurrent
-    request: dict[str, Any] | None = Field(
+    request: PlanRequest | None = Field(
         default=None,
         description="the /plan request a forecast's or a grid's current belongs to (its frame, "
         "start, goal, horizon: what the field is cut to); not needed for a formula",

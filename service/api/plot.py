@@ -25,7 +25,7 @@ from schemas.plan import PlanRequest
 from service.api.dependencies import AppSettings, Pool, admit
 from service.auth import Caller
 from service.config import Settings
-from service.forecasts.pictures import forecast_of
+from service.forecasts.pictures import forecast_of_request
 from service.forecasts.use import check_dataset_owner
 from service.inputs.problems import obstacle_motion, water_current, widening_of
 from service.inputs.request_bounds import (
@@ -144,8 +144,9 @@ def page_field(req: CurrentRequest, settings: Settings, owner: str) -> WaterCurr
     if req.request is None:
         raise ProblemError(("request",), "a forecast's or a grid's current needs the plan "
                            "request it belongs to")  # fmt: skip
-    check_dataset_owner(PlanRequest.model_validate(req.request), owner, settings.data_dir)
-    field = forecast_of({**req.request, "current": req.current.model_dump(mode="json")})[0]
+    plan_req = req.request.model_copy(update={"current": req.current})
+    check_dataset_owner(plan_req, owner, settings.data_dir)
+    field = forecast_of_request(plan_req)[0]
     if field is None:
         raise ProblemError(("current",), "the field is still water")
     return field

@@ -22,7 +22,11 @@ def is_forecast(spec: Any) -> bool:
 def forecast_of(request: Mapping[str, Any]) -> tuple[WaterCurrent | None, BaseGeometry | None]:
     """The request's gridded field and its land (local m; None without); ProblemError if the
     request cannot be planned."""
-    req = PlanRequest.model_validate(dict(request))
+    return forecast_of_request(PlanRequest.model_validate(dict(request)))
+
+
+def forecast_of_request(req: PlanRequest) -> tuple[WaterCurrent | None, BaseGeometry | None]:
+    """:func:`forecast_of` of a validated request."""
     problem = build_problem(req, check=False)
     land = [ob for ob in problem.obstacles if getattr(ob, "field", None) == LAND_FIELD]
     geometry = getattr(land[0], "geometry", None) if land else None
