@@ -172,3 +172,6 @@ class CurrentResponse(BaseModel):
     steady: bool = Field(description="no dependence on t")
     uniform: bool = Field(description="no dependence on x, y")
     max_speed: float | None = Field(description="largest |V_c| of the samples (m/s)")
+    land: list[dict[str, list[float]]] = Field(
+        default_factory=list, description="a forecast's land near the plan: rings x, y (m)"
+    )

@@ -25,7 +25,7 @@ from schemas.plan import PlanRequest
 from service.api.dependencies import AppSettings, Pool, admit
 from service.auth import Caller
 from service.config import Settings
-from service.forecasts.pictures import forecast_of_request
+from service.forecasts.pictures import forecast_of_request, land_rings
 from service.forecasts.use import check_dataset_owner
 from service.inputs.problems import obstacle_motion, water_current, widening_of
 from service.inputs.request_bounds import (
@@ -133,30 +133,33 @@ async def zones(req: ZonesRequest, settings: AppSettings) -> Any:
     return JSONResponse({"zones": out})
 
 
-def page_field(req: CurrentRequest, settings: Settings, owner: str) -> WaterCurrent:
+def page_field(
+    req: CurrentRequest, settings: Settings, owner: str
+) -> tuple[WaterCurrent, list[dict[str, list[float]]]]:
     """The field of the page's current: a formula compiled, a forecast's or a grid's made
-    as the plan of ``req.request`` makes it (ProblemError at ``request`` without one)."""
+    as the plan of ``req.request`` makes it (ProblemError at ``request`` without one); and
+    the forecast's land as rings."""
     if isinstance(req.current, Current):
         check_current_length(req.current, settings)
         field = water_current(req.current)
         assert field is not None  # a current was given
-        return field
+        return field, []
     if req.request is None:
         raise ProblemError(("request",), "a forecast's or a grid's current needs the plan "
                            "request it belongs to")  # fmt: skip
     plan_req = req.request.model_copy(update={"current": req.current})
     check_dataset_owner(plan_req, owner, settings.data_dir)
-    field = forecast_of_request(plan_req)[0]
+    field, land = forecast_of_request(plan_req)
     if field is None:
         raise ProblemError(("current",), "the field is still water")
-    return field
+    return field, land_rings(land)
 
 
 @router.post("/current", response_model=CurrentResponse, tags=["page"])
 async def current(req: CurrentRequest, settings: AppSettings, owner: Caller) -> Any:
     """The water's velocity on a grid at the given times, from the request's ``current`` (the
     planner's own field; for the live page's arrows)."""
-    field = page_field(req, settings, owner)
+    field, land = page_field(req, settings, owner)
     times = req.times[:1] if field.steady else req.times
     n = len(req.x) * len(req.y) * len(times)
     if n > MAX_FIELD_SAMPLES:
@@ -182,6 +185,7 @@ async def current(req: CurrentRequest, settings: AppSettings, owner: Caller) -> 
             "steady": field.steady,
             "uniform": field.uniform,
             "max_speed": float(np.max(speed[finite])) if np.any(finite) else None,
+            "land": land,
         }
     )
 

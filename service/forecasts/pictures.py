@@ -31,3 +31,14 @@ def forecast_of_request(req: PlanRequest) -> tuple[WaterCurrent | None, BaseGeom
     land = [ob for ob in problem.obstacles if getattr(ob, "field", None) == LAND_FIELD]
     geometry = getattr(land[0], "geometry", None) if land else None
     return problem.water, geometry
+
+
+def land_rings(land: BaseGeometry | None) -> list[dict[str, list[float]]]:
+    """The land's exterior rings as ``{"x": [...], "y": [...]}`` (m), for the page."""
+    if land is None:
+        return []
+    out = []
+    for poly in getattr(land, "geoms", [land]):
+        x, y = poly.exterior.xy
+        out.append({"x": [float(v) for v in x], "y": [float(v) for v in y]})
+    return out

@@ -590,6 +590,10 @@ function arrowPath(cx, cy, dx, dy) {
 function drawCurrent(svg, v) {
   const field = state.current;
   if (!field || !(field.max_speed > 0)) return null;
+  for (const r of field.land || []) { // a forecast's land (it stands still)
+    el("path", { d: pathData(r.x, r.y, v) + " Z", class: "land", fill: "#b08d57",
+      "fill-opacity": 0.7, stroke: "#6b5430", "stroke-width": 0.8 }, svg);
+  }
   const g = el("g", { id: "current", stroke: CURRENT_COLOR, "stroke-opacity": 0.55,
     "stroke-width": 1.3, fill: "none" }, svg);
   const paths = [];

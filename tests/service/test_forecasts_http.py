@@ -225,6 +225,8 @@ def test_the_pictures_draw_the_forecast_and_its_land(
     assert page.status_code == 200, page.text
     np.testing.assert_allclose(page.json()["vx"][0], [-0.1, -0.1], atol=1e-9)
     np.testing.assert_allclose(page.json()["vy"][0], [0.05, 0.05], atol=1e-9)
+    (ring,) = page.json()["land"]
+    assert min(ring["x"]) <= 12.5 and max(ring["y"]) >= 32.5  # covers the cells
     alone = httpx.post(url + "/current", headers=auth("alpha"), json={
         "current": req["current"], "x": [0.0], "y": [0.0], "times": [0.0]})  # fmt: skip
     assert "needs the plan request" in assert_problem(alone, 422)["detail"]
