@@ -2,24 +2,28 @@
 smooth interpolant every stage evaluates.
 
 The values (Vx north, Vy east, m/s) on a rectilinear grid of the local plane (x, y in m,
-strictly increasing axes) and of time (t in s from the plan's start) become CasADi's
-``bspline`` interpolant: a tensor-product spline of degree 3 in x and y and, with four or more
-times, 3 in t (linear with two or three times; none with one: a steady field). It passes
-through the grid's values, is twice continuously differentiable in space (the indirect
-method's costate equations differentiate the dynamics, which hold dV_c/dx, once more), and
-reproduces every polynomial of degree <= 3 exactly, so a uniform field and a linear shear
-are the numbers and the formula they were written from.
+strictly increasing axes) and of time (t in s from the plan's start) become a tensor-product
+B-spline of degree 3 in x and y and, with four or more times, 3 in t (linear with two or
+three times; none with one: a steady field), fitted by scipy's ``make_interp_spline`` one axis
+at a time (not-a-knot ends) and evaluated by CasADi's ``BSpline``. It passes through the
+grid's values, is twice continuously differentiable in space (the indirect method's costate
+equations differentiate the dynamics, which hold dV_c/dx, once more), and reproduces every
+polynomial of degree <= 3 exactly, so a uniform field and a linear shear are the numbers and
+the formula they were written from.
 
-CasADi puts the spline into an ``SX`` graph as a call node (with its derivatives as call
-nodes of the derivative splines), so the field enters :func:`solvers.model.vehicle.dynamics`
-as a formula current does: one object for the collocation NLP, the indirect method, the
-re-simulation that proves the plan, the tracking simulator and the pictures.
-:class:`GriddedCurrent` is a :class:`~solvers.model.current.WaterCurrent` whose sources are
-the grid's digest, so caches keyed by a current (compiled dynamics, NLPs) key a grid by its
-content, and a worker process receives the arrays and builds the same spline.
+The spline enters an ``SX`` graph as a call node; the dynamics' dV_c/d(x, y) and dV_c/dt are
+the exact derivative splines (one degree less along their axis), each its own call node
+(:meth:`GriddedCurrent.symbolic_rates`): AD through a spline's call node is several times
+slower than calling its derivative spline (docs/guide/forecasts.md has the figures). So the
+field enters :func:`solvers.model.vehicle.dynamics` as a formula current does: one object for
+the collocation NLP, the indirect method, the re-simulation that proves the plan, the
+tracking simulator, the replanning windows and the pictures. :class:`GriddedCurrent` is a
+:class:`~solvers.model.current.WaterCurrent` whose sources are the grid's digest, so caches
+keyed by a current (compiled dynamics, NLPs) key a grid by its content, and a worker process
+receives the arrays and builds the same spline.
 
-Beyond the grid's box the spline extrapolates its end polynomials; the service keeps a plan
-inside the box (the start, goal and region are checked against it).
+Beyond the grid's box the spline continues its end polynomials; the service checks the start,
+goal and region against the forecast's box.
 """
 
 from __future__ import annotations
