@@ -11,10 +11,10 @@ from pydantic import BaseModel, Field, field_validator, model_validator
 from schemas.base import StrictModel
 from schemas.chart import MAX_ZONES, FrameIn, RegionIn, ZoneIn
 from schemas.contacts import ContactIn
+from schemas.forecast import AnyCurrent
 from schemas.plan import (
     DEFAULT_UNCERTAINTY_FACTOR,
     MAX_OBSTACLES,
-    Current,
     PlanRequest,
     TrackIn,
 )
@@ -143,7 +143,12 @@ class ZonesResponse(BaseModel):
 class CurrentRequest(StrictModel):
     """A water current and the grid points and times at which to sample it."""
 
-    current: Current
+    current: AnyCurrent
+    request: PlanRequest | None = Field(
+        default=None,
+        description="the /plan request a forecast's or a grid's current belongs to (its frame, "
+        "start, goal, horizon: what the field is cut to); not needed for a formula",
+    )
     x: Annotated[list[Finite], Field(min_length=1, max_length=MAX_GRID)] = Field(
         description="the grid's x coordinates (m)"
     )
@@ -167,3 +172,6 @@ class CurrentResponse(BaseModel):
     steady: bool = Field(description="no dependence on t")
     uniform: bool = Field(description="no dependence on x, y")
     max_speed: float | None = Field(description="largest |V_c| of the samples (m/s)")
+    land: list[dict[str, list[float]]] = Field(
+        default_factory=list, description="a forecast's land near the plan: rings x, y (m)"
+    )

@@ -32,8 +32,8 @@ from schemas.chart import (
 )
 from schemas.colregs import ColregsIn
 from schemas.contacts import ContactIn
+from schemas.forecast import AnyCurrent, Current
 from solvers.budget import MAX_SECONDS
-from solvers.model.current import compile_current
 from solvers.motion import CONSTANT_VELOCITY, compile_law
 
 # strict: a JSON true or "2" is not a number here
@@ -357,20 +357,6 @@ class Offset(StrictModel):
     psi: Finite = 0.0
 
 
-class Current(StrictModel):
-    """The water's velocity in the earth frame (m/s): each component a number or an
-    expression in t (s) and the vehicle's position x, y (m), e.g. "0.3 + 0.02*y"."""
-
-    x: str | Finite = Field(default=0.0, description="Vx (m/s): a number or text in t, x, y")
-    y: str | Finite = Field(default=0.0, description="Vy (m/s): a number or text in t, x, y")
-
-    @field_validator("x", "y")
-    @classmethod
-    def _field_compiles(cls, value: str | float) -> str | float:
-        compile_current(value, 0.0)  # raises CurrentError (a ValueError) naming what and where
-        return value
-
-
 class TrackingIn(StrictModel):
     """Slotine-Li tracking (paper section 4) simulated on the plan."""
 
@@ -490,9 +476,10 @@ class PlanRequest(Scenario):
         "and time_weight 0 the range's upper end is taken (energy falls as T grows)",
     )
     goal: State
-    current: Current | None = Field(
+    current: AnyCurrent | None = Field(
         default=None,
-        description="the water's velocity V_c(x, y, t) in the earth frame (m/s); null = still "
+        description="the water's velocity V_c(x, y, t) in the earth frame (m/s): components, "
+        'an uploaded forecast {"dataset": id, ...} or an inline {"grid": ...}; null = still '
         "water. The states u, v, r (start and goal too) are over ground",
     )
     method: Method = "both"

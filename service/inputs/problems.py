@@ -16,6 +16,7 @@ from schemas.plan import (
     VehicleIn,
 )
 from service.config import get_settings
+from service.forecasts.use import with_forecast
 from service.inputs.colregs import VesselRule, stand_on_course, vessel_rules
 from service.inputs.zones import zones_of
 from service.work.ics_store import load_ready, required_model
@@ -166,11 +167,12 @@ def build_problem(
         obstacles=obstacles,
         limits=(req.limits.X, req.limits.Y, req.limits.Z),
         vehicle=vehicle_params(req.vehicle),
-        current=water_current(req.current),
+        current=water_current(req.current if isinstance(req.current, Current) else None),
         course_keeping=stand_on_course(
             rules, req.start.as_tuple(), req.goal.as_tuple(), req.horizon_upper
         ),
     )
+    problem = with_forecast(req, problem)  # a forecast's gridded field and its land
     if check:
         check_problem(problem)
     return problem

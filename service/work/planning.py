@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from schemas.plan import PlanRequest
+from service.forecasts.use import speed_warnings
 from service.inputs.plan_job import PlanJob, plan_job
 from service.outputs.colregs import colregs_answer
 from service.outputs.responses import Body, json_safe, plan_body_of, to_json
@@ -96,4 +97,5 @@ def answer_of(job: PlanJob, outcome: Outcome, budget: Budget) -> Body:
     )
     body["solver"] = json_safe(report.as_dict())
     body["warnings"].extend(outcome.later_warnings)
+    body["warnings"].extend(speed_warnings(outcome.problem, body["trajectory"]))
     return body

@@ -48,6 +48,7 @@ from schemas.replan import (
 )
 from service.config import Settings
 from service.errors import ServiceBusy
+from service.forecasts.use import check_dataset_owner
 from service.inputs.colregs import kept_encounters
 from service.inputs.plan_job import plan_job
 from service.inputs.problems import build_problem
@@ -299,6 +300,7 @@ class Session:
                     ("method",), f"sessions plan by collocation: method one of {list(METHODS)}"
                 )
             check_request_bounds(req, self.settings)
+            check_dataset_owner(req, self.owner, self.settings.data_dir)
             job = plan_job(req)
         except ProblemError as exc:
             self.started = False
