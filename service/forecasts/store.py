@@ -3,6 +3,11 @@ sent) beside ``<id>.json`` (its owner, when, and the reader's summary). A datase
 the API key that uploaded it, as a job does: another key's dataset is one that does not
 exist. A file is read (and refused) before anything is kept: a refused upload leaves nothing.
 Any process with the same data directory (a worker) loads a dataset by its id.
+
+With a shared store (``AUVPLAN_DATABASE_URL``) the records and files are kept there
+(:mod:`service.forecasts.pg_datasets`), so every replica lists, plans in and deletes every
+dataset; a process keeps a copy of a file it plans in (``<id>.nc``, no record beside it) and
+reads that while the store still has the dataset.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from service.config import get_settings
+from service.forecasts.pg_datasets import PgDatasets, shared_datasets
 from service.forecasts.reader import Forecast, read_forecast
 
 _ID = re.compile(r"^[0-9a-f]{32}$")
@@ -23,6 +30,10 @@ _ID = re.compile(r"^[0-9a-f]{32}$")
 
 class NoSuchDataset(LookupError):
     """No dataset with that id for this owner."""
+
+
+def _shared() -> PgDatasets | None:
+    return shared_datasets(get_settings().database_url)
 
 
 def currents_dir(data_dir: str | Path) -> Path:
@@ -55,9 +66,14 @@ def save_dataset(
             "bytes": len(body),
             "summary": forecast.summary(),
         }
+        shared = _shared()
+        if shared is not None:  # kept there; this process's copy of the file beside
+            shared.put(record, body)
         os.replace(partial, nc)
     finally:
         partial.unlink(missing_ok=True)
+    if shared is not None:
+        return record
     tmp = meta.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(record))
     os.replace(tmp, meta)
@@ -68,12 +84,16 @@ def dataset_record(data_dir: str | Path, dataset_id: str, owner: str) -> dict[st
     """The record of the owner's dataset; NoSuchDataset otherwise."""
     if not _ID.match(dataset_id):
         raise NoSuchDataset(dataset_id)
-    _, meta = _paths(data_dir, dataset_id)
-    try:
-        record: dict[str, Any] = json.loads(meta.read_text())
-    except (OSError, ValueError):
-        raise NoSuchDataset(dataset_id) from None
-    if record.get("owner") != owner:
+    shared = _shared()
+    record: dict[str, Any] | None
+    if shared is not None:
+        record = shared.record(dataset_id)
+    else:
+        try:
+            record = json.loads(_paths(data_dir, dataset_id)[1].read_text())
+        except (OSError, ValueError):
+            record = None
+    if record is None or record.get("owner") != owner:
         raise NoSuchDataset(dataset_id)
     return record
 
@@ -86,6 +106,9 @@ def public(record: dict[str, Any]) -> dict[str, Any]:
 def delete_dataset(data_dir: str | Path, dataset_id: str, owner: str) -> None:
     """Remove the owner's dataset; NoSuchDataset otherwise."""
     dataset_record(data_dir, dataset_id, owner)
+    shared = _shared()
+    if shared is not None and not shared.delete(dataset_id, owner):
+        raise NoSuchDataset(dataset_id)  # deleted meanwhile through another replica
     nc, meta = _paths(data_dir, dataset_id)
     meta.unlink(missing_ok=True)
     nc.unlink(missing_ok=True)
@@ -97,11 +120,31 @@ def load_forecast(data_dir: str | Path, dataset_id: str) -> Forecast:
     if not _ID.match(dataset_id):
         raise NoSuchDataset(dataset_id)
     nc, _ = _paths(data_dir, dataset_id)
+    shared = _shared()
+    if shared is not None:
+        _fetch(shared, dataset_id, nc)
     try:
         stamp = nc.stat().st_mtime_ns
     except OSError:
         raise NoSuchDataset(dataset_id) from None
     return _read(str(nc), stamp)
+
+
+def _fetch(shared: PgDatasets, dataset_id: str, nc: Path) -> None:
+    """This process's copy of a shared dataset's file at ``nc`` (written once); removed, and
+    NoSuchDataset, when the store no longer has the dataset."""
+    if shared.record(dataset_id) is None:
+        nc.unlink(missing_ok=True)
+        raise NoSuchDataset(dataset_id)
+    if nc.exists():
+        return
+    body = shared.body(dataset_id)
+    if body is None:
+        raise NoSuchDataset(dataset_id)
+    nc.parent.mkdir(parents=True, exist_ok=True)
+    partial = nc.with_name(f".{dataset_id}.{uuid.uuid4().hex}.fetch")
+    partial.write_bytes(body)
+    os.replace(partial, nc)
 
 
 @lru_cache(maxsize=8)
@@ -111,6 +154,9 @@ def _read(path: str, stamp: int) -> Forecast:
 
 def dataset_records(data_dir: str | Path, owner: str) -> list[dict[str, Any]]:
     """The owner's records, newest first."""
+    shared = _shared()
+    if shared is not None:
+        return shared.records(owner)
     out = []
     for meta in currents_dir(data_dir).glob("*.json"):
         try:

@@ -132,6 +132,19 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         """,
         "CREATE INDEX replan_sessions_age ON replan_sessions (updated_at)",
     ),
+    # 4 -> 5: uploaded forecasts, their records and files (service.forecasts.pg_datasets)
+    (
+        """
+        CREATE TABLE datasets (
+            id text PRIMARY KEY,
+            owner text NOT NULL,
+            created_at text NOT NULL,
+            record text NOT NULL,
+            body bytea NOT NULL
+        )
+        """,
+        "CREATE INDEX datasets_owner ON datasets (owner, created_at)",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
