@@ -78,7 +78,12 @@ def requests() -> dict[str, dict[str, Any]]:
 CHILD = r"""
 import json, os, sys
 sys.path.insert(0, os.getcwd())
-from service.work.planning import run_plan
+import service
+assert service.__file__.startswith(os.getcwd()), service.__file__  # this checkout's code
+try:
+    from service.work.planning import run_plan
+except ModuleNotFoundError:  # the layout before service/ was split by role
+    from service.planning import run_plan
 from solvers.model.problem import ProblemError
 body = json.loads(sys.stdin.read())
 try:
