@@ -15,6 +15,8 @@ The package, one thing per module (no module imports this one):
 * :mod:`.enclosure` -- rigorous interval bounds of a law (and its slope) over boxes of time;
 * :mod:`.track` -- :class:`TrackCoordinate`: a coordinate given as samples, its C1 cubic
   interpolant and that interpolant's rigorous enclosure;
+* :mod:`.plan_path` -- :class:`PlanCoordinate`: a coordinate of another vehicle's plan (its
+  piecewise polynomial as it is) and its rigorous enclosure;
 * :mod:`.checks` -- :func:`check_law`, the one rule for laws: proven finite, bounded and
   continuous on the whole horizon;
 * :mod:`.errors` and :mod:`.symbol` -- :class:`MotionLawError` and the shared symbol ``t``.
@@ -43,12 +45,14 @@ from solvers.motion.grammar import (
 )
 from solvers.motion.law import MotionLaw
 from solvers.motion.law import _restore_law as _restore_law  # pickles of the one-file module
+from solvers.motion.plan_path import PlanCoordinate, plan_coordinates
 from solvers.motion.symbol import T_SYMBOL, t_symbol
 from solvers.motion.track import CONSTANT_VELOCITY, TrackCoordinate, track_coordinates
 
-#: One coordinate of an obstacle's motion: a formula, or a sampled track's interpolant. Both
-#: give ``source``, ``is_constant``, ``evaluate(t, order)``, :func:`enclose` and :func:`check_law`.
-Motion = MotionLaw | TrackCoordinate
+#: One coordinate of an obstacle's motion: a formula, a sampled track's interpolant or another
+#: vehicle's plan. Each gives ``source``, ``is_constant``, ``evaluate(t, order)``, ``shifted``,
+#: :func:`enclose` and :func:`check_law`.
+Motion = MotionLaw | TrackCoordinate | PlanCoordinate
 
 
 def compile_law(source: str | float | int) -> MotionLaw:
@@ -119,9 +123,11 @@ __all__: Sequence[str] = (
     "Motion",
     "MotionLaw",
     "MotionLawError",
+    "PlanCoordinate",
     "TrackCoordinate",
     "check_law",
     "compile_law",
+    "plan_coordinates",
     "t_symbol",
     "track_coordinates",
 )

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from solvers.motion.enclosure import enclose
 from solvers.motion.errors import MotionLawError, excerpt
 from solvers.motion.law import MotionLaw
+from solvers.motion.plan_path import PlanCoordinate
 from solvers.motion.track import TrackCoordinate
 
 FloatArray = NDArray[np.float64]
@@ -122,9 +123,9 @@ def _unsettled_verdict(law: MotionLaw, t: float, jump: bool, size: float, speed:
     return f"may move faster than {MAX_SPEED:g} m/s near t = {t:.6g} s"
 
 
-def check_law(law: MotionLaw | TrackCoordinate, horizon: float) -> None:
+def check_law(law: MotionLaw | TrackCoordinate | PlanCoordinate, horizon: float) -> None:
     """Prove a law plannable on [0, horizon] (see the module docstring); a sampled track by
-    :func:`_check_track`.
+    :func:`_check_track`, a vehicle's plan by its own check (finite: it is a plan's).
 
     Raises
     ------
@@ -137,6 +138,9 @@ def check_law(law: MotionLaw | TrackCoordinate, horizon: float) -> None:
         raise ValueError(f"horizon must be finite and > 0, got {horizon}")
     if isinstance(law, TrackCoordinate):
         _check_track(law, horizon)
+        return
+    if isinstance(law, PlanCoordinate):
+        law.check(horizon)
         return
     if law.is_constant:
         return

@@ -3,6 +3,7 @@
 * :mod:`.circle` -- a circle whose centre moves by motion laws (the paper's obstacles);
 * :mod:`.track` -- the same circle about a sampled track's interpolant;
 * :mod:`.uncertain` -- a track's circle widened by its positions' uncertainty;
+* :mod:`.vehicle` -- another vehicle of a fleet: a circle about that vehicle's plan;
 
 :func:`moving_circle` picks the kind from the motions it is given.
 """
@@ -14,6 +15,7 @@ from solvers.obstacles.base import KeepOut, KeepOutShape, Obstacle, Sketch
 from solvers.obstacles.circle import MovingCircle
 from solvers.obstacles.track import TrackedCircle
 from solvers.obstacles.uncertain import UncertainCircle, Widening
+from solvers.obstacles.vehicle import OtherVehicle, other_vehicle
 
 
 def moving_circle(
@@ -38,9 +40,11 @@ __all__ = [
     "KeepOutShape",
     "MovingCircle",
     "Obstacle",
+    "OtherVehicle",
     "Sketch",
     "TrackedCircle",
     "UncertainCircle",
     "Widening",
     "moving_circle",
+    "other_vehicle",
 ]

@@ -26,9 +26,10 @@ from shapely.geometry import Polygon, box
 import solvers.obstacles
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions, plan_collocation
+from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.motion import compile_law, track_coordinates
-from solvers.obstacles import Obstacle, Widening, moving_circle
+from solvers.obstacles import Obstacle, Widening, moving_circle, other_vehicle
 from solvers.obstacles.zone import Region, Zone
 from solvers.replan import (
     WarmPlan,
@@ -110,6 +111,23 @@ def uncertain_track() -> Scenario:
     return Scenario(_case1(ob), _circle_margin(lambda t: 4.0 + K * np.interp(t, CASE1_T, SIGMA)))
 
 
+def case1_plan() -> PiecewisePolynomial:
+    """Another vehicle's plan along case 1's obstacle, (2.1 t, 11 - 2.1 t) (m) on [0, 12] s:
+    linear pieces on uneven breaks, 6 state rows (the velocities 2.1 and -2.1 m/s)."""
+    breaks = np.array([0.0, 1.7, 4.0, 5.5, 8.25, 10.1, 12.0])
+    h = np.diff(breaks)
+    coeffs = np.zeros((h.size, 6, 4))
+    coeffs[:, 0, 0], coeffs[:, 0, 1] = 2.1 * breaks[:-1], 2.1 * h
+    coeffs[:, 1, 0], coeffs[:, 1, 1] = 11 - 2.1 * breaks[:-1], -2.1 * h
+    coeffs[:, 3, 0], coeffs[:, 4, 0] = 2.1, -2.1
+    return PiecewisePolynomial(breaks, coeffs)
+
+
+def vehicle() -> Scenario:
+    ob = other_vehicle("ob1", case1_plan(), 4.0)
+    return Scenario(_case1(ob), _circle_margin(lambda t: np.full(t.size, 4.0)))
+
+
 def _line(obstacle: Obstacle) -> Problem:
     return Problem((0, 0, 0, 0, 0, 0), (20, 0, 0, 0, 0, 0), 10.0, (obstacle,),
                    vehicle=double_integrator())  # fmt: skip
@@ -141,6 +159,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "uncertain_track": uncertain_track,
     "zone": zone,
     "region": region,
+    "vehicle": vehicle,
 }
 
 

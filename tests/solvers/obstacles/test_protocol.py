@@ -19,10 +19,10 @@ from shapely.geometry import box
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law, track_coordinates
-from solvers.obstacles import Obstacle, Widening, moving_circle
+from solvers.obstacles import Obstacle, Widening, moving_circle, other_vehicle
 from solvers.obstacles.base import Obstacle as Protocol
 from solvers.obstacles.zone import Region, Zone
-from tests.solvers.test_replan_kinds import listed_kinds
+from tests.solvers.test_replan_kinds import case1_plan, listed_kinds
 
 T = 10.0
 TIMES = np.linspace(0.0, T, 41)
@@ -41,6 +41,7 @@ EXAMPLES: dict[str, Callable[[], Obstacle]] = {
     ),
     "zone": lambda: Zone("z", box(4, 4, 6, 8), 1.0, ("zones", 0)),
     "region": lambda: Region("r", box(-5, -5, 25, 25), 0.5, ("region",)),
+    "vehicle": lambda: other_vehicle("v", case1_plan(), 2.0),
 }
 #: a path (x, y rows of a piecewise cubic, 6 state rows) from (0, 0) to (20, 0) (m)
 PATH = PiecewisePolynomial(
@@ -104,7 +105,7 @@ def check_admission(ob: Obstacle) -> None:
     bad = ("goal", (5.0, 6.0, 0, 0, 0, 0), 0.0) if ob.kind == "zone" else None
     if ob.kind == "region":
         bad = ("goal", (100.0, 0.0, 0, 0, 0, 0), 0.0)
-    if ob.kind in ("circle", "track", "uncertain_track"):
+    if ob.kind in ("circle", "track", "uncertain_track", "vehicle"):
         bad = ("goal", (0.0, 11.0, 0, 0, 0, 0), 0.0)
     with pytest.raises(Exception) as exc:
         ob.check_ends([bad])
