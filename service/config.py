@@ -67,6 +67,12 @@ class Settings(BaseSettings):
         le=16,
         description="most obstacles in one request (the schema's own bound is 16)",
     )
+    max_vehicles: int = Field(
+        default=8,
+        ge=2,
+        le=32,
+        description="most vehicles in one fleet request (the schema's own bound is 32)",
+    )
     max_nodes: int = Field(
         default=2000,
         ge=4,

@@ -7,8 +7,10 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import Depends, Request
+from pydantic import Discriminator, Tag
 
-from schemas.plan import PlanRequest
+from schemas.fleet import FleetRequest
+from schemas.plan import UNION_TAG, PlanRequest
 from service.config import Settings
 from service.inputs.plan_job import PlanJob, plan_job
 from service.inputs.request_bounds import app_settings, check_request_bounds
@@ -23,6 +25,23 @@ def get_pool(request: Request) -> WorkerPool:
 
 
 Pool = Annotated[WorkerPool, Depends(get_pool)]
+
+
+def _body_form(value: object) -> str:
+    """Which request a /plan body is: a fleet when it has ``vehicles``, else a single plan
+    (whose errors are then exactly a single plan's: the tag is left out of locations)."""
+    fleet = isinstance(value, dict | FleetRequest) and (
+        isinstance(value, FleetRequest) or "vehicles" in value
+    )
+    return f"{UNION_TAG}fleet" if fleet else f"{UNION_TAG}plan"
+
+
+#: POST /plan's body: a single plan's request or a fleet's.
+PlanBody = Annotated[
+    Annotated[PlanRequest, Tag(f"{UNION_TAG}plan")]
+    | Annotated[FleetRequest, Tag(f"{UNION_TAG}fleet")],
+    Discriminator(_body_form),
+]
 AppSettings = Annotated[Settings, Depends(app_settings)]
 
 

@@ -40,8 +40,8 @@ class Fleet:
 
     def required(self, i: int, j: int) -> float:
         """The separation (m) vehicles i and j keep."""
-        key = tuple(sorted((self.names[i], self.names[j])))
-        return float(self.pair_separation.get(key, self.separation))  # type: ignore[arg-type]
+        first, second = sorted((self.names[i], self.names[j]))
+        return float(self.pair_separation.get((first, second), self.separation))
 
     def pairs(self) -> Iterator[tuple[int, int]]:
         """Every pair (i, j), i < j, in order."""

@@ -1,0 +1,78 @@
+"""What a worker runs for a fleet's POST /plan: a fleet job -> prioritized planning -> the
+fleet's response body (the fields of :class:`schemas.fleet.FleetResponse`).
+
+Each vehicle's answer is a /plan response body made by the single plan's own
+:func:`service.work.planning.answer_of` (its trajectory, controls, energy, certificate with the
+vehicles before it among its obstacles, re-simulation, tracking); the fleet adds every pair's
+proof, the closest pair and when, the total energy, the order and the scheme.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.inputs.fleet import FleetJob
+from service.outputs.responses import Body, json_safe, to_json
+from service.work.planning import answer_of
+from solvers.budget import Budget
+from solvers.fleet import FleetOutcome, plan_prioritized
+
+__all__ = ["answer_fleet", "fleet_body", "fleet_body_of"]
+
+
+def answer_fleet(job: FleetJob, progress: Any = None, received_at: float | None = None) -> bytes:
+    """A fleet's POST /plan in a worker: the answer as JSON bytes."""
+    return to_json(fleet_body(job, received_at))
+
+
+def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
+    """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer."""
+    budget = Budget(job.max_wall_time, since=received_at)
+    outcome = plan_prioritized(job.fleet, [j.method for j in job.jobs], budget)
+    return fleet_body_of(job, outcome, budget)
+
+
+def _status(outcome: FleetOutcome) -> str:
+    """``optimal`` when all is proven; else the first vehicle's status that is not, else
+    ``not_converged`` (a pair's separation not proven)."""
+    if outcome.proven:
+        return "optimal"
+    return next(
+        (o.plan.status for o in outcome.outcomes if o.plan.status != "optimal"), "not_converged"
+    )
+
+
+def fleet_body_of(job: FleetJob, outcome: FleetOutcome, budget: Budget) -> Body:
+    """The fleet's response body of the solvers' outcome."""
+    names = job.fleet.names
+    vehicles = [
+        {"name": name, "plan": answer_of(j, o, budget)}
+        for name, j, o in zip(names, job.jobs, outcome.outcomes, strict=True)
+    ]
+    pairs = [p.as_dict() for p in outcome.pairs]
+    closest = outcome.closest
+    assert closest is not None  # a fleet has two vehicles at least
+    failures = outcome.failures(names)
+    if failures:
+        message = "not proven: " + "; ".join(failures)
+    else:
+        message = (
+            f"every vehicle's plan verified and every pair proven apart in continuous time: "
+            f"the closest, {closest.a!r} and {closest.b!r}, {closest.min_distance:.6g} m at "
+            f"t = {closest.at_time:.6g} s (separation {closest.required:g} m)"
+        )
+    return json_safe(
+        {
+            "status": _status(outcome),
+            "message": message,
+            "scheme": outcome.scheme,
+            "order": [names[i] for i in outcome.order],
+            "swaps": outcome.swaps,
+            "total_energy": outcome.total_energy,
+            "closest": closest.as_dict(),
+            "pairs": pairs,
+            "vehicles": vehicles,
+            "planning_seconds": outcome.seconds,
+            "warnings": [],
+        }
+    )
