@@ -6,7 +6,9 @@
   and bound (:mod:`solvers.certify.clearance`) on the two plans' own interpolants;
 * :mod:`.prioritized` -- prioritized planning (each vehicle planned against the ones before
   it as moving obstacles, the order improved by swaps when one fails) and the vehicles planned
-  alone (what the separation costs is measured against them).
+  alone (what the separation costs is measured against them);
+* :mod:`.sweeps` -- best-response sweeps: each vehicle planned again against all the others'
+  current plans, kept when proven and cheaper (the fleet stays proven, its energy falls).
 """
 
 from __future__ import annotations
@@ -14,5 +16,14 @@ from __future__ import annotations
 from solvers.fleet.pairs import PairReport, check_pairs
 from solvers.fleet.prioritized import FleetOutcome, plan_alone, plan_prioritized
 from solvers.fleet.problem import Fleet
+from solvers.fleet.sweeps import improve
 
-__all__ = ["Fleet", "FleetOutcome", "PairReport", "check_pairs", "plan_alone", "plan_prioritized"]
+__all__ = [
+    "Fleet",
+    "FleetOutcome",
+    "PairReport",
+    "check_pairs",
+    "improve",
+    "plan_alone",
+    "plan_prioritized",
+]

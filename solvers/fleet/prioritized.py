@@ -79,12 +79,12 @@ class FleetOutcome:
         return out + [f for p in self.pairs if (f := p.failure()) is not None]
 
 
-def _share(budget: Budget, left: int) -> Budget:
+def share(budget: Budget, left: int) -> Budget:
     """An equal share of what is left of ``budget`` for one of ``left`` solves."""
     return Budget(max(MIN_SHARE, budget.remaining() / max(1, left)))
 
 
-def _plan_one(
+def plan_one(
     fleet: Fleet, k: int, before: Sequence[tuple[int, Outcome]], opts: MethodOptions, b: Budget
 ) -> Outcome:
     """Vehicle k among the shared obstacles and the plans of the vehicles ``before`` it."""
@@ -112,7 +112,7 @@ def plan_prioritized(
     while len(done) < fleet.size:
         pos = len(done)
         k = sequence[pos]
-        out = _plan_one(fleet, k, done, options[k], _share(budget, fleet.size - pos))
+        out = plan_one(fleet, k, done, options[k], share(budget, fleet.size - pos))
         if out.plan.status != "optimal" and pos > 0 and swaps < limit and not budget.expired():
             sequence[pos - 1], sequence[pos] = sequence[pos], sequence[pos - 1]
             swaps += 1
@@ -132,7 +132,7 @@ def plan_alone(fleet: Fleet, options: Sequence[MethodOptions], budget: Budget) -
     is measured against it; its pairs are proven or not like any fleet's)."""
     t0 = time.perf_counter()
     ordered = tuple(
-        plan(p, options[k], _share(budget, fleet.size - k)) for k, p in enumerate(fleet.problems)
+        plan(p, options[k], share(budget, fleet.size - k)) for k, p in enumerate(fleet.problems)
     )
     pairs = check_pairs(fleet, [o.plan.trajectory.states for o in ordered])
     order = tuple(range(fleet.size))
