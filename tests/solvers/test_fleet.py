@@ -1,0 +1,74 @@
+"""Fleets in process: prioritized planning, its swaps, the sweeps, and the pairs' proof against
+dense scans of the plans' own interpolants (independent of the enclosures)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from solvers.budget import Budget
+from solvers.direct.planner import PlanOptions
+from solvers.fleet import Fleet, FleetOutcome, improve, plan_alone, plan_prioritized
+from solvers.indirect.options import IndirectOptions
+from solvers.model.problem import Problem
+from solvers.plan import MethodOptions
+
+OPTIONS = MethodOptions("collocation", PlanOptions(), IndirectOptions())
+
+
+def head_on() -> Fleet:
+    """Two vehicles swapping places on a diagonal (alone they meet at the middle)."""
+    a = Problem((0, 0, 0, 0, 0, 0), (10, 10, 0, 0, 0, 0), 10.0)
+    b = Problem((10, 10, 0, 0, 0, 0), (0, 0, 0, 0, 0, 0), 10.0)
+    return Fleet(("a", "b"), (a, b), 3.0)
+
+
+def scanned(out: FleetOutcome, fleet: Fleet) -> dict[tuple[str, str], float]:
+    """Each pair's least distance over 200001 times of [0, T], from the interpolants."""
+    t = np.linspace(0.0, max(p.horizon for p in fleet.problems), 200_001)
+    pos = [o.plan.trajectory.states(np.minimum(t, o.plan.trajectory.states.tf))[:2]
+           for o in out.outcomes]  # fmt: skip
+    return {
+        (fleet.names[i], fleet.names[j]): float(np.min(np.hypot(*(pos[i] - pos[j]))))
+        for i, j in itertools.combinations(range(fleet.size), 2)
+    }
+
+
+def test_head_on_swap_is_proven_apart_and_alone_is_not() -> None:
+    fleet = head_on()
+    alone = plan_alone(fleet, [OPTIONS] * 2, Budget(60))
+    assert not alone.proven
+    (failure,) = alone.failures(fleet.names)
+    assert "'a' and 'b'" in failure  # the pair and the time
+    at = float(failure.split("at t = ")[1].split(" s")[0])
+    assert abs(at - 5.0) < 0.1
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    assert out.proven and out.scheme == "prioritized" and out.order == (0, 1)
+    scan = scanned(out, fleet)
+    (pair,) = out.pairs
+    assert scan[("a", "b")] >= 3.0 * (1 - 1e-6)
+    assert pair.lower_bound <= scan[("a", "b")] + 1e-12
+    assert abs(pair.min_distance - scan[("a", "b")]) < 1e-6
+    assert out.total_energy > alone.total_energy  # the separation costs energy
+
+
+def test_sweeps_keep_the_fleet_proven_and_never_cost_more() -> None:
+    fleet = head_on()
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    better = improve(fleet, out, [OPTIONS] * 2, Budget(60), sweeps=2)
+    assert better.proven and better.scheme == "prioritized+sweeps"
+    assert better.total_energy <= out.total_energy
+    assert min(scanned(better, fleet).values()) >= 3.0 * (1 - 1e-6)
+
+
+def test_a_vehicle_that_cannot_get_out_of_the_way_is_planned_first() -> None:
+    """b holds station where a's straight path runs, too weak to dodge a: planned after a it
+    fails, so the order is swapped and a goes round it."""
+    a = Problem((0, 0, 0, 0, 0, 0), (20, 2, 0, 0, 0, 0), 10.0)
+    b = Problem((10, 1, 0, 0, 0, 0), (10, 1, 0, 0, 0, 0), 10.0, limits=(20.0, 20.0, 20.0))
+    fleet = Fleet(("a", "b"), (a, b), 3.0)
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(120))
+    assert out.swaps >= 1 and out.order == (1, 0)
+    assert out.proven, out.failures(fleet.names)
+    assert scanned(out, fleet)[("a", "b")] >= 3.0 * (1 - 1e-6)
