@@ -94,6 +94,11 @@ class FleetRequest(StrictModel):
         description="prioritized: each vehicle against the plans of those before it, the "
         "order improved by swaps when one fails",
     )
+    sweeps: Annotated[int, Field(ge=0, le=4, strict=True)] = Field(
+        default=0,
+        description="best-response sweeps after the prioritized pass: each vehicle planned "
+        "again against all the others' plans, kept when proven and cheaper",
+    )
     options: Options = Field(default_factory=Options)
 
     @field_validator("vehicles")

@@ -31,11 +31,13 @@ class FleetJob:
     fleet : the solvers' fleet (names, each vehicle's problem, the separations).
     jobs : each vehicle's plan job, in the fleet's order.
     max_wall_time : the whole fleet's budget (s).
+    sweeps : best-response sweeps after the prioritized pass.
     """
 
     fleet: Fleet
     jobs: tuple[PlanJob, ...]
     max_wall_time: float
+    sweeps: int = 0
 
 
 def _check_size(req: FleetRequest, settings: Settings) -> None:
@@ -93,4 +95,4 @@ def fleet_job(req: FleetRequest, settings: Settings, *, check: bool = True) -> F
         req.separation,
         req.pair_separation(),
     )
-    return FleetJob(fleet, jobs, req.options.max_wall_time)
+    return FleetJob(fleet, jobs, req.options.max_wall_time, req.sweeps)

@@ -15,7 +15,7 @@ from service.inputs.fleet import FleetJob
 from service.outputs.responses import Body, json_safe, to_json
 from service.work.planning import answer_of
 from solvers.budget import Budget
-from solvers.fleet import FleetOutcome, plan_prioritized
+from solvers.fleet import FleetOutcome, improve, plan_prioritized
 
 __all__ = ["answer_fleet", "fleet_body", "fleet_body_of"]
 
@@ -28,7 +28,10 @@ def answer_fleet(job: FleetJob, progress: Any = None, received_at: float | None 
 def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
     """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer."""
     budget = Budget(job.max_wall_time, since=received_at)
-    outcome = plan_prioritized(job.fleet, [j.method for j in job.jobs], budget)
+    options = [j.method for j in job.jobs]
+    outcome = plan_prioritized(job.fleet, options, budget)
+    if job.sweeps:
+        outcome = improve(job.fleet, outcome, options, budget, job.sweeps)
     return fleet_body_of(job, outcome, budget)
 
 

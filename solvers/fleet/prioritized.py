@@ -8,7 +8,9 @@ separation about that plan's own interpolant). Each vehicle's plan is then prove
 (its certificate includes the vehicles before it); every pair is proven again on the final
 plans (:func:`solvers.fleet.pairs.check_pairs`).
 
-The order: the request's, improved by swaps. When a vehicle's plan is not ``optimal`` (it could
+The order: the request's, the vehicles that arrive earlier first (a vehicle planned later
+then keeps clear of an earlier one over its whole horizon, the earlier one held at its goal
+after its arrival), improved by swaps. When a vehicle's plan is not ``optimal`` (it could
 not get past the ones before it), it is moved one place earlier and the plans from there on are
 made again, at most ``max_swaps`` times; a vehicle that still fails keeps its plan, and the
 answer names what is not proven.
@@ -104,9 +106,11 @@ def plan_prioritized(
     max_swaps: int | None = None,
 ) -> FleetOutcome:
     """Plan the fleet by priorities (see the module); ``options`` per vehicle, in the fleet's
-    order; ``order`` the first priorities (default the fleet's order)."""
+    order; ``order`` the first priorities (default: the fleet's order, earlier arrivals first)."""
     t0 = time.perf_counter()
-    sequence = list(range(fleet.size) if order is None else order)
+    if order is None:
+        order = sorted(range(fleet.size), key=lambda i: fleet.problems[i].horizon)
+    sequence = list(order)
     swaps, limit = 0, fleet.size if max_swaps is None else max_swaps
     done: list[tuple[int, Outcome]] = []
     while len(done) < fleet.size:

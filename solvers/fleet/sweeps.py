@@ -4,7 +4,8 @@ After prioritized planning the first vehicle has planned as if it were alone and
 have gone round it. A sweep (Gauss-Seidel, in the planning order) plans each vehicle again
 against the current plans of *all* the others (:func:`solvers.fleet.prioritized.plan_one`)
 and keeps the new plan only when it is ``optimal`` (proven clear of the obstacles and of every
-other vehicle's current plan) and costs less. The others are fixed while one is planned, so
+other vehicle's current plan), costs less, and every pair it is in is proven over both
+horizons (:func:`solvers.fleet.pairs.check_pair`). The others are fixed while one is planned, so
 every pair stays proven after each step and the total energy never rises: what a sweep
 returns is a proven fleet whenever it was given one. The pairs are proven again at the end.
 """
@@ -16,10 +17,23 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 from solvers.budget import Budget
-from solvers.fleet.pairs import check_pairs
+from solvers.fleet.pairs import check_pair, check_pairs
 from solvers.fleet.prioritized import FleetOutcome, plan_one, share
 from solvers.fleet.problem import Fleet
-from solvers.plan import MethodOptions
+from solvers.plan import MethodOptions, Outcome
+
+
+def _apart(fleet: Fleet, k: int, new: Outcome, plans: Sequence[Outcome]) -> bool:
+    """Vehicle k's new plan proven apart from every other's current plan over both horizons
+    (its own certificate covers its horizon only)."""
+    names, mine = fleet.names, new.plan.trajectory.states
+    return all(
+        check_pair(
+            names[k], mine, names[j], o.plan.trajectory.states, fleet.required(k, j)
+        ).satisfied
+        for j, o in enumerate(plans)
+        if j != k
+    )
 
 
 def improve(
@@ -42,7 +56,8 @@ def improve(
             left = len(outcome.order) - step
             new = plan_one(fleet, k, others, options[k], share(budget, left))
             old = plans[k].plan
-            if new.plan.status == "optimal" and new.plan.energy.objective < old.energy.objective:
+            cheaper = new.plan.energy.objective < old.energy.objective
+            if new.plan.status == "optimal" and cheaper and _apart(fleet, k, new, plans):
                 plans[k], changed = new, True
         if not changed:
             break
