@@ -76,6 +76,11 @@ def readable(
             out.append({"loc": ("body",), "msg": msg, "type": "json_invalid"})
         return 400, out, _HINT if not_json else ""
     merged = _merge_unions(errors)
+    for _ in range(8):  # a union inside a union's member (a fleet's or a plan's /plan body)
+        again = _merge_unions(merged)
+        if again == merged:
+            break
+        merged = again
     body_wrong = any(tuple(e.get("loc", ())) == ("body",) for e in merged)
     hint = ""
     if not_json or (body_wrong and not media):
