@@ -121,6 +121,8 @@ async def export_job(
         return problem_response(404, f"no job with id {job_id!r}", type_="/problems/no-such-job")
     if job.status != "done" or job.result is None:
         return _no_mission(NoMission(f"job {job_id} is {job.status}: there is no plan yet"))
+    if "vehicles" in job.request:
+        return _no_mission(NoMission(f"job {job_id} is a fleet's: fleets are not exported yet"))
     try:
         content = await pool.run(export_answer, job.request, job.result, fmt, options)
     except NoMission as exc:

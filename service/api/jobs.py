@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import JSONResponse, Response
 
+from schemas.fleet import FleetRequest
 from schemas.jobs import (
     BatchCreated,
     BatchRequest,
@@ -19,10 +20,10 @@ from schemas.jobs import (
     JobOut,
     JobPage,
 )
-from schemas.plan import PlanRequest
-from service.api.dependencies import AppSettings, Pool, admit
+from service.api.dependencies import AppSettings, PlanBody, Pool, admit
 from service.auth import Caller
 from service.errors import ServiceBusy, problem_response
+from service.inputs.fleet import fleet_job
 from service.outputs.plotting import MEDIA_TYPES, render_plan
 from service.work.jobs import IdempotencyConflict, Job, JobService, QueueFull
 from solvers.model.problem import ProblemError
@@ -96,7 +97,7 @@ def _not_found(job_id: str) -> JSONResponse:
     responses=_SUBMIT_PROBLEMS,
 )
 async def submit_job(
-    req: PlanRequest,
+    req: PlanBody,
     jobs: Jobs,
     settings: AppSettings,
     owner: Caller,
@@ -114,7 +115,10 @@ async def submit_job(
 
     The job is committed before the answer. With an ``Idempotency-Key`` already used: the
     same body answers 200 with that job, a different body 422 (each API key has its own)."""
-    admit(req, owner, settings)  # reject what cannot be planned now, not in the job
+    if isinstance(req, FleetRequest):  # a fleet (docs/guide/fleet.md)
+        fleet_job(req, settings)
+    else:
+        admit(req, owner, settings)  # reject what cannot be planned now, not in the job
     if not jobs.runner.accepting:
         raise ServiceBusy(jobs.runner.retry_after)
     try:
@@ -258,6 +262,13 @@ async def plot_job(
             409,
             f"job {job_id} is {job.status}: there is no plan to draw yet",
             type_="/problems/job-not-done",
+            extra={"title": "Conflict"},
+        )
+    if "vehicles" in job.request:
+        return problem_response(
+            409,
+            f"job {job_id} is a fleet's: its plans are not drawn (each vehicle's is in its result)",
+            type_="/problems/fleet-not-drawn",
             extra={"title": "Conflict"},
         )
     image = await pool.run(render_plan, job.request, job.result, fmt)

@@ -63,7 +63,14 @@ def _type_jobs(schemas: dict[str, Any]) -> None:
     for name in ("JobOut", "JobSummary"):
         props = schemas.get(name, {}).get("properties", {})
         if "result" in props:
-            props["result"] = _nullable_ref("PlanResponse", "the /plan response body, once done")
+            props["result"] = {
+                "anyOf": [
+                    {"$ref": _REF + "PlanResponse"},
+                    {"$ref": _REF + "FleetResponse"},
+                    {"type": "null"},
+                ],
+                "description": "the /plan response body (a fleet's for a fleet), once done",
+            }
         if "error" in props:
             props["error"] = _nullable_ref("Problem", "problem details, when failed")
 

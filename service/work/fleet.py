@@ -11,13 +11,30 @@ from __future__ import annotations
 
 from typing import Any
 
-from service.inputs.fleet import FleetJob
+from schemas.fleet import FleetRequest
+from service.config import get_settings
+from service.inputs.fleet import FleetJob, fleet_job
 from service.outputs.responses import Body, json_safe, to_json
-from service.work.planning import answer_of
+from service.work.planning import answer_of, run_plan
 from solvers.budget import Budget
 from solvers.fleet import FleetOutcome, improve, plan_prioritized
 
-__all__ = ["answer_fleet", "fleet_body", "fleet_body_of"]
+__all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_request"]
+
+
+def run_request(
+    payload: dict[str, Any],
+    progress: Any = None,
+    received_at: float | None = None,
+    budget: Budget | None = None,
+) -> dict[str, Any]:
+    """A stored /plan body (a job's) planned and answered: a fleet's when it has
+    ``vehicles`` (translated without the proofs made at its admission), else a single plan's
+    (:func:`service.work.planning.run_plan`)."""
+    if "vehicles" not in payload:
+        return run_plan(payload, progress, received_at, budget)
+    job = fleet_job(FleetRequest.model_validate(payload), get_settings(), check=False)
+    return fleet_body(job, received_at)
 
 
 def answer_fleet(job: FleetJob, progress: Any = None, received_at: float | None = None) -> bytes:

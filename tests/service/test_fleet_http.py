@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import time
 from typing import Any
 
 import httpx
@@ -152,3 +153,26 @@ def test_a_single_plan_is_still_a_single_plan(base_url: str) -> None:
     bad = dict(body, goal={"x": 1})
     problem = _problem(post(base_url, bad))
     assert "goal" in str(problem) and "~" not in str(problem)
+
+
+def test_a_fleet_as_a_job(base_url: str) -> None:
+    body = fleet([("a", (0, 0), (10, 10)), ("b", (10, 10), (0, 0))])
+    resp = httpx.post(base_url + "/jobs", json=body, timeout=30)
+    assert resp.status_code == 202, resp.text[:500]
+    location = resp.headers["location"]
+    deadline = time.monotonic() + 300
+    while (job := httpx.get(base_url + location, timeout=30).json())["status"] in (
+        "queued",
+        "running",
+    ):
+        assert time.monotonic() < deadline
+        time.sleep(0.5)
+    assert job["status"] == "done", job
+    assert_fleet_proven(job["result"], 3.0)
+    # not drawn nor exported yet: said, not a server error
+    assert httpx.get(base_url + location + "/plot", timeout=30).status_code == 409
+    export = httpx.get(base_url + location + "/export/geojson", timeout=30)
+    assert export.status_code == 409 and "fleet" in export.text
+    # a bad fleet is refused before it is queued
+    close = fleet([("a", (0, 0), (10, 10)), ("b", (1, 1), (0, 10))])
+    assert httpx.post(base_url + "/jobs", json=close, timeout=30).status_code == 422

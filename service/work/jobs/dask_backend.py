@@ -1,6 +1,6 @@
 """Jobs on a Dask cluster (``AUVPLAN_DASK_SCHEDULER=tcp://host:8786``) instead of the pool.
 
-The workers must be able to import this project (``service.work.planning.run_plan`` is sent by
+The workers must be able to import this project (``service.work.fleet.run_request`` is sent by
 reference) and should run one thread each (``--nthreads 1``) with one BLAS/OpenMP thread:
 a solve is single-threaded and IPOPT's caches are per process. A job that overruns its time
 limit, or is cancelled while it runs, has its worker restarted (a Dask task cannot be
@@ -48,10 +48,10 @@ class DaskBackend:
         """As the local backend, without progress (the workers may not see the store)."""
         from distributed import KilledWorker
 
-        from service.work.planning import run_plan
+        from service.work.fleet import run_request
 
         key = f"auvplan-job-{uuid.uuid4().hex}"
-        future = self.client.submit(run_plan, payload, key=key, pure=False, retries=0)
+        future = self.client.submit(run_request, payload, key=key, pure=False, retries=0)
         try:
             result: dict[str, Any] = await asyncio.wait_for(future.result(), limit)
             return result

@@ -46,6 +46,6 @@ class StoreProgress:
 
 def run_plan_job(payload: dict[str, Any], db_path: str, job_id: str) -> dict[str, Any]:
     """What a worker runs for a job: the plan, reporting its progress to the store."""
-    from service.work.planning import run_plan
+    from service.work.fleet import run_request
 
-    return run_plan(payload, StoreProgress(db_path, job_id))
+    return run_request(payload, StoreProgress(db_path, job_id))
