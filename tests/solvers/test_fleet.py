@@ -72,3 +72,28 @@ def test_a_vehicle_that_cannot_get_out_of_the_way_is_planned_first() -> None:
     assert out.swaps >= 1 and out.order == (1, 0)
     assert out.proven, out.failures(fleet.names)
     assert scanned(out, fleet)[("a", "b")] >= 3.0 * (1 - 1e-6)
+
+
+def test_a_pair_keeps_its_own_separation() -> None:
+    a, b = head_on().problems
+    fleet = Fleet(("a", "b"), (a, b), 3.0, {("a", "b"): 5.0})
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    assert out.proven and out.pairs[0].required == 5.0
+    assert scanned(out, fleet)[("a", "b")] >= 5.0 * (1 - 1e-6)
+
+
+def test_arrival_times_differ_the_arrived_vehicle_is_held_at_its_goal() -> None:
+    """b arrives at 14 s, a at 8 s and then holds station at its goal: the pair is proven
+    over [0, 14] s, and the scan holds a at its goal after 8 s. Listed b first, a is planned
+    first (earlier arrivals first)."""
+    b = Problem((12, 0, 0, 0, 0, 0), (0, 12, 0, 0, 0, 0), 14.0)
+    a = Problem((0, 0, 0, 0, 0, 0), (3, 9, 0, 0, 0, 0), 8.0)  # on b's line, b there at 10.5 s
+    fleet = Fleet(("b", "a"), (b, a), 3.0)
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    assert out.order == (1, 0)
+    assert out.proven, out.failures(fleet.names)
+    assert scanned(out, fleet)[("b", "a")] >= 3.0 * (1 - 1e-6)
+    alone = plan_alone(fleet, [OPTIONS] * 2, Budget(60))
+    assert not alone.proven  # b's straight line runs through a's goal after a arrived
+    (pair,) = alone.pairs
+    assert pair.at_time > 8.0 and pair.min_distance < 3.0
