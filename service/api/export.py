@@ -10,11 +10,12 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Path, Query
 from fastapi.responses import Response
 
-from schemas.plan import PlanRequest
-from service.api.dependencies import AppSettings, Pool, admit
+from schemas.fleet import FleetRequest
+from service.api.dependencies import AppSettings, PlanBody, Pool, admit
 from service.api.jobs import Jobs
 from service.auth import Caller
 from service.errors import problem_response
+from service.inputs.fleet import fleet_job
 from service.outputs.exports import (
     FILE_NAMES,
     MEDIA_TYPES,
@@ -25,6 +26,9 @@ from service.outputs.exports import (
     export_answer,
     run_export,
 )
+from service.outputs.exports.fleet import export_fleet
+from service.work.fleet import run_fleet_export
+from solvers.model.problem import ProblemError
 
 router = APIRouter(tags=["export"])
 
@@ -72,6 +76,11 @@ def export_options(
 
 
 Options = Annotated[ExportOptions, Depends(export_options)]
+#: A fleet's vehicle whose file is asked for (a fleet's geojson without it: the whole fleet).
+Vehicle = Annotated[
+    str | None,
+    Query(min_length=1, max_length=64, description="a fleet's vehicle (docs/guide/fleet.md)"),
+]
 
 
 def _file(fmt: str, content: bytes) -> Response:
@@ -90,18 +99,53 @@ def _no_mission(exc: NoMission) -> Response:
 
 @router.post("/export/{format}", responses=_RESPONSES, response_class=Response)
 async def export_plan(
-    req: PlanRequest,
+    req: PlanBody,
     fmt: FormatPath,
     options: Options,
     pool: Pool,
     settings: AppSettings,
     owner: Caller,
+    vehicle: Vehicle = None,
 ) -> Response:
-    """Plan as POST /plan does, then export the plan as ``format``."""
+    """Plan as POST /plan does, then export the plan as ``format`` (a fleet's: one vehicle's
+    file, or the fleet's GeoJSON collection)."""
+    if isinstance(req, FleetRequest):
+        return await _export_fleet(req, fmt, options, pool, settings, vehicle)
     check_format(req, fmt)
     admit(req, owner, settings)
     try:
         content = await pool.run(run_export, req.model_dump(mode="json"), fmt, options)
+    except NoMission as exc:
+        return _no_mission(exc)
+    return _file(fmt, content)
+
+
+def _check_fleet_export(req: FleetRequest, fmt: str, vehicle: str | None) -> None:
+    """A fleet's export is askable: the format's frame, the vehicle named (one the fleet
+    has; none only for the fleet's geojson)."""
+    check_format(req.vehicle_request(0), fmt)
+    names = [v.name for v in req.vehicles]
+    if vehicle is not None and vehicle not in names:
+        raise ProblemError(("vehicle",), f"no vehicle is named {vehicle!r}; the fleet has {names}")
+    if vehicle is None and fmt != "geojson":
+        raise ProblemError(
+            ("vehicle",), f"the {fmt} export is one vehicle's: give ?vehicle=<name> of the fleet"
+        )
+
+
+async def _export_fleet(
+    req: FleetRequest,
+    fmt: str,
+    options: ExportOptions,
+    pool: Pool,
+    settings: AppSettings,
+    vehicle: str | None,
+) -> Response:
+    _check_fleet_export(req, fmt, vehicle)
+    fleet_job(req, settings)  # the fleet's 422s before a worker
+    payload = req.model_dump(mode="json")
+    try:
+        content = await pool.run(run_fleet_export, payload, fmt, options, vehicle)
     except NoMission as exc:
         return _no_mission(exc)
     return _file(fmt, content)
@@ -113,7 +157,13 @@ async def export_plan(
     response_class=Response,
 )
 async def export_job(
-    job_id: str, fmt: FormatPath, options: Options, jobs: Jobs, pool: Pool, owner: Caller
+    job_id: str,
+    fmt: FormatPath,
+    options: Options,
+    jobs: Jobs,
+    pool: Pool,
+    owner: Caller,
+    vehicle: Vehicle = None,
 ) -> Response:
     """A finished job's plan exported as ``format``."""
     job = await asyncio.to_thread(jobs.store.get, job_id, owner)
@@ -121,10 +171,14 @@ async def export_job(
         return problem_response(404, f"no job with id {job_id!r}", type_="/problems/no-such-job")
     if job.status != "done" or job.result is None:
         return _no_mission(NoMission(f"job {job_id} is {job.status}: there is no plan yet"))
-    if "vehicles" in job.request:
-        return _no_mission(NoMission(f"job {job_id} is a fleet's: fleets are not exported yet"))
     try:
-        content = await pool.run(export_answer, job.request, job.result, fmt, options)
+        if "vehicles" in job.request:  # a fleet's job
+            fleet = FleetRequest.model_validate(job.request)
+            _check_fleet_export(fleet, fmt, vehicle)
+            args: tuple[Any, ...] = (job.request, job.result, fmt, options, vehicle)
+            content = await pool.run(export_fleet, *args)
+        else:
+            content = await pool.run(export_answer, job.request, job.result, fmt, options)
     except NoMission as exc:
         return _no_mission(exc)
     return _file(fmt, content)

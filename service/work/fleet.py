@@ -14,12 +14,23 @@ from typing import Any
 from schemas.fleet import FleetRequest
 from service.config import get_settings
 from service.inputs.fleet import FleetJob, fleet_job
+from service.outputs.exports import ExportOptions
+from service.outputs.exports.fleet import export_fleet
 from service.outputs.responses import Body, json_safe, to_json
 from service.work.planning import answer_of, run_plan
 from solvers.budget import Budget
 from solvers.fleet import FleetOutcome, improve, plan_prioritized
 
-__all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_request"]
+__all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_fleet_export", "run_request"]
+
+
+def run_fleet_export(
+    payload: dict[str, Any], fmt: str, options: ExportOptions, vehicle: str | None
+) -> bytes:
+    """Plan a fleet's /plan body (admitted before), then export it as ``fmt``: one vehicle's
+    file, or the fleet's GeoJSON collection (:func:`export_fleet`)."""
+    answer = run_request(payload)
+    return export_fleet(payload, answer, fmt, options, vehicle)
 
 
 def run_request(

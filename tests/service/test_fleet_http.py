@@ -169,10 +169,55 @@ def test_a_fleet_as_a_job(base_url: str) -> None:
         time.sleep(0.5)
     assert job["status"] == "done", job
     assert_fleet_proven(job["result"], 3.0)
-    # not drawn nor exported yet: said, not a server error
+    # not drawn: said, not a server error; exported: the fleet as one collection
     assert httpx.get(base_url + location + "/plot", timeout=30).status_code == 409
-    export = httpx.get(base_url + location + "/export/geojson", timeout=30)
-    assert export.status_code == 409 and "fleet" in export.text
+    export = httpx.get(base_url + location + "/export/geojson", timeout=120)
+    assert export.status_code == 200, export.text[:300]
+    paths = {
+        f["properties"]["vehicle"]: f
+        for f in export.json()["features"]
+        if f["properties"]["kind"] == "path"
+    }
+    assert paths.keys() == {"a", "b"}
+    for v in job["result"]["vehicles"]:
+        xy = np.asarray(paths[v["name"]]["geometry"]["coordinates"])
+        assert np.allclose(xy[:, 0], v["plan"]["trajectory"]["x"])
+    one = httpx.get(base_url + location + "/export/ros-path", params={"vehicle": "b"}, timeout=120)
+    assert one.status_code == 200, one.text[:300]
+    assert len(one.json()["poses"]) == SAMPLES
+    nobody = httpx.get(base_url + location + "/export/ros-path", timeout=30)
+    assert "vehicle" in str(_problem(nobody))
     # a bad fleet is refused before it is queued
     close = fleet([("a", (0, 0), (10, 10)), ("b", (1, 1), (0, 10))])
     assert httpx.post(base_url + "/jobs", json=close, timeout=30).status_code == 422
+
+
+def test_a_fleets_waypoints_keep_clear_of_the_other_vehicles(base_url: str) -> None:
+    """The fleet's GeoJSON: every vehicle's waypoints are checked against the other vehicles
+    (their answered tracks); scanned here, each vehicle's legs flown at their plan times keep
+    the separation from the other's path."""
+    body = fleet([("a", (0, 0), (10, 10)), ("b", (10, 10), (0, 0))])
+    resp = httpx.post(
+        base_url + "/export/geojson", json=body, params={"tolerance": 0.2}, timeout=300
+    )
+    assert resp.status_code == 200, resp.text[:300]
+    features = resp.json()["features"]
+    own = {(f["properties"]["vehicle"], f["properties"]["kind"]): f
+           for f in features if "vehicle" in f["properties"]}  # fmt: skip
+    assert {k for _, k in own} == {"path", "waypoints", "start", "goal"}
+    for me, other in (("a", "b"), ("b", "a")):
+        legs, path = own[(me, "waypoints")], own[(other, "path")]
+        t_legs = np.asarray(legs["properties"]["t"])
+        p_legs = np.asarray(legs["geometry"]["coordinates"]).T
+        t = np.linspace(t_legs[0], t_legs[-1], 20001)
+        px, py = np.interp(t, t_legs, p_legs[0]), np.interp(t, t_legs, p_legs[1])
+        t_path = np.asarray(path["properties"]["t"])
+        q = np.asarray(path["geometry"]["coordinates"]).T
+        qx, qy = np.interp(t, t_path, q[0]), np.interp(t, t_path, q[1])
+        assert np.min(np.hypot(px - qx, py - qy)) >= 3.0 - 1e-3, me
+    missing = httpx.post(base_url + "/export/ros-path", json=body, timeout=30)
+    assert "vehicle" in str(_problem(missing))
+    stranger = httpx.post(
+        base_url + "/export/geojson", json=body, params={"vehicle": "c"}, timeout=30
+    )
+    assert "'c'" in str(_problem(stranger))
