@@ -12,7 +12,10 @@ path alone meets every other at the centre). Each size is planned in this proces
 * ``prioritized``: each vehicle against the plans of the ones before it, swaps on failure;
 * ``prioritized+sweeps``: that, improved by ``--sweeps`` best-response sweeps (each vehicle
   planned again against all the others' plans, kept when proven and cheaper); its time
-  includes the prioritized pass.
+  includes the prioritized pass;
+* ``joint``: one NLP of all the vehicles and the pairs' rows, started from the prioritized
+  plans (its time includes the prioritized pass; ``prioritized`` is printed again when the
+  joint answer was not proven or not cheaper).
 
 Printed per size and scheme: the wall time of planning and proving (s), the per-vehicle time,
 the total energy (N^2 s) and its ratio to ``alone`` (what the separation costs), whether all
@@ -36,7 +39,14 @@ sys.path.insert(0, str(ROOT))
 
 from solvers.budget import Budget  # noqa: E402
 from solvers.direct.planner import PlanOptions  # noqa: E402
-from solvers.fleet import Fleet, FleetOutcome, improve, plan_alone, plan_prioritized  # noqa: E402
+from solvers.fleet import (  # noqa: E402
+    Fleet,
+    FleetOutcome,
+    improve,
+    plan_alone,
+    plan_joint,
+    plan_prioritized,
+)
 from solvers.indirect.options import IndirectOptions  # noqa: E402
 from solvers.model.problem import Problem  # noqa: E402
 from solvers.plan import MethodOptions  # noqa: E402
@@ -89,7 +99,8 @@ def main() -> None:
         alone = plan_alone(fleet, opts, Budget(600))
         prio = plan_prioritized(fleet, opts, Budget(600))
         swept = improve(fleet, prio, opts, Budget(600), sweeps=args.sweeps)
-        for out in (alone, prio, swept):
+        joint = plan_joint(fleet, opts, Budget(600), prio)
+        for out in (alone, prio, swept, joint):
             r = row(n, out, alone.total_energy)
             rows.append(r)
             print(

@@ -89,10 +89,11 @@ class FleetRequest(StrictModel):
     method: Literal["collocation"] = Field(
         default="collocation", description="each vehicle is planned by collocation"
     )
-    scheme: Literal["prioritized"] = Field(
-        default="prioritized",
+    scheme: Literal["auto", "prioritized", "joint"] = Field(
+        default="auto",
         description="prioritized: each vehicle against the plans of those before it, the "
-        "order improved by swaps when one fails",
+        "order improved by swaps when one fails; joint: then one NLP of all the vehicles "
+        "from those plans, kept when proven and cheaper; auto: joint for small fleets",
     )
     sweeps: Annotated[int, Field(ge=0, le=4, strict=True)] = Field(
         default=0,

@@ -16,6 +16,7 @@ from service.config import Settings
 from service.inputs.plan_job import PlanJob, plan_job
 from service.inputs.request_bounds import check_request_bounds
 from solvers.fleet import Fleet
+from solvers.fleet.schemes import Scheme
 from solvers.model.problem import ProblemError
 
 #: a vehicle's own fields: an error at one is located at ``vehicles.<i>.<field>``.
@@ -31,12 +32,14 @@ class FleetJob:
     fleet : the solvers' fleet (names, each vehicle's problem, the separations).
     jobs : each vehicle's plan job, in the fleet's order.
     max_wall_time : the whole fleet's budget (s).
+    scheme : which schemes plan it (:func:`solvers.fleet.plan_fleet`).
     sweeps : best-response sweeps after the prioritized pass.
     """
 
     fleet: Fleet
     jobs: tuple[PlanJob, ...]
     max_wall_time: float
+    scheme: Scheme = "auto"
     sweeps: int = 0
 
 
@@ -95,4 +98,4 @@ def fleet_job(req: FleetRequest, settings: Settings, *, check: bool = True) -> F
         req.separation,
         req.pair_separation(),
     )
-    return FleetJob(fleet, jobs, req.options.max_wall_time, req.sweeps)
+    return FleetJob(fleet, jobs, req.options.max_wall_time, req.scheme, req.sweeps)

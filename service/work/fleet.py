@@ -1,4 +1,4 @@
-"""What a worker runs for a fleet's POST /plan: a fleet job -> prioritized planning -> the
+"""What a worker runs for a fleet's POST /plan: a fleet job -> its schemes -> the
 fleet's response body (the fields of :class:`schemas.fleet.FleetResponse`).
 
 Each vehicle's answer is a /plan response body made by the single plan's own
@@ -19,7 +19,7 @@ from service.outputs.exports.fleet import export_fleet
 from service.outputs.responses import Body, json_safe, to_json
 from service.work.planning import answer_of, run_plan
 from solvers.budget import Budget
-from solvers.fleet import FleetOutcome, improve, plan_prioritized
+from solvers.fleet import FleetOutcome, plan_fleet
 
 __all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_fleet_export", "run_request"]
 
@@ -57,9 +57,7 @@ def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
     """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer."""
     budget = Budget(job.max_wall_time, since=received_at)
     options = [j.method for j in job.jobs]
-    outcome = plan_prioritized(job.fleet, options, budget)
-    if job.sweeps:
-        outcome = improve(job.fleet, outcome, options, budget, job.sweeps)
+    outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
     return fleet_body_of(job, outcome, budget)
 
 

@@ -310,3 +310,35 @@ def solve_nlp(
         wall_time=wall,
         constraint_violation=viol,
     )
+
+
+def solve_composed(
+    name: str,
+    nlp: dict[str, ca.SX],
+    w0: FloatArray,
+    p: FloatArray,
+    bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    max_wall_time: float,
+) -> NlpOutcome:
+    """Run IPOPT once on an NLP composed elsewhere (a fleet's joint NLP: several vehicles'
+    transcriptions and the rows between them), built for this run only, within
+    ``max_wall_time`` s; the outcome as :func:`solve_nlp`'s."""
+    opts = nlpsol_options(IpoptSettings())
+    opts["ipopt"]["max_wall_time"] = max(0.1, float(max_wall_time))
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    lbx, ubx, lbg, ubg = bounds
+    t0 = time.perf_counter()
+    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    stats = solver.stats()
+    g = np.asarray(sol["g"]).ravel()
+    viol = float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
+    return NlpOutcome(
+        w=np.asarray(sol["x"]).ravel(),
+        lam_g=np.asarray(sol["lam_g"]).ravel(),
+        lam_x=np.asarray(sol["lam_x"]).ravel(),
+        objective=float(sol["f"]),
+        return_status=str(stats.get("return_status", "unknown")),
+        iterations=int(stats.get("iter_count", 0)),
+        wall_time=time.perf_counter() - t0,
+        constraint_violation=viol,
+    )

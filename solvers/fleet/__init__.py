@@ -7,23 +7,31 @@
 * :mod:`.prioritized` -- prioritized planning (each vehicle planned against the ones before
   it as moving obstacles, the order improved by swaps when one fails) and the vehicles planned
   alone (what the separation costs is measured against them);
+* :mod:`.joint` -- one joint NLP (every vehicle's collocation, the pairs as rows) started from
+  the prioritized fleet, kept when proven and cheaper;
+* :mod:`.schemes` -- the one entry, :func:`plan_fleet`: which schemes run (the rule);
 * :mod:`.sweeps` -- best-response sweeps: each vehicle planned again against all the others'
   current plans, kept when proven and cheaper (the fleet stays proven, its energy falls).
 """
 
 from __future__ import annotations
 
+from solvers.fleet.joint import plan_joint
 from solvers.fleet.pairs import PairReport, check_pairs
 from solvers.fleet.prioritized import FleetOutcome, plan_alone, plan_prioritized
 from solvers.fleet.problem import Fleet
+from solvers.fleet.schemes import JOINT_UP_TO, plan_fleet
 from solvers.fleet.sweeps import improve
 
 __all__ = [
+    "JOINT_UP_TO",
     "Fleet",
     "FleetOutcome",
     "PairReport",
     "check_pairs",
     "improve",
     "plan_alone",
+    "plan_fleet",
+    "plan_joint",
     "plan_prioritized",
 ]

@@ -81,9 +81,15 @@ def test_two_vehicles_swap_places_head_on(base_url: str) -> None:
     assert resp.status_code == 200, resp.text[:500]
     answer = resp.json()
     assert_fleet_proven(answer, 3.0)
-    assert answer["scheme"] == "prioritized" and sorted(answer["order"]) == ["a", "b"]
+    assert answer["scheme"] == "joint" and sorted(answer["order"]) == ["a", "b"]
+    # both share the detour: the pair's rows at the points keep 1 % more than the separation
+    assert answer["closest"]["min_distance"] == pytest.approx(3.03, abs=2e-3)
+    only = post(base_url, {**body, "scheme": "prioritized"}).json()
+    assert_fleet_proven(only, 3.0)
+    assert only["scheme"] == "prioritized"
     # alone they would meet in the middle: the separation is active
-    assert answer["closest"]["min_distance"] == pytest.approx(3.0, abs=1e-3)
+    assert only["closest"]["min_distance"] == pytest.approx(3.0, abs=1e-3)
+    assert answer["total_energy"] < only["total_energy"]
 
 
 def test_four_vehicles_swap_across_a_square(base_url: str) -> None:

@@ -4,12 +4,21 @@ dense scans of the plans' own interpolants (independent of the enclosures)."""
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions
-from solvers.fleet import Fleet, FleetOutcome, improve, plan_alone, plan_prioritized
+from solvers.fleet import (
+    Fleet,
+    FleetOutcome,
+    improve,
+    plan_alone,
+    plan_fleet,
+    plan_joint,
+    plan_prioritized,
+)
 from solvers.indirect.options import IndirectOptions
 from solvers.model.problem import Problem
 from solvers.plan import MethodOptions
@@ -97,3 +106,27 @@ def test_arrival_times_differ_the_arrived_vehicle_is_held_at_its_goal() -> None:
     assert not alone.proven  # b's straight line runs through a's goal after a arrived
     (pair,) = alone.pairs
     assert pair.at_time > 8.0 and pair.min_distance < 3.0
+
+
+def test_the_joint_nlp_shares_the_detour_proven_and_cheaper() -> None:
+    fleet = head_on()
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    joint = plan_joint(fleet, [OPTIONS] * 2, Budget(60), out)
+    assert joint.scheme == "joint" and joint.proven
+    assert joint.total_energy < out.total_energy
+    scan = scanned(joint, fleet)
+    assert scan[("a", "b")] >= 3.0 * (1 - 1e-6)
+    assert joint.pairs[0].lower_bound <= scan[("a", "b")] + 1e-12
+    for o in joint.outcomes:  # each proven as a plan among the other's joint plan
+        assert o.plan.status == "optimal" and o.plan.resimulation.max_position_gap < 1e-2
+        assert any(c.name in fleet.names for c in o.plan.clearance)
+    # the one entry: auto runs it for a small fleet, prioritized does not
+    assert plan_fleet(fleet, [OPTIONS] * 2, Budget(60)).scheme == "joint"
+    assert plan_fleet(fleet, [OPTIONS] * 2, Budget(60), "prioritized").scheme == "prioritized"
+
+
+def test_the_joint_nlp_keeps_the_start_when_horizons_differ() -> None:
+    a, b = head_on().problems
+    fleet = Fleet(("a", "b"), (a, replace(b, horizon=12.0)), 3.0)
+    out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
+    assert plan_joint(fleet, [OPTIONS] * 2, Budget(60), out) is out
