@@ -84,6 +84,11 @@ def test_upload_summary_owner_and_delete(server: tuple[str, Path]) -> None:
     req["current"] = {"dataset": got["id"], "depth": 5.0}
     detail = assert_problem(plan(url, req, "bravo"), 422)["detail"]
     assert "no dataset" in detail
+    fleet = example("fleet")  # a fleet's shared current too: each vehicle's plan is checked
+    fleet["current"] = req["current"]
+    for route in ("/plan", "/jobs", "/export/geojson"):
+        refused = httpx.post(url + route, json=fleet, headers=auth("bravo"), timeout=60)
+        assert "no dataset" in assert_problem(refused, 422)["detail"], route
     assert httpx.delete(url + one, headers=auth("alpha")).status_code == 204
     assert_problem(httpx.get(url + one, headers=auth("alpha")), 404)
     assert not [n for n in stored(data) if got["id"] in n]

@@ -90,10 +90,10 @@ class StoreProgress:
 
 def run_plan_job(payload: dict[str, Any], target: str, job_id: str) -> dict[str, Any]:
     """What a worker runs for a job: the plan, reporting its progress to the store."""
-    from service.work.planning import run_plan
+    from service.work.fleet import run_request
 
     progress = StoreProgress(target, job_id)
     try:
-        return run_plan(payload, progress)
+        return run_request(payload, progress)
     finally:
         progress.close()

@@ -21,11 +21,11 @@ from shapely.geometry import box
 
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import compile_law, track_coordinates
-from solvers.obstacles import Obstacle, Widening, moving_circle
+from solvers.obstacles import Obstacle, Widening, moving_circle, other_vehicle
 from solvers.obstacles.base import Obstacle as Protocol
 from solvers.obstacles.moving_zone import MovingZone
 from solvers.obstacles.zone import Region, Zone
-from tests.solvers.test_replan_kinds import listed_kinds
+from tests.solvers.test_replan_kinds import case1_plan, listed_kinds
 
 T = 10.0
 TIMES = np.linspace(0.0, T, 41)
@@ -47,6 +47,7 @@ EXAMPLES: dict[str, Callable[[], Obstacle]] = {
     "moving_zone": lambda: MovingZone(
         "m", compile_law("2.1*t"), compile_law("11 - 2.1*t"), box(-1, -3, 4, 1), 0.5
     ),
+    "vehicle": lambda: other_vehicle("v", case1_plan(), 2.0),
 }
 #: the moving zone's course (rad): of the law's velocity (2.1, -2.1)
 MOVING_COURSE = -math.pi / 4
@@ -119,7 +120,7 @@ def check_admission(ob: Obstacle) -> None:
     bad = ("goal", (5.0, 6.0, 0, 0, 0, 0), 0.0) if ob.kind == "zone" else None
     if ob.kind == "region":
         bad = ("goal", (100.0, 0.0, 0, 0, 0, 0), 0.0)
-    if ob.kind in ("circle", "track", "uncertain_track", "moving_zone"):
+    if ob.kind in ("circle", "track", "uncertain_track", "moving_zone", "vehicle"):
         bad = ("goal", (0.0, 11.0, 0, 0, 0, 0), 0.0)
     with pytest.raises(Exception) as exc:
         ob.check_ends([bad])
