@@ -13,15 +13,20 @@ x-replica: &replica
     AUVPLAN_WORKERS: "1"
     AUVPLAN_DATA_DIR: /home/auvplan/var
     # Published on loopback only, for the test suite: anonymous on purpose. For a service
-    # others reach, drop this line and mount a keys file instead (see below).
+    # others reach, drop this line, mount a keys file (see below) and set AUVPLAN_KEYS_FILE
+    # to it (/run/secrets/auvplan-keys).
     AUVPLAN_ALLOW_ANONYMOUS: "true"
-    # AUVPLAN_API_KEYS_FILE: /run/secrets/auvplan-keys
     AUVPLAN_DASK_SCHEDULER: tcp://dask-scheduler:8786
     # The shared store. Another database: its postgresql:// URL here (and no db service).
     AUVPLAN_DATABASE_URL: postgresql://auvplan:${AUVPLAN_DB_PASSWORD:-auvplan-test-only}@db:5432/auvplan
     AUVPLAN_DATABASE_WAIT: "120"  # PostgreSQL starts beside it
     # A replica that dies leaves its job to another after this many seconds.
     AUVPLAN_JOB_LEASE: "10"
+    # Keys and rates: none in the suite's first pass (anonymous); its keyed pass names the
+    # test keys' file (mounted below) and a rate, to count a key's rate over both replicas.
+    AUVPLAN_API_KEYS_FILE: ${AUVPLAN_KEYS_FILE:-}
+    AUVPLAN_RATE_LIMIT: ${AUVPLAN_RATE_LIMIT:-10}
+    AUVPLAN_RATE_BURST: ${AUVPLAN_RATE_BURST:-20}
   depends_on:
     - db
     - dask-scheduler
@@ -37,12 +42,14 @@ services:
       AUVPLAN_WORKERS: "2"
     volumes:
       - auvplan-data:/home/auvplan/var
+      - ./scripts/containers/test-keys:/run/auvplan-test-keys:ro  # the keyed pass's only
       # - ./keys.txt:/run/secrets/auvplan-keys:ro   # `<key-id> <sha256 of the key>` a line
   # The second replica: the same store, so the same jobs, models and rates.
   auvplan-2:
     <<: *replica
     volumes:
       - auvplan-data-2:/home/auvplan/var
+      - ./scripts/containers/test-keys:/run/auvplan-test-keys:ro
   db:
     build: scripts/containers/postgres
     image: auvplan-postgres:${AUVPLAN_IMAGE_TAG:-latest}

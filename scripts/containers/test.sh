@@ -150,4 +150,27 @@ AUVPLAN_BASE_URL=http://127.0.0.1:$PORT AUVPLAN_CONTAINER_ENGINE=$ENGINE \
   AUVPLAN_COMPOSE_PROJECT=$PROJECT "$PYTHON" -m pytest -p no:cacheprovider -q $TESTS
 status=$?
 took tests
+[ "$status" = 0 ] || exit $status
+
+# The keyed pass: both replicas again with the test keys and a small rate (the database, the
+# Dask cluster and the proxy stay), and a key's rate counted over both through the proxy.
+begin keyed
+export AUVPLAN_KEYS_FILE=/run/auvplan-test-keys/keys.txt AUVPLAN_RATE_LIMIT=0.05 AUVPLAN_RATE_BURST=6
+for service in auvplan auvplan-2; do
+  "$ENGINE" ps -aq --filter "label=com.docker.compose.project=$PROJECT" \
+    --filter "label=com.docker.compose.service=$service" | xargs -r "$ENGINE" rm -f >/dev/null
+done
+# compose v2 recreates what changed; podman-compose starts what is missing (the rest exists)
+"${COMPOSE[@]}" -p "$PROJECT" up -d >"/tmp/auvplan-up-keyed-$PROJECT.log" 2>&1 || true
+deadline=$((SECONDS + 240))
+for port in "$PORT" "$PROXY_PORT"; do
+  until "$PYTHON" -c "import json,sys,urllib.request; sys.exit(json.load(urllib.request.urlopen('http://127.0.0.1:$port/health', timeout=3))['status'] != 'ok')" 2>/dev/null; do
+    [ $SECONDS -lt $deadline ] || { tail -30 "/tmp/auvplan-up-keyed-$PROJECT.log"; die "the keyed replicas did not become healthy in 240 s"; }
+    sleep 1
+  done
+done
+AUVPLAN_BASE_URL=http://127.0.0.1:$PORT AUVPLAN_PROXY_URL=http://127.0.0.1:$PROXY_PORT \
+  AUVPLAN_KEYED_PASS=1 "$PYTHON" -m pytest -p no:cacheprovider -q tests/service/test_container_rates.py
+status=$?
+took keyed
 exit $status
