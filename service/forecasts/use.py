@@ -26,7 +26,7 @@ from service.forecasts.store import NoSuchDataset, dataset_record, load_forecast
 from service.inputs.zones import polygon_of
 from solvers.model.current import CurrentError
 from solvers.model.frame import Frame
-from solvers.model.gridded import GriddedCurrent, gridded_current, too_fast_warning
+from solvers.model.gridded import GriddedCurrent, gridded_current, outside, too_fast_warning
 from solvers.model.problem import Problem, ProblemError
 from solvers.obstacles.zone import Zone, ZoneError
 
@@ -159,4 +159,13 @@ def speed_warnings(problem: Problem, trajectory: Mapping[str, Sequence[float]]) 
     v = problem.vehicle
     damping = (v.linear_damping[0], v.quadratic_damping[0])
     warning = too_fast_warning(problem.water, damping, problem.limits[0], path)
-    return [] if warning is None else [warning]
+    out = [] if warning is None else [warning]
+    left = outside(problem.water, path)
+    if left is not None:
+        x0, x1, y0, y1 = problem.water.box()
+        out.append(
+            f"the plan leaves the current's grid (x in [{x0:g}, {x1:g}] m, y in [{y0:g}, "
+            f"{y1:g}] m) at t = {left:.3g} s: beyond it the water is taken as the nearest "
+            "edge's (give a region inside the grid to keep the plan where the field is known)"
+        )
+    return out

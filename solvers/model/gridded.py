@@ -3,9 +3,11 @@ smooth interpolant every stage evaluates.
 
 The values (Vx north, Vy east, m/s) on a rectilinear grid of the local plane (x, y in m,
 strictly increasing axes) and of time (t in s from the plan's start) become a tensor-product
-B-spline of degree 3 in x and y and, with four or more times, 3 in t (linear with two or
-three times; none with one: a steady field), fitted by scipy's ``make_interp_spline`` one axis
-at a time (not-a-knot ends) and evaluated by CasADi's ``BSpline``. It passes through the
+B-spline of degree 3 in x, y and t (none in t with one time: a steady field), fitted by
+scipy's ``make_interp_spline`` one axis at a time (not-a-knot ends) and evaluated by CasADi's
+``BSpline``. Two or three times are first filled in linearly to four or five (so a field of
+two times stays exactly linear in time): the dynamics hold dV_c/dt, whose second derivative
+the NLP's Hessian takes, and a spline of lower degree in t has none. It passes through the
 grid's values, is twice continuously differentiable in space (the indirect method's costate
 equations differentiate the dynamics, which hold dV_c/dx, once more), and reproduces every
 polynomial of degree <= 3 exactly, so a uniform field and a linear shear are the numbers and
@@ -72,9 +74,34 @@ class Grid:
         return self.t.size == 1
 
     def time_degree(self) -> int:
-        """The spline's degree in t: 3 with >= 4 times, 1 with 2 or 3, 0 (steady) with 1."""
-        n = self.t.size
-        return 3 if n >= 4 else (1 if n >= 2 else 0)
+        """The spline's degree in t: 3 with >= 2 times (filled in to four or more: see
+        :func:`filled_in_time`), 0 (steady) with 1."""
+        return 3 if self.t.size >= 2 else 0
+
+
+def filled_in_time(grid: Grid) -> Grid:
+    """The grid with two or three times filled in linearly (a midpoint in each interval, and
+    with two times the thirds) to at least four, so a cubic spline in t fits it; itself
+    otherwise."""
+    n = grid.t.size
+    if n not in (2, 3):
+        return grid
+    per = 3 if n == 2 else 2  # sub-intervals of each interval
+    t = np.concatenate(
+        [
+            np.linspace(a, b, per, endpoint=False)
+            for a, b in zip(grid.t[:-1], grid.t[1:], strict=True)
+        ]
+        + [grid.t[-1:]]
+    )
+
+    def fill(v: FloatArray) -> FloatArray:
+        at = np.interp(t, grid.t, np.arange(n, dtype=float))  # fractional sample index
+        i = np.minimum(np.floor(at).astype(int), n - 2)
+        w = at - i
+        return v[:, :, i] * (1 - w) + v[:, :, i + 1] * w
+
+    return Grid(grid.x, grid.y, t, fill(grid.vx), fill(grid.vy))
 
 
 def check_grid(grid: Grid) -> None:
@@ -114,6 +141,7 @@ def spline_coefficients(grid: Grid) -> tuple[list[FloatArray], FloatArray, list[
     coefficients (n_x, n_y[, n_t], 2), degrees). Fitted one axis at a time by scipy's
     ``make_interp_spline`` (not-a-knot ends), which is the tensor-product interpolant (the
     interpolation conditions separate by axis)."""
+    grid = filled_in_time(grid)
     axes = [grid.x, grid.y] if grid.steady else [grid.x, grid.y, grid.t]
     degrees = [3, 3] if grid.steady else [3, 3, grid.time_degree()]
     values = np.stack([grid.vx, grid.vy], axis=-1)  # (nx, ny, nt, 2)
@@ -199,11 +227,19 @@ class GriddedCurrent(WaterCurrent):
     def symbolic_rates(self, x: ca.SX, y: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """(V_c (2, 1), dV_c/d(x, y) (2, 2), dV_c/dt (2, 1)) at a symbolic point, each from its
         own spline (the exact derivatives), so a derivative the dynamics hold is a spline
-        call, not a derivative of one (which CasADi evaluates far more slowly)."""
+        call, not a derivative of one (which CasADi evaluates far more slowly). Beyond the
+        grid the field is its edge's (:func:`clamped`), its derivative across the edge zero."""
         fns = self._cache["splines"]
-        p = ca.vertcat(x, y) if self.grid.steady else ca.vertcat(x, y, t)
-        rate = ca.SX.zeros(2, 1) if self.grid.steady else fns[3](p)
-        return fns[0](p), ca.horzcat(fns[1](p), fns[2](p)), rate
+        (xc, ix), (yc, iy), (tc, it) = (
+            clamped(v, a) for v, a in zip((x, y, t), self.axes(), strict=True)
+        )
+        p = ca.vertcat(xc, yc) if self.grid.steady else ca.vertcat(xc, yc, tc)
+        rate = ca.SX.zeros(2, 1) if self.grid.steady else it * fns[3](p)
+        return fns[0](p), ca.horzcat(ix * fns[1](p), iy * fns[2](p)), rate
+
+    def axes(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        g = self.grid
+        return g.x, g.y, g.t
 
     def velocity(self, x: Any, y: Any, t: Any) -> FloatArray:
         """V_c at points (x, y, t), broadcast to n: shape (2, n), m/s (the spline itself)."""
@@ -215,8 +251,27 @@ class GriddedCurrent(WaterCurrent):
         f = self._cache.get("spline")
         if f is None:
             f = self._cache["spline"] = spline(self.grid)
-        pts = np.vstack([xb, yb] if self.grid.steady else [xb, yb, tb])
+        g = self.grid
+        xb, yb, tb = (
+            np.clip(v, a[0], a[-1]) for v, a in zip((xb, yb, tb), (g.x, g.y, g.t), strict=True)
+        )
+        pts = np.vstack([xb, yb] if g.steady else [xb, yb, tb])
         return np.asarray(f(pts), dtype=float).reshape(2, -1)
+
+
+def clamped(v: ca.SX, axis: FloatArray) -> tuple[ca.SX, ca.SX]:
+    """``v`` held to the grid's ``axis`` range, and 1 inside it (0 outside): the field
+    beyond its grid is its edge's (a B-spline is zero beyond its knots), so a plan that
+    strays out meets the nearest edge's water, continuously."""
+    lo, hi = float(axis[0]), float(axis[-1])
+    return ca.fmin(ca.fmax(v, lo), hi), (v >= lo) * (v <= hi)
+
+
+def outside(current: GriddedCurrent, path: FloatArray) -> float | None:
+    """The first time (s) a path (rows x, y, t) is beyond the grid's x or y range, or None."""
+    g = current.grid
+    out = (path[0] < g.x[0]) | (path[0] > g.x[-1]) | (path[1] < g.y[0]) | (path[1] > g.y[-1])
+    return float(path[2][np.argmax(out)]) if np.any(out) else None
 
 
 def gridded_current(grid: Grid, label: str = "") -> GriddedCurrent:
@@ -239,10 +294,11 @@ def _build(digest: str, grid: Grid, label: str) -> GriddedCurrent:
         return known
     fns = splines(grid)
     f = fns[0]
-    point = (
-        ca.vertcat(X_SYMBOL, Y_SYMBOL) if grid.steady else ca.vertcat(X_SYMBOL, Y_SYMBOL, T_SYMBOL)
+    xc, yc, tc = (
+        clamped(v, a)[0]
+        for v, a in zip((X_SYMBOL, Y_SYMBOL, T_SYMBOL), (grid.x, grid.y, grid.t), strict=True)
     )
-    expr = f(point)
+    expr = f(ca.vertcat(xc, yc) if grid.steady else ca.vertcat(xc, yc, tc))
     tag = f"grid {digest[:16]}"
     current = GriddedCurrent(
         f"{tag} Vx", f"{tag} Vy", expr, False, grid.steady, grid=grid, label=label

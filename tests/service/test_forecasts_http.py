@@ -256,3 +256,44 @@ def test_a_job_plans_in_a_dataset(server: tuple[str, Path], tmp_path: Path) -> N
     other = httpx.post(url + "/jobs", json=closed_body({"dataset": created.json()["id"]}),
                        headers=auth("bravo"), timeout=60)  # fmt: skip
     assert "no dataset" in assert_problem(other, 422)["detail"]
+
+
+def test_a_replanning_session_plans_in_a_forecast(server: tuple[str, Path], tmp_path: Path) -> None:
+    """WS /replan in a forecast that changes in time: each step plans in the field shifted to
+    its window (the step's plan starts at the measured state at its mission time, ends at the
+    goal at T, re-simulated in that field); another key's dataset is refused at the start."""
+    import json
+
+    from websockets.sync.client import connect
+
+    url, _ = server
+    north, east = np.linspace(-100, 200, 16), np.linspace(-150, 150, 13)
+
+    def tide(n: np.ndarray, e: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return 0.05 + 0.1 * h, 0.1 - 0.05 * h  # east, north (m/s), turning over the hour
+
+    hours = np.array([0.0, 0.005, 0.01])  # 0, 18 and 36 s: the field varies over the plan
+    created = upload(url, write(projected(tide, north, east, hours), tmp_path / "tide.nc"))
+    assert created.status_code == 201, created.text
+    request = closed_body({"dataset": created.json()["id"]})
+    request["options"] = {"max_wall_time": 60, "samples": 101}
+    ws_url = url.replace("http://", "ws://") + "/replan"
+    with connect(ws_url, additional_headers=auth("bravo"), proxy=None) as ws:
+        ws.send(json.dumps({"type": "start", "request": request, "deadline": 10.0}))
+        refused = json.loads(ws.recv(timeout=60))
+        assert refused["type"] == "error" and "no dataset" in refused["detail"], refused
+    with connect(ws_url, additional_headers=auth("alpha"), proxy=None, max_size=2**24) as ws:
+        ws.send(json.dumps({"type": "start", "request": request, "deadline": 10.0}))
+        first = json.loads(ws.recv(timeout=120))
+        assert first["type"] == "plan" and first["status"] == "optimal", first
+        traj = first["trajectory"]
+        t = 8.0
+        state = {n: float(np.interp(t, traj["t"], traj[n])) for n in traj if n != "t"}
+        state["y"] += 0.05  # off the plan
+        ws.send(json.dumps({"type": "update", "t": t, "state": state}))
+        step = json.loads(ws.recv(timeout=120))
+        assert step["type"] == "plan" and step["status"] == "optimal", step.get("message")
+        got = step["trajectory"]
+        assert got["t"][0] == t and got["t"][-1] == 25.0
+        assert got["x"][0] == state["x"] and got["y"][0] == state["y"]
+        assert abs(got["x"][-1] - 40) < 1e-6 and abs(got["y"][-1] - 10) < 1e-6

@@ -137,6 +137,44 @@ def test_time_varying_grid_plan_resimulated_independently() -> None:
     assert gap < 1e-3, gap
 
 
+@pytest.mark.parametrize("times", [2, 3])
+def test_two_or_three_times_plan_linearly_between_them(times: int) -> None:
+    """A forecast of two or three times (filled in linearly to a cubic in t: the NLP's
+    Hessian differentiates dV/dt once more) plans, is re-simulated in its own field, and with
+    two times is exactly the linear interpolation in time (a field linear in t, the closed
+    form)."""
+    ts = np.linspace(0.0, NEROV_T, times)
+    current = grid_of(
+        lambda X, Y, T: 0.1 + 0.02 * T + 0 * X, lambda X, Y, T: -0.05 + 0 * X + 0 * T, ts
+    )
+    plan = solved(Problem(start=REST, goal=NEROV_GOAL, horizon=NEROV_T, current=current))
+    assert resimulation_gap(plan, fd_field(current)) < 1e-3
+    t = np.linspace(0.0, NEROV_T, 37)
+    v = current.velocity(np.full(t.size, 3.0), np.full(t.size, 4.0), t)
+    assert np.allclose(v[0], 0.1 + 0.02 * t, atol=1e-12) and np.allclose(v[1], -0.05, atol=1e-12)
+
+
+def test_beyond_its_grid_the_field_is_its_edges() -> None:
+    """A B-spline is zero beyond its knots; the field there is its nearest edge's instead
+    (continuous), its derivative across that edge zero, in the numbers and in the symbols
+    the dynamics use alike."""
+    import casadi as ca
+
+    current = grid_of(lambda X, Y, T: 0.01 * Y + 0 * X, lambda X, Y, T: 0.02 * X + 0 * Y)
+    v = current.velocity(np.array([35.0, 10.0, -25.0]), np.array([40.0, 10.0, 0.0]), 0.0)
+    assert np.allclose(v, [[0.3, 0.1, 0.0], [0.6, 0.2, -0.4]], atol=1e-12)  # edges y=30, x=-20
+    x, y, t = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("t")
+    value, jac, _ = current.symbolic_rates(x, y, t)
+    f = ca.Function("f", [x, y, t], [value, jac])
+    for (px, py), want in (
+        ((10.0, 10.0), [[0, 0.01], [0.02, 0]]),
+        ((35.0, 40.0), [[0, 0], [0, 0]]),
+    ):
+        val, J = (np.asarray(a) for a in f(px, py, 0.0))
+        assert np.allclose(val.ravel(), current.velocity(px, py, 0.0).ravel(), atol=1e-12)
+        assert np.allclose(J, want, atol=1e-9), (px, py, J)
+
+
 def test_a_grid_crosses_to_a_worker_as_its_samples() -> None:
     g = wavy_grid()
     back = pickle.loads(pickle.dumps(g))
