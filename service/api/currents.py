@@ -67,8 +67,11 @@ async def _file_of(request: Request) -> tuple[bytes, str | None] | JSONResponse:
 _UPLOAD_BODY = {
     "requestBody": {
         "required": True,
+        "description": "the NetCDF file: its bytes as the body (Content-Type "
+        "application/x-netcdf, application/netcdf or application/octet-stream), or a "
+        "multipart/form-data field 'file'",
         "content": {
-            "application/x-netcdf": {"schema": {"type": "string", "format": "binary"}},
+            "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
             "multipart/form-data": {
                 "schema": {
                     "type": "object",
