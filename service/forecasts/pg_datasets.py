@@ -10,44 +10,16 @@ StoreUnavailable (the routes answer 503).
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
-import psycopg
-from psycopg.rows import dict_row
-
-from service.work.jobs.records import StoreUnavailable, canonical, loads
-
-T = TypeVar("T")
-CONNECT_TIMEOUT = 3
+from service.work.jobs.records import canonical, loads
+from service.work.pg_rows import PgRows
 
 
-class PgDatasets:
+class PgDatasets(PgRows):
     """The dataset rows of the store at ``url``."""
 
-    def __init__(self, url: str) -> None:
-        self.url = url
-        self._lock = threading.Lock()
-        self._conn: psycopg.Connection[dict[str, Any]] | None = None
-
-    def _run(self, work: Callable[[psycopg.Connection[dict[str, Any]]], T]) -> T:
-        with self._lock:
-            try:
-                if self._conn is None or self._conn.closed:
-                    self._conn = psycopg.connect(
-                        self.url,
-                        autocommit=True,
-                        row_factory=dict_row,
-                        connect_timeout=CONNECT_TIMEOUT,
-                    )
-                return work(self._conn)
-            except psycopg.OperationalError as exc:
-                if self._conn is not None:
-                    self._conn.close()
-                self._conn = None
-                why = " ".join(str(exc).split())
-                raise StoreUnavailable(f"the dataset store: {why}") from exc
+    what = "the dataset store"
 
     def put(self, record: dict[str, Any], body: bytes) -> None:
         """Keep a dataset (its record and file bytes)."""

@@ -14,20 +14,13 @@ cannot be reached raises StoreUnavailable.
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
-import psycopg
-from psycopg.rows import dict_row
-
-from service.work.jobs.records import StoreUnavailable, canonical, loads
-
-T = TypeVar("T")
+from service.work.jobs.records import canonical, loads
+from service.work.pg_rows import PgRows
 
 #: Seconds a training holds its model without renewing (renewed every third of it).
 TRAINING_LEASE = 60.0
-CONNECT_TIMEOUT = 3
 _STATUS = "id, owner, status, created_at, finished_at, error, request"
 
 
@@ -36,33 +29,10 @@ def _record(row: dict[str, Any]) -> dict[str, Any]:
     return {**{k: row[k] for k in _STATUS.split(", ")}, "request": loads(row["request"])}
 
 
-class PgModels:
+class PgModels(PgRows):
     """The model rows of the store at ``url``."""
 
-    def __init__(self, url: str) -> None:
-        self.url = url
-        self._lock = threading.Lock()
-        self._conn: psycopg.Connection[dict[str, Any]] | None = None
-
-    def _run(self, work: Callable[[psycopg.Connection[dict[str, Any]]], T]) -> T:
-        with self._lock:
-            try:
-                if self._conn is None or self._conn.closed:
-                    self._conn = psycopg.connect(
-                        self.url, autocommit=True, row_factory=dict_row, connect_timeout=3
-                    )
-                return work(self._conn)
-            except psycopg.OperationalError as exc:
-                if self._conn is not None:
-                    self._conn.close()
-                self._conn = None
-                raise StoreUnavailable(f"the model store: {' '.join(str(exc).split())}") from exc
-
-    def close(self) -> None:
-        with self._lock:
-            if self._conn is not None:
-                self._conn.close()
-                self._conn = None
+    what = "the model store"
 
     def create(self, status: dict[str, Any]) -> None:
         self._run(
