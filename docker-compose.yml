@@ -24,7 +24,7 @@ x-replica: &replica
     AUVPLAN_JOB_LEASE: "10"
     # Keys and rates: none in the suite's first pass (anonymous); its keyed pass names the
     # test keys' file (mounted below) and a rate, to count a key's rate over both replicas.
-    AUVPLAN_API_KEYS_FILE: ${AUVPLAN_KEYS_FILE:-}
+    AUVPLAN_API_KEYS_FILE: ${AUVPLAN_KEYS_FILE}  # unset: none (anonymous)
     AUVPLAN_RATE_LIMIT: ${AUVPLAN_RATE_LIMIT:-10}
     AUVPLAN_RATE_BURST: ${AUVPLAN_RATE_BURST:-20}
   depends_on:
