@@ -31,22 +31,31 @@ class PgRows:
         self._conn: Connection | None = None
 
     def _run(self, work: Callable[[Connection], T]) -> T:
-        """``work`` on this process's connection, one caller at a time."""
+        """``work`` on this process's connection, one caller at a time. A connection the
+        server dropped while it sat idle (a restart) is opened again once and ``work`` run on
+        the new one: autocommit statements on a dead connection never ran."""
         with self._lock:
-            try:
-                if self._conn is None or self._conn.closed:
-                    self._conn = psycopg.connect(
-                        self.url,
-                        autocommit=True,
-                        row_factory=dict_row,
-                        connect_timeout=CONNECT_TIMEOUT,
-                    )
-                return work(self._conn)
-            except psycopg.OperationalError as exc:
-                if self._conn is not None:
-                    self._conn.close()
-                self._conn = None
-                raise StoreUnavailable(f"{self.what}: {' '.join(str(exc).split())}") from exc
+            for again in (False, True):
+                fresh = self._conn is None or self._conn.closed
+                try:
+                    if self._conn is None or self._conn.closed:
+                        self._conn = psycopg.connect(
+                            self.url,
+                            autocommit=True,
+                            row_factory=dict_row,
+                            connect_timeout=CONNECT_TIMEOUT,
+                        )
+                    return work(self._conn)
+                except psycopg.OperationalError as exc:
+                    dropped = self._conn is not None and self._conn.broken and not fresh
+                    if self._conn is not None:
+                        self._conn.close()
+                    self._conn = None
+                    if dropped and not again:
+                        continue
+                    why = " ".join(str(exc).split())
+                    raise StoreUnavailable(f"{self.what}: {why}") from exc
+            raise AssertionError("unreachable")
 
     def close(self) -> None:
         with self._lock:

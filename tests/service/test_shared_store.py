@@ -96,6 +96,7 @@ def test_database_down_then_back(
     running = accepted(url, quick(nodes=400))
     wait(url, running, until=("running",), timeout=30)
     queued = [accepted(url, quick(nodes=40 + i)) for i in range(2)]
+    assert httpx.get(url + "/ics/models", timeout=30).status_code == 200  # its connection open
     postgres.stop()
     try:
         t0 = time.monotonic()
@@ -120,6 +121,8 @@ def test_database_down_then_back(
         assert time.monotonic() - back < 20, "the store was not used again once back"
         time.sleep(0.2)
     print(f"database back: job routes answer again after {time.monotonic() - back:.1f} s")
+    models = httpx.get(url + "/ics/models", timeout=30)  # the dropped connection opened again
+    assert models.status_code == 200, models.text
     jobs = {job_id: wait(url, job_id, timeout=120) for job_id in [running, *queued]}
     for job_id, job in jobs.items():
         assert job["status"] == "done", (job_id, job["error"])
