@@ -39,17 +39,10 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from solvers.certify.bounds import Rule, box_margins, branch_and_bound
-from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport
+from solvers.certify.bounds import branch_and_bound
+from solvers.certify.clearance import ClearanceReport
 from solvers.certify.paths import Boxes, PathData, path_bounds
-from solvers.certify.polygon import (
-    POLYGON_GAP_RTOL,
-    POLYGON_MAX_BOXES,
-    POLYGON_MAX_EVALUATIONS,
-    POLYGON_START_SPLIT,
-    distance_bounds,
-    polygon_edges,
-)
+from solvers.certify.polygon import distance_bounds, polygon_edges, polygon_report, polygon_rule
 from solvers.interpolant import PiecewisePolynomial
 from solvers.motion import Motion
 from solvers.motion.enclosure import Enclosure, enclose
@@ -183,7 +176,6 @@ def check_moving_polygon_clearance(
     name, clearance : the keep-out and the distance (m) its check requires.
     time_limit : wall-time budget (s), besides the work budget.
     """
-    threshold = clearance * (1 - CLEARANCE_RTOL)
     path = states.component(slice(0, 2))
     nan = math.nan
     if not np.all(np.isfinite(path.coeffs)):
@@ -200,23 +192,5 @@ def check_moving_polygon_clearance(
         d_mid = np.asarray(shapely.distance(geometry, shapely.points(q[0], q[1])), dtype=float)
         return lb, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
 
-    rule = Rule(
-        threshold, max(clearance, 1e-3), cost=max(1, edges.shape[0]), adaptive_split=False,
-        start_split=POLYGON_START_SPLIT, settle_at_threshold=True, gap_rtol=POLYGON_GAP_RTOL,
-        max_boxes=POLYGON_MAX_BOXES, max_evaluations=POLYGON_MAX_EVALUATIONS,
-    )  # fmt: skip
-    search = branch_and_bound(bound, path.breaks, rule, time_limit)
-    lower = search.lower(search.best)
-    satisfied = bool(lower >= threshold)
-    return ClearanceReport(
-        name=name,
-        required=clearance,
-        min_distance=search.best,
-        at_time=search.at,
-        lower_bound=max(0.0, lower),
-        satisfied=satisfied,
-        samples=search.evaluations,
-        proven=search.proven or satisfied,
-        dips=() if satisfied else search.dips(threshold),
-        boxes=box_margins(search, clearance),
-    )
+    search = branch_and_bound(bound, path.breaks, polygon_rule(clearance, edges), time_limit)
+    return polygon_report(search, name, clearance)

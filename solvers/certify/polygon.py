@@ -30,7 +30,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from solvers.certify.bounds import Rule, box_margins, branch_and_bound
+from solvers.certify.bounds import Rule, Search, box_margins, branch_and_bound
 from solvers.certify.clearance import CLEARANCE_RTOL, ClearanceReport
 from solvers.certify.paths import Boxes, PathData, horner, local_coordinates, path_bounds
 from solvers.interpolant import PiecewisePolynomial
@@ -239,7 +239,6 @@ def check_polygon_clearance(
     name, clearance : the zone and the distance (m) its check requires.
     time_limit : wall-time budget (s), besides the work budget.
     """
-    threshold = clearance * (1 - CLEARANCE_RTOL)
     path = states.component(slice(0, 2))
     nan = math.nan
     if not np.all(np.isfinite(path.coeffs)):
@@ -256,25 +255,36 @@ def check_polygon_clearance(
         d_mid = shapely.distance(geometry, shapely.points(pm[0], pm[1]))
         return lb, np.where(np.isfinite(d_mid), d_mid, np.inf), mid
 
-    rule = Rule(
-        threshold, max(clearance, 1e-3), cost=max(1, edges.shape[0]), adaptive_split=False,
-        start_split=POLYGON_START_SPLIT, settle_at_threshold=True, gap_rtol=POLYGON_GAP_RTOL,
-        max_boxes=POLYGON_MAX_BOXES, max_evaluations=POLYGON_MAX_EVALUATIONS,
+    search = branch_and_bound(bound, path.breaks, polygon_rule(clearance, edges), time_limit)
+    return polygon_report(search, name, clearance)
+
+
+def polygon_rule(clearance: float, edges: FloatArray) -> Rule:
+    """The proof engine's rule for a polygon's keep-out of ``clearance`` (m) with ``edges``
+    (a zone's, or one that moves with a vessel)."""
+    return Rule(
+        clearance * (1 - CLEARANCE_RTOL), max(clearance, 1e-3), cost=max(1, edges.shape[0]),
+        adaptive_split=False, start_split=POLYGON_START_SPLIT, settle_at_threshold=True,
+        gap_rtol=POLYGON_GAP_RTOL, max_boxes=POLYGON_MAX_BOXES,
+        max_evaluations=POLYGON_MAX_EVALUATIONS,
     )  # fmt: skip
-    search = branch_and_bound(bound, path.breaks, rule, time_limit)
-    best, best_t = search.best, search.at
-    lower = search.lower(best)
+
+
+def polygon_report(search: Search, name: str, clearance: float) -> ClearanceReport:
+    """The report of a polygon's finished search: the least distance found, the proven
+    lower bound, whether the clearance holds (to CLEARANCE_RTOL) and the proven boxes."""
+    threshold = clearance * (1 - CLEARANCE_RTOL)
+    lower = search.lower(search.best)
     satisfied = bool(lower >= threshold)
-    evaluations, proven = search.evaluations, search.proven
     return ClearanceReport(
         name=name,
         required=clearance,
-        min_distance=best,
-        at_time=best_t,
+        min_distance=search.best,
+        at_time=search.at,
         lower_bound=max(0.0, lower),
         satisfied=satisfied,
-        samples=evaluations,
-        proven=proven or satisfied,
+        samples=search.evaluations,
+        proven=search.proven or satisfied,
         dips=() if satisfied else search.dips(threshold),
         boxes=box_margins(search, clearance),
     )
