@@ -15,16 +15,14 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from serving import ROOT, server
+from serving import checkout, server
 from speed import fresh_case1, post
 
 WARMUP = 5
@@ -52,24 +50,14 @@ def main() -> int:
     args = ap.parse_args()
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
-    with tempfile.TemporaryDirectory(prefix="auvplan-outside-") as tmp:
-        base = Path(tmp) / "baseline"
-        subprocess.run(
-            ["git", "worktree", "add", "--detach", str(base), args.baseline],
-            cwd=ROOT,
-            check=True,
-            capture_output=True,
-        )
-        try:
-            with (
-                server(1, root=base) as old_url,
-                server(1) as new_url,
-                httpx.Client(base_url=old_url, timeout=60) as old,
-                httpx.Client(base_url=new_url, timeout=60) as new,
-            ):
-                times = measure({args.baseline: old, "this checkout": new}, args.repeats)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT)
+    with (
+        checkout(args.baseline) as base,
+        server(1, root=base) as old_url,
+        server(1) as new_url,
+        httpx.Client(base_url=old_url, timeout=60) as old,
+        httpx.Client(base_url=new_url, timeout=60) as new,
+    ):
+        times = measure({args.baseline: old, "this checkout": new}, args.repeats)
     print(f"time outside the solver, case 1 collocation, {args.repeats} requests a side:")
     for name, values in times.items():
         p50, p90 = statistics.median(values), quantile(values, 0.9)

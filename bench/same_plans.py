@@ -22,11 +22,12 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from serving import checkout  # noqa: E402
 
 
 def _example(name: str) -> dict[str, Any]:
@@ -179,26 +180,16 @@ def main() -> int:
     cases = requests()
     names = args.only or list(cases)
     failed = 0
-    with tempfile.TemporaryDirectory(prefix="auvplan-baseline-") as tmp:
-        base = Path(tmp) / "baseline"
-        subprocess.run(
-            ["git", "worktree", "add", "--detach", str(base), args.baseline],
-            cwd=ROOT,
-            check=True,
-            capture_output=True,
-        )
-        try:
-            for name in names:
-                old, new = plan_in(base, cases[name]), plan_in(ROOT, cases[name])
-                diffs: list[str] = []
-                compare(old, new, "", diffs)
-                verdict = "same" if not diffs else f"{len(diffs)} differences"
-                print(f"{name:<22} {verdict:<16} {summary(new)}", flush=True)
-                for d in diffs[:12]:
-                    print(f"    {d}")
-                failed += bool(diffs)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT)
+    with checkout(args.baseline) as base:
+        for name in names:
+            old, new = plan_in(base, cases[name]), plan_in(ROOT, cases[name])
+            diffs: list[str] = []
+            compare(old, new, "", diffs)
+            verdict = "same" if not diffs else f"{len(diffs)} differences"
+            print(f"{name:<22} {verdict:<16} {summary(new)}", flush=True)
+            for d in diffs[:12]:
+                print(f"    {d}")
+            failed += bool(diffs)
     print(f"{len(names) - failed} of {len(names)} requests planned the same")
     return 1 if failed else 0
 

@@ -16,6 +16,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@contextlib.contextmanager
+def checkout(rev: str) -> Iterator[Path]:
+    """Revision ``rev`` of this repository in a temporary git worktree (removed after)."""
+    with tempfile.TemporaryDirectory(prefix="auvplan-baseline-") as tmp:
+        base = Path(tmp) / "baseline"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", str(base), rev],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+        )
+        try:
+            yield base
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
