@@ -28,12 +28,14 @@ def validation_detail(exc: ValidationError) -> str:
         loc = list(e.get("loc", ()))
         if loc and loc[0] in ("auth", "start", "resume", "update", "close"):
             loc = loc[1:]  # the union's tag
+        if loc[:1] == ["request"] and loc[1:2] in (["plan"], ["fleet"]):
+            loc = [loc[0], *loc[2:]]  # a single plan's request or a fleet's
         msg = str(e.get("msg", "")).removeprefix("Value error, ")
         if e.get("type") == "json_invalid":
             msg = "the message is not valid JSON"
         elif e.get("type") in ("union_tag_invalid", "union_tag_not_found") and not loc:
             loc = ["type"]
-        parts.append(f"{loc_text(loc)}: {msg}")
+        parts.append(f"{loc_text(loc)}: {msg}" if loc else msg)  # a message's own check
     detail = "; ".join(parts[:5])
     return detail + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
 

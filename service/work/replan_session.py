@@ -37,6 +37,7 @@ import numpy as np
 from pydantic import ValidationError
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
+from schemas.fleet import FleetRequest
 from schemas.plan import PlanRequest
 from schemas.replan import (
     DEFAULT_KEEP_MARGIN,
@@ -54,6 +55,7 @@ from service.inputs.plan_job import plan_job
 from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
+from service.work.fleet_session import FleetSteps
 from service.work.replan_messages import empty_plan, loc_text, parse, validation_detail
 from service.work.replanning import (
     StepAnswer,
@@ -114,6 +116,8 @@ class Session:
         self.ws = ws
         self.records = records if records is not None else LocalSessions()
         self.session_id = uuid.uuid4().hex  # or the resumed session's
+        self.server = SERVER
+        self.fleet: FleetSteps | None = None  # a fleet's session: its half
         self._resume: dict[str, Any] | None = None  # the record being resumed
         self._step_nodes: int | None = None
         self.pool = pool
@@ -252,14 +256,17 @@ class Session:
 
     def _remember(self, answer: dict[str, Any]) -> None:
         """Write the session's record with the answer just sent, in a thread beside it."""
-        if self.request is None:
+        request: PlanRequest | FleetRequest | None = self.request
+        deadline, keep_margin = self.deadline, self.keep_margin
+        if self.fleet is not None:
+            request = self.fleet.request
+            deadline, keep_margin = self.fleet.deadline, self.fleet.keep_margin
+        if request is None:
             return
         settings = {
-            "deadline": self.deadline,
-            "step_nodes": self._step_nodes,
-            "keep_margin": self.keep_margin,
-        }
-        args = (self.records, self.session_id, self.owner, self.request, settings, answer)
+            "deadline": deadline, "step_nodes": self._step_nodes, "keep_margin": keep_margin
+        }  # fmt: skip
+        args = (self.records, self.session_id, self.owner, request, settings, answer)
         job = asyncio.get_running_loop().run_in_executor(None, save_record, *args)
         job.add_done_callback(_retrieve)
 
@@ -278,7 +285,7 @@ class Session:
             while self._pending is not None:
                 update, received = self._pending
                 skipped, self._pending, self._skipped = self._skipped, None, 0
-                if self.request is None:
+                if self.request is None and self.fleet is None:
                     await self.error(f"t: the update at t = {update.t:g} s has no session plan")
                     continue
                 self.busy = True
@@ -289,8 +296,14 @@ class Session:
 
     async def _do_start(self, msg: StartMessage, received: float) -> None:
         """Plan the session's request (seq 0), as POST /plan does; the steps' NLP is built
-        beside it in the other workers."""
+        beside it in the other workers. A fleet's start is its half's (:class:`FleetSteps`)."""
         req = msg.request
+        if isinstance(req, FleetRequest):
+            fleet = FleetSteps(self)
+            self._step_nodes = msg.step_nodes
+            if await fleet.start(msg, received):
+                self.fleet = fleet
+            return
         t0 = time.monotonic()
         try:
             if req.free_horizon:
@@ -362,6 +375,8 @@ class Session:
         """The update's state as a start is checked (the same limits and wording, at
         ``state``), on the session's chart when it has one; ProblemError naming the field."""
         assert self.request is not None
+        if msg.state is None:  # a fleet's update (vehicles), to a single plan's session
+            raise ProblemError(("vehicles",), "this session plans one vehicle: give its state")
         check_state_bounds(msg.state, self.settings, ("state",))
         if msg.goal is not None:
             check_state_bounds(msg.goal, self.settings, ("goal",))
@@ -401,6 +416,9 @@ class Session:
 
     async def _do_update(self, msg: UpdateMessage, received: float, skipped: int) -> None:
         """Plan one update and answer it within the deadline (see the module)."""
+        if self.fleet is not None:
+            await self.fleet.update(msg, received, skipped)
+            return
         deadline_at = received + self.deadline
         t = msg.t
         try:

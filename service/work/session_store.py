@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 from psycopg_pool import ConnectionPool
 
+from schemas.fleet import FleetRequest
 from schemas.plan import PlanRequest
 from schemas.replan import StartMessage
 from service.outputs.responses import to_json
@@ -100,7 +101,7 @@ def save_record(
     records: SessionRecords,
     session_id: str,
     owner: str,
-    request: PlanRequest,
+    request: PlanRequest | FleetRequest,
     settings: dict[str, Any],
     answer: dict[str, Any],
 ) -> None:
