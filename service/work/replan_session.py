@@ -256,16 +256,14 @@ class Session:
 
     def _remember(self, answer: dict[str, Any]) -> None:
         """Write the session's record with the answer just sent, in a thread beside it."""
-        request: PlanRequest | FleetRequest | None = self.request
-        deadline, keep_margin = self.deadline, self.keep_margin
-        if self.fleet is not None:
-            request = self.fleet.request
-            deadline, keep_margin = self.fleet.deadline, self.fleet.keep_margin
+        request = self.fleet.request if self.fleet is not None else self.request
         if request is None:
             return
         settings = {
-            "deadline": deadline, "step_nodes": self._step_nodes, "keep_margin": keep_margin
-        }  # fmt: skip
+            "deadline": self.deadline,
+            "step_nodes": self._step_nodes,
+            "keep_margin": self.keep_margin,
+        }
         args = (self.records, self.session_id, self.owner, request, settings, answer)
         job = asyncio.get_running_loop().run_in_executor(None, save_record, *args)
         job.add_done_callback(_retrieve)
@@ -299,10 +297,12 @@ class Session:
         beside it in the other workers. A fleet's start is its half's (:class:`FleetSteps`)."""
         req = msg.request
         if isinstance(req, FleetRequest):
-            fleet = FleetSteps(self)
-            self._step_nodes = msg.step_nodes
-            if await fleet.start(msg, received):
-                self.fleet = fleet
+            self.fleet = FleetSteps(self)
+            self._step_nodes, self.deadline, self.keep_margin = (
+                msg.step_nodes, msg.deadline, msg.keep_margin
+            )  # fmt: skip
+            if not await self.fleet.start(msg, received):
+                self.fleet = None
             return
         t0 = time.monotonic()
         try:
