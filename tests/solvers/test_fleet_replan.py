@@ -80,7 +80,7 @@ def test_a_step_replans_every_vehicle_and_proves_every_pair(
         states, controls = r.trajectory.states, r.trajectory.controls
         x0 = np.asarray(states(np.array([0.0])))[:, 0]
         assert x0[1] == pytest.approx(warm.position(k, t)[1] + 0.05, abs=1e-6)
-        rhs = relative_velocity_rhs(still_water, lambda s: controls(np.array([s]))[:, 0])
+        rhs = relative_velocity_rhs(still_water, lambda s, c=controls: c(np.array([s]))[:, 0])
         sol = solve_ivp(rhs, (0.0, states.tf), x0, method="DOP853", rtol=1e-10, atol=1e-10)
         end = np.asarray(states(np.array([states.tf])))[:, 0]
         assert np.max(np.abs(sol.y[:2, -1] - end[:2])) < 1e-2
