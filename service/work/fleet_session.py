@@ -19,7 +19,6 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import Hashable
-from dataclasses import replace
 from typing import Any, Protocol
 
 from schemas.fleet import FleetRequest
@@ -43,9 +42,9 @@ from service.work.session_store import resumed_message
 from service.work.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
 from solvers.fleet import Fleet
-from solvers.fleet.replan import FleetKept, FleetWarm, fleet_kept, measured_apart
+from solvers.fleet.replan import FleetKept, FleetWarm, fleet_kept, fleet_windows, measured_apart
 from solvers.model.problem import ProblemError, check_problem
-from solvers.replan import ReplanError, check_boundaries, window_problem
+from solvers.replan import ReplanError, check_boundaries
 
 #: As a single session's (service.work.replan_session): the deadline's send margin, the
 #: worker's share of what is left, the share the kept proof may take, a late step's budget.
@@ -230,11 +229,10 @@ class FleetSteps:
             a.goal != b.goal for a, b in zip(req.vehicles, self.request.vehicles, strict=True)
         )
         job = fleet_job(req, self.s.settings, self.s.owner, check=False) if changed else self.job
-        windows = []
-        for k, (mission, state) in enumerate(zip(job.fleet.problems, states, strict=True)):
-            window = window_problem(mission, msg.t, state)
+        fleet, arrived = fleet_windows(job.fleet, msg.t, states)
+        for k, window in enumerate(fleet.problems):
             try:
-                if changed:
+                if changed or arrived[k]:  # an arrived vehicle's window runs past its T
                     check_problem(window)
                 else:
                     check_boundaries(window)
@@ -242,8 +240,7 @@ class FleetSteps:
                 raise ProblemError(
                     ("vehicles", k, *exc.loc), f"vehicle {self.names[k]!r}: {exc.message}"
                 ) from exc
-            windows.append(window)
-        return req, job, replace(job.fleet, problems=tuple(windows))
+        return req, job, fleet
 
     async def update(self, msg: UpdateMessage, received: float, skipped: int) -> None:
         """Plan one fleet update and answer it within the deadline (see the module)."""

@@ -35,7 +35,15 @@ from solvers.fleet.problem import Fleet
 from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.obstacles import other_vehicle
-from solvers.replan import Kept, WarmPlan, kept_verdict, warm_of, warm_step, window_problem
+from solvers.replan import (
+    MIN_REMAINDER,
+    Kept,
+    WarmPlan,
+    kept_verdict,
+    warm_of,
+    warm_step,
+    window_problem,
+)
 from solvers.result import PlanResult
 
 #: the least share (s) of a step's budget one vehicle's solve gets.
@@ -286,3 +294,20 @@ def settled_fleet(
         ids, keep_margin,
     )  # fmt: skip
     return step.warm if step.proven and step.warm is not None else warm
+
+
+def fleet_windows(
+    fleet: Fleet, t: float, states: Sequence[tuple[float, ...]]
+) -> tuple[Fleet, tuple[bool, ...]]:
+    """The fleet's windows at mission time ``t`` from ``states`` (each (6,)), and which
+    vehicles had arrived: a vehicle past its arrival time holds its goal until the last
+    arrival (its window a station keeping to the goal at the fleet's last arrival time, on
+    which its keep-outs are not yet proven). ReplanError when t is past the last arrival."""
+    last = max(p.horizon for p in fleet.problems)
+    windows, arrived = [], []
+    for mission, state in zip(fleet.problems, states, strict=True):
+        done = t >= mission.horizon - MIN_REMAINDER
+        held = replace(mission, horizon=last) if done else mission
+        windows.append(window_problem(held, t, state))
+        arrived.append(done)
+    return replace(fleet, problems=tuple(windows)), tuple(arrived)

@@ -208,3 +208,30 @@ def test_a_fleet_session_is_resumed_on_a_new_connection(server: ReplanServer) ->
         assert again["seq"] == 2 and again["status"] == "optimal", again["message"]
         assert_step(again, 4.0, {s["name"]: s["state"] for s in states})
         ws.send(json.dumps({"type": "close"}))
+
+
+def test_a_vehicle_that_has_arrived_holds_its_goal_while_the_others_go_on(
+    server: ReplanServer,
+) -> None:
+    body = swap()
+    body["vehicles"][0]["horizon"] = 8.0  # a arrives at 8 s, b at 10 s
+    with open_session(server) as ws:
+        ws.send(json.dumps({"type": "start", "request": body, "deadline": 5.0}))
+        first = receive(ws, timeout=180)
+        assert first["status"] == "optimal", first["message"]
+        states = {n: state_at(p, 9.0) for n, p in plans(first).items()}
+        assert (states["a"]["x"], states["a"]["y"]) == pytest.approx((10.0, 10.0), abs=1e-6)
+        given = [{"name": n, "state": s} for n, s in states.items()]
+        ws.send(json.dumps({"type": "update", "t": 9.0, "vehicles": given}))
+        answer = receive(ws, timeout=60)
+        assert answer["status"] == "optimal", answer["message"]
+        a = plans(answer)["a"]["trajectory"]
+        assert a["t"][0] == 9.0 and a["t"][-1] == pytest.approx(10.0)  # held to the last arrival
+        assert np.max(np.hypot(np.asarray(a["x"]) - 10, np.asarray(a["y"]) - 10)) < 1e-3
+        assert least_distance(answer) >= SEPARATION * (1 - 1e-6)
+        ws.send(json.dumps({"type": "update", "t": 10.0, "vehicles": []}))
+        late = receive(ws, timeout=60)
+        assert late["type"] == "error" and late["detail"].startswith(
+            "t: expected a time in [0, 10)"
+        )
+        ws.send(json.dumps({"type": "close"}))
