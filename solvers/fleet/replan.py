@@ -29,7 +29,7 @@ import numpy as np
 
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions, plan_collocation
-from solvers.fleet.pairs import PairReport, check_pair, check_pairs
+from solvers.fleet.pairs import PairReport, check_pair
 from solvers.fleet.prioritized import FleetOutcome
 from solvers.fleet.problem import Fleet
 from solvers.interpolant import PiecewisePolynomial
@@ -168,7 +168,7 @@ def fleet_step(
             step.seconds = time.perf_counter() - t0
             return step
         done.append(k)
-    step.pairs = check_pairs(fleet, [_states(r) for r in step.results])
+    step.pairs = _step_pairs(fleet, step, order)
     failures = [f for p in step.pairs if (f := p.failure()) is not None]
     if failures:
         step.failure = "; ".join(failures)
@@ -178,6 +178,35 @@ def fleet_step(
             step.failure = "a vehicle's plan has no NLP solution to start the next step from"
     step.seconds = time.perf_counter() - t0
     return step
+
+
+def _step_pairs(fleet: Fleet, step: FleetStep, order: Sequence[int]) -> tuple[PairReport, ...]:
+    """Every pair's proof on a step's plans (all ``optimal``). The vehicle planned later in a
+    pair had the other's new plan among its obstacles, a keep-out of the pair's separation
+    plus the keep margin, and its certificate proved it: the same branch and bound on the
+    same two polynomials, with a larger radius, over its window. That proof is the pair's
+    when its window is the longer one (the other is held at its goal after its end);
+    otherwise the pair is proven on its own (:func:`solvers.fleet.pairs.check_pair`)."""
+    position = {k: p for p, k in enumerate(order)}
+    names, out = fleet.names, []
+    for i, j in fleet.pairs():
+        first, later = sorted((i, j), key=position.__getitem__)
+        a, b = _states(step.results[i]), _states(step.results[j])
+        required = fleet.required(i, j)
+        window = step.windows[later]
+        shared = len(window.obstacles) - position[later]  # the vehicles before it come last
+        report = _result(step.results[later]).clearance[shared + position[first]]
+        covers = window.horizon >= step.windows[first].horizon and report.satisfied
+        if covers and report.name == names[first]:
+            out.append(replace(PairReport.of(names[i], names[j], report), required=required))
+        else:
+            out.append(check_pair(names[i], a, names[j], b, required))
+    return tuple(out)
+
+
+def _result(result: PlanResult | None) -> PlanResult:
+    assert result is not None  # every vehicle of a step was planned before its pairs
+    return result
 
 
 def _states(result: PlanResult | None) -> PiecewisePolynomial:

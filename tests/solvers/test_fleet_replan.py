@@ -14,6 +14,7 @@ from scipy.integrate import solve_ivp
 from solvers.budget import Budget
 from solvers.direct.planner import PlanOptions
 from solvers.fleet import Fleet, plan_fleet
+from solvers.fleet.pairs import check_pair
 from solvers.fleet.replan import (
     FleetStep,
     FleetWarm,
@@ -73,8 +74,12 @@ def test_a_step_replans_every_vehicle_and_proves_every_pair(
     assert step.warm is not None and step.warm.order == warm.order
     assert all(w.t0 == t for w in step.warm.plans)
     assert least_distance(step) >= 3.0 * (1 - 1e-6)
-    (pair,) = step.pairs
-    assert pair.lower_bound <= least_distance(step) + 1e-9
+    (pair,) = step.pairs  # b's own certificate of a's new plan (a keep-out 3 m + the margin)
+    assert pair.required == 3.0 and pair.satisfied and pair.proven
+    assert 3.0 <= pair.lower_bound <= least_distance(step) + 1e-9
+    a, b = (r.trajectory.states for r in step.results if r is not None)
+    alone = check_pair("a", a, "b", b, 3.0)  # the pair proven on its own agrees
+    assert alone.satisfied and alone.lower_bound <= least_distance(step) + 1e-9
     for k, r in enumerate(step.results):  # its vehicle's motion, from the measured state
         assert r is not None
         states, controls = r.trajectory.states, r.trajectory.controls
