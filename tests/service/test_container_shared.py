@@ -160,3 +160,43 @@ def test_the_database_stopped_for_a_while_then_started(base_url: str) -> None:
     assert [j["status"] for j in jobs] == ["done"] * 4, [j["error"] for j in jobs]
     page = httpx.get(f"{base_url}/jobs", params={"limit": 100}, timeout=10).json()
     assert {j["id"] for j in page["items"]} >= set(ids)  # none lost
+
+
+def test_a_fleet_session_resumes_on_the_other_replica_through_the_proxy() -> None:
+    """A fleet's WS /replan session opened through the proxy, then its connection dropped:
+    resumed through the proxy (the record in the one PostgreSQL) until a connection lands on
+    the other replica, which answers ``resumed`` with the last answer and plans the next
+    update for every vehicle."""
+    import json
+
+    from websockets.sync.client import connect
+
+    from tests.service.test_fleet_replan_ws import least_distance, plans, swap
+    from tests.service.test_replan_ws import state_at
+
+    ws_url = PROXY.replace("http", "ws", 1) + "/replan"
+    request = swap()
+    request["options"] = {**request["options"], "nodes": 40}
+    with connect(ws_url, open_timeout=30, max_size=2**24) as ws:
+        ws.send(json.dumps({"type": "start", "request": request, "deadline": 5.0}))
+        first = json.loads(ws.recv(timeout=240))
+        assert first["type"] == "plan" and first["status"] == "optimal", first
+        states = [{"name": n, "state": state_at(p, 2.0)} for n, p in plans(first).items()]
+        ws.send(json.dumps({"type": "update", "t": 2.0, "vehicles": states}))
+        step = json.loads(ws.recv(timeout=120))
+        assert step["seq"] == 1 and step["status"] in ("optimal", "kept"), step["message"]
+    for _ in range(12):
+        with connect(ws_url, open_timeout=30, max_size=2**24) as ws:
+            ws.send(json.dumps({"type": "resume", "session": first["session"]}))
+            resumed = json.loads(ws.recv(timeout=240))
+            assert resumed["type"] == "resumed" and resumed["seq"] == 1, resumed
+            if resumed["server"] == first["server"]:
+                continue
+            assert resumed["last"]["vehicles"] == step["vehicles"]
+            states = [{"name": n, "state": state_at(p, 4.0)} for n, p in plans(step).items()]
+            ws.send(json.dumps({"type": "update", "t": 4.0, "vehicles": states}))
+            again = json.loads(ws.recv(timeout=120))
+            assert again["seq"] == 2 and again["status"] == "optimal", again["message"]
+            assert least_distance(again) >= 3.0 * (1 - 1e-6)
+            return
+    pytest.fail(f"every resume landed on {first['server']}")
