@@ -253,9 +253,12 @@ class FleetSteps:
             if not measured:
                 await s.error(f"{loc_text(exc.loc)}: {exc.message} (the session is unchanged)")
                 return
+            # a measured state inside a keep-out: what is known stands, nothing is planned
+            _, req = self._measured(msg)
+            self.request, self.last_t = req, t
+            self.job = fleet_job(req, s.settings, s.owner, check=False)
             why = f"the measured state at t = {t:g} s: {exc.message.replace('at t = 0 s', 'now')}"
             await s._answer(t, received, skipped, "no_plan", why, empty_fleet(self.names))
-            self.last_t = t
             return
         self.request, self.job, self.last_t = req, job, t
         apart = measured_apart(fleet)

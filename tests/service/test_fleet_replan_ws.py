@@ -133,6 +133,10 @@ def test_a_fleet_update_names_what_is_wrong(server: ReplanServer) -> None:
                                     {"name": "a", "state": {"x": 1, "y": 1}}]},
              "vehicles.1.name: 'a' is given twice"),
             ({"t": 11, "vehicles": []}, "t: expected a time in [0, 10)"),
+            ({"t": 1, "vehicles": [{"name": "b", "state": {"x": 1e9, "y": 1}}]},
+             "vehicles[0].state.x: "),
+            ({"t": 1, "vehicles": [], "obstacles": [{"x": "t +", "y": "1", "clearance": 1}]},
+             "obstacles[0].x: "),
         ]  # fmt: skip
         for update, expected in cases:
             ws.send(json.dumps({"type": "update", **update}))
@@ -148,6 +152,21 @@ def test_a_fleet_update_names_what_is_wrong(server: ReplanServer) -> None:
         assert answer["type"] == "plan" and answer["status"] == "no_plan", answer
         assert "'a' and 'b' are 1 m apart" in answer["message"]
         assert [v["plan"] for v in answer["vehicles"]] == [None, None]
+        # a new obstacle where b is measured: no plan, and the obstacle stands for the next
+        b = state_at(plans(first)["b"], 2.0)
+        rock = {"name": "rock", "x": str(b["x"]), "y": str(b["y"]), "clearance": 0.5}
+        given = [{"name": "b", "state": b}]
+        ws.send(json.dumps({"type": "update", "t": 2.0, "vehicles": given, "obstacles": [rock]}))
+        answer = receive(ws, timeout=60)
+        assert answer["status"] == "no_plan", answer
+        assert answer["message"].startswith("the measured state at t = 2 s: vehicle 'b'")
+        given = [{"name": "b", "state": {**b, "x": b["x"] + 1.0}}]
+        ws.send(json.dumps({"type": "update", "t": 2.5, "vehicles": given}))
+        answer = receive(ws, timeout=60)
+        assert answer["type"] == "plan", answer
+        if answer["status"] == "optimal":
+            names = [c["name"] for c in plans(answer)["b"]["clearance"]]
+            assert names[0] == "rock", names
         ws.send(json.dumps({"type": "close"}))
 
 
