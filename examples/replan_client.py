@@ -7,6 +7,9 @@ Starts a session with a /plan request, then plays a vehicle that follows the lat
 with a small drift: every 0.5 s of mission time (sped up: no waiting) it sends its measured
 state and prints the answer's status, latency and energy; half-way it reports a new track
 for the first obstacle (the same law, sampled, with a little noise), as a tracker would.
+With a fleet's request (``--request examples/fleet.json``) every vehicle follows its plan
+and each update carries every vehicle's measured state; the answer's total energy and
+closest pair are printed.
 Without a key the service must be anonymous; with one, it is sent in the handshake's
 ``Authorization`` header (a browser would send ``{"type": "auth", "key": ...}`` first).
 """
@@ -33,6 +36,37 @@ def state_at(plan: dict[str, Any], t: float) -> dict[str, float]:
     return {n: traj[n][k] + w * (traj[n][k + 1] - traj[n][k]) for n in STATE}
 
 
+def drifted(state: dict[str, float]) -> dict[str, float]:
+    """The state a little off: the vehicle drifts from its plan (1 cm)."""
+    return {
+        **state,
+        "x": state["x"] + random.gauss(0, 0.01),
+        "y": state["y"] + random.gauss(0, 0.01),
+    }
+
+
+def measured(request: dict[str, Any], plan: dict[str, Any], t: float) -> dict[str, Any]:
+    """An update at t: the vehicle's measured state, or every vehicle's for a fleet."""
+    if "vehicles" in request:
+        given = [{"name": v["name"], "state": drifted(state_at(v["plan"], t))}
+                 for v in plan["vehicles"]]  # fmt: skip
+        return {"type": "update", "t": t, "vehicles": given}
+    return {"type": "update", "t": t, "state": drifted(state_at(plan, t))}
+
+
+def summary(answer: dict[str, Any]) -> str:
+    """The answer's objective (N^2 s): a fleet's total and its closest pair."""
+    if "vehicles" in answer:
+        if answer["closest"] is None:
+            return "no plans"
+        closest = answer["closest"]
+        pair = " and ".join(closest["vehicles"])
+        total = answer["total_energy"] or float("nan")
+        return f"total objective {total:.6g}, closest {pair} {closest['min_distance']:.3g} m"
+    energy = answer["energy"]["objective"] if answer["energy"] else float("nan")
+    return f"objective {energy:.6g}"
+
+
 def sampled_track(law_x: str, law_y: str, until: float) -> dict[str, Any]:
     """The first obstacle as a tracker reports it: case 1's law sampled every 0.5 s up to
     ``until`` with 2 cm of noise, continued at constant velocity."""
@@ -53,6 +87,7 @@ def main() -> None:
     args = ap.parse_args()
     request = json.loads(args.request.read_text())
     request["method"] = "collocation"  # a session's steps are collocation plans
+    horizons = [v.get("horizon") or request["horizon"] for v in request.get("vehicles", [])]
     headers = {"Authorization": f"Bearer {args.key}"} if args.key else None
     with connect(args.url, additional_headers=headers, max_size=2**24) as ws:
         ws.send(json.dumps({"type": "start", "request": request, "deadline": args.deadline}))
@@ -60,15 +95,12 @@ def main() -> None:
         print(f"seq 0: {plan['status']} in {plan['latency']:.2f} s: {plan['message']}")
         if plan["status"] != "optimal":
             return
-        horizon = float(request["horizon"])
+        horizon = float(max([request["horizon"], *horizons]))
         t = 0.0
         while t + 0.5 < horizon:
             t += 0.5
-            state = state_at(plan, t)
-            state["x"] += random.gauss(0, 0.01)  # the vehicle drifts from its plan
-            state["y"] += random.gauss(0, 0.01)
-            update: dict[str, Any] = {"type": "update", "t": t, "state": state}
-            if t == 5.0 and request.get("obstacles"):
+            update = measured(request, plan, t)
+            if t == 5.0 and request.get("obstacles") and "vehicles" not in request:
                 ob = dict(request["obstacles"][0])
                 ob["track"] = sampled_track(str(ob.pop("x")), str(ob.pop("y")), t)
                 update["obstacles"] = [ob, *request["obstacles"][1:]]
@@ -77,11 +109,10 @@ def main() -> None:
             if answer["type"] == "error":
                 print(f"t = {t:4.1f} s: error: {answer['detail']}")
                 continue
-            energy = answer["energy"]["objective"] if answer["energy"] else float("nan")
             print(
                 f"t = {t:4.1f} s: seq {answer['seq']:2d} {answer['status']:8s} "
                 f"{1e3 * answer['latency']:6.1f} ms{' LATE' if answer['late'] else ''}, "
-                f"skipped {answer['skipped']}, objective {energy:.6g}"
+                f"skipped {answer['skipped']}, {summary(answer)}"
             )
             if answer["status"] == "no_plan":
                 print(f"    {answer['message']}")  # the vehicle must act on its own

@@ -25,7 +25,7 @@ import numpy as np
 
 from solvers.budget import Budget
 from solvers.certify.assessment import assess
-from solvers.direct.backend import solve_composed
+from solvers.direct.backend import NlpOutcome, solve_composed
 from solvers.direct.collocation import StructureKey, Transcription, transcription
 from solvers.fleet.pairs import check_pairs
 from solvers.fleet.prioritized import FleetOutcome
@@ -95,7 +95,7 @@ def plan_joint(
     trs = [
         transcription(StructureKey.of(p, popts.nodes, "hermite-simpson")) for p in fleet.problems
     ]
-    nlp, w_slices, _ = _compose(fleet, trs)
+    nlp, w_slices, g_slices = _compose(fleet, trs)
     w0, p0, lo_x, hi_x, lo_g, hi_g = [], [], [], [], [], []
     for tr, problem, out in zip(trs, fleet.problems, start.outcomes, strict=True):
         traj = out.plan.trajectory
@@ -123,8 +123,11 @@ def plan_joint(
         tr.trajectory(nlp_out.w[sl], breaks, problem)
         for tr, sl, problem in zip(trs, w_slices, fleet.problems, strict=True)
     ]
+    parts = zip(trs, w_slices, g_slices, p0, strict=True)
+    own = [_own(nlp_out, sw, sg, tr, p) for tr, sw, sg, p in parts]
     outcomes = tuple(
-        _assessed(fleet, k, trajs, breaks, options[k], budget, t0) for k in range(fleet.size)
+        _assessed(fleet, k, trajs, breaks, options[k], budget, t0, own[k])
+        for k in range(fleet.size)
     )
     pairs = check_pairs(fleet, [t.states for t in trajs])
     joint = FleetOutcome(
@@ -136,6 +139,19 @@ def plan_joint(
     return replace(start, seconds=joint.seconds)
 
 
+def _own(
+    out: NlpOutcome, w: slice, g: slice, tr: Transcription, p: np.ndarray
+) -> tuple[NlpOutcome, StructureKey]:
+    """A vehicle's part of the joint solution: its variables and multipliers as an iterate of
+    its own transcription (the pairs' rows left out) with its own objective (``p`` its
+    parameters), and that transcription's structure (a replanning step starts from it: its
+    primal, and its multipliers where the structure is the step's)."""
+    objective = ca.Function("vehicle_objective", [tr.w, tr.p], [tr.J])
+    mine = float(objective(out.w[w], p))
+    part = replace(out, w=out.w[w], lam_x=out.lam_x[w], lam_g=out.lam_g[g], objective=mine)
+    return part, tr.key
+
+
 def _assessed(
     fleet: Fleet,
     k: int,
@@ -144,9 +160,10 @@ def _assessed(
     opts: MethodOptions,
     budget: Budget,
     t0: float,
+    own: tuple[NlpOutcome, StructureKey],
 ) -> Outcome:
     """Vehicle k's joint plan assessed as a plan of its problem with the other vehicles'
-    joint plans as obstacles."""
+    joint plans as obstacles (``own``: its part of the joint iterate, and its structure)."""
     problem = fleet.problems[k]
     others = tuple(
         other_vehicle(fleet.names[i], t.states, fleet.required(i, k))
@@ -156,6 +173,6 @@ def _assessed(
     full = replace(problem, obstacles=(*problem.obstacles, *others))
     result = assess(
         full, opts.plan, "optimal", "joint NLP converged", trajs[k],
-        breaks, SolverReport(), [], t0, budget=budget,
+        breaks, SolverReport(), [], t0, own[0], key=own[1], budget=budget,
     )  # fmt: skip
     return Outcome("collocation", result, full, result)

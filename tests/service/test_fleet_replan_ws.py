@@ -254,3 +254,22 @@ def test_a_vehicle_that_has_arrived_holds_its_goal_while_the_others_go_on(
             "t: expected a time in [0, 10)"
         )
         ws.send(json.dumps({"type": "close"}))
+
+
+def test_a_fleet_planned_jointly_steps_from_its_joint_plans(server: ReplanServer) -> None:
+    body = swap()
+    body["scheme"] = "joint"
+    with open_session(server) as ws:
+        ws.send(json.dumps({"type": "start", "request": body, "deadline": 5.0}))
+        first = receive(ws, timeout=180)
+        assert first["status"] == "optimal" and first["scheme"] == "joint", first["message"]
+        measured = {n: state_at(p, 2.0) for n, p in plans(first).items()}
+        given = [{"name": n, "state": s} for n, s in measured.items()]
+        ws.send(json.dumps({"type": "update", "t": 2.0, "vehicles": given}))
+        answer = receive(ws, timeout=60)
+        assert_step(answer, 2.0, measured)
+        for v in answer["vehicles"]:  # each from its part of the joint plan, not a cold start
+            assert v["plan"]["solver"]["warm_start"].startswith("previous plan"), v["plan"][
+                "solver"
+            ]
+        ws.send(json.dumps({"type": "close"}))

@@ -129,3 +129,19 @@ def test_measured_too_close_names_the_pair(started: tuple[Fleet, FleetWarm]) -> 
     )
     assert "'a' and 'b' are 1 m apart" in (measured_apart(close) or "")
     assert measured_apart(windows(fleet, warm, 1.0, 0.0)) is None
+
+
+def test_a_joint_fleet_starts_the_steps_from_each_vehicles_part_of_its_iterate() -> None:
+    fleet = head_on()
+    out = plan_fleet(fleet, [OPTIONS] * 2, Budget(60), "joint")
+    assert out.scheme == "joint" and out.proven
+    for o in out.outcomes:  # each vehicle's own objective, not the fleet's
+        nlp = o.plan.report.nlp
+        assert nlp is not None
+        assert nlp.nlp_objective == pytest.approx(o.plan.energy.objective, rel=1e-3)
+    warm = warm_fleet(out, keep_margin=KEEP)
+    assert warm is not None
+    ws = windows(fleet, warm, 2.0, 0.02)
+    step = fleet_step(ws, warm, warm.order, 2.0, STEPS, Budget(30), keep_margin=KEEP)
+    assert step.proven, step.failure
+    assert least_distance(step) >= 3.0 * (1 - 1e-6)
