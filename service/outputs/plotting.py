@@ -194,7 +194,7 @@ def _current_arrows(
     )
 
 
-def _zones(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
+def draw_zones(ax: Axes, request: Mapping[str, Any], marks: FloatArray) -> None:
     """The request's zones (filled, with their clearance's outline), the region's boundary
     and the rules' keep-outs at the marked times, from each one's sketch; a forecast's land."""
     _forecast_land(ax, request)
@@ -238,7 +238,7 @@ def _forecast_land(ax: Axes, request: Mapping[str, Any]) -> None:
                 label="land (forecast)" if k == 0 else None)  # fmt: skip
 
 
-def _view(
+def path_view(
     px: FloatArray, py: FloatArray, pad: float, others: list[tuple[FloatArray, FloatArray]]
 ) -> tuple[float, float, float, float]:
     """Axis limits: the vehicle path padded by ``pad``, grown to take in obstacle path points
@@ -256,9 +256,12 @@ def _view(
     return x0, x1, y0, y1
 
 
-def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
-    traj = plan["trajectory"]
-    horizon = plan_horizon(request, plan)
+def draw_obstacles(
+    ax: Axes, request: Mapping[str, Any], horizon: float
+) -> tuple[list[tuple[FloatArray, FloatArray]], float]:
+    """The request's obstacles over [0, ``horizon``]: each one's path, and its keep-out circle
+    and marker at the marked times (once for a static one), from its sketch. Returns their
+    paths (x, y) and the view's pad (the largest clearance, at least 1 m)."""
     marks = np.asarray(mark_times(horizon))
     obstacles: list[Mapping[str, Any]] = list(request.get("obstacles") or [])
     dense = np.linspace(0.0, horizon, OBSTACLE_SAMPLES)
@@ -269,10 +272,7 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
     paths = [(s.centres[0], s.centres[1]) for s in sketches]
     marked = obstacle_sketches(obstacles, marks, factor)
     at_marks = [(s.centres[0], s.centres[1]) for s in marked]
-    px, py = np.asarray(traj["x"], dtype=float), np.asarray(traj["y"], dtype=float)
-    vx, vy = interpolate(traj["t"], traj["x"], marks), interpolate(traj["t"], traj["y"], marks)
     clearances = [s.clearance for s in sketches]
-    pad = max([1.0, *clearances])
 
     for i, ((ox, oy), (mx, my), sk) in enumerate(zip(paths, at_marks, sketches, strict=True)):
         color = _OBSTACLE_COLORS[i % len(_OBSTACLE_COLORS)]
@@ -282,26 +282,11 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
         if sk.samples.shape[1]:  # a track's reported positions, as small dots on its path
             ax.plot(sk.samples[1], sk.samples[2], ".", color=color, ms=3, alpha=0.8)
         for k in range(1 if static else marks.size):
+            centre, radius = (float(mx[k]), float(my[k])), marked[i].radius(k)
             ax.add_patch(
-                Circle(
-                    (float(mx[k]), float(my[k])),
-                    marked[i].radius(k),
-                    fill=True,
-                    facecolor=color,
-                    alpha=0.07,
-                    edgecolor="none",
-                )
+                Circle(centre, radius, fill=True, facecolor=color, alpha=0.07, edgecolor="none")
             )
-            ax.add_patch(
-                Circle(
-                    (float(mx[k]), float(my[k])),
-                    marked[i].radius(k),
-                    fill=False,
-                    edgecolor=color,
-                    ls="--",
-                    lw=0.9,
-                )
-            )
+            ax.add_patch(Circle(centre, radius, fill=False, edgecolor=color, ls="--", lw=0.9))
             ax.plot(
                 mx[k],
                 my[k],
@@ -314,41 +299,23 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
             )
             ax.annotate(
                 "static" if static else f"{marks[k]:g} s",
-                (float(mx[k]), float(my[k])),
+                centre,
                 textcoords="offset points",
                 xytext=(5, -11),
                 fontsize=7,
                 color=color,
                 clip_on=True,
             )
+    return paths, max([1.0, *clearances])
 
-    ax.plot(px, py, color=_VEHICLE_COLOR, lw=2.0, label="vehicle path", zorder=5)
-    for k in range(marks.size):
-        ax.plot(
-            vx[k],
-            vy[k],
-            MARKERS[k],
-            color=_VEHICLE_COLOR,
-            ms=7,
-            zorder=6,
-            label=f"t = {marks[k]:g} s",
-        )
-        ax.annotate(
-            f"{marks[k]:g} s",
-            (float(vx[k]), float(vy[k])),
-            textcoords="offset points",
-            xytext=(6, 5),
-            fontsize=8,
-            color=_VEHICLE_COLOR,
-            zorder=7,
-        )
-    _zones(ax, request, marks)
-    start, goal = request["start"], request["goal"]
-    ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
-    ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
 
-    x0, x1, y0, y1 = _view(px, py, pad, paths)
-    # grow the shorter side so that equal scales fill the panel's box
+def finish_path_panel(
+    fig: Figure, ax: Axes, request: Mapping[str, Any], view: tuple[float, float, float, float]
+) -> None:
+    """The path panel's frame once its contents are drawn: ``view`` (x0, x1, y0, y1) grown on
+    its shorter side so that equal scales fill the panel's box, the request's current beneath
+    as arrows over it, the axes' labels (a chart's NED plane and origin), grid and legend."""
+    x0, x1, y0, y1 = view
     box = ax.get_position()
     if box.height > 0:
         width, height = fig.get_size_inches()
@@ -376,6 +343,40 @@ def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping
         ax.set_ylabel("y (m)")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
+
+def _path_panel(fig: Figure, ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
+    traj = plan["trajectory"]
+    horizon = plan_horizon(request, plan)
+    marks = np.asarray(mark_times(horizon))
+    paths, pad = draw_obstacles(ax, request, horizon)
+    px, py = np.asarray(traj["x"], dtype=float), np.asarray(traj["y"], dtype=float)
+    vx, vy = interpolate(traj["t"], traj["x"], marks), interpolate(traj["t"], traj["y"], marks)
+    ax.plot(px, py, color=_VEHICLE_COLOR, lw=2.0, label="vehicle path", zorder=5)
+    for k in range(marks.size):
+        ax.plot(
+            vx[k],
+            vy[k],
+            MARKERS[k],
+            color=_VEHICLE_COLOR,
+            ms=7,
+            zorder=6,
+            label=f"t = {marks[k]:g} s",
+        )
+        ax.annotate(
+            f"{marks[k]:g} s",
+            (float(vx[k]), float(vy[k])),
+            textcoords="offset points",
+            xytext=(6, 5),
+            fontsize=8,
+            color=_VEHICLE_COLOR,
+            zorder=7,
+        )
+    draw_zones(ax, request, marks)
+    start, goal = request["start"], request["goal"]
+    ax.plot(start["x"], start["y"], "*", color="black", ms=11, zorder=7, label="start / goal")
+    ax.plot(goal["x"], goal["y"], "*", color="black", ms=11, zorder=7)
+    finish_path_panel(fig, ax, request, path_view(px, py, pad, paths))
 
 
 def _controls_panel(ax: Axes, request: Mapping[str, Any], plan: Mapping[str, Any]) -> None:
@@ -462,9 +463,13 @@ __all__ = [
     "FORMATS",
     "MEDIA_TYPES",
     "current_samples",
+    "draw_obstacles",
+    "draw_zones",
+    "finish_path_panel",
     "mark_times",
     "obstacle_positions",
     "obstacle_sketches",
+    "path_view",
     "render_plan",
     "request_current",
 ]
