@@ -24,6 +24,7 @@ from service.api.dependencies import AppSettings, PlanBody, Pool, admit
 from service.auth import Caller
 from service.errors import ServiceBusy, problem_response
 from service.inputs.fleet import fleet_job
+from service.outputs.fleet_plot import render_fleet
 from service.outputs.plotting import MEDIA_TYPES, render_plan
 from service.work.jobs import IdempotencyConflict, Job, JobService, QueueFull
 from solvers.model.problem import ProblemError
@@ -244,7 +245,11 @@ async def submit_batch(
 @router.get(
     "/{job_id}/plot",
     responses={
-        200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the plan drawn"},
+        200: {
+            "content": {"image/png": {}, "image/svg+xml": {}},
+            "description": "the plan drawn (a fleet's: every vehicle's path and every pair's "
+            "distance over time against the separation)",
+        },
         404: {"description": "no such job"},
         409: {"description": "the job has no plan (yet)"},
         503: {"description": "all workers busy; see Retry-After"},
@@ -257,7 +262,8 @@ async def plot_job(
     pool: Pool,
     fmt: Annotated[Literal["png", "svg"], Query(alias="format")] = "png",
 ) -> Any:
-    """A finished job's plan drawn (as POST /plot draws a plan), rendered in a worker."""
+    """A finished job's plan drawn (as POST /plot draws a plan or a fleet), rendered in a
+    worker."""
     job = await asyncio.to_thread(jobs.store.get, job_id, owner)
     if job is None:
         return _not_found(job_id)
@@ -268,12 +274,6 @@ async def plot_job(
             type_="/problems/job-not-done",
             extra={"title": "Conflict"},
         )
-    if "vehicles" in job.request:
-        return problem_response(
-            409,
-            f"job {job_id} is a fleet's: its plans are not drawn (each vehicle's is in its result)",
-            type_="/problems/fleet-not-drawn",
-            extra={"title": "Conflict"},
-        )
-    image = await pool.run(render_plan, job.request, job.result, fmt)
+    render = render_fleet if "vehicles" in job.request else render_plan
+    image = await pool.run(render, job.request, job.result, fmt)
     return Response(content=image, media_type=MEDIA_TYPES[fmt])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -12,6 +13,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
+from schemas.fleet import FleetRequest
 from schemas.forecast import Current
 from schemas.page import (
     CurrentRequest,
@@ -21,12 +23,12 @@ from schemas.page import (
     ZonesRequest,
     ZonesResponse,
 )
-from schemas.plan import PlanRequest
-from service.api.dependencies import AppSettings, Pool, admit
+from service.api.dependencies import AppSettings, PlanBody, Pool, admit
 from service.auth import Caller
 from service.config import Settings
 from service.forecasts.pictures import forecast_of_request, land_rings
 from service.forecasts.use import check_dataset_owner
+from service.inputs.fleet import fleet_job
 from service.inputs.problems import obstacle_motion, water_current, widening_of
 from service.inputs.request_bounds import (
     BoundExceeded,
@@ -36,7 +38,7 @@ from service.inputs.request_bounds import (
 )
 from service.inputs.zones import zones_of
 from service.outputs.plotting import MEDIA_TYPES, current_samples
-from service.work.plot_worker import run_plot
+from service.work.plot_worker import run_fleet_plot, run_plot
 from solvers.model.current import WaterCurrent
 from solvers.model.problem import ProblemError
 
@@ -51,7 +53,10 @@ MAX_FIELD_SAMPLES = 200_000
 _PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {
         "content": {"image/png": {}, "image/svg+xml": {}},
-        "description": "the plan drawn: paths, keep-out circles at T/4, T/2, 3T/4, T; inputs",
+        "description": "the plan drawn: paths, keep-out circles at T/4, T/2, 3T/4, T; inputs. "
+        "A fleet drawn: every vehicle's path in its own colour among the shared obstacles and "
+        "zones, and every pair's distance over time against the separation, the closest "
+        "pair marked",
     },
     422: {"description": "input that cannot be planned, or a bad format (problem+json)"},
     413: {"description": "request body too large"},
@@ -61,7 +66,7 @@ _PLOT_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 @router.post("/plot", responses=_PLOT_RESPONSES, response_class=Response)
 async def plot(
-    req: PlanRequest,
+    req: PlanBody,
     pool: Pool,
     settings: AppSettings,
     owner: Caller,
@@ -69,13 +74,21 @@ async def plot(
         Literal["png", "svg"], Query(description="image format: png (default) or svg")
     ] = "png",
 ) -> Response:
-    """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker)."""
-    admit(req, owner, settings)  # reject what cannot be planned before taking a worker
-    image = await pool.run(run_plot, req.model_dump(mode="json"), format)
+    """Plan as POST /plan does and return the plan drawn (planned and drawn in a worker); a
+    body with ``vehicles`` is a fleet, drawn as one picture (docs/guide/fleet.md)."""
+    if isinstance(req, FleetRequest):
+        received = time.time()
+        job = fleet_job(req, settings, owner)  # its 422s before a worker
+        image = await pool.run(run_fleet_plot, job, req.model_dump(mode="json"), format, received)
+        name = "fleet"
+    else:
+        admit(req, owner, settings)  # reject what cannot be planned before taking a worker
+        image = await pool.run(run_plot, req.model_dump(mode="json"), format)
+        name = "plan"
     return Response(
         content=image,
         media_type=MEDIA_TYPES[format],
-        headers={"Content-Disposition": f'inline; filename="plan.{format}"'},
+        headers={"Content-Disposition": f'inline; filename="{name}.{format}"'},
     )
 
 
@@ -199,14 +212,17 @@ def example_names() -> list[str]:
 
 def _summary(name: str, body: dict[str, Any]) -> str:
     try:
-        s, g = body["start"], body["goal"]
         n = len(body.get("obstacles") or [])
+        obstacles = f"{n} obstacle{'' if n == 1 else 's'}"
         h = body["horizon"]
         within = f"{h['min']:g} to {h['max']:g}" if isinstance(h, dict) else f"{h:g}"
-        return (
-            f"({s['x']:g}, {s['y']:g}) to ({g['x']:g}, {g['y']:g}) in {within} s, "
-            f"{n} obstacle{'' if n == 1 else 's'}"
-        )
+        if "vehicles" in body:  # a fleet
+            return (
+                f"a fleet of {len(body['vehicles'])} vehicles {body['separation']:g} m apart "
+                f"in {within} s, {obstacles}"
+            )
+        s, g = body["start"], body["goal"]
+        return f"({s['x']:g}, {s['y']:g}) to ({g['x']:g}, {g['y']:g}) in {within} s, {obstacles}"
     except (KeyError, TypeError, ValueError):
         return name
 

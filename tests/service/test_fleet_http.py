@@ -175,8 +175,9 @@ def test_a_fleet_as_a_job(base_url: str) -> None:
         time.sleep(0.5)
     assert job["status"] == "done", job
     assert_fleet_proven(job["result"], 3.0)
-    # not drawn: said, not a server error; exported: the fleet as one collection
-    assert httpx.get(base_url + location + "/plot", timeout=30).status_code == 409
+    # drawn (tests/service/test_fleet_plot.py reads the picture); exported as one collection
+    picture = httpx.get(base_url + location + "/plot", timeout=120)
+    assert picture.status_code == 200 and picture.headers["content-type"] == "image/png"
     export = httpx.get(base_url + location + "/export/geojson", timeout=120)
     assert export.status_code == 200, export.text[:300]
     paths = {
