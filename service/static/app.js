@@ -23,6 +23,7 @@ const $ = (id) => document.getElementById(id);
 const state = {
   request: null, // the body that was planned
   plan: null, // the /plan response
+  fleet: null, // a fleet's answer as drawn (fleet.js), instead of a plan
   obstacles: null, // the /obstacles response at dense uniform times
   zones: [], // the /zones response's zones and region (static, in the plan's plane)
   current: null, // the /current response on the scene's grid (null in still water)
@@ -162,6 +163,8 @@ async function loadExample(name) {
   $("scenario").value = JSON.stringify(body, null, 2);
   if (body.method && [...$("method").options].some((o) => o.value === body.method)) {
     $("method").value = body.method;
+  } else if (body.vehicles) {
+    $("method").value = "collocation"; // a fleet's vehicles are planned by collocation
   }
   $("nodes").value = "";
 }
@@ -188,6 +191,7 @@ function readRequest() {
 function forgetPlan() {
   pause();
   state.plan = null;
+  state.fleet = null;
   state.request = null;
   state.current = null;
   $("scene").replaceChildren();
@@ -224,6 +228,12 @@ async function plan() {
       return;
     }
     const result = await resp.json();
+    if (Array.isArray(body.vehicles) && Array.isArray(result.vehicles)) { // a fleet (fleet.js)
+      if (await showFleet(body, result)) {
+        $("busy").textContent = `planned in ${((performance.now() - started) / 1000).toFixed(1)} s`;
+      }
+      return;
+    }
     if (!result.trajectory.t.length) {  // the service's backstop: no plan came in time
       forgetPlan();
       showError({ title: `No plan (${result.status})`, detail: result.message });
@@ -239,6 +249,7 @@ async function plan() {
     state.zones = zones;
     state.request = body;
     state.plan = result;
+    state.fleet = null;
     state.obstacles = obstacles;
     state.T = T;
     state.t = 0;
@@ -263,7 +274,7 @@ async function plan() {
 }
 
 // a track's samples within [0, T], as small dots on its interpolated path
-function drawTrackSamples(ob, T, v, color) {
+function drawTrackSamples(svg, ob, T, v, color) {
   const track = ob && ob.track;
   if (!track) return;
   track.t.forEach((t, i) => {
@@ -348,7 +359,7 @@ async function currentField(current, v, T) {
     // a forecast's or a grid's field is cut to the plan it belongs to
     body: JSON.stringify(
       current.dataset || current.grid
-        ? { current, x, y, times, request: state.request }
+        ? { current, x, y, times, request: planShaped(state.request) }
         : { current, x, y, times },
     ),
   });
@@ -384,10 +395,11 @@ async function picture() {
 
 // ------------------------------------------------------------------ the scene
 
-function computeView() {
-  const traj = state.plan.trajectory;
+// the scene's view of a trajectory's points (a plan's, or a box about a fleet's paths) and
+// the obstacles near them, padded by the obstacles' clearance or `extraPad` (m)
+function computeView(traj = state.plan.trajectory, extraPad = 0) {
   const obs = state.obstacles.obstacles;
-  const pad = Math.max(1, ...obs.map((o) => o.clearance || 0));
+  const pad = Math.max(1, extraPad, ...obs.map((o) => o.clearance || 0));
   let x0 = Math.min(...traj.x) - pad;
   let x1 = Math.max(...traj.x) + pad;
   let y0 = Math.min(...traj.y) - pad;
@@ -518,31 +530,16 @@ function drawRuleKeepOuts(svg, v, obs, marks) {
   return out;
 }
 
-function drawScene() {
-  const svg = $("scene");
-  svg.replaceChildren();
-  const v = computeView();
-  state.toScreen = v;
-  const { trajectory: traj } = state.plan;
-  const obs = state.obstacles.obstacles;
-  const T = state.T;
+// each obstacle's path, and its keep-out circle and marker at the marked times (once for a
+// static one); a time label only where it keeps clear of those `placed` before it
+function drawObstacles(svg, v, obs, T, placed) {
   const n = state.obstacles.t.length;
-  drawGrid(svg, v);
-  drawZones(svg, v);
-  const arrows = drawCurrent(svg, v);
-
-  // obstacle paths, and keep-out circles at the marked times
   const marks = MARK_FRACTIONS.map((f) => f * T);
-  // time labels: the vehicle's come first; an obstacle's that would overlap one is left out
-  const placed = MARK_FRACTIONS.map((f) => [
-    v.x(sampleAt(traj.x, T, f * T)) + 7,
-    v.y(sampleAt(traj.y, T, f * T)) - 7,
-  ]);
   obs.forEach((o, k) => {
     const color = COLORS[k % COLORS.length];
     el("path", { d: pathData(o.x, o.y, v), class: "obstacle-path", fill: "none", stroke: color,
       "stroke-width": 1, "stroke-opacity": 0.55 }, svg);
-    drawTrackSamples((state.request.obstacles || [])[k], T, v, color);
+    drawTrackSamples(svg, (state.request.obstacles || [])[k], T, v, color);
     // an uncertain track's keep-out widens in time (radius per time): never drawn once only
     const isStatic = !o.radius && o.x.every((x) => x === o.x[0]) && o.y.every((y) => y === o.y[0]);
     MARK_FRACTIONS.forEach((f, j) => {
@@ -562,6 +559,43 @@ function drawScene() {
       }
     });
   });
+}
+
+// the obstacles' moving parts (placed by moveObstacles): a centre, a name and a keep-out
+function drawObstaclesNow(svg, v, obs) {
+  return obs.map((o, k) => {
+    const color = COLORS[k % COLORS.length];
+    const g = el("g", { class: "obstacle-now" }, svg);
+    const zone = o.clearance
+      ? el("circle", { r: o.clearance * v.s, fill: color, "fill-opacity": 0.18, stroke: color, "stroke-width": 2 }, g)
+      : null;
+    const centre = el("circle", { r: 5, fill: color }, g);
+    const label = el("text", { "font-size": 12, fill: color, "font-weight": 600 }, g);
+    label.textContent = o.name;
+    return { zone, centre, label, color };
+  });
+}
+
+function drawScene() {
+  const svg = $("scene");
+  svg.replaceChildren();
+  const v = computeView();
+  state.toScreen = v;
+  const { trajectory: traj } = state.plan;
+  const obs = state.obstacles.obstacles;
+  const T = state.T;
+  drawGrid(svg, v);
+  drawZones(svg, v);
+  const arrows = drawCurrent(svg, v);
+
+  // obstacle paths, and keep-out circles at the marked times
+  const marks = MARK_FRACTIONS.map((f) => f * T);
+  // time labels: the vehicle's come first; an obstacle's that would overlap one is left out
+  const placed = MARK_FRACTIONS.map((f) => [
+    v.x(sampleAt(traj.x, T, f * T)) + 7,
+    v.y(sampleAt(traj.y, T, f * T)) - 7,
+  ]);
+  drawObstacles(svg, v, obs, T, placed);
 
   const ruled = drawRuleKeepOuts(svg, v, obs, marks);
 
@@ -588,18 +622,7 @@ function drawScene() {
   }
 
   // the moving parts
-  const dynamic = { obstacles: [], vehicle: null, arrows, ruled };
-  obs.forEach((o, k) => {
-    const color = COLORS[k % COLORS.length];
-    const g = el("g", { class: "obstacle-now" }, svg);
-    const zone = o.clearance
-      ? el("circle", { r: o.clearance * v.s, fill: color, "fill-opacity": 0.18, stroke: color, "stroke-width": 2 }, g)
-      : null;
-    const centre = el("circle", { r: 5, fill: color }, g);
-    const label = el("text", { "font-size": 12, fill: color, "font-weight": 600 }, g);
-    label.textContent = o.name;
-    dynamic.obstacles.push({ zone, centre, label, color });
-  });
+  const dynamic = { obstacles: drawObstaclesNow(svg, v, obs), vehicle: null, arrows, ruled };
   const vg = el("g", { id: "vehicle-now" }, svg);
   el("polygon", { points: "14,0 -9,-7 -5,0 -9,7", fill: "#ffb000", stroke: "#000", "stroke-width": 1.2 }, vg);
   dynamic.vehicle = vg;
@@ -677,9 +700,9 @@ function setCurrent(arrows, t) {
   });
 }
 
-function drawLegend(svg, obs) {
+function drawLegend(svg, obs, vehicles = [["vehicle", VEHICLE_COLOR]]) {
   const g = el("g", { class: "legend" }, svg);
-  const rows = [["vehicle", VEHICLE_COLOR], ...obs.map((o, k) => [
+  const rows = [...vehicles, ...obs.map((o, k) => [
     `${o.name}${o.clearance ? ` (a = ${fmt(o.clearance, 3)} m)` : ""}`, COLORS[k % COLORS.length]])];
   const width = 170;
   el("rect", { x: W - width - 8, y: 8, width, height: 10 + rows.length * 17 + 17, fill: "#fff",
@@ -696,7 +719,40 @@ function drawLegend(svg, obs) {
   });
 }
 
+// the obstacles at time t; `distanceOf(ox, oy)` is the distance (m) that is compared with an
+// obstacle's clearance (to the vehicle, or to the nearest vehicle of a fleet). The readout's notes.
+function moveObstacles(t, distanceOf) {
+  const T = state.T;
+  const v = state.toScreen;
+  const notes = [];
+  state.obstacles.obstacles.forEach((o, k) => {
+    const ox = sampleAt(o.x, T, t);
+    const oy = sampleAt(o.y, T, t);
+    const d = state.dynamic.obstacles[k];
+    const sx = v.x(ox).toFixed(2);
+    const sy = v.y(oy).toFixed(2);
+    d.centre.setAttribute("cx", sx);
+    d.centre.setAttribute("cy", sy);
+    d.label.setAttribute("x", (v.x(ox) + 8).toFixed(2));
+    d.label.setAttribute("y", (v.y(oy) - 8).toFixed(2));
+    const dist = distanceOf(ox, oy);
+    const inside = o.clearance && dist < o.clearance * (1 - 1e-6);
+    if (d.zone) {
+      d.zone.setAttribute("cx", sx);
+      d.zone.setAttribute("cy", sy);
+      d.zone.setAttribute("stroke", inside ? "#b00020" : d.color);
+      d.zone.setAttribute("stroke-width", inside ? 4 : 2);
+    }
+    notes.push({ text: `${o.name}: ${dist.toFixed(2)} m${o.clearance ? ` (a = ${fmt(o.clearance, 3)})` : ""}`, inside });
+  });
+  return notes;
+}
+
 function setTime(t) {
+  if (state.fleet) {
+    setFleetTime(t); // fleet.js
+    return;
+  }
   if (!state.plan) return;
   const T = state.T;
   state.t = Math.min(Math.max(t, 0), T);
@@ -708,27 +764,7 @@ function setTime(t) {
   if (state.dynamic.arrows) setCurrent(state.dynamic.arrows, state.t);
   state.dynamic.vehicle.setAttribute(
     "transform", `translate(${v.x(x).toFixed(2)},${v.y(y).toFixed(2)}) rotate(${(-psi * 180 / Math.PI).toFixed(2)})`);
-  const notes = [];
-  state.obstacles.obstacles.forEach((o, k) => {
-    const ox = sampleAt(o.x, T, state.t);
-    const oy = sampleAt(o.y, T, state.t);
-    const d = state.dynamic.obstacles[k];
-    const sx = v.x(ox).toFixed(2);
-    const sy = v.y(oy).toFixed(2);
-    d.centre.setAttribute("cx", sx);
-    d.centre.setAttribute("cy", sy);
-    d.label.setAttribute("x", (v.x(ox) + 8).toFixed(2));
-    d.label.setAttribute("y", (v.y(oy) - 8).toFixed(2));
-    const dist = Math.hypot(x - ox, y - oy);
-    const inside = o.clearance && dist < o.clearance * (1 - 1e-6);
-    if (d.zone) {
-      d.zone.setAttribute("cx", sx);
-      d.zone.setAttribute("cy", sy);
-      d.zone.setAttribute("stroke", inside ? "#b00020" : d.color);
-      d.zone.setAttribute("stroke-width", inside ? 4 : 2);
-    }
-    notes.push({ text: `${o.name}: ${dist.toFixed(2)} m${o.clearance ? ` (a = ${fmt(o.clearance, 3)})` : ""}`, inside });
-  });
+  const notes = moveObstacles(state.t, (ox, oy) => Math.hypot(x - ox, y - oy));
   for (const r of state.dynamic.ruled) r.path.setAttribute("d", keepOutPath(r, state.t, T, v));
   $("slider").value = String(Math.round((state.t / T) * 1000));
   $("clock").textContent = `t = ${state.t.toFixed(2)} s`;
@@ -919,7 +955,7 @@ function frame(now) {
 }
 
 function play() {
-  if (!state.plan) return;
+  if (!state.plan && !state.fleet) return;
   if (state.t >= state.T) setTime(0);
   state.playing = true;
   state.lastFrame = null;

@@ -1,5 +1,5 @@
 """A fleet drawn over real HTTP: POST /plot of a fleet, GET /jobs/{id}/plot of a fleet's job
-(PNG and SVG).
+(PNG and SVG), and the live page planning the fleet example in headless Chromium.
 
 The SVG is read as the picture's structure (service/outputs/fleet_plot.py names its groups):
 one path per vehicle in distinct colours, spanning that vehicle's answered trajectory; one
@@ -12,13 +12,14 @@ import itertools
 import re
 import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
 from tests.problems import assert_problem
-from tests.service.test_plot import PNG_MAGIC, _decode_png
+from tests.service.test_plot import CHROMIUM, CHROMIUM_ARGS, PNG_MAGIC, _decode_png
 
 SVG = "{http://www.w3.org/2000/svg}"
 
@@ -137,3 +138,67 @@ def test_post_plot_draws_a_fleet_and_refuses_a_bad_one(base_url: str) -> None:
     close["vehicles"][1]["start"] = {"x": 1, "y": 1}
     problem = assert_problem(httpx.post(base_url + "/plot", json=close, timeout=30), 422)
     assert problem["detail"].startswith("vehicles[1].start"), problem["detail"]
+
+
+def test_page_draws_a_fleet(base_url: str, tmp_path: Path) -> None:
+    """The fleet example on the page: one path per vehicle in its own colour with a legend,
+    every pair's distance against the separation, the fleet's figures in the summary."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} is not installed")
+    errors: list[str] = []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 1000})
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.on("console", lambda msg: errors.append(msg.text) if msg.type == "error" else None)
+            page.goto(base_url + "/")
+            page.wait_for_function(
+                "document.querySelector('#example option[value=fleet]') !== null"
+            )
+            assert "fleet of 4 vehicles" in page.inner_text("#example option[value=fleet]")
+            page.select_option("#example", "case1")  # its method is "both": a fleet's is not
+            page.click("#load")
+            page.wait_for_function("document.querySelector('#scenario').value.includes('2.1*t')")
+            page.select_option("#example", "fleet")
+            page.click("#load")
+            page.wait_for_function("document.querySelector('#scenario').value.includes('v4')")
+            assert page.input_value("#method") == "collocation"
+            page.fill("#nodes", "20")
+            page.click("#plan")
+            page.wait_for_function(
+                "document.querySelectorAll('#scene path.fleet-path').length === 4",
+                timeout=120_000,
+            )
+            drawn = page.eval_on_selector_all(
+                "#scene path.fleet-path",
+                "ps => ps.map(p => [p.dataset.vehicle, p.getAttribute('stroke'),"
+                " p.getAttribute('d').split('L').length])",
+            )
+            assert [d[0] for d in drawn] == ["v1", "v2", "v3", "v4"]
+            assert len({d[1] for d in drawn}) == 4
+            assert all(d[2] > 100 for d in drawn)  # the answers' samples (241 a vehicle)
+            legend = page.eval_on_selector("#scene g.legend", "g => g.textContent")
+            assert all(name in legend for name in ("v1", "v2", "v3", "v4"))
+            # the distance chart: six pairs, the separation line flat at 3 m, the closest marked
+            assert page.eval_on_selector_all("#inputs polyline.pair-distance", "p => p.length") == 6
+            y1, y2 = (page.get_attribute("#separation-line", a) for a in ("y1", "y2"))
+            assert y1 is not None and y1 == y2
+            # the closest pair's least distance (3.03 m, just over the separation) on the line
+            cy = page.get_attribute("#closest-mark", "cy")
+            assert cy is not None and abs(float(cy) - float(y1)) < 3
+            summary = page.inner_text("#summary")
+            assert "optimal" in summary
+            assert "scheme joint" in summary or "scheme prioritized" in summary
+            assert "total energy" in summary and "closest" in summary
+            page.eval_on_selector(
+                "#slider",
+                "s => { s.value = '500'; s.dispatchEvent(new Event('input', {bubbles: true})); }",
+            )
+            assert page.inner_text("#clock") == "t = 6.00 s"
+            assert "v1-v2" in page.inner_text("#readout")
+            page.screenshot(path=str(tmp_path / "fleet.png"), full_page=True)
+        finally:
+            browser.close()
+    assert not errors, errors

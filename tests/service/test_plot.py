@@ -88,9 +88,11 @@ def test_index_page_and_assets(base_url: str) -> None:
     assert resp.headers["content-type"].startswith("text/html")
     page = resp.text
     assert "/static/app.js" in page and "/static/style.css" in page
+    assert "/static/fleet.js" in page
     assert "cdn" not in page.lower()
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page)
-    for asset, kind in (("app.js", "javascript"), ("style.css", "text/css")):
+    assets = (("app.js", "javascript"), ("fleet.js", "javascript"), ("style.css", "text/css"))
+    for asset, kind in assets:
         got = httpx.get(f"{base_url}/static/{asset}", timeout=10)
         assert got.status_code == 200 and kind in got.headers["content-type"]
         assert "cdn" not in got.text.lower() and "https://" not in got.text
