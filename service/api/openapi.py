@@ -96,7 +96,9 @@ def _fix_operation(method: str, path: str, op: dict[str, Any], examples: dict[An
             }
     if (method, path) == ("get", "/examples/{name}"):
         content = op["responses"]["200"].setdefault("content", {})
-        content["application/json"] = {"schema": {"$ref": _REF + "PlanRequest"}}
+        content["application/json"] = {
+            "schema": {"anyOf": [{"$ref": _REF + "PlanRequest"}, {"$ref": _REF + "FleetRequest"}]}
+        }
 
 
 def for_clients(schema: dict[str, Any]) -> dict[str, Any]:

@@ -239,7 +239,7 @@ async def examples() -> dict[str, Any]:
 
 @router.get("/examples/{name}", tags=["page"], responses={404: {"description": "no such example"}})
 async def example(name: str) -> Any:
-    """One example as a /plan request body."""
+    """One example as a /plan request body (a single plan's or a fleet's)."""
     if name not in example_names():
         raise HTTPException(404, f"no example named {name[:64]!r}; see GET /examples")
     return JSONResponse(json.loads((EXAMPLES_DIR / f"{name}.json").read_text()))
