@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import io
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -71,18 +71,14 @@ def vehicle_colors(n: int) -> list[str]:
     ]
 
 
-def shared_request(request: Mapping[str, Any]) -> dict[str, Any]:
-    """The fields the vehicles share (obstacles, zones, region, frame, current, options) as a
-    single plan's request body: the first vehicle's, which the single plan's drawing takes."""
-    fleet = FleetRequest.model_validate(dict(request))
-    return fleet.vehicle_request(0).model_dump(mode="json")
-
-
 def trajectories(answer: Mapping[str, Any]) -> dict[str, Path2D]:
-    """Each vehicle's answered trajectory (t, x, y), by name in the answer's order."""
+    """Each vehicle's answered trajectory (t, x, y), by name in the answer's order (a vehicle
+    answered without one, as when the fleet's time ran out, is left out)."""
     out: dict[str, Path2D] = {}
     for v in answer["vehicles"]:
         tr = v["plan"]["trajectory"]
+        if not tr["t"]:
+            continue
         out[v["name"]] = (
             np.asarray(tr["t"], dtype=float),
             np.asarray(tr["x"], dtype=float),
@@ -112,15 +108,13 @@ def pair_distances(answer: Mapping[str, Any]) -> list[tuple[str, str, FloatArray
 
 
 def _vehicles(
-    ax: Axes, paths: dict[str, Path2D], colors: Sequence[str], separation: float, horizon: float
+    ax: Axes, paths: dict[str, Path2D], colors: Mapping[str, str], separation: float, horizon: float
 ) -> None:
     """Each vehicle's path, start (a square) and goal (a star) in its colour, its position at
     the marked times with a disk of half the separation about it."""
     marks = np.asarray(mark_times(horizon))
-    for k, (name, (t, x, y)) in enumerate(paths.items()):
-        if not t.size:
-            continue
-        color = colors[k]
+    for name, (t, x, y) in paths.items():
+        color = colors[name]
         (line,) = ax.plot(x, y, color=color, lw=2.0, label=name, zorder=5)
         line.set_gid(f"vehicle-{name}")
         at = np.clip(marks, float(t[0]), float(t[-1]))
@@ -142,18 +136,21 @@ def _paths_panel(
     ax: Axes,
     request: Mapping[str, Any],
     answer: Mapping[str, Any],
-    colors: Sequence[str],
+    colors: Mapping[str, str],
 ) -> None:
-    shared = shared_request(request)
-    horizon = fleet_horizon(answer)
-    obstacles, pad = draw_obstacles(ax, shared, horizon)
+    fleet = FleetRequest.model_validate(dict(request))
+    shared = fleet.vehicle_request(0).model_dump(mode="json")
     paths = trajectories(answer)
-    separation = float(request["separation"])
-    _vehicles(ax, paths, colors, separation, horizon)
+    horizon = fleet_horizon(answer) or fleet.horizon
+    obstacles, pad = draw_obstacles(ax, shared, horizon)
+    _vehicles(ax, paths, colors, fleet.separation, horizon)
     draw_zones(ax, shared, np.asarray(mark_times(horizon)))
-    px = np.concatenate([x for _, x, _ in paths.values()])
-    py = np.concatenate([y for _, _, y in paths.values()])
-    finish_path_panel(fig, ax, shared, path_view(px, py, max(pad, separation), obstacles))
+    # the view takes in every path (without any: the vehicles' starts and goals)
+    ends = [p for v in fleet.vehicles for p in (v.start, v.goal)]
+    xs = [x for _, x, _ in paths.values()] or [np.array([float(p.x or 0) for p in ends])]
+    ys = [y for _, _, y in paths.values()] or [np.array([float(p.y or 0) for p in ends])]
+    px, py = np.concatenate(xs), np.concatenate(ys)
+    finish_path_panel(fig, ax, shared, path_view(px, py, max(pad, fleet.separation), obstacles))
 
 
 def _distances_panel(ax: Axes, answer: Mapping[str, Any]) -> None:
@@ -186,6 +183,9 @@ def _distances_panel(ax: Axes, answer: Mapping[str, Any]) -> None:
         )
         mark.set_gid("closest")
     ax.set_ylim(bottom=0.0)
+    horizon = fleet_horizon(answer)
+    if horizon > 0:
+        ax.set_xlim(0.0, horizon)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
     ax.set_title("every pair's distance", fontsize=10)
@@ -213,7 +213,8 @@ def render_fleet(
     answer."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    colors = vehicle_colors(len(answer["vehicles"]))
+    names = [v["name"] for v in answer["vehicles"]]
+    colors = dict(zip(names, vehicle_colors(len(names)), strict=True))
     fig = Figure(figsize=(10.0, 9.0), dpi=100)
     top, bottom = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3.0, 1.4]})
     fig.subplots_adjust(left=0.08, right=0.72, top=0.94, bottom=0.06, hspace=0.3)
@@ -231,7 +232,6 @@ __all__ = [
     "fleet_horizon",
     "pair_distances",
     "render_fleet",
-    "shared_request",
     "trajectories",
     "vehicle_colors",
 ]

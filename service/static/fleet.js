@@ -51,12 +51,14 @@ function planShaped(body) {
   return { ...shared, start: first.start, goal: first.goal, horizon: first.horizon ?? body.horizon };
 }
 
+// the vehicles answered with a trajectory (one without, as when the fleet's time ran out, is
+// not drawn), each in the colour of its place in the answer
 function fleetPaths(answer) {
   const n = answer.vehicles.length;
   return answer.vehicles.map((v, k) => {
     const tr = v.plan.trajectory;
     return { name: v.name, plan: v.plan, t: tr.t, x: tr.x, y: tr.y, color: fleetColor(k, n) };
-  });
+  }).filter((p) => p.t.length);
 }
 
 // every pair's distance at the union of their sample times (i before j, as the answer's pairs)
@@ -80,7 +82,7 @@ function pairSeries(paths, answer) {
 // Draw a fleet's answer; false (and the error shown) when it cannot be
 async function showFleet(body, result) {
   const paths = fleetPaths(result);
-  if (paths.some((p) => !p.t.length)) { // a vehicle without a plan: nothing to draw
+  if (!paths.length) { // no vehicle has a plan: nothing to draw
     forgetPlan();
     showError({ title: `No plan (${result.status})`, detail: result.message });
     return false;
