@@ -27,7 +27,9 @@ SEPARATION = 3.0
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ReplanServer]:
-    srv = ReplanServer(tmp_path_factory.mktemp("fleet-replan"))
+    # the checks between updates (re-integrating every vehicle) may take longer than the
+    # module server's idle limit of 3 s on a loaded machine
+    srv = ReplanServer(tmp_path_factory.mktemp("fleet-replan"), AUVPLAN_REPLAN_IDLE_TIMEOUT="60")
     try:
         yield srv
     finally:
