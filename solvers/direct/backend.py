@@ -18,7 +18,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -284,11 +284,24 @@ def solve_nlp(
     ``multipliers`` (lam_x0, lam_g0), from that primal-dual point (use warm-start settings).
     The run stops after ``settings.max_wall_time`` s (counted from the start of the run, after
     the solver was built)."""
-    solver = ipopt_solver(key, settings)
-    lbx, ubx, lbg, ubg = bounds
     duals = {} if multipliers is None else {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
+    solver = ipopt_solver(key, settings)
+    return _run_solver(solver, w0, p, bounds, settings.max_wall_time, duals)
+
+
+def _run_solver(
+    solver: ca.Function,
+    w0: FloatArray,
+    p: FloatArray,
+    bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    max_wall_time: float,
+    duals: dict[str, FloatArray],
+) -> NlpOutcome:
+    """One run of a solver made with the deadline callback, stopped after ``max_wall_time``
+    s (counted from the start of the run)."""
+    lbx, ubx, lbg, ubg = bounds
     t0 = time.perf_counter()
-    _run.deadline = t0 + max(0.0, float(settings.max_wall_time))
+    _run.deadline = t0 + max(0.0, float(max_wall_time))
     try:
         sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **duals)
     finally:
@@ -310,6 +323,50 @@ def solve_nlp(
         wall_time=wall,
         constraint_violation=viol,
     )
+
+
+#: Parametric NLPs composed elsewhere (a fleet vehicle's NLP with its half-plane rows as
+#: parameters), their solvers kept per process by the caller's identity (bounded LRU).
+_composed: OrderedDict[Hashable, tuple[ca.Function, _Deadline]] = OrderedDict()
+
+
+def composed_solver(
+    ident: Hashable, name: str, build: Callable[[], dict[str, ca.SX]]
+) -> ca.Function:
+    """An IPOPT solver of the NLP ``build()`` (x, p, f, g), created once per process for
+    ``ident`` (bounded LRU) with the deadline callback of :func:`solve_nlp`."""
+    with _solvers_lock:
+        hit = _composed.get(ident)
+        if hit is not None:
+            _composed.move_to_end(ident)
+            return hit[0]
+    nlp = build()
+    n_w, n_g, n_p = (int(nlp[k].numel()) for k in ("x", "g", "p"))
+    callback = _Deadline(name + "_deadline", n_w, n_g, n_p)
+    opts = nlpsol_options(IpoptSettings())
+    opts["iteration_callback"] = callback
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    with _solvers_lock:
+        _composed[ident] = (solver, callback)
+        while len(_composed) > SOLVER_CACHE_SIZE:
+            _composed.popitem(last=False)
+    return solver
+
+
+def solve_parametric(
+    ident: Hashable,
+    name: str,
+    build: Callable[[], dict[str, ca.SX]],
+    w0: FloatArray,
+    p: FloatArray,
+    bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    max_wall_time: float,
+) -> NlpOutcome:
+    """Run IPOPT once on the cached solver of ``build()`` (:func:`composed_solver`) from
+    ``w0`` with parameters ``p`` and ``bounds``, stopped after ``max_wall_time`` s; the
+    outcome as :func:`solve_nlp`'s."""
+    solver = composed_solver(ident, name, build)
+    return _run_solver(solver, w0, p, bounds, max_wall_time, {})
 
 
 def solve_composed(

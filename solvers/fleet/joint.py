@@ -40,7 +40,7 @@ from solvers.report import SolverReport
 JOINT_MARGIN = 0.01
 
 
-def _positions(tr: Transcription, w: ca.SX) -> ca.SX:
+def point_positions(tr: Transcription, w: ca.SX) -> ca.SX:
     """The positions (2, 2n + 1) at the constraint points (nodes, then midpoints) of a
     Hermite-Simpson transcription's variables ``w`` (X, U, Xm, Um, ... in that order)."""
     n = tr.key.intervals
@@ -66,7 +66,7 @@ def _compose(
         ps.append(p)
         fs.append(f)
         gs.append(g)
-        pos.append(_positions(tr, w))
+        pos.append(point_positions(tr, w))
         w_slices.append(slice(i_w, i_w + tr.n_w))
         g_slices.append(slice(i_g, i_g + tr.n_g))
         i_w, i_g = i_w + tr.n_w, i_g + tr.n_g
@@ -124,7 +124,7 @@ def plan_joint(
         for tr, sl, problem in zip(trs, w_slices, fleet.problems, strict=True)
     ]
     outcomes = tuple(
-        _assessed(fleet, k, trajs, breaks, options[k], budget, t0) for k in range(fleet.size)
+        assessed(fleet, k, trajs, breaks, options[k], budget, t0) for k in range(fleet.size)
     )
     pairs = check_pairs(fleet, [t.states for t in trajs])
     joint = FleetOutcome(
@@ -136,7 +136,7 @@ def plan_joint(
     return replace(start, seconds=joint.seconds)
 
 
-def _assessed(
+def assessed(
     fleet: Fleet,
     k: int,
     trajs: Sequence[Trajectory],
@@ -144,9 +144,10 @@ def _assessed(
     opts: MethodOptions,
     budget: Budget,
     t0: float,
+    message: str = "joint NLP converged",
 ) -> Outcome:
-    """Vehicle k's joint plan assessed as a plan of its problem with the other vehicles'
-    joint plans as obstacles."""
+    """Vehicle k's plan among ``trajs`` (the fleet's, on the mesh ``breaks``) assessed as a
+    plan of its problem with the other vehicles' plans as obstacles."""
     problem = fleet.problems[k]
     others = tuple(
         other_vehicle(fleet.names[i], t.states, fleet.required(i, k))
@@ -155,7 +156,7 @@ def _assessed(
     )
     full = replace(problem, obstacles=(*problem.obstacles, *others))
     result = assess(
-        full, opts.plan, "optimal", "joint NLP converged", trajs[k],
+        full, opts.plan, "optimal", message, trajs[k],
         breaks, SolverReport(), [], t0, budget=budget,
     )  # fmt: skip
     return Outcome("collocation", result, full, result)
