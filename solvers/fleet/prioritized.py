@@ -15,11 +15,19 @@ not get past the ones before it), it is moved one place earlier and the plans fr
 made again, at most ``max_swaps`` times; a vehicle that still fails keeps its plan, and the
 answer names what is not proven.
 
+Then swaps on cost: when a vehicle's plan costs more than :data:`COST_RATIO` (1.5) times its
+plan alone (it went round the ones before it), it is tried one place earlier and the plans
+from there on are made again; the new order is kept only when the whole fleet is proven and
+costs less, the dearest vehicle (by that ratio) first. Every change of order kept, on failure
+or on cost, counts in ``swaps``, and the tries together stay within ``max_swaps``. The plans
+alone are made for this only (the first vehicle's plan is its plan alone already).
+
 Each vehicle's solve gets an equal share of what is left of the budget.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -32,6 +40,9 @@ from solvers.plan import MethodOptions, Outcome, plan
 
 #: the least share (s) of the budget a vehicle's solve gets.
 MIN_SHARE = 0.5
+#: a vehicle whose plan costs more than this many times its plan alone is tried one place
+#: earlier (swaps on cost).
+COST_RATIO = 1.5
 
 
 @dataclass(frozen=True)
@@ -98,21 +109,19 @@ def plan_one(
     return plan(replace(problem, obstacles=(*problem.obstacles, *others)), opts, b)
 
 
-def plan_prioritized(
+def _plan_from(
     fleet: Fleet,
     options: Sequence[MethodOptions],
     budget: Budget,
-    order: Sequence[int] | None = None,
-    max_swaps: int | None = None,
-) -> FleetOutcome:
-    """Plan the fleet by priorities (see the module); ``options`` per vehicle, in the fleet's
-    order; ``order`` the first priorities (default: the fleet's order, earlier arrivals first)."""
-    t0 = time.perf_counter()
-    if order is None:
-        order = sorted(range(fleet.size), key=lambda i: fleet.problems[i].horizon)
-    sequence = list(order)
-    swaps, limit = 0, fleet.size if max_swaps is None else max_swaps
-    done: list[tuple[int, Outcome]] = []
+    sequence: list[int],
+    done: list[tuple[int, Outcome]],
+    swaps: int,
+    limit: int,
+) -> tuple[list[tuple[int, Outcome]], int]:
+    """The pass from the plans ``done`` (the first of ``sequence``, which it may reorder):
+    each next vehicle against the ones before it, moved one place earlier when it fails
+    (counted in the swaps, at most ``limit``); the plans in order and the swaps."""
+    done = list(done)
     while len(done) < fleet.size:
         pos = len(done)
         k = sequence[pos]
@@ -123,12 +132,74 @@ def plan_prioritized(
             done.pop()  # the one before is planned again after it
             continue
         done.append((k, out))
+    return done, swaps
+
+
+def _outcome(
+    fleet: Fleet, sequence: Sequence[int], done: Sequence[tuple[int, Outcome]], swaps: int,
+    t0: float,
+) -> FleetOutcome:  # fmt: skip
+    """The fleet of the plans ``done``, every pair proven."""
     outcomes = dict(done)
     ordered = tuple(outcomes[i] for i in range(fleet.size))
     pairs = check_pairs(fleet, [o.plan.trajectory.states for o in ordered])
     return FleetOutcome(
         "prioritized", tuple(sequence), ordered, pairs, swaps, time.perf_counter() - t0
     )
+
+
+def _costly(
+    fleet: Fleet, done: Sequence[tuple[int, Outcome]], alone: Sequence[float], ratio: float
+) -> list[int]:
+    """The places (>= 1) whose vehicle's plan costs more than ``ratio`` times its plan alone
+    (``alone``, N^2 s, in the fleet's order), the dearest (by that ratio) first."""
+    worst = sorted(
+        ((o.plan.energy.objective / max(alone[k], 1e-12), pos) for pos, (k, o) in enumerate(done)),
+        reverse=True,
+    )
+    return [pos for r, pos in worst if pos > 0 and r > ratio]
+
+
+def plan_prioritized(
+    fleet: Fleet,
+    options: Sequence[MethodOptions],
+    budget: Budget,
+    order: Sequence[int] | None = None,
+    max_swaps: int | None = None,
+    cost_ratio: float = COST_RATIO,
+) -> FleetOutcome:
+    """Plan the fleet by priorities (see the module); ``options`` per vehicle, in the fleet's
+    order; ``order`` the first priorities (default: the fleet's order, earlier arrivals first);
+    ``cost_ratio`` the swaps on cost' threshold (inf: none)."""
+    t0 = time.perf_counter()
+    if order is None:
+        order = sorted(range(fleet.size), key=lambda i: fleet.problems[i].horizon)
+    sequence = list(order)
+    limit = fleet.size if max_swaps is None else max_swaps
+    done, swaps = _plan_from(fleet, options, budget, sequence, [], 0, limit)
+    best = _outcome(fleet, sequence, done, swaps, t0)
+    if not best.proven or not math.isfinite(cost_ratio) or swaps >= limit:
+        return best
+    first, first_plan = done[0]
+    alone = [
+        first_plan.plan.energy.objective
+        if k == first
+        else plan(fleet.problems[k], options[k], share(budget, fleet.size)).plan.energy.objective
+        for k in range(fleet.size)
+    ]
+    tries = swaps
+    costly = _costly(fleet, done, alone, cost_ratio)
+    while costly and tries < limit and not budget.expired():
+        pos, tries = costly.pop(0), tries + 1
+        trial = list(best.order)
+        trial[pos - 1], trial[pos] = trial[pos], trial[pos - 1]
+        prefix = [(k, best.outcomes[k]) for k in trial[: pos - 1]]
+        plans, n = _plan_from(fleet, options, budget, trial, prefix, best.swaps + 1, limit)
+        out = _outcome(fleet, trial, plans, n, t0)
+        if out.proven and out.total_energy < best.total_energy:
+            best, done = out, plans
+            costly = _costly(fleet, done, alone, cost_ratio)
+    return replace(best, seconds=time.perf_counter() - t0)
 
 
 def plan_alone(fleet: Fleet, options: Sequence[MethodOptions], budget: Budget) -> FleetOutcome:
