@@ -92,11 +92,14 @@ class FleetRequest(StrictModel):
     method: Literal["collocation"] = Field(
         default="collocation", description="each vehicle is planned by collocation"
     )
-    scheme: Literal["auto", "prioritized", "joint"] = Field(
+    scheme: Literal["auto", "prioritized", "joint", "distributed"] = Field(
         default="auto",
         description="prioritized: each vehicle against the plans of those before it, the "
-        "order improved by swaps when one fails; joint: then one NLP of all the vehicles "
-        "from those plans, kept when proven and cheaper; auto: joint for small fleets",
+        "order improved by swaps when one fails or costs too much; joint: then one NLP of all "
+        "the vehicles from those plans, kept when proven and cheaper; distributed: every "
+        "vehicle its own NLP, kept on its side of each other's by half-planes renewed every "
+        "iteration, from the plans alone (the prioritized fleet when not proven); auto: joint "
+        "for small fleets, distributed for larger ones",
     )
     sweeps: Annotated[int, Field(ge=0, le=4, strict=True)] = Field(
         default=0,

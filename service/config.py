@@ -100,6 +100,13 @@ class Settings(BaseSettings):
         le=32,
         description="most vehicles in one fleet request (the schema's own bound is 32)",
     )
+    fleet_processes: int = Field(
+        default=0,
+        ge=0,
+        le=32,
+        description="a fleet's distributed scheme runs each iteration's per-vehicle solves in "
+        "a local pool of this many processes inside the worker; 0: one after the other",
+    )
     max_nodes: int = Field(
         default=2000,
         ge=4,

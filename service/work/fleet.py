@@ -9,6 +9,7 @@ proof, the closest pair and when, the total energy, the order and the scheme.
 
 from __future__ import annotations
 
+import multiprocessing
 from typing import Any
 
 from schemas.fleet import FleetRequest
@@ -20,6 +21,8 @@ from service.outputs.responses import Body, json_safe, to_json
 from service.work.planning import answer_of, run_plan
 from solvers.budget import Budget
 from solvers.fleet import FleetOutcome, plan_fleet
+from solvers.fleet.distributed import process_pool
+from solvers.fleet.schemes import DISTRIBUTED_FROM
 
 __all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_fleet_export", "run_request"]
 
@@ -54,10 +57,21 @@ def answer_fleet(job: FleetJob, progress: Any = None, received_at: float | None 
 
 
 def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
-    """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer."""
+    """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer. The
+    distributed scheme's per-vehicle solves run one after the other in this process, or, with
+    the setting ``fleet_processes``, in a pool of that many fresh processes started for it."""
     budget = Budget(job.max_wall_time, since=received_at)
     options = [j.method for j in job.jobs]
-    outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
+    processes = get_settings().fleet_processes
+    distributed = job.scheme == "distributed" or (
+        job.scheme == "auto" and job.fleet.size >= DISTRIBUTED_FROM
+    )
+    # a daemonic worker (a Dask worker's) may not start processes: one after the other there
+    if processes and distributed and not multiprocessing.current_process().daemon:
+        with process_pool(min(processes, job.fleet.size)) as pool:
+            outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps, pool.map)
+    else:
+        outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
     return fleet_body_of(job, outcome, budget)
 
 
