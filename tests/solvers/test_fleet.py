@@ -4,6 +4,7 @@ dense scans of the plans' own interpolants (independent of the enclosures)."""
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -130,3 +131,40 @@ def test_the_joint_nlp_keeps_the_start_when_horizons_differ() -> None:
     fleet = Fleet(("a", "b"), (a, replace(b, horizon=12.0)), 3.0)
     out = plan_prioritized(fleet, [OPTIONS] * 2, Budget(60))
     assert plan_joint(fleet, [OPTIONS] * 2, Budget(60), out) is out
+
+
+def slow_and_fast() -> Fleet:
+    """'slow' creeps 2 m across the middle of 'fast''s 20 m line (rotated off the axes), both
+    in 10 s: slow planned first, fast goes round it at about 1.18 times its cost alone; fast
+    first, slow steps aside for far less."""
+    c, s = math.cos(0.3), math.sin(0.3)
+
+    def at(x: float, y: float, heading: float) -> tuple[float, ...]:
+        return (c * x - s * y, s * x + c * y, heading + 0.3, 0.0, 0.0, 0.0)
+
+    slow = Problem(at(10, -1, math.pi / 2), at(10, 1, math.pi / 2), 10.0)
+    fast = Problem(at(0, 0, 0), at(20, 0, 0), 10.0)
+    return Fleet(("slow", "fast"), (slow, fast), 3.0)
+
+
+def test_a_vehicle_that_costs_too_much_is_moved_earlier_when_the_fleet_is_cheaper() -> None:
+    fleet = slow_and_fast()
+    opts = [MethodOptions("collocation", PlanOptions(nodes=40), IndirectOptions())] * 2
+    kept = plan_prioritized(fleet, opts, Budget(60), cost_ratio=math.inf)
+    assert kept.proven and kept.order == (0, 1) and kept.swaps == 0
+    alone = plan_alone(fleet, opts, Budget(60))
+    ratio = kept.outcomes[1].plan.energy.objective / alone.outcomes[1].plan.energy.objective
+    assert 1.1 < ratio < 1.5  # the default threshold leaves it
+    assert plan_prioritized(fleet, opts, Budget(60)).order == (0, 1)
+    swapped = plan_prioritized(fleet, opts, Budget(60), cost_ratio=1.1)
+    assert swapped.order == (1, 0) and swapped.swaps == 1
+    assert swapped.proven, swapped.failures(fleet.names)
+    assert swapped.total_energy < kept.total_energy
+    assert scanned(swapped, fleet)[("slow", "fast")] >= 3.0 * (1 - 1e-6)
+    # fast first, slow costs many times its plan alone, but slow first costs the fleet more:
+    # the swap is tried and not kept
+    first = plan_prioritized(fleet, opts, Budget(60), order=(1, 0))
+    assert first.outcomes[0].plan.energy.objective > 1.5 * alone.outcomes[0].plan.energy.objective
+    assert first.order == (1, 0) and first.swaps == 0 and first.proven
+    # no swap at all: the tries stay within max_swaps
+    assert plan_prioritized(fleet, opts, Budget(60), max_swaps=0, cost_ratio=1.1).order == (0, 1)
