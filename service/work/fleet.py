@@ -22,7 +22,7 @@ from service.work.planning import answer_of, run_plan
 from solvers.budget import Budget
 from solvers.fleet import FleetOutcome, plan_fleet
 from solvers.fleet.distributed import process_pool
-from solvers.fleet.schemes import DISTRIBUTED_FROM
+from solvers.fleet.schemes import runs_distributed
 
 __all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_fleet_export", "run_request"]
 
@@ -63,9 +63,7 @@ def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
     budget = Budget(job.max_wall_time, since=received_at)
     options = [j.method for j in job.jobs]
     processes = get_settings().fleet_processes
-    distributed = job.scheme == "distributed" or (
-        job.scheme == "auto" and job.fleet.size >= DISTRIBUTED_FROM
-    )
+    distributed = runs_distributed(job.scheme, job.fleet.size)
     # a daemonic worker (a Dask worker's) may not start processes: one after the other there
     if processes and distributed and not multiprocessing.current_process().daemon:
         with process_pool(min(processes, job.fleet.size)) as pool:

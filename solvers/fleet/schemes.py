@@ -3,24 +3,29 @@
 The rule (``auto``; measured by ``bench/fleet.py`` on 2, 4, 8 and 16 vehicles swapping
 across a circle, docs/guide/fleet.md):
 
-* up to :data:`DISTRIBUTED_FROM` - 1 (4) vehicles: the prioritized plans without the swaps on
-  cost (they changed nothing at 2 and 4 vehicles, for 2 to 8 s), then the joint NLP from
-  them: at 4 it answered 2.5 % less energy than the distributed scheme and 2.5 % less than the
-  joint NLP started from the distributed fleet; at 2 all three tie;
-* from :data:`DISTRIBUTED_FROM` (5) to :data:`JOINT_UP_TO` (8): the distributed scheme from
-  the plans alone (buffered half-planes, :mod:`solvers.fleet.distributed`), then the joint
-  NLP from its fleet: at 8 the lowest energy measured (1.32 times alone, against 1.42 by the
-  joint NLP from the prioritized fleet and 1.49 by priorities) in a fifth of their time;
-* beyond 8: the distributed scheme alone (the joint NLP is not run: at 16 it did not answer a
-  cheaper proven fleet from the prioritized one).
+* up to 4 vehicles (:data:`DISTRIBUTED_FROM` - 1): the prioritized plans, then the joint NLP
+  from them. At 4 it answered 2.5 % less energy than the distributed scheme (and than the
+  joint NLP started from the distributed fleet); at 2 all of them tie (the distributed
+  scheme was a second quicker there, but its midpoints share every detour equally, which the
+  joint NLP does not have to);
+* from 5 to 8 vehicles (:data:`DISTRIBUTED_FROM` to :data:`JOINT_UP_TO`): the distributed
+  scheme from the plans alone (buffered half-planes, :mod:`solvers.fleet.distributed`), then
+  the joint NLP from its fleet. At 8: 1.32 times the energy alone, the least measured
+  (1.42 by the joint NLP from the prioritized fleet, 1.49 by priorities), in a third of the
+  joint NLP's time from the prioritized fleet;
+* beyond 8: the prioritized plans only. At 16 the distributed scheme lost: its first
+  iteration from the plans alone (all sixteen meeting at the centre) was infeasible for every
+  vehicle, and the joint NLP did not answer a cheaper proven fleet from the prioritized one.
 
-When the distributed answer is not proven, the prioritized fleet is planned instead (with the
-swaps on cost). ``prioritized`` runs the prioritized pass with the swaps on cost; ``joint``
-that pass, then the joint NLP; ``distributed`` the distributed scheme only. Best-response
-sweeps run only when asked (``sweeps``): they lost at every size. What lost: the sweeps; the
-distributed scheme's process pool and Dask cluster on this 2-core machine shared with other
-work (no faster than the sequential map at 8 vehicles; see the guide); the swaps on cost
-before the joint NLP.
+``auto`` runs the prioritized pass without the swaps on cost: at 2 and 4 vehicles they kept
+no swap, for 1.7 and 7.8 s more; at 8 they kept three, 2.9 % less energy for 5 times the
+time (96 s more). ``prioritized`` (and ``joint``, whose start it is) run them. When the
+distributed answer is not proven, the prioritized fleet is planned instead. ``distributed``
+runs the distributed scheme only. Best-response sweeps run only when asked (``sweeps``):
+they saved nothing at 2, 4 and 8 vehicles. The process pool and the Dask cluster lost nothing
+to the sequential map but did not win clearly on this 2-core machine shared with other work
+(the guide's figures); the service's worker runs the solves one after the other unless the
+setting ``fleet_processes`` asks for a pool.
 """
 
 from __future__ import annotations
@@ -40,20 +45,29 @@ from solvers.plan import MethodOptions
 Scheme = Literal["auto", "prioritized", "joint", "distributed"]
 #: ``auto`` runs the joint NLP for fleets of at most this many vehicles ...
 JOINT_UP_TO = 8
-#: ... and starts from the distributed scheme (not the prioritized plans) from this many.
+#: ... started from the distributed fleet (not the prioritized one) from this many.
 DISTRIBUTED_FROM = 5
 
 
+def runs_distributed(scheme: Scheme, size: int) -> bool:
+    """Whether ``scheme`` runs the distributed scheme for a fleet of ``size`` vehicles."""
+    return scheme == "distributed" or (scheme == "auto" and DISTRIBUTED_FROM <= size <= JOINT_UP_TO)
+
+
 def distributed(
-    fleet: Fleet, options: Sequence[MethodOptions], budget: Budget, mapper: Mapper = map
+    fleet: Fleet,
+    options: Sequence[MethodOptions],
+    budget: Budget,
+    mapper: Mapper = map,
+    cost_ratio: float = COST_RATIO,
 ) -> FleetOutcome:
     """The distributed scheme from the vehicles' plans alone; when its answer is not proven,
-    the prioritized fleet (its time included)."""
+    the prioritized fleet (swaps on cost above ``cost_ratio``; its time included)."""
     alone = plan_alone(fleet, options, budget)
     outcome = plan_distributed(fleet, options, budget, alone, mapper)
     if outcome.proven:
         return outcome
-    prioritized = plan_prioritized(fleet, options, budget)
+    prioritized = plan_prioritized(fleet, options, budget, cost_ratio=cost_ratio)
     return FleetOutcome(
         prioritized.scheme, prioritized.order, prioritized.outcomes, prioritized.pairs,
         prioritized.swaps, prioritized.seconds + outcome.seconds,
