@@ -22,10 +22,11 @@ no swap, for 1.7 and 7.8 s more; at 8 they kept three, 2.9 % less energy for 5 t
 time (96 s more). ``prioritized`` (and ``joint``, whose start it is) run them. When the
 distributed answer is not proven, the prioritized fleet is planned instead. ``distributed``
 runs the distributed scheme only. Best-response sweeps run only when asked (``sweeps``):
-they saved nothing at 2, 4 and 8 vehicles. The process pool and the Dask cluster lost nothing
-to the sequential map but did not win clearly on this 2-core machine shared with other work
-(the guide's figures); the service's worker runs the solves one after the other unless the
-setting ``fleet_processes`` asks for a pool.
+they saved nothing at 2, 4 and 8 vehicles. The distributed scheme's parallel maps did not win
+clearly on this 2-core machine shared with other work: at 8 vehicles a pool of 2 processes
+took 36, 12 and 23 s against the sequential map's 26, 34 and 27 s in three runs, Dask's two
+workers 45, 15 and 31 s (the guide); the service's worker runs the solves one after the other
+unless the setting ``fleet_processes`` asks for a pool.
 """
 
 from __future__ import annotations
