@@ -20,6 +20,7 @@ from solvers.fleet.distributed import (
     process_pool,
     solve_vehicle,
 )
+from solvers.fleet.schemes import runs_distributed
 from solvers.indirect.options import IndirectOptions
 from solvers.model.problem import Problem
 from solvers.plan import MethodOptions
@@ -121,3 +122,9 @@ def test_plan_fleet_runs_the_distributed_scheme_when_asked() -> None:
     fleet = circle(2)
     out = plan_fleet(fleet, [OPTIONS] * 2, Budget(120), "distributed")
     assert out.scheme == "distributed" and out.proven
+
+
+def test_auto_runs_the_distributed_scheme_from_5_to_8_vehicles_only() -> None:
+    assert [n for n in range(2, 17) if runs_distributed("auto", n)] == [5, 6, 7, 8]
+    assert all(runs_distributed("distributed", n) for n in (2, 16))
+    assert not any(runs_distributed(s, 6) for s in ("prioritized", "joint"))
