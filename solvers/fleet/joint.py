@@ -40,7 +40,7 @@ from solvers.report import SolverReport
 JOINT_MARGIN = 0.01
 
 
-def _positions(tr: Transcription, w: ca.SX) -> ca.SX:
+def point_positions(tr: Transcription, w: ca.SX) -> ca.SX:
     """The positions (2, 2n + 1) at the constraint points (nodes, then midpoints) of a
     Hermite-Simpson transcription's variables ``w`` (X, U, Xm, Um, ... in that order)."""
     n = tr.key.intervals
@@ -66,7 +66,7 @@ def _compose(
         ps.append(p)
         fs.append(f)
         gs.append(g)
-        pos.append(_positions(tr, w))
+        pos.append(point_positions(tr, w))
         w_slices.append(slice(i_w, i_w + tr.n_w))
         g_slices.append(slice(i_g, i_g + tr.n_g))
         i_w, i_g = i_w + tr.n_w, i_g + tr.n_g
@@ -126,7 +126,7 @@ def plan_joint(
     parts = zip(trs, w_slices, g_slices, p0, strict=True)
     own = [_own(nlp_out, sw, sg, tr, p) for tr, sw, sg, p in parts]
     outcomes = tuple(
-        _assessed(fleet, k, trajs, breaks, options[k], budget, t0, own[k])
+        assessed(fleet, k, trajs, breaks, options[k], budget, t0, own=own[k])
         for k in range(fleet.size)
     )
     pairs = check_pairs(fleet, [t.states for t in trajs])
@@ -152,7 +152,7 @@ def _own(
     return part, tr.key
 
 
-def _assessed(
+def assessed(
     fleet: Fleet,
     k: int,
     trajs: Sequence[Trajectory],
@@ -160,10 +160,14 @@ def _assessed(
     opts: MethodOptions,
     budget: Budget,
     t0: float,
-    own: tuple[NlpOutcome, StructureKey],
+    message: str = "joint NLP converged",
+    own: tuple[NlpOutcome, StructureKey] | None = None,
 ) -> Outcome:
-    """Vehicle k's joint plan assessed as a plan of its problem with the other vehicles'
-    joint plans as obstacles (``own``: its part of the joint iterate, and its structure)."""
+    """Vehicle k's plan among ``trajs`` (the fleet's, on the mesh ``breaks``) assessed as a
+    plan of its problem with the other vehicles' plans as obstacles. ``own``: its NLP
+    iterate on its own transcription, and that structure (what a replanning step starts
+    from); None when there is none."""
+    nlp, key = own if own is not None else (None, None)
     problem = fleet.problems[k]
     others = tuple(
         other_vehicle(fleet.names[i], t.states, fleet.required(i, k))
@@ -172,7 +176,7 @@ def _assessed(
     )
     full = replace(problem, obstacles=(*problem.obstacles, *others))
     result = assess(
-        full, opts.plan, "optimal", "joint NLP converged", trajs[k],
-        breaks, SolverReport(), [], t0, own[0], key=own[1], budget=budget,
+        full, opts.plan, "optimal", message, trajs[k],
+        breaks, SolverReport(), [], t0, nlp, key=key, budget=budget,
     )  # fmt: skip
     return Outcome("collocation", result, full, result)

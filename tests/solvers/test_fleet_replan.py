@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from solvers.budget import Budget
+from solvers.direct.collocation import transcription
 from solvers.direct.planner import PlanOptions
 from solvers.fleet import Fleet, plan_fleet
 from solvers.fleet.pairs import check_pair
@@ -141,6 +142,21 @@ def test_a_joint_fleet_starts_the_steps_from_each_vehicles_part_of_its_iterate()
         assert nlp.nlp_objective == pytest.approx(o.plan.energy.objective, rel=1e-3)
     warm = warm_fleet(out, keep_margin=KEEP)
     assert warm is not None
+    ws = windows(fleet, warm, 2.0, 0.02)
+    step = fleet_step(ws, warm, warm.order, 2.0, STEPS, Budget(30), keep_margin=KEEP)
+    assert step.proven, step.failure
+    assert least_distance(step) >= 3.0 * (1 - 1e-6)
+
+
+def test_a_distributed_fleet_starts_the_steps_from_each_vehicles_own_run() -> None:
+    fleet = head_on()
+    out = plan_fleet(fleet, [OPTIONS] * 2, Budget(60), "distributed")
+    assert out.scheme == "distributed" and out.proven
+    warm = warm_fleet(out, keep_margin=KEEP)
+    assert warm is not None
+    for plan, o in zip(warm.plans, out.outcomes, strict=True):  # its own rows' multipliers
+        assert plan.outcome.lam_g.size == transcription(plan.key).n_g
+        assert o.plan.report.nlp is not None
     ws = windows(fleet, warm, 2.0, 0.02)
     step = fleet_step(ws, warm, warm.order, 2.0, STEPS, Budget(30), keep_margin=KEEP)
     assert step.proven, step.failure
