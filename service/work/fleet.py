@@ -24,7 +24,14 @@ from solvers.fleet import FleetOutcome, plan_fleet
 from solvers.fleet.distributed import process_pool
 from solvers.fleet.schemes import runs_distributed
 
-__all__ = ["answer_fleet", "fleet_body", "fleet_body_of", "run_fleet_export", "run_request"]
+__all__ = [
+    "answer_fleet",
+    "fleet_body",
+    "fleet_body_of",
+    "plan_fleet_job",
+    "run_fleet_export",
+    "run_request",
+]
 
 
 def run_fleet_export(
@@ -57,20 +64,23 @@ def answer_fleet(job: FleetJob, progress: Any = None, received_at: float | None 
 
 
 def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
-    """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer. The
-    distributed scheme's per-vehicle solves run one after the other in this process, or, with
-    the setting ``fleet_processes``, in a pool of that many fresh processes started for it."""
+    """Plan a fleet job within its budget (from ``received_at``, epoch s) and answer."""
     budget = Budget(job.max_wall_time, since=received_at)
+    return fleet_body_of(job, plan_fleet_job(job, budget), budget)
+
+
+def plan_fleet_job(job: FleetJob, budget: Budget) -> FleetOutcome:
+    """The fleet job planned by its schemes within ``budget``. The distributed scheme's
+    per-vehicle solves run one after the other in this process, or, with the setting
+    ``fleet_processes``, in a pool of that many fresh processes started for it."""
     options = [j.method for j in job.jobs]
     processes = get_settings().fleet_processes
     distributed = runs_distributed(job.scheme, job.fleet.size)
     # a daemonic worker (a Dask worker's) may not start processes: one after the other there
     if processes and distributed and not multiprocessing.current_process().daemon:
         with process_pool(min(processes, job.fleet.size)) as pool:
-            outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps, pool.map)
-    else:
-        outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
-    return fleet_body_of(job, outcome, budget)
+            return plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps, pool.map)
+    return plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
 
 
 def _status(outcome: FleetOutcome) -> str:

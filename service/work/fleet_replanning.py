@@ -17,13 +17,13 @@ from typing import Any
 
 from service.inputs.fleet import FleetJob
 from service.outputs.responses import Body, json_safe
-from service.work.fleet import fleet_body_of
+from service.work.fleet import fleet_body_of, plan_fleet_job
 from service.work.replanning import SETTLE_SECONDS, STEP_FIGURES, prepare, window_body
 from solvers.budget import Budget
 from solvers.certify.energy import Energy
 from solvers.certify.resimulation import ClearanceReport
 from solvers.direct.planner import PlanOptions
-from solvers.fleet import Fleet, FleetOutcome, PairReport, plan_fleet
+from solvers.fleet import Fleet, FleetOutcome, PairReport
 from solvers.fleet.replan import (
     FleetKept,
     FleetStep,
@@ -107,8 +107,7 @@ def fleet_start_task(
     proven) and each vehicle's problem as the steps plan it (:func:`step_problems`), whose NLPs
     are built here for ``steps``."""
     budget = Budget(job.max_wall_time, since=received)
-    options = [j.method for j in job.jobs]
-    outcome = plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps)
+    outcome = plan_fleet_job(job, budget)
     body = fleet_body_of(job, outcome, budget)
     problems = step_problems(outcome, job.fleet)
     fleet_prepare_task(problems, steps)
