@@ -10,6 +10,7 @@ proof, the closest pair and when, the total energy, the order and the scheme.
 from __future__ import annotations
 
 import multiprocessing
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from schemas.fleet import FleetRequest
@@ -26,8 +27,10 @@ from solvers.fleet.schemes import runs_distributed
 
 __all__ = [
     "answer_fleet",
+    "cluster_map",
     "fleet_body",
     "fleet_body_of",
+    "on_dask_worker",
     "plan_fleet_job",
     "run_fleet_export",
     "run_request",
@@ -71,11 +74,14 @@ def fleet_body(job: FleetJob, received_at: float | None = None) -> Body:
 
 def plan_fleet_job(job: FleetJob, budget: Budget) -> FleetOutcome:
     """The fleet job planned by its schemes within ``budget``. The distributed scheme's
-    per-vehicle solves run one after the other in this process, or, with the setting
+    per-vehicle solves run over the Dask cluster when the job runs on one of its workers
+    (:func:`cluster_map`); else one after the other in this process, or, with the setting
     ``fleet_processes``, in a pool of that many fresh processes started for it."""
     options = [j.method for j in job.jobs]
     processes = get_settings().fleet_processes
     distributed = runs_distributed(job.scheme, job.fleet.size)
+    if distributed and on_dask_worker():
+        return plan_fleet(job.fleet, options, budget, job.scheme, job.sweeps, cluster_map)
     # a daemonic worker (a Dask worker's) may not start processes: one after the other there
     if processes and distributed and not multiprocessing.current_process().daemon:
         with process_pool(min(processes, job.fleet.size)) as pool:
@@ -127,3 +133,25 @@ def fleet_body_of(job: FleetJob, outcome: FleetOutcome, budget: Budget) -> Body:
             "warnings": [],
         }
     )
+
+
+def on_dask_worker() -> bool:
+    """Whether this runs as a task on a Dask worker (a job on the cluster)."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return False
+    return True
+
+
+def cluster_map(fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
+    """``map`` over the Dask cluster from a task on one of its workers: the task leaves its
+    worker thread while the tasks it submits run (``worker_client``), so a cluster of one
+    single-threaded worker runs them too."""
+    from distributed import worker_client
+
+    with worker_client() as client:
+        futures = client.map(fn, list(tasks), pure=False)
+        return list(client.gather(futures))
