@@ -39,19 +39,19 @@ from service.work.fleet_replanning import (
 from service.work.replan_messages import loc_text
 from service.work.replanning import step_options
 from service.work.session_store import resumed_message
+from service.work.step_deadline import (
+    kept_by,
+    retrieve,
+    solve_within,
+    start_kept_proof,
+    worker_seconds,
+)
 from service.work.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
 from solvers.fleet import Fleet
-from solvers.fleet.replan import FleetKept, FleetWarm, fleet_kept, fleet_windows, measured_apart
+from solvers.fleet.replan import FleetWarm, fleet_kept, fleet_windows, measured_apart
 from solvers.model.problem import ProblemError, check_problem
 from solvers.replan import ReplanError, check_boundaries
-
-#: As a single session's (service.work.replan_session): the deadline's send margin, the
-#: worker's share of what is left, the share the kept proof may take, a late step's budget.
-SEND_MARGIN = 0.015
-WORKER_SHARE = 0.85
-KEPT_SHARE = 0.7
-LATE_BUDGET = 2.0
 
 
 class SessionPort(Protocol):
@@ -141,7 +141,7 @@ class FleetSteps:
                 prepared = asyncio.ensure_future(
                     s.pool.run_within(limit, fleet_prepare_task, problems, steps)
                 )
-                prepared.add_done_callback(_retrieve)
+                prepared.add_done_callback(retrieve)
         self.request, self.job, self.steps = req, job, steps
         self.deadline, self.keep_margin = msg.deadline, msg.keep_margin
         self.warm = warm
@@ -269,25 +269,17 @@ class FleetSteps:
         ids = tuple(tuple(ob.identity() for ob in p.obstacles) for p in job.fleet.problems)
         step = asyncio.ensure_future(self._solve(fleet, t, deadline_at, ids))
         await asyncio.sleep(0)  # the step is handed to a worker before the proof takes the GIL
-        left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-        proof = asyncio.get_running_loop().run_in_executor(
-            None, fleet_kept, self.warm, fleet, t, KEPT_SHARE * left, ids
-        )
+        proof = start_kept_proof(deadline_at, fleet_kept, self.warm, fleet, t, ids)
         answer, reason = await step
         if answer is not None and answer.status == "optimal" and answer.warm is not None:
-            proof.add_done_callback(_retrieve)
+            proof.add_done_callback(retrieve)
             self.warm = answer.warm
             assert answer.body is not None
             await s._answer(t, received, skipped, "optimal", answer.message, answer.body)
             return
         if answer is not None:
             reason = f"the new fleet plan is {answer.status}: {answer.message}"
-        kept: FleetKept | None = None
-        try:
-            left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-            kept = await asyncio.wait_for(asyncio.shield(proof), left)
-        except TimeoutError:
-            proof.add_done_callback(_retrieve)
+        kept = await kept_by(proof, deadline_at)
         if kept is not None and kept.proven:
             body = fleet_kept_body(fleet, kept, t, req.options.samples)
             offsets = ", ".join(f"{v.offset:.3g}" for v in kept.vehicles)
@@ -308,31 +300,23 @@ class FleetSteps:
         """The step in a worker with what is left of the deadline, tried once more when the
         worker was lost. (answer, "") or (None, why not)."""
         assert self.request is not None and self.steps is not None
-        reason = "no time was left for a solve"
         self._order += 1
         order = self._order
-        for _ in range(2):
-            left = deadline_at - time.monotonic() - SEND_MARGIN
-            if left <= 0.002:
-                return None, reason
-            seconds = max(WORKER_SHARE * left, min(LATE_BUDGET, self.request.options.max_wall_time))
-            task = FleetStepTask(
-                fleet, t, self.warm, self.order, self.steps, seconds, time.time(),
-                self.request.options.samples, ids, self.keep_margin,
+        request, steps, warm = self.request, self.steps, self.warm
+
+        def task(left: float) -> FleetStepTask:
+            seconds = worker_seconds(left, request.options.max_wall_time)
+            return FleetStepTask(
+                fleet, t, warm, self.order, steps, seconds, time.time(),
+                request.options.samples, ids, self.keep_margin,
             )  # fmt: skip
-            try:
-                answer = await self.s.pool.run_within(left, fleet_step_task, task)
-                if answer.status == "optimal" and answer.warm is not None:
-                    self._warm_order = max(self._warm_order, order)
-                return answer, ""
-            except Overdue as exc:
-                if exc.later is not None:
-                    exc.later.add_done_callback(lambda f: self._adopt(f, order))
-                why = f"the step did not end in the {left:.3g} s of the deadline left to it"
-                return None, why + (" (its plans are used once it ends)" if exc.later else "")
-            except ServiceBusy:
-                reason = "the solver workers were busy or one was lost"
-        return None, reason
+
+        answer, reason = await solve_within(
+            self.s.pool, deadline_at, fleet_step_task, task, lambda f: self._adopt(f, order)
+        )
+        if answer is not None and answer.status == "optimal" and answer.warm is not None:
+            self._warm_order = max(self._warm_order, order)
+        return answer, reason
 
     def _adopt(self, later: asyncio.Future[Any], order: int) -> None:
         """A step that ended past its deadline: its plans, when proven and of a later step
@@ -344,11 +328,6 @@ class FleetSteps:
             return
         if answer.status == "optimal" and order > self._warm_order:
             self.warm, self._warm_order = answer.warm, order
-
-
-def _retrieve(future: asyncio.Future[Any]) -> None:
-    if not future.cancelled():
-        future.exception()
 
 
 __all__ = ["FleetSteps", "SessionPort", "empty_fleet"]

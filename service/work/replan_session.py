@@ -73,6 +73,13 @@ from service.work.session_store import (
     save_record,
     start_of,
 )
+from service.work.step_deadline import (
+    kept_by,
+    retrieve,
+    solve_within,
+    start_kept_proof,
+    worker_seconds,
+)
 from service.work.workers import Overdue, WorkerPool
 from solvers.direct.planner import PlanOptions
 from solvers.model.problem import Problem, ProblemError, check_problem
@@ -88,16 +95,6 @@ from solvers.replan import (
 #: The replica a session runs on (the host's name: a container's id), in its first answer.
 SERVER = socket.gethostname()
 
-#: Seconds of a deadline kept for building and sending the answer.
-SEND_MARGIN = 0.015
-#: The share of the time left that a worker's budget gets (the rest: its answer's way back).
-WORKER_SHARE = 0.85
-#: The share of what is left of the deadline that the proof of the previous plan's remainder
-#: may take for what it proves again (an obstacle that did not change costs nothing).
-KEPT_SHARE = 0.7
-#: Seconds a step may go on in its worker past its answer (its plan, verified, is then taken
-#: on by the session: the next update keeps it or starts from it).
-LATE_BUDGET = 2.0
 #: The methods a session starts with (its steps are collocation plans).
 METHODS = ("collocation", "both")
 
@@ -266,7 +263,7 @@ class Session:
         }
         args = (self.records, self.session_id, self.owner, request, settings, answer)
         job = asyncio.get_running_loop().run_in_executor(None, save_record, *args)
-        job.add_done_callback(_retrieve)
+        job.add_done_callback(retrieve)
 
     # -------------------------------------------------------------------- planning
     async def _steps(self) -> None:
@@ -343,7 +340,7 @@ class Session:
             prepared = asyncio.ensure_future(
                 self.pool.run_within(limit, prepare_task, mission, steps)
             )
-            prepared.add_done_callback(_retrieve)
+            prepared.add_done_callback(retrieve)
         req = kept_encounters(req, job.rules)  # options.colregs: kept for the session
         self.request, self.mission, self.deadline, self.steps = req, mission, msg.deadline, steps
         self.warm, self.last_t, self.seq = self._floored(warm), 0.0, 0
@@ -445,25 +442,17 @@ class Session:
         # the step in a worker and, beside it, the proof of the previous plan's remainder
         step = asyncio.ensure_future(self._solve(window, t, deadline_at, ids))
         await asyncio.sleep(0)  # the step is handed to a worker before the proof takes the GIL
-        left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-        job = asyncio.get_running_loop().run_in_executor(
-            None, kept_verdict, self.warm, window, t, KEPT_SHARE * left, ids
-        )
+        job = start_kept_proof(deadline_at, kept_verdict, self.warm, window, t, ids)
         answer, reason = await step
         if answer is not None and answer.status == "optimal" and answer.warm is not None:
-            job.add_done_callback(_retrieve)
+            job.add_done_callback(retrieve)
             self.warm = self._floored(answer.warm)
             await self._answer(t, received, skipped, "optimal", answer.message, answer.body)
             return
         if answer is not None:
             reason = f"the new plan is {answer.status}: {answer.message}"
             self._learn_margins(answer)
-        kept: Kept | None = None
-        try:
-            left = max(0.0, deadline_at - time.monotonic() - SEND_MARGIN)
-            kept = await asyncio.wait_for(asyncio.shield(job), left)
-        except TimeoutError:
-            job.add_done_callback(_retrieve)
+        kept = await kept_by(job, deadline_at)
         if kept is not None and kept.proven:
             await self._answer_kept(t, window, req, kept, reason, received, skipped)
             return
@@ -522,36 +511,22 @@ class Session:
         """The step in a worker with what is left of the deadline; tried once more when the
         worker was lost (the pool replaces it). (answer, "") or (None, why not)."""
         assert self.request is not None and self.steps is not None
-        reason = "no time was left for a solve"
         self._order += 1
         order = self._order
-        for _ in range(2):
-            left = deadline_at - time.monotonic() - SEND_MARGIN
-            if left <= 0.002:
-                return None, reason
-            task = StepTask(
-                window,
-                t,
-                self.warm,
-                self.steps,
-                max(WORKER_SHARE * left, min(LATE_BUDGET, self.request.options.max_wall_time)),
-                time.time(),
-                self.request.options.samples,
-                tuple(ids),
-            )
-            try:
-                answer = await self.pool.run_within(left, step_task, task)
-                if answer.status == "optimal" and answer.warm is not None:
-                    self._warm_order = max(self._warm_order, order)
-                return answer, ""
-            except Overdue as exc:
-                if exc.later is not None:
-                    exc.later.add_done_callback(lambda f: self._adopt(f, order))
-                why = f"the step did not end in the {left:.3g} s of the deadline left to it"
-                return None, why + (" (its plan is used once it ends)" if exc.later else "")
-            except ServiceBusy:
-                reason = "the solver workers were busy or one was lost"
-        return None, reason
+        request, steps, warm = self.request, self.steps, self.warm
+
+        def task(left: float) -> StepTask:
+            seconds = worker_seconds(left, request.options.max_wall_time)
+            return StepTask(
+                window, t, warm, steps, seconds, time.time(), request.options.samples, tuple(ids)
+            )  # fmt: skip
+
+        answer, reason = await solve_within(
+            self.pool, deadline_at, step_task, task, lambda f: self._adopt(f, order)
+        )
+        if answer is not None and answer.status == "optimal" and answer.warm is not None:
+            self._warm_order = max(self._warm_order, order)
+        return answer, reason
 
     async def _answer(
         self,
@@ -583,12 +558,6 @@ class Session:
         }
         await self.send(answer)
         self._remember(answer)
-
-
-def _retrieve(future: asyncio.Future[Any]) -> None:
-    """Read a side job's outcome nobody waits for (so that asyncio does not log it)."""
-    if not future.cancelled():
-        future.exception()
 
 
 __all__ = ["Session", "loc_text", "parse", "validation_detail"]
