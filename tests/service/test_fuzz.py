@@ -9,7 +9,9 @@ deterministically, a bounded number per operation, and every response is checked
 * ``status_code_conformance``, ``content_type_conformance``, ``response_headers_conformance``,
   ``response_schema_conformance``: the response is one the schema documents, in the media
   type and shape it documents (errors as application/problem+json);
-* ``negative_data_rejection``: schema-invalid input is refused with a 4xx;
+* ``negative_data_rejection``: schema-invalid input is refused with a 4xx (413 included: a
+  body made invalid by its size, such as more vertices than a zone may have, can be larger
+  than the service reads, and is refused before it is parsed);
 * ``positive_data_acceptance``: schema-valid input is accepted, **or refused with 422 or 503**:
   the schema cannot say that a motion law must parse, that the start must be outside every
   keep-out circle or that a reference's times must increase, so schema-valid input the
@@ -78,6 +80,10 @@ enabled = false
 expected-statuses = ["2xx", "3xx", "4xx", "503"]
 [checks.positive_data_acceptance]
 expected-statuses = ["2xx", "404", "409", "422", "503"]
+[checks.negative_data_rejection]
+expected-statuses = [
+  "400", "401", "403", "404", "405", "406", "409", "413", "415", "422", "428", "429", "5xx"
+]
 """
 
 #: Operations whose schema-valid requests are plan requests (a solve in a worker).
