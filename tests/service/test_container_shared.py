@@ -166,7 +166,8 @@ def test_a_fleet_session_resumes_on_the_other_replica_through_the_proxy() -> Non
     """A fleet's WS /replan session opened through the proxy, then its connection dropped:
     resumed through the proxy (the record in the one PostgreSQL) until a connection lands on
     the other replica, which answers ``resumed`` with the last answer and plans the next
-    update for every vehicle."""
+    update for every vehicle. (A session writes its record beside each answer it sends: a
+    resume that comes before the write resumes the answer before, and says so in ``seq``.)"""
     import json
 
     from websockets.sync.client import connect
@@ -189,8 +190,9 @@ def test_a_fleet_session_resumes_on_the_other_replica_through_the_proxy() -> Non
         with connect(ws_url, open_timeout=30, max_size=2**24) as ws:
             ws.send(json.dumps({"type": "resume", "session": first["session"]}))
             resumed = json.loads(ws.recv(timeout=240))
-            assert resumed["type"] == "resumed" and resumed["seq"] == 1, resumed
-            if resumed["server"] == first["server"]:
+            assert resumed["type"] == "resumed" and resumed["seq"] in (0, 1), resumed
+            if resumed["server"] == first["server"] or resumed["seq"] == 0:
+                time.sleep(0.5)
                 continue
             assert resumed["last"]["vehicles"] == step["vehicles"]
             states = [{"name": n, "state": state_at(p, 4.0)} for n, p in plans(step).items()]

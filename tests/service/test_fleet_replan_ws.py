@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -215,6 +216,7 @@ def test_a_fleet_session_is_resumed_on_a_new_connection(server: ReplanServer) ->
         ws.send(json.dumps({"type": "update", "t": 2.0, "vehicles": states}))
         step = receive(ws, timeout=60)
         assert step["seq"] == 1 and step["status"] in ("optimal", "kept"), step["message"]
+    time.sleep(0.5)  # the record of the last answer is written beside it
     with open_session(server) as ws:  # the connection dropped: a new one resumes
         ws.send(json.dumps({"type": "resume", "session": first["session"]}))
         resumed = receive(ws, timeout=180)
