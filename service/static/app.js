@@ -767,10 +767,16 @@ function setTime(t) {
   const notes = moveObstacles(state.t, (ox, oy) => Math.hypot(x - ox, y - oy));
   for (const r of state.dynamic.ruled) r.path.setAttribute("d", keepOutPath(r, state.t, T, v));
   $("slider").value = String(Math.round((state.t / T) * 1000));
+  showReadout(`vehicle (${x.toFixed(2)}, ${y.toFixed(2)}) m;  distances `, notes);
+}
+
+// the clock, the readout (``prefix`` then every note, those inside a keep-out marked) and the
+// inputs chart's cursor at the slider's time: a plan's and a fleet's
+function showReadout(prefix, notes) {
   $("clock").textContent = `t = ${state.t.toFixed(2)} s`;
   const readout = $("readout");
   readout.replaceChildren();
-  readout.appendChild(document.createTextNode(`vehicle (${x.toFixed(2)}, ${y.toFixed(2)}) m;  distances `));
+  readout.appendChild(document.createTextNode(prefix));
   notes.forEach((note, i) => {
     readout.appendChild(html("span", (i ? ", " : "") + note.text + (note.inside ? " inside!" : ""), note.inside ? "bad" : ""));
   });

@@ -229,19 +229,7 @@ function setFleetTime(t) {
   });
   notes.push(...moveObstacles(state.t, nearest));
   $("slider").value = String(Math.round((state.t / T) * 1000));
-  $("clock").textContent = `t = ${state.t.toFixed(2)} s`;
-  const readout = $("readout");
-  readout.replaceChildren();
-  readout.appendChild(document.createTextNode("distances "));
-  notes.forEach((note, i) => {
-    readout.appendChild(html("span", (i ? ", " : "") + note.text + (note.inside ? " inside!" : ""), note.inside ? "bad" : ""));
-  });
-  const cursor = $("inputs-cursor");
-  if (cursor) {
-    const cxp = state.inputsX(state.t).toFixed(2);
-    cursor.setAttribute("x1", cxp);
-    cursor.setAttribute("x2", cxp);
-  }
+  showReadout("distances ", notes);
 }
 
 function showFleetResults() {
