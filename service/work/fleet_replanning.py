@@ -13,15 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
 
 from service.inputs.fleet import FleetJob
 from service.outputs.responses import Body, json_safe
 from service.work.fleet import fleet_body_of, plan_fleet_job
 from service.work.replanning import SETTLE_SECONDS, STEP_FIGURES, prepare, window_body
 from solvers.budget import Budget
-from solvers.certify.energy import Energy
-from solvers.certify.resimulation import ClearanceReport
 from solvers.direct.planner import PlanOptions
 from solvers.fleet import Fleet, FleetOutcome, PairReport
 from solvers.fleet.replan import (
@@ -32,7 +29,6 @@ from solvers.fleet.replan import (
     settled_fleet,
     warm_fleet,
 )
-from solvers.interpolant import PiecewisePolynomial
 from solvers.model.problem import Problem
 from solvers.obstacles import other_vehicle
 
@@ -199,23 +195,10 @@ def fleet_kept_body(fleet: Fleet, kept: FleetKept, t: float, samples: int) -> Bo
     total = 0.0
     for window, k in zip(fleet.problems, kept.vehicles, strict=True):
         assert k.states is not None and k.controls is not None
-        part = _kept_part(t, window, k.states, k.controls, k.energy, k.clearance, samples)
+        part = window_body(t, window, k.states, k.controls, k.energy, k.clearance, samples)
+        part["status"], part["message"] = "kept", "the previous plan's remainder"
         part["solver"] = {"kept_offset": k.offset, "kept_reused_proofs": k.reused}
+        part["warnings"] = []
         parts.append(part)
         total += k.energy.objective if k.energy is not None else 0.0
     return fleet_window_body(fleet.names, parts, kept.pairs, t, total)
-
-
-def _kept_part(
-    t: float,
-    window: Problem,
-    states: PiecewisePolynomial,
-    controls: PiecewisePolynomial,
-    figures: Energy | None,
-    clearance: list[ClearanceReport],
-    samples: int,
-) -> dict[str, Any]:
-    part = window_body(t, window, states, controls, figures, clearance, samples)
-    part["status"], part["message"] = "kept", "the previous plan's remainder"
-    part["warnings"] = []
-    return part

@@ -161,3 +161,26 @@ def test_a_distributed_fleet_starts_the_steps_from_each_vehicles_own_run() -> No
     step = fleet_step(ws, warm, warm.order, 2.0, STEPS, Budget(30), keep_margin=KEEP)
     assert step.proven, step.failure
     assert least_distance(step) >= 3.0 * (1 - 1e-6)
+
+
+def test_a_kept_answer_has_every_vehicles_remainder_and_the_grown_pairs(
+    started: tuple[Fleet, FleetWarm],
+) -> None:
+    from service.work.fleet_replanning import fleet_kept_body
+
+    fleet, warm = started
+    ws = windows(fleet, warm, 2.0, 0.01)
+    kept = fleet_kept(warm, ws, 2.0, 10.0)
+    assert kept.proven, kept.reason
+    body = fleet_kept_body(ws, kept, 2.0, 101)
+    assert [v["name"] for v in body["vehicles"]] == ["a", "b"]
+    for v, k in zip(body["vehicles"], kept.vehicles, strict=True):
+        plan = v["plan"]
+        assert plan["status"] == "kept" and plan["solver"]["kept_offset"] == k.offset
+        assert plan["trajectory"]["t"][0] == 2.0 and plan["trajectory"]["t"][-1] == 10.0
+        assert len(plan["trajectory"]["x"]) == 101
+    (pair,) = body["pairs"]
+    assert pair["required"] == pytest.approx(3.02) and pair["satisfied"]
+    assert body["closest"] == pair and 2.0 <= pair["at_time"] <= 10.0
+    total = sum(k.energy.objective for k in kept.vehicles if k.energy is not None)
+    assert body["total_energy"] == pytest.approx(total)
