@@ -325,6 +325,16 @@ def _run_solver(
     )
 
 
+def _deadline_solver(name: str, nlp: dict[str, ca.SX]) -> tuple[ca.Function, _Deadline]:
+    """An IPOPT solver of ``nlp`` (x, p, f, g) with the deadline callback of
+    :func:`solve_nlp` (the callback is kept alive beside it)."""
+    n_w, n_g, n_p = (int(nlp[k].numel()) for k in ("x", "g", "p"))
+    callback = _Deadline(name + "_deadline", n_w, n_g, n_p)
+    opts = nlpsol_options(IpoptSettings())
+    opts["iteration_callback"] = callback
+    return ca.nlpsol(name, "ipopt", nlp, opts), callback
+
+
 #: Parametric NLPs composed elsewhere (a fleet vehicle's NLP with its half-plane rows as
 #: parameters), their solvers kept per process by the caller's identity (bounded LRU).
 _composed: OrderedDict[Hashable, tuple[ca.Function, _Deadline]] = OrderedDict()
@@ -340,12 +350,7 @@ def composed_solver(
         if hit is not None:
             _composed.move_to_end(ident)
             return hit[0]
-    nlp = build()
-    n_w, n_g, n_p = (int(nlp[k].numel()) for k in ("x", "g", "p"))
-    callback = _Deadline(name + "_deadline", n_w, n_g, n_p)
-    opts = nlpsol_options(IpoptSettings())
-    opts["iteration_callback"] = callback
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    solver, callback = _deadline_solver(name, build())
     with _solvers_lock:
         _composed[ident] = (solver, callback)
         while len(_composed) > SOLVER_CACHE_SIZE:
@@ -380,22 +385,5 @@ def solve_composed(
     """Run IPOPT once on an NLP composed elsewhere (a fleet's joint NLP: several vehicles'
     transcriptions and the rows between them), built for this run only, within
     ``max_wall_time`` s; the outcome as :func:`solve_nlp`'s."""
-    opts = nlpsol_options(IpoptSettings())
-    opts["ipopt"]["max_wall_time"] = max(0.1, float(max_wall_time))
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
-    lbx, ubx, lbg, ubg = bounds
-    t0 = time.perf_counter()
-    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    stats = solver.stats()
-    g = np.asarray(sol["g"]).ravel()
-    viol = float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
-    return NlpOutcome(
-        w=np.asarray(sol["x"]).ravel(),
-        lam_g=np.asarray(sol["lam_g"]).ravel(),
-        lam_x=np.asarray(sol["lam_x"]).ravel(),
-        objective=float(sol["f"]),
-        return_status=str(stats.get("return_status", "unknown")),
-        iterations=int(stats.get("iter_count", 0)),
-        wall_time=time.perf_counter() - t0,
-        constraint_violation=viol,
-    )
+    solver, _alive = _deadline_solver(name, nlp)  # the callback lives as long as the run
+    return _run_solver(solver, w0, p, bounds, max_wall_time, {})
