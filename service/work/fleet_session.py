@@ -36,7 +36,7 @@ from service.work.fleet_replanning import (
     fleet_start_task,
     fleet_step_task,
 )
-from service.work.replan_messages import loc_text
+from service.work.replan_messages import loc_text, localise_at
 from service.work.replanning import step_options
 from service.work.session_store import resumed_message
 from service.work.step_deadline import (
@@ -184,11 +184,7 @@ class FleetSteps:
                     continue
                 loc: tuple[str | int, ...] = ("vehicles", i, field)
                 check_state_bounds(part, self.s.settings, loc)
-                where = ".".join(str(p) for p in loc)
-                try:
-                    part.localise(req.frame, where)
-                except ValueError as exc:
-                    raise ProblemError(loc, str(exc).removeprefix(f"{where}: ")) from exc
+                localise_at(part, req.frame, loc)
             given[k] = v.state.as_tuple()
             if v.goal is not None:
                 vehicles[k] = vehicles[k].model_copy(update={"goal": v.goal})
@@ -207,12 +203,7 @@ class FleetSteps:
         changes: dict[str, Any] = {"vehicles": vehicles}
         if msg.obstacles is not None:
             for i, ob in enumerate(msg.obstacles):
-                where = f"obstacles.{i}"
-                try:
-                    ob.localise(req.frame, where)
-                except ValueError as exc:
-                    message = str(exc).removeprefix(f"{where}: ")
-                    raise ProblemError(("obstacles", i), message) from exc
+                localise_at(ob, req.frame, ("obstacles", i))
                 ob.name = ob.name or f"ob{i + 1}"
             changes["obstacles"] = msg.obstacles
         return states, req.model_copy(update=changes)

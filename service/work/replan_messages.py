@@ -9,6 +9,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from schemas.replan import CLIENT_MESSAGE, ClientMessage
+from solvers.model.problem import ProblemError
 from solvers.model.vehicle import INPUT_NAMES, STATE_NAMES
 
 
@@ -38,6 +39,16 @@ def validation_detail(exc: ValidationError) -> str:
         parts.append(f"{loc_text(loc)}: {msg}" if loc else msg)  # a message's own check
     detail = "; ".join(parts[:5])
     return detail + (f"; and {len(parts) - 5} more" if len(parts) > 5 else "")
+
+
+def localise_at(part: Any, frame: Any, loc: tuple[str | int, ...]) -> None:
+    """``part.localise(frame, ...)`` (a state or an obstacle of an update, on the session's
+    chart) with its error as a ProblemError at ``loc``."""
+    where = ".".join(str(p) for p in loc)
+    try:
+        part.localise(frame, where)
+    except ValueError as exc:
+        raise ProblemError(loc, str(exc).removeprefix(f"{where}: ")) from exc
 
 
 def parse(text: str) -> ClientMessage:

@@ -56,7 +56,13 @@ from service.inputs.problems import build_problem
 from service.inputs.request_bounds import check_request_bounds, check_state_bounds
 from service.outputs.responses import backstop_seconds, no_plan_body, to_json
 from service.work.fleet_session import FleetSteps
-from service.work.replan_messages import empty_plan, loc_text, parse, validation_detail
+from service.work.replan_messages import (
+    empty_plan,
+    loc_text,
+    localise_at,
+    parse,
+    validation_detail,
+)
 from service.work.replanning import (
     StepAnswer,
     StepTask,
@@ -383,11 +389,7 @@ class Session:
             parts.append((("goal",), msg.goal))
         parts += [(("obstacles", i), ob) for i, ob in enumerate(msg.obstacles or [])]
         for loc, part in parts:
-            where = ".".join(str(p) for p in loc)
-            try:
-                part.localise(frame, where)
-            except ValueError as exc:
-                raise ProblemError(loc, str(exc).removeprefix(f"{where}: ")) from exc
+            localise_at(part, frame, loc)
         for i, ob in enumerate(msg.obstacles or []):
             ob.name = ob.name or f"ob{i + 1}"
         return msg.state.as_tuple()
